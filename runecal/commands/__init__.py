@@ -1,0 +1,1 @@
+"""Thin command-line front ends over the runecal API (one module per command)."""
