@@ -327,8 +327,9 @@ def read_camera(path: str | Path) -> Camera:
         raise CameraFileError(f"camera file not found: {path}")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        raise CameraFileError(f"cannot parse camera file {path}: {str(e).strip().splitlines()[-1]}") from None
+    except (cv2.error, SystemError) as e:  # OpenCV raises SystemError on some unparsable input
+        lines = str(e).strip().splitlines() or [type(e).__name__]
+        raise CameraFileError(f"cannot parse camera file {path}: {lines[-1]}") from None
     try:
         if not fs.isOpened():
             raise CameraFileError(f"cannot open camera file {path}")

@@ -1,0 +1,115 @@
+"""Camera model and camera files: against OpenCV's own projection and FileStorage."""
+
+import cv2
+import numpy as np
+import pytest
+
+from runecal.camera import (Camera, R_from_r, Rt_from_rt, builtin_camera, distort_normalized, r_from_R,
+                            read_camera, rt_from_Rt, transform_points, undistort_normalized, write_camera)
+from runecal.errors import CameraFileError
+
+# Realistic lenses: each distortion stays invertible out to the image corners.
+DISTS = {
+    "opencv5": [-0.35, 0.15, 0.0008, -0.0004, -0.03],
+    "opencv8": [-0.25, 0.08, 0.001, -0.0005, -0.01, 0.05, 0.005, 0.0],
+    "opencv12": [-0.25, 0.08, 0.001, -0.0005, -0.01, 0.05, 0.005, 0.0, 0.001, -0.0005, 0.0007, 0.0002],
+}
+
+
+@pytest.mark.parametrize("model", sorted(DISTS))
+def test_project_matches_opencv(model):
+    rng = np.random.default_rng(1)
+    cam = builtin_camera("strong").replace(dist=np.array(DISTS[model]))
+    p = rng.uniform([-400, -300, 600], [400, 300, 1500], (500, 3))
+    rt = np.array([0.1, -0.2, 0.05, 10.0, -20.0, 30.0])
+    q_cv, _ = cv2.projectPoints(p, rt[:3], rt[3:], cam.K, cam.dist)
+    q = cam.project_board(rt, p)
+    # both are double precision evaluations of the same formula
+    assert np.max(np.abs(q - q_cv[:, 0])) < 1e-9
+    assert cam.lens_model == model
+
+
+@pytest.mark.parametrize("model", sorted(DISTS))
+def test_unproject_inverts_project(model):
+    rng = np.random.default_rng(2)
+    cam = builtin_camera("strong").replace(dist=np.array(DISTS[model]))
+    # points over the whole image, including the corners
+    q = rng.uniform([-0.5, -0.5], [cam.size[0] - 0.5, cam.size[1] - 0.5], (2000, 2))
+    q = np.vstack([q, [[-0.5, -0.5], [cam.size[0] - 0.5, cam.size[1] - 0.5]]])
+    xy = cam.unproject(q)
+    assert np.all(np.isfinite(xy))
+    q2 = cam.project(np.column_stack([xy, np.ones(len(xy))]))
+    assert np.max(np.abs(q2 - q)) < 1e-9
+
+
+def test_distortion_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    d = np.array(DISTS["opencv12"])
+    xy = rng.uniform(-0.6, 0.6, (200, 2))
+    _, J = distort_normalized(xy, d, jacobian=True)
+    h = 1e-6
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        fd = (distort_normalized(xy + e, d) - distort_normalized(xy - e, d)) / (2 * h)
+        assert np.max(np.abs(fd - J[:, :, j])) < 1e-7
+
+
+def test_no_distortion_undistort_is_identity():
+    xy = np.array([[0.1, -0.2], [0.0, 0.0]])
+    assert np.array_equal(undistort_normalized(xy, np.zeros(5)), xy)
+
+
+def test_rotation_converters_round_trip():
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        r = rng.normal(size=3) * rng.uniform(0, 3)
+        R = R_from_r(r)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.allclose(cv2.Rodrigues(r)[0], R, atol=1e-12)
+        assert np.allclose(R_from_r(r_from_R(R)), R, atol=1e-12)
+        rt = np.concatenate([r, rng.normal(size=3) * 100])
+        assert np.allclose(Rt_from_rt(rt)[:3], R)
+        assert np.allclose(R_from_r(rt_from_Rt(Rt_from_rt(rt))[:3]), R, atol=1e-12)
+        p = rng.normal(size=(5, 3))
+        assert np.allclose(transform_points(rt, p), p @ R.T + rt[3:])
+
+
+def test_camera_file_round_trip_and_opencv_reads_it(tmp_path):
+    cam = builtin_camera("mild")
+    path = tmp_path / "cam.yaml"
+    write_camera(path, cam, {"rms_per_point_px": 0.123, "sigma_fx": 0.5, "note": "hello"})
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    assert np.allclose(fs.getNode("camera_matrix").mat(), cam.K)
+    assert np.allclose(fs.getNode("distortion_coefficients").mat().ravel(), cam.dist)
+    assert int(fs.getNode("image_width").real()) == 1280
+    fs.release()
+    back = read_camera(path)
+    assert np.allclose(back.K, cam.K) and np.allclose(back.dist, cam.dist) and back.size == cam.size
+    assert back.extra["rms_per_point_px"] == pytest.approx(0.123)
+    assert back.extra["note"] == "hello"
+    assert back.name == cam.name
+    # no temporary file left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cam.yaml"]
+
+
+def test_camera_file_errors(tmp_path):
+    with pytest.raises(CameraFileError, match="not found"):
+        read_camera(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("%YAML:1.0\nimage_width: 10\n")
+    with pytest.raises(CameraFileError, match="camera_matrix"):
+        read_camera(bad)
+    garbage = tmp_path / "garbage.yaml"
+    garbage.write_bytes(b"\x00\x01 not yaml {{{")
+    with pytest.raises(CameraFileError):
+        read_camera(garbage)
+
+
+def test_camera_rejects_malformed_arguments():
+    with pytest.raises(ValueError, match="K must be"):
+        Camera(K=np.eye(2), dist=[], size=(10, 10))
+    with pytest.raises(ValueError, match="coefficients"):
+        Camera(K=np.eye(3), dist=[0.1, 0.2, 0.3], size=(10, 10))
+    with pytest.raises(ValueError, match="size"):
+        Camera(K=np.eye(3), dist=[], size=(0, 10))
