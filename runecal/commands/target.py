@@ -1,0 +1,157 @@
+"""Make printable calibration targets, import/export RUNE_direct descriptors, check targets.
+
+    runecal target tag        [--family rune129] [--id ID] [--radius 50] [--margin MM] -o NAME [--direct]
+    runecal target board      [--family rune129] [--sheet A4|A3|Letter|WxH] [--portrait] [--grid 3x2]
+                              [--ids 1,2,3] [--radius MM] [--margin 10] [--gap MM] -o NAME [--direct]
+    runecal target chessboard [--inner 9x6] [--square 25] [--margin MM] [--sheet A4] -o NAME
+    runecal target import-direct FILE.txt -o NAME [--margin MM]
+    runecal target check NAME.json [--json-only]
+
+Every maker writes NAME.json (the description every other command reads: family, tags with id,
+centre and radius, every dot with tag, layer, sector, centre x,y,z in mm and radius; or the
+chessboard corners), NAME.svg and NAME.pdf at exact physical scale, with a scale bar and the
+notice "print at 100% / actual size, no scaling". Print the PDF at 100% (no "fit to page")
+and measure the scale bar. Lengths are mm in the board frame (origin top-left of the sheet,
+x right, y down; see docs/conventions.md and docs/targets.md).
+
+--direct also writes NAME_<id>.txt, the original RUNE-Tag implementation's RUNE_direct
+descriptor of each tag. `check` re-reads NAME.json, NAME.svg and NAME.pdf, checks they agree to
+1e-6 mm and that every tag's dots are a clean codeword of its id, and prints e.g.:
+
+    targets/rune129_tag.json: rune129 target 'rune129_tag', 1 tag(s) (ids 360), R = 50 mm, 74 dots, sheet 135 x 149 mm
+    geometry: 74 dots match the RUNE geometry of their tags (max deviation 0 mm)
+    codes: 1 of 1 tags are clean codewords of their ids (0 errors, 0 erasures, rotation 0)
+    svg: 74 circles match the JSON to 4.9e-08 mm; page 135.000 x 149.000 mm
+    pdf: 74 circles match the JSON to 4.2e-08 mm (Bezier within 1.2e-05 mm of the circles); page ...
+    OK
+
+Exit status 0 when everything agrees, 1 when `check` finds a problem, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "make RUNE tags, boards and chessboards (JSON + SVG + PDF); RUNE_direct; check a target"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="what", metavar="KIND", required=True)
+
+    def outputs(p):
+        p.add_argument("-o", "--output", required=True, metavar="NAME",
+                       help="output name: writes NAME.json, NAME.svg, NAME.pdf")
+        p.add_argument("--name", help="target name recorded in the files (default: from NAME)")
+
+    p = sub.add_parser("tag", help="one RUNE tag on a sheet just large enough")
+    p.add_argument("--family", default="rune129", help="rune129 (default) or rune43")
+    p.add_argument("--id", type=int, default=None, help="runecal tag id (default: the smallest valid id)")
+    p.add_argument("--radius", type=float, default=50.0, help="outer ring radius R in mm (default 50)")
+    p.add_argument("--margin", type=float, default=None,
+                   help="white around the outer dots in mm (default max(10, 2 dot spacings))")
+    p.add_argument("--direct", action="store_true", help="also write NAME_<id>.txt (RUNE_direct)")
+    outputs(p)
+
+    p = sub.add_parser("board", help="several distinct RUNE tags filling a sheet")
+    p.add_argument("--family", default="rune129", help="rune129 (default) or rune43")
+    p.add_argument("--sheet", default="A4", help="A5, A4, A3, A2, Letter, Legal, Tabloid or WxH in mm (default A4)")
+    p.add_argument("--portrait", action="store_true", help="portrait orientation of a named sheet")
+    p.add_argument("--grid", default=None, help="COLSxROWS (default: the grid of >= 6 tags with the largest R)")
+    p.add_argument("--ids", default=None, help="comma-separated distinct ids, row-major (default: smallest ids)")
+    p.add_argument("--radius", type=float, default=None, help="outer ring radius in mm (default: largest that fits)")
+    p.add_argument("--margin", type=float, default=10.0, help="white border at the sheet edge, mm (default 10)")
+    p.add_argument("--gap", type=float, default=None,
+                   help="min white between neighbouring tags, mm (default 2 dot spacings)")
+    p.add_argument("--direct", action="store_true", help="also write NAME_<id>.txt for every tag")
+    outputs(p)
+
+    p = sub.add_parser("chessboard", help="a plain chessboard (for comparisons)")
+    p.add_argument("--inner", default="9x6", help="inner corners COLSxROWS (default 9x6)")
+    p.add_argument("--square", type=float, default=25.0, help="square size in mm (default 25)")
+    p.add_argument("--margin", type=float, default=None, help="white around the squares, mm (default max(10, square/2))")
+    p.add_argument("--sheet", default=None, help="centre the board on this sheet (default: just large enough)")
+    p.add_argument("--portrait", action="store_true", help="portrait orientation of a named sheet")
+    outputs(p)
+
+    p = sub.add_parser("import-direct", help="a RUNE_direct descriptor -> NAME.json/.svg/.pdf")
+    p.add_argument("file", help="RUNE_direct text file")
+    p.add_argument("--margin", type=float, default=None, help="white around the outer dots in mm")
+    outputs(p)
+
+    p = sub.add_parser("check", help="re-read NAME.json/.svg/.pdf and check they agree")
+    p.add_argument("json", help="target JSON written by runecal target")
+    p.add_argument("--tol", type=float, default=1e-6, help="tolerance in mm (default 1e-6)")
+    p.add_argument("--json-only", action="store_true", help="check the JSON alone (no SVG/PDF next to it)")
+
+
+def _stem(output: str) -> str:
+    return output[:-5] if output.lower().endswith(".json") else output
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..targets import layout
+    from ..targets.model import write_target
+
+    if args.what == "check":
+        from ..targets.check import check_target
+
+        res = check_target(args.json, tol=args.tol, files=not args.json_only)
+        for line in res.lines:
+            print(line)
+        for p in res.problems:
+            print(f"  problem: {p}")
+        return 0 if res else 1
+
+    stem = _stem(args.output)
+    name = args.name or Path(stem).name
+    if args.what == "tag":
+        t = layout.rune_tag(args.family, args.id, radius=args.radius, margin=args.margin, name=name)
+    elif args.what == "board":
+        ids = None
+        if args.ids:
+            try:
+                ids = [int(v) for v in args.ids.replace(" ", "").split(",") if v]
+            except ValueError:
+                raise ValueError(f"--ids must be comma-separated integers, got {args.ids!r}") from None
+        t = layout.rune_board(args.family, sheet=args.sheet, ids=ids, grid=args.grid, radius=args.radius,
+                              margin=args.margin, gap=args.gap, landscape=not args.portrait, name=name)
+    elif args.what == "chessboard":
+        t = layout.chessboard(args.inner, square=args.square, margin=args.margin, name=name, sheet=args.sheet,
+                              landscape=not args.portrait)
+    elif args.what == "import-direct":
+        from ..targets.rune_direct import read_direct
+
+        t = read_direct(args.file, margin=args.margin, name=args.name or Path(stem).name)
+    else:  # pragma: no cover - argparse restricts the choices
+        raise ValueError(f"unknown target kind {args.what!r}")
+
+    from ..targets.pdf import write_pdf
+    from ..targets.svg import write_svg
+
+    from dataclasses import replace
+
+    meta = dict(t.meta)
+    meta["command"] = "runecal target " + args.what
+    meta["cli_args"] = {k: v for k, v in vars(args).items() if not k.startswith("_")}
+    t = replace(t, meta=meta)
+    written = [f"{stem}.json", f"{stem}.svg", f"{stem}.pdf"]
+    write_target(written[0], t)
+    write_svg(written[1], t)
+    write_pdf(written[2], t)
+    if getattr(args, "direct", False):
+        from ..targets.rune_direct import write_direct_all
+
+        written += [str(p) for p in write_direct_all(stem, t)]
+    w, h = t.sheet_size
+    if t.kind == "rune":
+        ids = ", ".join(str(x.id) for x in t.tags)
+        print(f"{t.name}: {t.family}, {len(t.tags)} tag(s) (ids {ids}), R = {t.tags[0].radius:g} mm, "
+              f"{len(t.dot_xyz)} dots, sheet {w:g} x {h:g} mm")
+    else:
+        c, r = t.corners_shape
+        print(f"{t.name}: chessboard {c}x{r} inner corners, square {t.square:g} mm, sheet {w:g} x {h:g} mm")
+    print("wrote " + ", ".join(written))
+    print("print at 100% / actual size (no scaling) and check the scale bar")
+    return 0
