@@ -1,0 +1,120 @@
+"""Render a synthetic calibration session with exact ground truth.
+
+    runecal render --target T.json --camera C.yaml [--views N] [--seed S] [look options] -o DIR
+    runecal render --target T.json --camera builtin:strong --stereo --baseline-mm 120 -o DIR
+
+--camera takes a camera file (OpenCV FileStorage YAML) or builtin:mild | builtin:strong |
+builtin:small. Poses are sampled to cover the whole image, corners included; a fraction of the
+views (--out-of-frame) is left partly outside the frame.
+
+Writes into DIR: view_000.png ... (stereo: left/ and right/), camera.yaml (stereo: one per
+side, and rig.json with rt_right_left), target.json, and truth.json: per image the exact pose
+rt_cam_board and, for every dot, its projected centre xy (the image of the circle's centre,
+distortion included, pixel (0,0) = centre of the top-left pixel) with visible / in_frame /
+occluded flags; for chessboards every inner corner. Prints one line per image and a summary:
+
+    wrote 10 images (3120 visible points) to DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shlex
+import sys
+
+HELP = "render synthetic images of a target with exact ground truth (truth.json)"
+
+#: Look fields exposed as options: name -> (type, metavar).
+_LOOK_TYPES = {
+    "supersample": (int, "N"), "blur_sigma_px": (float, "PX"), "defocus_px": (float, "PX"),
+    "noise_sigma": (float, "GREY"), "shot_noise": (float, "GREY"), "paper": (float, "LEVEL"),
+    "ink": (float, "LEVEL"), "background": (str, "KIND"), "background_level": (float, "LEVEL"),
+    "gradient": (float, "GREY_PER_PX"), "gradient_deg": (float, "DEG"), "vignetting": (float, "FRAC"),
+    "gamma": (float, "G"), "dtype": (str, "TYPE"), "jpeg_quality": (int, "Q"),
+    "occlude_fraction": (float, "FRAC"), "occlude_tag": (int, "INDEX"), "occluder_level": (float, "LEVEL"),
+    "truth_margin_px": (float, "PX"),
+}
+
+
+def _first_doc_line(field_name: str) -> str:
+    from runecal.render.look import Look
+
+    doc = Look.__doc__ or ""
+    lines = doc.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip().startswith(f"{field_name} :"):
+            return (lines[i + 1].strip() if i + 1 < len(lines) else "") + f" ({line.split(':', 1)[1].strip()})"
+    return ""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--target", required=True, help="target JSON file (from `runecal target`)")
+    parser.add_argument("--camera", default="builtin:mild", help="camera file or builtin:mild|strong|small (default: builtin:mild)")
+    parser.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--views", type=int, default=10, help="number of views (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--distance-mm", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                        help="range of target distance (default: from target size and focal length)")
+    parser.add_argument("--tilt-deg", type=float, nargs=2, metavar=("LO", "HI"), default=(0.0, 60.0),
+                        help="range of board tilt w.r.t. the optical axis (default 0 60)")
+    parser.add_argument("--coverage", choices=("full", "centre"), default="full", help="where views are aimed (default full)")
+    parser.add_argument("--out-of-frame", type=float, default=0.1, metavar="FRAC",
+                        help="fraction of views left partly out of frame (default 0.1)")
+    parser.add_argument("--stereo", action="store_true", help="render a stereo rig (left/ and right/)")
+    parser.add_argument("--camera-right", default=None, help="right camera (default: same as --camera)")
+    parser.add_argument("--baseline-mm", type=float, default=120.0, help="stereo baseline (default 120)")
+    parser.add_argument("--quiet", action="store_true", help="no per-image progress lines")
+    g = parser.add_argument_group("look (runecal.render.Look; defaults in brackets)")
+    from runecal.render.look import Look
+
+    defaults = Look()
+    for name, (typ, metavar) in _LOOK_TYPES.items():
+        g.add_argument("--" + name.replace("_", "-"), dest="look_" + name, type=typ, metavar=metavar, default=None,
+                       help=f"{_first_doc_line(name)} [{getattr(defaults, name)}]")
+
+
+def _camera(spec: str):
+    from runecal.camera import builtin_camera, read_camera
+
+    if spec.startswith("builtin:"):
+        return builtin_camera(spec.split(":", 1)[1])
+    return read_camera(spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from runecal.render import Look, sample_poses, sample_stereo_poses, sample_stereo_rig, write_session
+    from runecal.render.scene import ViewTruth  # noqa: F401  (documents the truth type)
+    from runecal.targets.model import read_target
+
+    if args.views < 1:
+        raise ValueError(f"--views must be >= 1, got {args.views}")
+    changes = {f.name: getattr(args, "look_" + f.name) for f in dataclasses.fields(Look)
+               if getattr(args, "look_" + f.name, None) is not None}
+    look = Look(**changes)
+    target = read_target(args.target)
+    cam = _camera(args.camera)
+    rng = np.random.default_rng(args.seed)
+    kw = dict(distance=tuple(args.distance_mm) if args.distance_mm else None, tilt_deg=tuple(args.tilt_deg),
+              coverage=args.coverage, out_of_frame_fraction=args.out_of_frame)
+    meta = {"command": "runecal render " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
+            "seed": args.seed, "views": args.views, "camera_spec": args.camera, "target_file": args.target,
+            "pose_sampler": {k: (list(v) if isinstance(v, tuple) else v) for k, v in kw.items()}}
+    if args.stereo:
+        cam_r = _camera(args.camera_right) if args.camera_right else cam.replace(name=(cam.name or "camera") + "-right")
+        rt_rl = sample_stereo_rig(args.baseline_mm, rng)
+        poses = sample_stereo_poses(cam, cam_r, rt_rl, target, args.views, rng, **kw)
+        meta.update(stereo=True, baseline_mm=args.baseline_mm, camera_right_spec=args.camera_right)
+        out = write_session(args.out, target, (cam, cam_r), poses, look, rng, progress=not args.quiet,
+                            rt_right_left=rt_rl, meta=meta)
+    else:
+        poses = sample_poses(cam, target, args.views, rng, **kw)
+        out = write_session(args.out, target, cam, poses, look, rng, progress=not args.quiet, meta=meta)
+    from runecal.render import read_truth
+
+    truths, _ = read_truth(out)
+    n_vis = sum(t.n_visible for t in truths)
+    print(f"wrote {len(truths)} images ({n_vis} visible points) to {out}")
+    return 0

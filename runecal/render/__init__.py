@@ -1,0 +1,18 @@
+"""Ground-truth renderer: area-sampled images of runecal targets through a distorted camera.
+
+Public API (see docs/render.md):
+
+- :class:`Look` -- how an image looks (blur, noise, light, background, occluders, output type).
+- :class:`ViewTruth` -- exact pose, projected dot centres / corners and visibility per image.
+- :func:`render_view`, :func:`render_scene` -- one or several targets in one image.
+- :func:`sample_poses`, :func:`sample_stereo_rig`, :func:`sample_stereo_poses` -- sessions.
+- :func:`write_session`, :func:`read_truth` -- images + camera(s) + target + truth.json.
+"""
+
+from .look import Look
+from .poses import compose_rt, sample_poses, sample_stereo_poses, sample_stereo_rig
+from .scene import ViewTruth, compute_truth, render_scene, render_view
+from .session import read_truth, write_session
+
+__all__ = ["Look", "ViewTruth", "render_view", "render_scene", "compute_truth", "sample_poses",
+           "sample_stereo_rig", "sample_stereo_poses", "compose_rt", "write_session", "read_truth"]

@@ -1,0 +1,199 @@
+"""Write a rendered session (images, camera files, target, truth.json) and read its truth back.
+
+Layout of a mono session folder::
+
+    camera.yaml  target.json  truth.json  view_000.png  view_001.png ...
+
+A stereo session has ``left/`` and ``right/`` (each with ``camera.yaml`` and the views),
+``target.json``, ``rig.json`` (``rt_right_left``) and one ``truth.json``. Images are PNG (8 or
+16 bit; JPEG-degraded pixels are stored losslessly) or TIFF for ``dtype='float32'``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..camera import Camera, write_camera
+from ..errors import InputFileError
+from ..fileio import read_json, write_bytes, write_json
+from ..targets.model import Target, write_target
+from .look import Look
+from .poses import compose_rt
+from .scene import ViewTruth, render_view
+
+__all__ = ["write_session", "read_truth", "truth_to_dict", "truth_from_dict"]
+
+TRUTH_FORMAT = "runecal-truth-1"
+
+
+def truth_to_dict(truth: ViewTruth, target: Target) -> dict[str, Any]:
+    """JSON form of one image's truth (see docs/render.md)."""
+    d: dict[str, Any] = {"file": truth.image, "camera": truth.camera, "rt_cam_board": truth.rt_cam_board.tolist()}
+    if len(target.dot_xyz):
+        d["dots"] = [{"index": int(k), "tag": int(target.tags[int(target.dot_tag[k])].id),
+                      "tag_index": int(target.dot_tag[k]), "layer": int(target.dot_layer[k]),
+                      "sector": int(target.dot_sector[k]),
+                      "xy": [float(v) for v in truth.dot_xy[k]] if np.all(np.isfinite(truth.dot_xy[k])) else None,
+                      "visible": bool(truth.dot_visible[k]), "in_frame": bool(truth.dot_in_frame[k]),
+                      "occluded": bool(truth.dot_occluded[k])} for k in range(len(target.dot_xyz))]
+    if len(target.corner_xyz):
+        d["corners"] = [{"index": int(k),
+                         "xy": [float(v) for v in truth.corner_xy[k]] if np.all(np.isfinite(truth.corner_xy[k])) else None,
+                         "visible": bool(truth.corner_visible[k]), "in_frame": bool(truth.corner_in_frame[k]),
+                         "occluded": bool(truth.corner_occluded[k])} for k in range(len(target.corner_xyz))]
+    return d
+
+
+def truth_from_dict(d: dict[str, Any]) -> ViewTruth:
+    """Inverse of :func:`truth_to_dict`."""
+    def pts(items):
+        xy = np.array([it["xy"] if it["xy"] is not None else [np.nan, np.nan] for it in items], float).reshape(-1, 2)
+        flags = {k: np.array([bool(it[k]) for it in items], bool) for k in ("visible", "in_frame", "occluded")}
+        return xy, flags
+    dxy, df = pts(d.get("dots", []))
+    cxy, cf = pts(d.get("corners", []))
+    return ViewTruth(rt_cam_board=d["rt_cam_board"], dot_xy=dxy, dot_visible=df["visible"], dot_in_frame=df["in_frame"],
+                     dot_occluded=df["occluded"], corner_xy=cxy, corner_visible=cf["visible"],
+                     corner_in_frame=cf["in_frame"], corner_occluded=cf["occluded"], image=d.get("file", ""),
+                     camera=d.get("camera", ""))
+
+
+def _encode(img: np.ndarray) -> tuple[bytes, str]:
+    import cv2
+
+    ext = ".tiff" if img.dtype == np.float32 else ".png"
+    ok, buf = cv2.imencode(ext, img)
+    if not ok:  # pragma: no cover
+        raise OSError(f"cannot encode a {img.dtype} image as {ext}")
+    return buf.tobytes(), ext
+
+
+def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence[Camera], poses: np.ndarray,
+                  look: Look = Look(), rng: np.random.Generator | None = None, progress: bool = True, *,
+                  rt_right_left: np.ndarray | None = None, meta: dict[str, Any] | None = None) -> Path:
+    """Render every pose and write the session folder.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if needed; files in it are overwritten.
+    target : Target
+    camera : Camera or (Camera, Camera)
+        One camera (mono) or ``(left, right)`` for a stereo session (then ``rt_right_left`` is
+        required and ``poses`` are left-camera poses).
+    poses : (N, 6) float
+        ``rt_cam_board`` per view (the left camera's for stereo).
+    look : Look
+    rng : numpy.random.Generator, optional
+        Drawn from in view order (left then right image of each view). None: ``default_rng(0)``.
+    progress : bool
+        Print one line per image to stderr.
+    rt_right_left : (6,) float, stereo only
+    meta : dict, optional
+        Recorded in truth.json (e.g. the command line, the seed).
+
+    Returns
+    -------
+    Path
+        The session folder.
+    """
+    from .. import __version__
+
+    out = Path(out_dir)
+    poses = np.asarray(poses, float).reshape(-1, 6)
+    stereo = not isinstance(camera, Camera)
+    if stereo:
+        cams = list(camera)
+        if len(cams) != 2 or not all(isinstance(c, Camera) for c in cams):
+            raise TypeError("camera must be a Camera or a (left, right) pair of Cameras")
+        if rt_right_left is None:
+            raise ValueError("a stereo session needs rt_right_left")
+        rt_rl = np.asarray(rt_right_left, float).reshape(6)
+        names = ["left", "right"]
+    else:
+        cams = [camera]
+        names = ["camera"]
+        rt_rl = None
+    rng = np.random.default_rng(0) if rng is None else rng
+    out.mkdir(parents=True, exist_ok=True)
+    cam_files = {}
+    for name, cam in zip(names, cams):
+        rel = "camera.yaml" if not stereo else f"{name}/camera.yaml"
+        extra = {"rt_right_left": rt_rl.reshape(1, 6)} if stereo and name == "right" else None
+        write_camera(out / rel, cam, extra=extra)
+        cam_files[name] = rel
+    write_target(out / "target.json", target)
+    if stereo:
+        write_json(out / "rig.json", {"runecal": __version__, "rt_right_left": rt_rl.tolist(),
+                                      "convention": "p_right = R(r) p_left + t (OpenCV stereoCalibrate R, T)",
+                                      "left": cam_files["left"], "right": cam_files["right"]})
+    images = []
+    n_img = len(poses) * len(cams)
+    for i, rt in enumerate(poses):
+        for name, cam in zip(names, cams):
+            rt_c = rt if name != "right" else compose_rt(rt_rl, rt)
+            img, truth = render_view(target, cam, rt_c, look, rng)
+            data, ext = _encode(img)
+            rel = f"view_{i:03d}{ext}" if not stereo else f"{name}/view_{i:03d}{ext}"
+            write_bytes(out / rel, data)
+            truth = ViewTruth(**{**truth.__dict__, "image": rel, "camera": name})
+            entry = truth_to_dict(truth, target)
+            entry["view"] = i
+            images.append(entry)
+            if progress:
+                print(f"  [{len(images)}/{n_img}] {rel}: {truth.n_visible} visible points", file=sys.stderr)
+    doc = {
+        "runecal": __version__,
+        "format": TRUTH_FORMAT,
+        "meta": dict(meta or {}),
+        "look": look.to_dict(),
+        "target": {"name": target.name, "kind": target.kind, "file": "target.json"},
+        "cameras": {name: {"file": cam_files[name], **cam.to_dict()} for name, cam in zip(names, cams)},
+        "stereo": stereo,
+        "rt_right_left": None if rt_rl is None else rt_rl.tolist(),
+        "pixel_convention": "(0, 0) is the centre of the top-left pixel; xy = (u right, v down)",
+        "xy_meaning": "projected centre: image of the dot's (corner's) 3D centre, distortion included",
+        "images": images,
+    }
+    write_json(out / "truth.json", doc)
+    return out
+
+
+def read_truth(path: str | Path) -> tuple[list[ViewTruth], dict[str, Any]]:
+    """Read a session's truth.
+
+    Parameters
+    ----------
+    path : path
+        ``truth.json`` or the session folder holding it.
+
+    Returns
+    -------
+    truths : list of ViewTruth
+        One per image, in file order (stereo: left and right image of view 0, then view 1...);
+        ``ViewTruth.image`` and ``.camera`` say which.
+    meta : dict
+        Everything else in truth.json (version, look, cameras, rig, parameters).
+
+    Raises
+    ------
+    InputFileError
+        If the file is missing or is not a runecal truth file.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "truth.json"
+    doc = read_json(p, what="truth file")
+    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
+        raise InputFileError(f"{p}: not a runecal truth file (format {TRUTH_FORMAT!r} expected)")
+    try:
+        truths = [truth_from_dict(d) for d in doc["images"]]
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputFileError(f"{p}: malformed truth entry ({type(e).__name__}: {e})") from None
+    meta = {k: v for k, v in doc.items() if k != "images"}
+    meta["views"] = [d.get("view") for d in doc["images"]]
+    return truths, meta
