@@ -1,0 +1,1009 @@
+"""Detector stages 1 and 2: dot candidates and their sub-pixel ellipses.
+
+Stage 1 (:func:`find_ellipses` without refinement): a local mid-level threshold (half-way
+between the local maximum and minimum over ``block_size_px``, on a 2x downscaled copy; robust
+to illumination gradients and, unlike a local mean, not pulled towards the paper where ink is
+dense), contours of the dark (or light) regions, an ellipse from each contour's area moments,
+and filters on size, axis ratio and contour fit residual. A second pass at a deeper level
+(25 % of the range above the ink) separates packed dots that touch at the mid-level under
+steep tilt; its blobs not inside a first-pass ellipse are added.
+
+Stage 2 (:func:`refine_ellipses`): for every candidate, the pixels of a band around its ellipse
+give tangent lines (position + gradient direction) to which a dual conic is fitted
+(Ouellet & Hebert [2], the paper's [25]); a pixel is used only if its gradient points along the
+candidate's own outward normal (within ``max_gradient_angle_deg``). The dual conic carries a
+pixel-phase bias of ~0.01 px, so (``model_fit``) the band's pixel values are then fitted with a
+blurred filled ellipse (:func:`fit_edge_model`: Gauss-Newton on centre, shape, paper level and
+gradient, step and edge sigma, Huber-weighted), in which the neighbouring candidates' blurred
+edges are part of the model instead of leaking into the fit.
+
+Everything is vectorised over candidates and pixels (one flat array of samples); the only Python
+loop is over contours, for their moments.
+
+Pixel coordinates follow docs/conventions.md: ``(u, v)`` with (0, 0) the centre of the top-left
+pixel; images are indexed ``img[v, u]``. Symbols: ``N`` candidates, ``S`` edge samples.
+
+References
+----------
+.. [1] F. Bergamasco et al., "An Accurate and Robust Artificial Marker based on Cyclic Codes",
+   IEEE PAMI 38(12), 2016, sec. 2.1 (dot candidates).
+.. [2] J.-N. Ouellet, P. Hebert, "Precise ellipse estimation without contour point extraction",
+   Machine Vision and Applications 21(1), 2009.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .conics import (conic_from_ellipse, conic_point_distance, ellipse_from_conic,
+                     fit_dual_conics, normalize_conic)
+
+__all__ = ["EllipseParams", "Ellipses", "find_ellipses", "refine_ellipses",
+           "refine_ellipses_aligned", "fit_edge_model", "as_gray"]
+
+_POLARITIES = ("dark", "light", "both")
+
+
+@dataclass(frozen=True)
+class EllipseParams:
+    """Parameters of stages 1-2 (dot candidates and sub-pixel ellipses).
+
+    Grey levels are on a 0-255 scale whatever the input type (16-bit images are divided by
+    257, float images in [0, 1] multiplied by 255).
+
+    Attributes
+    ----------
+    min_axis_px : float, pixels, default 1.5
+        Smallest semi-minor axis kept (the inner RUNE-129 dots at 60 deg tilt and ~550 mm
+        have b ~ 1.7 px). Below ~1.5 px a dot has too few edge pixels for a stable fit;
+        raise it (2-3) to cut small clutter when the tags are large in the image.
+    max_axis_px : float, pixels, default 150.0
+        Largest semi-major axis kept. Raise it for dots larger than that (close-ups, big prints)
+        together with ``block_size_px``.
+    min_axis_ratio : float, default 0.15
+        Smallest ``b / a`` kept (0.15 ~ 81 deg of tilt). Raise it to reject elongated clutter.
+    max_contour_residual_px : float, pixels, default 1.0
+        Stage 1: largest RMS distance of a contour's pixels to its moment ellipse. Raise it for
+        heavily noisy or blurred images; lower it to cut non-elliptical blobs early.
+    max_residual_px : float, pixels, default 0.35
+        Stage 2: largest refinement residual (see :class:`Ellipses`). A clean dot gives
+        0.02-0.08 px; clutter, merged dots and partially occluded dots give more.
+    block_size_px : int, pixels, default 61
+        Side of the local-mean window of the threshold (odd). Make it >= ~3 dot diameters:
+        too small hollows out large dots, too large lets illumination gradients through.
+    threshold_offset : float, grey levels, default 8.0
+        A pixel is ink if it is darker than its local mean by more than this. Raise it in noisy
+        images (fewer noise blobs), lower it for low-contrast prints.
+    min_contrast : float, grey levels, default 12.0
+        Smallest paper-minus-ink contrast (measured on the refined edge) of a kept candidate.
+    polarity : str, default ``'dark'``
+        ``'dark'`` dots on light paper, ``'light'`` dots on a dark background, or ``'both'``.
+    refine : bool, default True
+        Run stage 2. Without it centres are the contour-moment ones (~0.1-0.3 px error) and
+        ``residual`` is the contour residual.
+    band_px : float, pixels, default 2.5
+        Half-width of the band of pixels around the ellipse used by the refinement. It must
+        cover the blurred edge (~2.5 sigma of the blur + 1 px); keep it below the gap between
+        neighbouring dots.
+    refine_iterations : int, default 1
+        Dual-conic passes; the band is re-centred on the previous fit before each pass. With
+        ``model_fit`` one pass is an adequate start; without it use 2.
+    max_gradient_angle_deg : float, degrees, default 45.0
+        A band pixel is used only if its gradient is within this angle of the candidate's own
+        outward (dark dots) / inward (light dots) normal; this rejects neighbours' edges.
+    max_center_shift_px : float, pixels, default 2.0
+        A refined centre that moved more than ``max(this, 0.25 b)`` from the stage-1 centre is
+        a failed refinement; the candidate is dropped.
+    max_candidates : int, default 20000
+        Stage-1 contours beyond this count (smallest first dropped) are ignored, bounding the
+        time spent on clutter.
+    max_image_pixels : int, default 100_000_000
+        Images with more pixels are refused with ValueError (memory); raise it if you mean it.
+    model_fit : bool, default True
+        After the dual-conic passes, fit a blurred filled ellipse to the band's pixel values
+        (:func:`fit_edge_model`, neighbours modelled). This is what brings centres from
+        ~0.02 px to the noise floor (reports/ellipses.md); turn it off only to save ~1-2 ms
+        where 0.02 px is enough.
+    model_iterations : int, default 4
+        Gauss-Newton iterations of the edge model. Isolated and moderately tilted dots
+        converge in 2 from the dual-conic start; thin (b < 2 px), crowded dots at 60 deg
+        need 4-5 (measured in reports/ellipses.md).
+    """
+
+    min_axis_px: float = 1.5
+    max_axis_px: float = 150.0
+    min_axis_ratio: float = 0.15
+    max_contour_residual_px: float = 1.0
+    max_residual_px: float = 0.35
+    block_size_px: int = 61
+    threshold_offset: float = 8.0
+    min_contrast: float = 12.0
+    polarity: str = "dark"
+    refine: bool = True
+    band_px: float = 2.5
+    refine_iterations: int = 1
+    max_gradient_angle_deg: float = 45.0
+    max_center_shift_px: float = 2.0
+    max_candidates: int = 20000
+    max_image_pixels: int = 100_000_000
+    model_fit: bool = True
+    model_iterations: int = 4
+
+    def __post_init__(self) -> None:
+        if self.polarity not in _POLARITIES:
+            raise ValueError(f"polarity must be one of {_POLARITIES}, got {self.polarity!r}")
+        if not (self.min_axis_px > 0 and self.max_axis_px > self.min_axis_px):
+            raise ValueError(f"need 0 < min_axis_px < max_axis_px, got {self.min_axis_px}, "
+                             f"{self.max_axis_px}")
+        if not 0 < self.min_axis_ratio <= 1:
+            raise ValueError(f"min_axis_ratio must be in (0, 1], got {self.min_axis_ratio}")
+        if int(self.block_size_px) != self.block_size_px or self.block_size_px < 3 \
+                or self.block_size_px % 2 == 0:
+            raise ValueError(f"block_size_px must be an odd integer >= 3, got {self.block_size_px}")
+        if not self.band_px >= 1:
+            raise ValueError(f"band_px must be >= 1, got {self.band_px}")
+        if int(self.model_iterations) < 1:
+            raise ValueError(f"model_iterations must be >= 1, got {self.model_iterations}")
+        if int(self.refine_iterations) < 1:
+            raise ValueError(f"refine_iterations must be >= 1, got {self.refine_iterations}")
+        if not 0 < self.max_gradient_angle_deg <= 90:
+            raise ValueError(f"max_gradient_angle_deg must be in (0, 90], got "
+                             f"{self.max_gradient_angle_deg}")
+
+
+@dataclass(frozen=True)
+class Ellipses:
+    """N dot candidates (arrays aligned); falsy when empty, with ``reason`` saying why.
+
+    Attributes
+    ----------
+    center : (N, 2) float, pixels
+        Ellipse centres ``(u, v)`` (NOT the projected circle centres: see
+        :func:`runecal.detect.centers.correct_centers`).
+    axes : (N, 2) float, pixels
+        Semi-axes ``a >= b``.
+    angle : (N,) float, rad
+        Angle of the major axis from +u towards +v, in ``(-pi/2, pi/2]``.
+    conic : (N, 3, 3) float
+        Pixel conics, ``||C||_F = 1``, inside negative.
+    residual : (N,) float, pixels
+        Refined: RMS over 16 angular sectors of the gradient-weighted mean signed distance
+        between the sectors' pixel tangent lines and the conic, i.e. how far the edge departs
+        from an ellipse (clean rendered dots: 0.02-0.08 px). Stage 1 only: RMS distance of the
+        contour pixels to the moment ellipse.
+    contrast : (N,) float, grey levels
+        Paper minus ink (positive for a dot of the requested polarity): the integral of the
+        gradient across the edge, ``sum_i grad I_i . n_i / perimeter``.
+    n_edge : (N,) int
+        Edge samples used (band pixels accepted by the refinement; contour pixels otherwise).
+    polarity : (N,) int
+        +1 for a dark dot on light paper, -1 for a light dot on dark.
+    reason : str
+        Why the set is empty ('' when it is not).
+    """
+
+    center: np.ndarray
+    axes: np.ndarray
+    angle: np.ndarray
+    conic: np.ndarray
+    residual: np.ndarray
+    contrast: np.ndarray
+    n_edge: np.ndarray
+    polarity: np.ndarray
+    reason: str = field(default="", compare=False)
+
+    _ARRAYS = ("center", "axes", "angle", "conic", "residual", "contrast", "n_edge", "polarity")
+
+    def __post_init__(self) -> None:
+        shapes = {"center": (2,), "axes": (2,), "angle": (), "conic": (3, 3), "residual": (),
+                  "contrast": (), "n_edge": (), "polarity": ()}
+        n = None
+        for name, tail in shapes.items():
+            dt = int if name in ("n_edge", "polarity") else float
+            a = np.asarray(getattr(self, name), dtype=dt)
+            if a.ndim == 1 + len(tail) - 1 and len(tail) and a.size == 0:
+                a = a.reshape((0,) + tail)
+            if a.shape[1:] != tail:
+                raise ValueError(f"Ellipses.{name} must have shape (N,)+{tail}, got {a.shape}")
+            if n is None:
+                n = a.shape[0]
+            elif a.shape[0] != n:
+                raise ValueError(f"Ellipses arrays disagree in length: {name} has {a.shape[0]}, "
+                                 f"expected {n}")
+            object.__setattr__(self, name, a)
+
+    def __len__(self) -> int:
+        return int(self.center.shape[0])
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+    def subset(self, index) -> "Ellipses":
+        """Candidates selected by a boolean mask or an integer index array."""
+        index = np.asarray(index)
+        if index.dtype == bool and index.shape != (len(self),):
+            raise ValueError(f"mask must have shape ({len(self)},), got {index.shape}")
+        kw = {k: getattr(self, k)[index] for k in self._ARRAYS}
+        n = len(kw["center"])
+        return Ellipses(**kw, reason="" if n else (self.reason or "no candidate selected"))
+
+    @classmethod
+    def empty(cls, reason: str = "no dot candidates") -> "Ellipses":
+        """An empty (falsy) set carrying ``reason``."""
+        return cls(center=np.zeros((0, 2)), axes=np.zeros((0, 2)), angle=np.zeros(0),
+                   conic=np.zeros((0, 3, 3)), residual=np.zeros(0), contrast=np.zeros(0),
+                   n_edge=np.zeros(0, int), polarity=np.zeros(0, int), reason=reason)
+
+    @classmethod
+    def concatenate(cls, parts) -> "Ellipses":
+        """Join several sets (order kept)."""
+        parts = list(parts)
+        if not parts:
+            return cls.empty("nothing to concatenate")
+        kw = {k: np.concatenate([getattr(p, k) for p in parts]) for k in cls._ARRAYS}
+        reason = "" if len(kw["center"]) else "; ".join(p.reason for p in parts if p.reason)
+        return cls(**kw, reason=reason)
+
+    @classmethod
+    def from_conics(cls, conic, residual, contrast, n_edge, polarity) -> "Ellipses":
+        """Build from conics (centre, axes and angle derived)."""
+        conic = normalize_conic(conic)
+        center, axes, angle = ellipse_from_conic(conic)
+        return cls(center=center, axes=axes, angle=angle, conic=conic, residual=residual,
+                   contrast=contrast, n_edge=n_edge, polarity=polarity)
+
+
+# ----------------------------------------------------------------------------------------------
+# input handling
+# ----------------------------------------------------------------------------------------------
+
+def _gray_native(image, max_pixels: int = 100_000_000) -> np.ndarray:
+    """Like :func:`as_gray` but a uint8 grey image is returned as is (no float copy)."""
+    if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 2 \
+            and image.shape[0] * image.shape[1] <= max_pixels:
+        return np.ascontiguousarray(image)
+    return as_gray(image, max_pixels)
+
+
+def as_gray(image, max_pixels: int = 100_000_000) -> np.ndarray:
+    """Grey float32 image on a 0-255 scale from any supported image.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 1|3|4) array
+        uint8, uint16 (divided by 257), other integers (taken as grey levels), bool, or float
+        (multiplied by 255 when its finite values lie in [0, 1]). Colour is BGR(A) as from
+        ``cv2.imread``. Non-finite pixels are replaced by the median of the finite ones.
+
+    Returns
+    -------
+    gray : (H, W) float32, grey levels 0-255
+
+    Raises
+    ------
+    ValueError
+        If ``image`` is not an image array (None, wrong rank, object dtype, too many pixels).
+    """
+    import cv2
+
+    if image is None:
+        raise ValueError("image is None (an unreadable or missing image file?)")
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (3, 4))):
+        raise ValueError(f"image must be (H, W) grey or (H, W, 3|4) colour, got shape {image.shape}")
+    if image.dtype.kind not in "biuf":
+        raise ValueError(f"image dtype must be bool, integer or float, got {image.dtype}")
+    h, w = image.shape[:2]
+    if h * w > max_pixels:
+        raise ValueError(f"image of {w}x{h} = {h * w} pixels exceeds max_image_pixels = "
+                         f"{max_pixels}")
+    if h == 0 or w == 0:
+        return np.zeros((h, w), np.float32)
+    if image.dtype == np.uint8:
+        g = image
+    elif image.dtype == np.uint16:
+        g = image.astype(np.float32) * np.float32(1 / 257)
+    elif image.dtype.kind == "b":
+        g = image.astype(np.float32) * 255
+    elif image.dtype.kind in "iu":
+        g = image.astype(np.float32)
+    else:
+        g = image.astype(np.float32)
+        fin = np.isfinite(g)
+        if not fin.all():
+            g = np.where(fin, g, np.median(g[fin]) if fin.any() else 0.0).astype(np.float32)
+        if g.size and 0 <= float(g.min()) and float(g.max()) <= 1.0:
+            g = g * 255
+    if g.ndim == 3:
+        code = cv2.COLOR_BGR2GRAY if g.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        g = cv2.cvtColor(np.ascontiguousarray(g), code)
+    return np.ascontiguousarray(g, dtype=np.float32)
+
+
+# ----------------------------------------------------------------------------------------------
+# stage 1: candidates
+# ----------------------------------------------------------------------------------------------
+
+def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float = 0.5) -> np.ndarray:
+    """Binary uint8 mask (255 = ink) from a local mid-level threshold ([1] sec. 2.1).
+
+    The local paper and ink levels are the maximum and minimum over a ``block_size_px``
+    window, taken on a 2x area-downscaled copy (which also averages the noise) and upscaled
+    bilinearly; a pixel is ink when it is darker (``sign > 0``) or lighter than the mid-level
+    and the local range exceeds ``2 * threshold_offset``. Unlike a local mean, the mid-level
+    does not move towards the paper where ink is dense, so the 50 % contour stays at the true
+    edge and the gaps between packed dots stay open under tilt.
+    """
+    import cv2
+
+    h, w = gray.shape
+    f = 2 if min(h, w) >= 32 else 1
+    small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+    k = max(3, int(params.block_size_px) // f) | 1
+    k = min(k, (2 * (min(small.shape) // 2) - 1)) if min(small.shape) < k else k
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (max(k, 3), max(k, 3)))
+    hi = cv2.dilate(small, kernel).astype(np.float32)
+    lo = cv2.erode(small, kernel).astype(np.float32)
+    # level 0.5: mid-level; a deeper level (towards the ink) for the split pass
+    mid = (lo + level * (hi - lo)) if sign > 0 else (hi - level * (hi - lo))
+    flat = (hi - lo) <= 2.0 * float(params.threshold_offset)
+    u8 = gray.dtype == np.uint8
+    # where the local range is too small nothing is ink: a level no pixel passes
+    never = (-1.0 if sign > 0 else 256.0) if u8 else (-np.inf if sign > 0 else np.inf)
+    mid[flat] = never
+    if u8:
+        # round so that "gray < mid" keeps its meaning on integers: g < m  <=>  g < ceil(m)
+        mid = np.clip(np.ceil(mid) if sign > 0 else np.floor(mid), -1, 256)
+        lo_u8 = np.clip(mid, 0, 255).astype(np.uint8)
+        if f > 1:
+            lo_u8 = cv2.resize(lo_u8, (w, h), interpolation=cv2.INTER_LINEAR)
+        binary = cv2.compare(gray, lo_u8, cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+        return binary
+    if f > 1:
+        fin = np.where(np.isfinite(mid), mid, np.float32(-1e6 if sign > 0 else 1e6))
+        mid = cv2.resize(fin.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    return cv2.compare(gray.astype(np.float32), mid.astype(np.float32),
+                       cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+
+
+def _candidates(gray: np.ndarray, params: EllipseParams, sign: int) -> Ellipses:
+    """Stage 1 for one polarity: mid-level blobs, then a deeper-threshold pass for the dots that
+    merged with a neighbour at the mid-level (packed dots under steep tilt) and were rejected
+    as non-elliptical; its new blobs not already inside a first-pass ellipse are added."""
+    first = _candidates_at(gray, params, sign, 0.5, 0.5)
+    second = _candidates_at(gray, params, sign, _SPLIT_LEVEL, _SPLIT_GROW)
+    if not second:
+        return first
+    if first:
+        # drop second-pass blobs whose centre lies inside a first-pass ellipse
+        from scipy.spatial import cKDTree
+        d, j = cKDTree(first.center).query(second.center)
+        qh = np.concatenate([second.center, np.ones((len(second), 1))], 1)
+        inside = np.einsum("ni,nij,nj->n", qh, first.conic[j], qh) < 0
+        second = second.subset(~inside)
+        if not second:
+            return first
+        return Ellipses.concatenate([first, second])
+    return second
+
+
+#: Level (fraction of the local ink-to-paper range above the ink) of the split pass, and the
+#: outward offset (pixels) of its 75 %-ink contour from the 50 % edge for a ~0.65 px edge
+#: sigma (0.67 sigma), added back to its moment axes.
+_SPLIT_LEVEL = 0.25
+_SPLIT_GROW = 0.45
+
+
+def _candidates_at(gray: np.ndarray, params: EllipseParams, sign: int, level: float,
+                   grow: float) -> Ellipses:
+    """Stage 1 for one polarity and threshold level: contours -> moment ellipses -> filters."""
+    import cv2
+
+    h, w = gray.shape
+    binary = _threshold(gray, params, sign, level)
+    contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return Ellipses.empty("no ink regions after thresholding")
+    outer = hier[0][:, 3] < 0
+    # a contour of an ellipse with semi-axes a >= b has ~ 4 * 0.9 * (a + b) >= 7 b pixels
+    lmin = max(5, int(4 * params.min_axis_px))
+    lmax = int(2 * np.pi * params.max_axis_px * 1.5) + 8
+    lens = np.fromiter((len(c) for c in contours), int, len(contours))
+    keep = np.flatnonzero(outer & (lens >= lmin) & (lens <= lmax))
+    if len(keep) > params.max_candidates:
+        keep = keep[np.argsort(-lens[keep], kind="stable")[: params.max_candidates]]
+    if len(keep) == 0:
+        return Ellipses.empty("no contour of a plausible dot size")
+    mom = np.array([list(cv2.moments(contours[i]).values())[:10] for i in keep])
+    # cv2.moments order: m00 m10 m01 m20 m11 m02 m30 m21 m12 m03, then mu.., nu..
+    m00, m10, m01, m20, m11, m02 = (mom[:, i] for i in range(6))
+    good = m00 > 0
+    m00s = np.where(good, m00, 1.0)
+    cu, cv_ = m10 / m00s, m01 / m00s
+    # central second moments of the polygon region -> covariance of a filled ellipse
+    # (covariance of a uniform ellipse with semi-axes a, b is diag(a^2, b^2) / 4)
+    suu = m20 / m00s - cu * cu
+    suv = m11 / m00s - cu * cv_
+    svv = m02 / m00s - cv_ * cv_
+    tr = suu + svv
+    disc = np.sqrt(np.maximum(((suu - svv) / 2) ** 2 + suv ** 2, 0))
+    l1, l2 = tr / 2 + disc, tr / 2 - disc
+    good &= l2 > 0
+    # the contour runs through the centres of the boundary pixels, half a pixel inside the
+    # region's true boundary: add it back
+    a = 2 * np.sqrt(np.maximum(l1, 0)) + 0.5 + (grow if level != 0.5 else 0.0)
+    b = 2 * np.sqrt(np.maximum(l2, 0)) + 0.5 + (grow if level != 0.5 else 0.0)
+    ang = 0.5 * np.arctan2(2 * suv, suu - svv)
+    good &= (b >= params.min_axis_px) & (a <= params.max_axis_px)
+    good &= b >= params.min_axis_ratio * a
+    # whole ellipse (plus the refinement band) inside the image
+    ex = np.sqrt((a * np.cos(ang)) ** 2 + (b * np.sin(ang)) ** 2) + params.band_px + 2
+    ey = np.sqrt((a * np.sin(ang)) ** 2 + (b * np.cos(ang)) ** 2) + params.band_px + 2
+    good &= (cu - ex >= 0) & (cu + ex <= w - 1) & (cv_ - ey >= 0) & (cv_ + ey <= h - 1)
+    idx = np.flatnonzero(good)
+    if len(idx) == 0:
+        return Ellipses.empty("no contour passed the size, axis-ratio and border filters")
+    center = np.stack([cu[idx], cv_[idx]], -1)
+    axes = np.stack([a[idx], b[idx]], -1)
+    C = conic_from_ellipse(center, axes, ang[idx])
+    # contour residual: RMS Sampson distance of the contour pixels (shifted outwards by the
+    # half pixel added above, approximately, by comparing against the ellipse shrunk by 0.5)
+    pts = [contours[keep[i]].reshape(-1, 2) for i in idx]
+    n_pts = np.fromiter((len(p) for p in pts), int, len(pts))
+    grp = np.repeat(np.arange(len(idx)), n_pts)
+    P = np.concatenate(pts).astype(float)
+    C_in = conic_from_ellipse(center, np.maximum(axes - 0.5, 0.25), ang[idx])
+    qh = np.concatenate([P, np.ones((len(P), 1))], 1)
+    Cq = np.einsum("sij,sj->si", C_in[grp], qh)
+    with np.errstate(all="ignore"):
+        d = (Cq * qh).sum(1) / np.maximum(2 * np.linalg.norm(Cq[:, :2], axis=1), 1e-300)
+        d = np.where(np.isfinite(d), np.minimum(np.abs(d), 1e6), 1e6)
+        res = np.sqrt(np.bincount(grp, d * d, len(idx)) / n_pts)
+    sel = res <= params.max_contour_residual_px
+    if not sel.any():
+        return Ellipses.empty("no contour is elliptical within max_contour_residual_px")
+    center, axes, Csel = center[sel], axes[sel], C[sel]
+    angle = ang[idx][sel]
+    angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
+    n = int(sel.sum())
+    return Ellipses(center=center, axes=axes, angle=angle, conic=Csel, residual=res[sel],
+                    contrast=np.full(n, np.nan), n_edge=n_pts[sel],
+                    polarity=np.full(n, sign, int))
+
+
+# ----------------------------------------------------------------------------------------------
+# stage 2: dual-conic refinement
+# ----------------------------------------------------------------------------------------------
+
+# 3x3 Scharr derivative kernels (d/du, d/dv), rows of the neighbourhood in raster order,
+# normalised by 1/32 to grey levels per pixel
+_SCHARR = np.array([[-3, -3], [0, -10], [3, -3],
+                    [-10, 0], [0, 0], [10, 0],
+                    [-3, 3], [0, 10], [3, 3]], float) / 32.0
+
+
+def _nb_offsets(w: int) -> np.ndarray:
+    """Flat-index offsets of a 3x3 neighbourhood in a row-major image of width ``w``."""
+    return (np.arange(-1, 2)[:, None] * w + np.arange(-1, 2)[None, :]).ravel()
+
+
+def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index: bool = False):
+    """Pixels within ``band`` of each conic, with Scharr gradients (flat, grouped by conic).
+
+    Returns ``group (S,), xy (S, 2) float px, grad (S, 2) grey/px, dist (S,) px`` (Sampson
+    distance to the conic, negative inside) or None when no conic is usable.
+    """
+    h, w = gray.shape
+    center, axes, angle = ellipse_from_conic(conic)
+    n = len(conic)
+    a, b = axes[:, 0], axes[:, 1]
+    ex = np.sqrt((a * np.cos(angle)) ** 2 + (b * np.sin(angle)) ** 2) + band + 1
+    ey = np.sqrt((a * np.sin(angle)) ** 2 + (b * np.cos(angle)) ** 2) + band + 1
+    ok = np.isfinite(ex + ey + center.sum(1))
+    u0 = np.where(ok, np.floor(center[:, 0] - ex), 1).astype(int)
+    u1 = np.where(ok, np.ceil(center[:, 0] + ex), 1).astype(int)
+    v0 = np.where(ok, np.floor(center[:, 1] - ey), 1).astype(int)
+    v1 = np.where(ok, np.ceil(center[:, 1] + ey), 1).astype(int)
+    # clip to the interior (the 3x3 gradient needs one pixel of margin)
+    u0, v0 = np.maximum(u0, 1), np.maximum(v0, 1)
+    u1, v1 = np.minimum(u1, w - 2), np.minimum(v1, h - 2)
+    bw = np.where(ok, np.maximum(u1 - u0 + 1, 0), 0)
+    bh = np.where(ok, np.maximum(v1 - v0 + 1, 0), 0)
+    cnt = bw * bh
+    total = int(cnt.sum())
+    if total == 0:
+        return None
+    grp = np.repeat(np.arange(n), cnt)
+    start = np.cumsum(cnt) - cnt
+    loc = (np.arange(total) - start[grp]).astype(float)
+    bwg = bw[grp].astype(float)
+    dv_i = np.floor((loc + 0.5) / bwg)  # exact: loc < 2^52, row index = loc // bw
+    du_i = loc - dv_i * bwg
+    x = (u0 - np.where(ok, center[:, 0], 0.0))[grp] + du_i  # u - u_c
+    y = (v0 - np.where(ok, center[:, 1], 0.0))[grp] + dv_i  # v - v_c
+    # Sampson distance to the current conic in centred form: Q(q) = (q-q0)^T M (q-q0) + k,
+    # grad Q = 2 M (q - q0), negative inside
+    Cn = normalize_conic(conic)
+    cc = np.where(ok[:, None], center, 0.0)
+    k = Cn[:, 2, 2] + Cn[:, 0, 2] * cc[:, 0] + Cn[:, 1, 2] * cc[:, 1]
+    m00, m01, m11 = Cn[:, 0, 0].copy(), Cn[:, 0, 1].copy(), Cn[:, 1, 1].copy()
+    c01 = m01[grp]
+    mx = m00[grp] * x + c01 * y
+    my = c01 * x + m11[grp] * y
+    gn = np.sqrt(mx * mx + my * my)
+    dist = (x * mx + y * my + k[grp]) / np.maximum(2 * gn, 1e-300)
+    sel = np.flatnonzero(np.abs(dist) <= band)
+    grp, dist, gn = grp[sel], dist[sel], np.maximum(gn[sel], 1e-300)
+    normal = np.stack([mx[sel] / gn, my[sel] / gn], -1)
+    xy = np.empty((len(sel), 2))
+    xy[:, 0] = x[sel] + cc[:, 0].copy()[grp]
+    xy[:, 1] = y[sel] + cc[:, 1].copy()[grp]
+    # Scharr gradient at the kept pixels only (3x3, normalised to grey levels per pixel):
+    # one gather of the 3x3 neighbourhoods, then a (9, 2) kernel product
+    i = (xy[:, 1] * w + xy[:, 0] + 0.5).astype(np.intp)
+    nb = gray.ravel()[i[:, None] + _nb_offsets(w)]
+    grad = nb.astype(float) @ _SCHARR
+    if return_index:
+        return grp, xy, grad, dist, normal, i
+    return grp, xy, grad, dist, normal
+
+
+def _refine_core(group, xy, grad, normal, n, center, axes, polarity, params, perimeter):
+    """One dual-conic pass over prepared samples (any pixel frame). Returns
+    ``conic (n,3,3), residual (n,), contrast (n,), n_edge (n,)``."""
+    pol = polarity.astype(float)[group]
+    gu, gv = grad[:, 0], grad[:, 1]
+    gmag = np.sqrt(gu * gu + gv * gv)
+    # projection of the gradient on the own outward normal, signed by polarity:
+    # positive for the candidate's own edge
+    gproj = (gu * normal[:, 0] + gv * normal[:, 1]) * pol
+    contrast = np.bincount(group, gproj, n) / np.maximum(perimeter, 1e-9)
+    cos_max = np.cos(np.radians(params.max_gradient_angle_deg))
+    use = np.flatnonzero((gproj > cos_max * gmag) & (gmag > 0))
+    g2 = group[use]
+    gm = gmag[use]
+    nrm = np.empty((len(use), 2))
+    nrm[:, 0] = gu[use] / gm
+    nrm[:, 1] = gv[use] / gm
+    xyu = xy[use]
+    wgt = gm * gm  # residual variance ~ 1/|grad|^2 -> weight |grad|^2
+    C, dist = fit_dual_conics(g2, xyu, nrm, wgt, n, center, np.maximum(axes[:, 0], 1.0))
+    n_edge = np.bincount(g2, minlength=n)
+    # residual: departure of the edge from the conic, per angular sector (see Ellipses)
+    ctr, _, _ = ellipse_from_conic(C)
+    ctr = np.where(np.isfinite(ctr), ctr, center)
+    ru = xyu[:, 0] - ctr[:, 0].copy()[g2]
+    rv = xyu[:, 1] - ctr[:, 1].copy()[g2]
+    sector = ((np.arctan2(rv, ru) + np.pi) * (16 / (2 * np.pi))).astype(int) % 16
+    key = g2 * 16 + sector
+    dd = np.where(np.isfinite(dist), dist, 0.0)
+    sw = np.bincount(key, wgt, n * 16)
+    sd = np.bincount(key, wgt * dd, n * 16)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_d = np.where(sw > 0, sd / sw, np.nan).reshape(n, 16)
+    fin = np.isfinite(mean_d)
+    nb = fin.sum(1)
+    residual = np.sqrt(np.where(fin, mean_d, 0.0) ** 2 @ np.ones(16) / np.maximum(nb, 1))
+    residual = np.where(nb >= 8, residual, np.nan)
+    return C, residual, contrast, n_edge
+
+
+# ----------------------------------------------------------------------------------------------
+# stage 2b: blurred-edge intensity model (Gauss-Newton), the accurate centre
+# ----------------------------------------------------------------------------------------------
+
+#: Unknowns of the edge model per dot: centre (2), centred quadratic form M (3), paper level,
+#: step height, edge sigma, paper gradient (2).
+_NP = 10
+
+#: First Gauss-Newton iteration with Huber weights (earlier ones would down-weight the edge
+#: pixels of a still misplaced edge and slow convergence).
+_ROBUST_FROM = 1
+
+
+def _edge_distance(x, y, m00, m01, m11):
+    """Signed distance (px, negative inside) of centred points to the ellipse
+    ``q^T M q = 1``: ``(f - 1) / |grad f|`` with ``f = sqrt(q^T M q)``.
+
+    Exact for circles; for ellipses its error is second order in the distance and point
+    symmetric, so it does not move the centre.
+    """
+    mx = m00 * x + m01 * y
+    my = m01 * x + m11 * y
+    f = np.sqrt(np.maximum(x * mx + y * my, 0.0))
+    g = np.sqrt(mx * mx + my * my)
+    return np.where(g > 1e-12, (f - 1.0) * f / np.maximum(g, 1e-12),
+                    -1.0 / np.sqrt(np.maximum(m00 + m11, 1e-12)))
+
+
+def _nested(center, axes, polarity):
+    """(N,) bool: a candidate whose centre lies inside another candidate's ellipse (or the
+    other's inside it), e.g. the ring edges of a concentric marker. Such edges are fitted
+    without the neighbour model (their filled-ellipse images would contradict each other)."""
+    from scipy.spatial import cKDTree
+
+    n = len(center)
+    out = np.zeros(n, bool)
+    if n < 2:
+        return out
+    pairs = cKDTree(center).query_pairs(float(np.max(axes[:, 0])), output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = np.linalg.norm(center[i] - center[j], axis=1)
+        nest = d < np.maximum(axes[i, 1], axes[j, 1])
+        out[i[nest]] = True
+        out[j[nest]] = True
+    return out
+
+
+def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=None,
+                   iterations: int = 3, sigma0: float = 0.8):
+    """Fit a blurred filled ellipse to the pixel values around each dot (Gauss-Newton).
+
+    Model of pixel ``q`` near dot ``i`` (grey levels):
+    ``I(q) = P_i + g_i . (q - c_ref) - A_i Phi(-d_i(q) / s_i) - O(q)``, with ``d_i`` the signed
+    distance to the ellipse (centre ``c_i``, centred quadratic form ``M_i``), ``Phi`` the unit
+    normal CDF (a step blurred by a Gaussian PSF and the pixel box, ``s_i`` the combined
+    sigma), ``P_i`` the paper level, ``g_i`` its local gradient (illumination), ``A_i`` the
+    step (negative for light dots) and ``O(q)`` the modelled ink of the *other* candidates
+    that reach the pixel (their own current fits), so that a neighbour's blurred edge is
+    explained rather than absorbed into this dot's edge. This is the maximum-likelihood
+    estimate under white noise; it reaches the Cramer-Rao bound of the edge (see
+    scripts/bench_ellipses.py) where the dual-conic fit [2] carries a pixel-phase bias of
+    ~0.01 px. Huber weights (3 robust sigmas) limit unmodelled clutter.
+
+    Parameters
+    ----------
+    group : (S,) int, sorted ascending
+        Dot index of each sample.
+    xy : (S, 2) float, pixels
+        Sample positions (pixel centres; may be undistorted positions, see
+        :func:`runecal.detect.centers.relocalize`).
+    value : (S,) float, grey levels
+    n : int
+        Number of dots.
+    center, axes, angle : (n, 2), (n, 2), (n,) float
+        Initial ellipses (within ~0.3 px).
+    polarity : (n,) int
+        +1 dark dots, -1 light dots (sign of the initial step).
+    pixel : (S,) int, optional
+        Pixel identity of each sample (e.g. flat index); enables the neighbour model.
+    iterations : int
+    sigma0 : float, pixels
+        Initial edge sigma.
+
+    Returns
+    -------
+    conic : (n, 3, 3) float
+        Normalised conics (NaN where the fit failed).
+    contrast : (n,) float, grey levels
+        ``A_i * polarity_i``.
+    sigma : (n,) float, pixels
+        Edge sigma ``s_i``.
+    residual : (n,) float, pixels
+        RMS over 16 angular sectors of the sector's mean edge offset implied by the
+        intensity residuals (``sum J_d r / sum J_d^2``): how far the edge departs from the
+        fitted ellipse. NaN with fewer than 8 populated sectors.
+    n_used : (n,) int
+        Samples with non-zero weight.
+    """
+    from scipy.special import ndtr
+
+    group = np.asarray(group, np.intp)
+    S = len(group)
+    pol = np.asarray(polarity, float)
+    ang = np.asarray(angle, float)
+    a, b = axes[:, 0].astype(float), axes[:, 1].astype(float)
+    c, s_ = np.cos(ang), np.sin(ang)
+    # M = Rot diag(1/a^2, 1/b^2) Rot^T
+    th = np.empty((n, _NP))
+    th[:, 0:2] = center
+    th[:, 2] = c * c / a ** 2 + s_ * s_ / b ** 2
+    th[:, 3] = c * s_ * (1 / a ** 2 - 1 / b ** 2)
+    th[:, 4] = s_ * s_ / a ** 2 + c * c / b ** 2
+    th[:, 7] = sigma0
+    th[:, 8:10] = 0.0
+    cref = np.asarray(center, float).copy()
+    du = xy[:, 0] - cref[:, 0].copy()[group]
+    dv = xy[:, 1] - cref[:, 1].copy()[group]
+    # initial levels: paper outside, ink inside
+    d0 = _edge_distance(du, dv, th[group, 2], th[group, 3], th[group, 4])
+    out_m = d0 > 1.2
+    in_m = d0 < -0.8
+    cnt_o = np.bincount(group, out_m, n)
+    cnt_i = np.bincount(group, in_m, n)
+    P = np.bincount(group, value * out_m, n) / np.maximum(cnt_o, 1)
+    Ink = np.bincount(group, value * in_m, n) / np.maximum(cnt_i, 1)
+    vmin = np.full(n, np.inf)
+    np.minimum.at(vmin, group, value * pol[group])
+    Ink = np.where(cnt_i > 0, Ink, vmin * pol)
+    th[:, 5] = P
+    th[:, 6] = P - Ink
+    counts = np.bincount(group, minlength=n)
+    ok = counts >= 3 * _NP
+    starts = np.cumsum(counts) - counts
+    pos = np.arange(S) - starts[group]
+    m = int(counts.max()) if S else 1
+    w = np.ones(S)
+    use_nb = pixel is not None
+    if use_nb:
+        nested = _nested(np.asarray(center, float), np.asarray(axes, float), polarity)
+        _, inv = np.unique(np.asarray(pixel), return_inverse=True)
+        nb_ok = ~nested[group]
+    lam = 1e-3
+    for it in range(int(iterations)):
+        tg = th[group]
+        x = xy[:, 0] - tg[:, 0]
+        y = xy[:, 1] - tg[:, 1]
+        d = _edge_distance(x, y, tg[:, 2], tg[:, 3], tg[:, 4])
+        sg = np.maximum(tg[:, 7], 0.05)
+        z = -d / sg
+        cov = ndtr(z)
+        phi = np.exp(-0.5 * z * z) * (1 / np.sqrt(2 * np.pi))
+        A = tg[:, 6]
+        own = A * cov
+        if use_nb:
+            own_nb = np.where(nb_ok, own, 0.0)
+            tot = np.bincount(inv, own_nb)
+            other = np.where(nb_ok, tot[inv] - own_nb, 0.0)
+        else:
+            other = 0.0
+        model = tg[:, 5] + tg[:, 8] * du + tg[:, 9] * dv - own - other
+        r = value - model
+        # robust scale per dot (after the first pass; mean |r| of a normal = 0.8 sigma) and
+        # Huber weights at 3 sigma
+        if it >= _ROBUST_FROM:
+            ar = np.abs(r)
+            sig = np.maximum(1.25 * np.bincount(group, ar, n) / np.maximum(counts, 1), 0.5)
+            k = 3.0 * sig[group]
+            w = np.where(ar <= k, 1.0, k / np.maximum(ar, 1e-12))
+        # Jacobian of the model; of d = (F - sqrt F) / G, F = q^T M q, G = |M q|, analytically:
+        # dd = ((1 - 1 / (2 sqrt F)) dF - d dG) / G
+        J = np.empty((S, _NP))
+        dIdd = A * phi / sg  # dI/dd
+        m00, m01, m11 = tg[:, 2], tg[:, 3], tg[:, 4]
+        mx = m00 * x + m01 * y
+        my = m01 * x + m11 * y
+        G = np.maximum(np.sqrt(mx * mx + my * my), 1e-12)
+        f = np.sqrt(np.maximum(x * mx + y * my, 0.0))
+        hp = (1.0 - 0.5 / np.maximum(f, 1e-6)) / G
+        dg = d / G
+        kx, ky = dIdd / G, dIdd  # dG = (mx dmx + my dmy) / G
+        ex, ey = mx / G, my / G
+        # centre: dF = -2 (M q), dmx = -(m00, m01), dmy = -(m01, m11)
+        J[:, 0] = dIdd * (hp * (-2 * mx) - dg * (-(ex * m00 + ey * m01)))
+        J[:, 1] = dIdd * (hp * (-2 * my) - dg * (-(ex * m01 + ey * m11)))
+        # form: dF = (x^2, 2xy, y^2), dmx = (x, y, 0), dmy = (0, x, y)
+        J[:, 2] = dIdd * (hp * x * x - dg * ex * x)
+        J[:, 3] = dIdd * (hp * 2 * x * y - dg * (ex * y + ey * x))
+        J[:, 4] = dIdd * (hp * y * y - dg * ey * y)
+        del kx, ky
+        J[:, 5] = 1.0
+        J[:, 6] = -cov
+        J[:, 7] = -A * phi * d / (sg * sg)
+        J[:, 8] = du
+        J[:, 9] = dv
+        rw = np.sqrt(w)
+        Z = np.zeros((n, max(m, 1), _NP + 1))
+        Z[group, pos, :_NP] = J * rw[:, None]
+        Z[group, pos, _NP] = r * rw
+        G = np.swapaxes(Z, 1, 2) @ Z
+        H = G[:, :_NP, :_NP]
+        g = G[:, :_NP, _NP]
+        dg = np.einsum("nii->ni", H)
+        H = H + lam * (dg[:, :, None] * np.eye(_NP)) + 1e-9 * np.eye(_NP) * np.maximum(dg.max(1), 1e-12)[:, None, None]
+        okh = ok & np.all(np.isfinite(H), axis=(1, 2)) & np.all(dg[:, :2] > 0, 1)
+        H[~okh] = np.eye(_NP)
+        g[~okh] = 0.0
+        step = np.linalg.solve(H, g[..., None])[..., 0]
+        # keep steps sane: centre within 1 px, sigma positive, form positive definite
+        big = np.linalg.norm(step[:, :2], axis=1) > 1.0
+        step[big] *= (1.0 / np.linalg.norm(step[big, :2], axis=1))[:, None]
+        th_new = th + step
+        pd = (th_new[:, 2] > 0) & (th_new[:, 4] > 0) & \
+            (th_new[:, 2] * th_new[:, 4] - th_new[:, 3] ** 2 > 0) & (th_new[:, 7] > 0.05)
+        th = np.where((okh & pd)[:, None], th_new, th)
+        ok &= okh
+    # final quantities at the solution
+    tg = th[group]
+    x = xy[:, 0] - tg[:, 0]
+    y = xy[:, 1] - tg[:, 1]
+    d = _edge_distance(x, y, tg[:, 2], tg[:, 3], tg[:, 4])
+    sg = np.maximum(tg[:, 7], 0.05)
+    z = -d / sg
+    cov = ndtr(z)
+    phi = np.exp(-0.5 * z * z) * (1 / np.sqrt(2 * np.pi))
+    own = tg[:, 6] * cov
+    if use_nb:
+        own_nb = np.where(nb_ok, own, 0.0)
+        tot = np.bincount(inv, own_nb)
+        other = np.where(nb_ok, tot[inv] - own_nb, 0.0)
+    else:
+        other = 0.0
+    r = value - (tg[:, 5] + tg[:, 8] * du + tg[:, 9] * dv - own - other)
+    Jd = tg[:, 6] * phi / sg
+    sector = ((np.arctan2(y, x) + np.pi) * (16 / (2 * np.pi))).astype(int) % 16
+    key = group * 16 + sector
+    sw = np.bincount(key, w * Jd * Jd, n * 16)
+    sd = np.bincount(key, w * Jd * r, n * 16)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # sector offset of the edge (px): r ~ J_d dd  ->  dd = sum J r / sum J^2; only sectors
+        # with at least one edge pixel's worth of information
+        thr = 0.05 * np.maximum(np.bincount(group, w * Jd * Jd, n) / 16, 1e-12)
+        mean_d = np.where(sw > np.repeat(thr, 16), sd / sw, np.nan).reshape(n, 16)
+    fin = np.isfinite(mean_d)
+    nbs = fin.sum(1)
+    residual = np.sqrt((np.where(fin, mean_d, 0.0) ** 2).sum(1) / np.maximum(nbs, 1))
+    residual = np.where(nbs >= 8, residual, np.nan)
+    Mq = np.zeros((n, 3, 3))
+    M00, M01, M11, cu, cv = th[:, 2], th[:, 3], th[:, 4], th[:, 0], th[:, 1]
+    Mq[:, 0, 0], Mq[:, 0, 1], Mq[:, 1, 0], Mq[:, 1, 1] = M00, M01, M01, M11
+    Mq[:, 0, 2] = Mq[:, 2, 0] = -(M00 * cu + M01 * cv)
+    Mq[:, 1, 2] = Mq[:, 2, 1] = -(M01 * cu + M11 * cv)
+    Mq[:, 2, 2] = M00 * cu * cu + 2 * M01 * cu * cv + M11 * cv * cv - 1.0
+    C = normalize_conic(Mq)
+    fine = ok & np.all(np.isfinite(th), 1)
+    C[~fine] = np.nan
+    n_used = np.bincount(group, w > 0.5, n).astype(int)
+    return C, th[:, 6] * pol, th[:, 7], residual, n_used
+
+
+def _perimeter(axes: np.ndarray) -> np.ndarray:
+    """Ramanujan's approximation of the ellipse perimeter, pixels."""
+    a, b = axes[:, 0], axes[:, 1]
+    hh = ((a - b) / np.maximum(a + b, 1e-12)) ** 2
+    return np.pi * (a + b) * (1 + 3 * hh / (10 + np.sqrt(4 - 3 * hh)))
+
+
+def refine_ellipses(image, ellipses: Ellipses, params: EllipseParams = EllipseParams()) -> Ellipses:
+    """Stage 2: sub-pixel ellipses from image gradients (dual-conic fit, Ouellet & Hebert).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3|4) array
+        The image the candidates came from (any type accepted by :func:`as_gray`).
+    ellipses : Ellipses
+        Initial ellipses (stage 1, or any approximate ones: centre within ~1 px, axes within
+        ~1 px, so that the true edge lies in the band).
+    params : EllipseParams
+
+    Returns
+    -------
+    Ellipses
+        The refined candidates that passed the stage-2 filters (``max_residual_px``,
+        ``min_contrast``, size, axis ratio, ``max_center_shift_px``), in input order. Use
+        :func:`refine_ellipses_aligned` to keep one row per input.
+    """
+    out, ok = refine_ellipses_aligned(image, ellipses, params)
+    res = out.subset(ok)
+    if not res:
+        return Ellipses.empty(f"no candidate survived refinement ({len(ellipses)} tried)")
+    return res
+
+
+def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = EllipseParams()):
+    """:func:`refine_ellipses` keeping one row per input.
+
+    Returns
+    -------
+    refined : Ellipses
+        Length N (same as ``ellipses``); rows that failed hold NaN geometry.
+    ok : (N,) bool
+        Rows that passed the stage-2 filters.
+    """
+    if not isinstance(ellipses, Ellipses):
+        raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+    if not isinstance(params, EllipseParams):
+        raise ValueError(f"params must be an EllipseParams, got {type(params).__name__}")
+    gray = _gray_native(image, params.max_image_pixels)
+    n = len(ellipses)
+    if n == 0:
+        return ellipses, np.zeros(0, bool)
+    C = ellipses.conic.copy()
+    center0 = ellipses.center
+    center, axes = ellipses.center.copy(), ellipses.axes.copy()
+    residual = np.full(n, np.nan)
+    contrast = np.full(n, np.nan)
+    n_edge = np.zeros(n, int)
+    alive = np.all(np.isfinite(C), axis=(1, 2))
+    for _ in range(int(params.refine_iterations)):
+        idx = np.flatnonzero(alive)
+        if len(idx) == 0:
+            break
+        smp = _band_samples(gray, C[idx], params.band_px)
+        if smp is None:
+            alive[:] = False
+            break
+        grp, xy, grad, _, normal = smp
+        Cn, res, con, ne = _refine_core(grp, xy, grad, normal, len(idx), center[idx], axes[idx],
+                                        ellipses.polarity[idx], params, _perimeter(axes[idx]))
+        cn, ax, _ = ellipse_from_conic(Cn)
+        good = np.all(np.isfinite(cn), 1) & np.all(np.isfinite(ax), 1)
+        C[idx[good]] = Cn[good]
+        center[idx[good]], axes[idx[good]] = cn[good], ax[good]
+        residual[idx], contrast[idx], n_edge[idx] = res, con, ne
+        alive[idx[~good]] = False
+    if params.model_fit:
+        idx = np.flatnonzero(alive)
+        smp = _band_samples(gray, C[idx], params.band_px, return_index=True) if len(idx) else None
+        if smp is not None:
+            grp, xy, _, _, _, pix = smp
+            val = gray.ravel()[pix].astype(float)
+            cn, ax, an = ellipse_from_conic(C[idx])
+            Cm, con, _, res, ne = fit_edge_model(grp, xy, val, len(idx), cn, ax, an,
+                                                 ellipses.polarity[idx], pixel=pix,
+                                                 iterations=params.model_iterations)
+            cm, am, _ = ellipse_from_conic(Cm)
+            good = np.all(np.isfinite(cm), 1) & np.all(np.isfinite(am), 1)
+            C[idx[good]] = Cm[good]
+            residual[idx], contrast[idx], n_edge[idx] = res, con, ne
+            alive[idx[~good]] = False
+    out = Ellipses.from_conics(np.where(alive[:, None, None], C, np.nan), residual, contrast,
+                               n_edge, ellipses.polarity)
+    a, b = out.axes[:, 0], out.axes[:, 1]
+    shift = np.linalg.norm(out.center - center0, axis=1)
+    with np.errstate(invalid="ignore"):
+        ok = alive & np.isfinite(a) & np.isfinite(residual)
+        ok &= (b >= params.min_axis_px) & (a <= params.max_axis_px)
+        ok &= b >= params.min_axis_ratio * a
+        ok &= residual <= params.max_residual_px
+        ok &= contrast >= params.min_contrast
+        ok &= shift <= np.maximum(params.max_center_shift_px, 0.25 * b)
+    return out, ok
+
+
+def find_ellipses(image, params: EllipseParams = EllipseParams()) -> Ellipses:
+    """Stages 1-2: dot candidates as (sub-pixel) ellipses.
+
+    Parameters
+    ----------
+    image : (H, W) uint8/uint16/float grey, or (H, W, 3|4) BGR(A) colour
+        See :func:`as_gray` for the accepted types and scaling.
+    params : EllipseParams
+
+    Returns
+    -------
+    Ellipses
+        The candidates (refined if ``params.refine``); empty and falsy, with a reason, when the
+        image holds nothing dot-like (including an empty or constant image).
+
+    Raises
+    ------
+    ValueError
+        If ``image`` is not an image array or ``params`` not an :class:`EllipseParams`.
+    """
+    if not isinstance(params, EllipseParams):
+        raise ValueError(f"params must be an EllipseParams, got {type(params).__name__}")
+    gray = _gray_native(image, params.max_image_pixels)
+    if gray.size == 0:
+        return Ellipses.empty("empty image")
+    if min(gray.shape) < 8:
+        return Ellipses.empty(f"image too small ({gray.shape[1]}x{gray.shape[0]})")
+    signs = {"dark": (1,), "light": (-1,), "both": (1, -1)}[params.polarity]
+    parts = [_candidates(gray, params, s) for s in signs]
+    cand = Ellipses.concatenate(parts)
+    if not cand:
+        return cand
+    if not params.refine:
+        # contrast from the band gradients, no fit
+        smp = _band_samples(gray, cand.conic, params.band_px)
+        if smp is not None:
+            grp, xy, grad, _, normal = smp
+            g = (grad * normal).sum(1) * cand.polarity[grp]
+            con = np.bincount(grp, g, len(cand)) / _perimeter(cand.axes)
+            cand = Ellipses(center=cand.center, axes=cand.axes, angle=cand.angle,
+                            conic=cand.conic, residual=cand.residual, contrast=con,
+                            n_edge=cand.n_edge, polarity=cand.polarity)
+        res = cand.subset(cand.contrast >= params.min_contrast)
+        return res if res else Ellipses.empty("no candidate with min_contrast")
+    return refine_ellipses(gray, cand, params)
+
+
+def _param_doc() -> dict:
+    """Field name -> default, for reports."""
+    return {f.name: f.default for f in fields(EllipseParams)}

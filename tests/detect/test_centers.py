@@ -1,0 +1,165 @@
+"""Tests of stage 6 (runecal.detect.centers): bias-corrected projected dot centres.
+
+Ground truth is the projection (distortion included) of each rendered circle's 3-D centre.
+Rendering as in test_ellipses (6x6 area samples, blur 0.6 px, noise 2 grey levels): the noise
+alone moves a centre by ~0.003 px, so an RMS tolerance of 0.02 px is ~2x the measured error
+(0.008-0.014 px) while the uncorrected ellipse centres at 45-60 deg tilt are off by 0.03-0.05 px
+and fail it.
+"""
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from runecal.camera import Camera, R_from_r, builtin_camera
+from runecal.detect.centers import circle_center_image, correct_centers, relocalize, undistort_conics
+from runecal.detect.conics import conic_from_ellipse, ellipse_from_conic, project_circle_conic
+from runecal.detect.ellipses import Ellipses, find_ellipses
+
+PINHOLE = Camera(K=np.array([[1100.0, 0, 319.5], [0, 1100.0, 239.5], [0, 0, 1]]),
+                 dist=np.zeros(5), size=(640, 480))
+
+
+def render_dots(camera, rt, centers, radius, rng, blur=0.6, noise=2.0, paper=200.0, ink=40.0,
+                ss=6, shading=None):
+    """Area-sampled board circles seen by ``camera``; returns a uint8 image."""
+    w, h = camera.size
+    R = R_from_r(rt[:3])
+    t = np.asarray(rt[3:], float)
+    cover = np.zeros((h, w))
+    off = (np.arange(ss) + 0.5) / ss - 0.5
+    th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    for c in np.asarray(centers, float):
+        q = camera.project_board(rt, c + radius * np.stack([np.cos(th), np.sin(th), 0 * th], -1))
+        u0, v0 = np.maximum(np.floor(q.min(0)).astype(int) - 2, 0)
+        u1, v1 = np.minimum(np.ceil(q.max(0)).astype(int) + 2, [w - 1, h - 1])
+        uu, vv = np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1))
+        shp = uu.shape + (ss, ss)
+        su = np.broadcast_to(uu[..., None, None] + off[None, None, None, :], shp).ravel()
+        sv = np.broadcast_to(vv[..., None, None] + off[None, None, :, None], shp).ravel()
+        d = np.concatenate([camera.unproject(np.stack([su, sv], -1)), np.ones((su.size, 1))], 1)
+        pb = ((R[:, 2] @ t) / (d @ R[:, 2]))[:, None] * d - t
+        pb = pb @ R
+        ins = ((pb[:, :2] - c[:2]) ** 2).sum(1) < radius ** 2
+        patch = cover[v0:v1 + 1, u0:u1 + 1]
+        np.maximum(patch, ins.reshape(shp[:2] + (ss * ss,)).mean(-1), out=patch)
+    img = paper - (paper - ink) * cover
+    if shading is not None:
+        img = img * shading
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    if noise > 0:
+        img = img + rng.normal(0, noise, img.shape)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def grid(nx=7, ny=5, step=12.0, z=0.0):
+    xs, ys = np.meshgrid((np.arange(nx) - (nx - 1) / 2) * step, (np.arange(ny) - (ny - 1) / 2) * step)
+    return np.stack([xs.ravel(), ys.ravel(), 0 * xs.ravel() + z], -1)
+
+
+def rms(e):
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=-1))))
+
+
+def detect_matched(img, truth):
+    E = find_ellipses(img)
+    d, j = cKDTree(E.center).query(truth)
+    assert np.all(d < 3)
+    return E.subset(j)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, 45.0, 60.0])
+def test_correct_centers_pinhole(tilt_deg):
+    rng = np.random.default_rng(20 + int(tilt_deg))
+    rt = np.array([np.radians(tilt_deg), 0.15, 0.05, 5.0, -3.0, 400.0])
+    C = grid()
+    img = render_dots(PINHOLE, rt, C, 3.5, rng)
+    truth = PINHOLE.project_board(rt, C)
+    E = detect_matched(img, truth)
+    xy = correct_centers(E, PINHOLE, rt)
+    assert rms(xy - truth) < 0.02
+    if tilt_deg >= 45:
+        assert rms(E.center - truth) > 0.02  # the bias is real and removed
+    # the pose may be given as R or Rt too
+    R = R_from_r(rt[:3])
+    assert np.allclose(correct_centers(E, PINHOLE, R), xy)
+    assert np.allclose(correct_centers(E, PINHOLE, np.vstack([R, rt[3:]])), xy)
+
+
+@pytest.mark.parametrize("cam_name", ["mild", "strong"])
+def test_correct_centers_with_distortion(cam_name):
+    cam = builtin_camera(cam_name)
+    rng = np.random.default_rng(30)
+    # board off-centre, where distortion is strong, tilted 45 deg
+    rt = np.array([np.radians(45.0), np.radians(-20.0), 0.0, -120.0, -80.0, 420.0])
+    C = grid(7, 5, 14.0)
+    img = render_dots(cam, rt, C, 4.0, rng)
+    truth = cam.project_board(rt, C)
+    E = detect_matched(img, truth)
+    xy = correct_centers(E, cam, rt)
+    assert rms(xy - truth) < 0.025
+
+
+def test_undistort_conics_matches_exact_undistorted_conic():
+    cam = builtin_camera("strong")
+    rt = np.array([0.5, -0.3, 0.1, -150.0, -100.0, 400.0])
+    C = grid(5, 3, 20.0)
+    # distorted image of each circle: sample the rim, project with distortion, fit an ellipse
+    th = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    from runecal.detect.conics import fit_conic_points
+    rims = C[:, None, :] + 4.0 * np.stack([np.cos(th), np.sin(th), 0 * th], -1)[None]
+    q_d = cam.project_board(rt, rims.reshape(-1, 3)).reshape(len(C), -1, 2)
+    Cu = undistort_conics(fit_conic_points(q_d), cam)
+    exact = project_circle_conic(cam.K, rt, C, 4.0)
+    c1, a1, _ = ellipse_from_conic(Cu)
+    c2, a2, _ = ellipse_from_conic(exact)
+    assert np.abs(c1 - c2).max() < 5e-3 and np.abs(a1 - a2).max() < 5e-3
+    # no distortion: identity
+    C0 = conic_from_ellipse([[10.0, 10.0]], [[3.0, 2.0]], [0.2])
+    assert np.allclose(undistort_conics(C0, PINHOLE), C0)
+
+
+@pytest.mark.parametrize("cam_name", ["pinhole", "strong"])
+def test_relocalize(cam_name):
+    cam = PINHOLE if cam_name == "pinhole" else builtin_camera("strong")
+    rng = np.random.default_rng(40)
+    rt = np.array([np.radians(50.0), np.radians(15.0), 0.0, -60.0, -40.0, 420.0])
+    if cam_name == "pinhole":
+        rt[3:5] = 0.0
+    C = grid(7, 5, 14.0)
+    img = render_dots(cam, rt, C, 4.0, rng)
+    truth = cam.project_board(rt, C)
+    approx = truth + rng.normal(0, 1.0, truth.shape)  # a rough current model
+    xy, xy_e, res, ok = relocalize(img, cam, approx, 8.0, rt)
+    assert ok.all()
+    assert rms(xy - truth) < 0.02
+    assert rms(xy_e - truth) > rms(xy - truth)
+    assert np.all(res < 0.2)
+    # predictions far from any dot are not matched; others unaffected
+    approx2 = approx.copy()
+    approx2[:3] += 40.0
+    xy2, _, _, ok2 = relocalize(img, cam, approx2, 8.0, rt)
+    assert not ok2[:3].any() and ok2[3:].all() and np.all(np.isnan(xy2[:3]))
+    assert np.allclose(xy2[3:], xy[3:], atol=1e-9)
+
+
+def test_relocalize_and_correct_misuse_and_empty():
+    img = np.full((100, 100), 200, np.uint8)
+    xy, xy_e, res, ok = relocalize(img, PINHOLE, np.array([[50.0, 50.0]]), 5.0, np.zeros(6))
+    assert not ok.any() and np.isnan(xy).all()
+    with pytest.raises(ValueError):
+        relocalize(img, "camera", np.zeros((1, 2)), 5.0, np.zeros(6))
+    with pytest.raises(ValueError):
+        relocalize(img, PINHOLE, np.zeros((3, 2)), np.ones(2), np.zeros(6))
+    with pytest.raises(ValueError):
+        correct_centers(Ellipses.empty(), PINHOLE, np.zeros(5))
+    with pytest.raises(ValueError):
+        correct_centers("ellipses", PINHOLE, np.zeros(6))
+    assert correct_centers(Ellipses.empty(), PINHOLE, np.zeros(6)).shape == (0, 2)
+    # a plane through the optical centre has its vanishing line through the conic's pole ...
+    q = circle_center_image(conic_from_ellipse([0.0, 0.0], [3.0, 2.0], 0.0), np.eye(3), [0, 0, 1])
+    assert np.allclose(q, 0) and q.shape == (2,)
+    # ... and an invalid conic gives NaN, not an exception
+    assert np.isnan(circle_center_image(np.full((3, 3), np.nan), np.eye(3), [0, 0, 1])).all()
