@@ -1,7 +1,9 @@
 """Render a synthetic calibration session with exact ground truth.
 
     runecal render --target T.json --camera C.yaml [--views N] [--seed S] [look options] -o DIR
-    runecal render --target T.json --camera builtin:strong --stereo --baseline-mm 120 -o DIR
+    runecal render --target targets/rune129_a4.json --camera builtin:mild --views 20 -o session
+    runecal render --target targets/chessboard_9x6_25mm.json --camera builtin:strong --stereo --baseline-mm 120 -o rig
+    runecal render --target targets/rune129_a4.json --psf continuous --dtype float32 --noise-sigma 0 -o exact
 
 --camera takes a camera file (OpenCV FileStorage YAML) or builtin:mild | builtin:strong |
 builtin:small. Poses are sampled to cover the whole image, corners included; a fraction of the
@@ -19,33 +21,36 @@ occluded flags; for chessboards every inner corner. Prints one line per image an
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shlex
 import sys
 
 HELP = "render synthetic images of a target with exact ground truth (truth.json)"
 
-#: Look fields exposed as options: name -> (type, metavar).
-_LOOK_TYPES = {
-    "supersample": (int, "N"), "blur_sigma_px": (float, "PX"), "defocus_px": (float, "PX"),
-    "noise_sigma": (float, "GREY"), "shot_noise": (float, "GREY"), "paper": (float, "LEVEL"),
-    "ink": (float, "LEVEL"), "background": (str, "KIND"), "background_level": (float, "LEVEL"),
-    "gradient": (float, "GREY_PER_PX"), "gradient_deg": (float, "DEG"), "vignetting": (float, "FRAC"),
-    "gamma": (float, "G"), "dtype": (str, "TYPE"), "jpeg_quality": (int, "Q"),
-    "occlude_fraction": (float, "FRAC"), "occlude_tag": (int, "INDEX"), "occluder_level": (float, "LEVEL"),
-    "truth_margin_px": (float, "PX"),
+#: Look fields exposed as options: name -> (type, metavar, default, help). A static table so
+#: that building the parser imports nothing heavy (the CLI rule: arguments are parsed before
+#: heavy imports); ``tests/render/test_look.py`` checks it against ``runecal.render.Look``.
+LOOK_OPTIONS = {
+    "supersample": (int, "N", 4, "sub-cells per pixel side in edge pixels"),
+    "blur_sigma_px": (float, "PX", 0.6, "Gaussian PSF sigma, pixels (0 disables)"),
+    "psf": (str, "MODE", "grid", "where the PSF acts: grid (after area sampling) | continuous (before pixel integration, alias-free)"),
+    "defocus_px": (float, "PX", 0.0, "radius of the pillbox defocus kernel, pixels"),
+    "noise_sigma": (float, "GREY", 2.0, "read noise, grey levels of 255"),
+    "shot_noise": (float, "GREY", 0.0, "shot noise: variance shot_noise * I, grey levels of 255"),
+    "paper": (float, "LEVEL", 0.85, "linear level of the sheet"),
+    "ink": (float, "LEVEL", 0.08, "linear level of the ink"),
+    "background": (str, "KIND", "flat", "flat | texture | photo"),
+    "background_level": (float, "LEVEL", 0.35, "level of the flat background (mean of the others)"),
+    "gradient": (float, "GREY_PER_PX", 0.0, "illumination gradient, grey levels per pixel from the centre"),
+    "gradient_deg": (float, "DEG", None, "direction of the gradient (default: random)"),
+    "vignetting": (float, "FRAC", 0.0, "relative light loss at the farthest corner"),
+    "gamma": (float, "G", 1.0, "encoding exponent (2.2 looks like a camera JPEG)"),
+    "dtype": (str, "TYPE", "uint8", "uint8 | uint16 | float32"),
+    "jpeg_quality": (int, "Q", None, "JPEG quality 1..100 (default: lossless)"),
+    "occlude_fraction": (float, "FRAC", 0.0, "fraction of one tag's dots (or corners) covered by an occluder"),
+    "occlude_tag": (int, "INDEX", None, "index of the tag to occlude (default: random)"),
+    "occluder_level": (float, "LEVEL", 0.3, "linear level of the occluder"),
+    "truth_margin_px": (float, "PX", 1.5, "margin from the image border and occluders for visible points"),
 }
-
-
-def _first_doc_line(field_name: str) -> str:
-    from runecal.render.look import Look
-
-    doc = Look.__doc__ or ""
-    lines = doc.splitlines()
-    for i, line in enumerate(lines):
-        if line.strip().startswith(f"{field_name} :"):
-            return (lines[i + 1].strip() if i + 1 < len(lines) else "") + f" ({line.split(':', 1)[1].strip()})"
-    return ""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,12 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baseline-mm", type=float, default=120.0, help="stereo baseline (default 120)")
     parser.add_argument("--quiet", action="store_true", help="no per-image progress lines")
     g = parser.add_argument_group("look (runecal.render.Look; defaults in brackets)")
-    from runecal.render.look import Look
-
-    defaults = Look()
-    for name, (typ, metavar) in _LOOK_TYPES.items():
+    for name, (typ, metavar, default, text) in LOOK_OPTIONS.items():
         g.add_argument("--" + name.replace("_", "-"), dest="look_" + name, type=typ, metavar=metavar, default=None,
-                       help=f"{_first_doc_line(name)} [{getattr(defaults, name)}]")
+                       help=f"{text} [{default}]")
 
 
 def _camera(spec: str):
@@ -91,8 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.views < 1:
         raise ValueError(f"--views must be >= 1, got {args.views}")
-    changes = {f.name: getattr(args, "look_" + f.name) for f in dataclasses.fields(Look)
-               if getattr(args, "look_" + f.name, None) is not None}
+    changes = {name: getattr(args, "look_" + name) for name in LOOK_OPTIONS
+               if getattr(args, "look_" + name, None) is not None}
     look = Look(**changes)
     target = read_target(args.target)
     cam = _camera(args.camera)

@@ -641,8 +641,58 @@ def _nested(center, axes, polarity):
     return out
 
 
+def _dup_pairs(pixel, flat, keep):
+    """Ordered pairs ``(receiver, source)`` of flat padded-sample indices that share a pixel.
+
+    ``pixel`` (S,) is each sample's pixel identity, ``flat`` (S,) its index in the padded
+    ``(n, m)`` layout, ``keep`` (S,) bool the samples that take part in the neighbour model.
+    A pixel seen by k dots gives k (k - 1) pairs; k is 2-3 in the gaps between dots.
+    """
+    pixel = np.asarray(pixel)
+    empty = np.zeros(0, np.intp)
+    order = np.argsort(pixel, kind="stable")
+    ps = pixel[order]
+    if len(ps) < 2:
+        return empty, empty
+    same = ps[1:] == ps[:-1]
+    dup = np.zeros(len(ps), bool)
+    dup[1:] |= same
+    dup[:-1] |= same
+    sel = order[dup & keep[order]]  # kept duplicated samples, sorted by pixel
+    if len(sel) < 2:
+        return empty, empty
+    p2 = pixel[sel]
+    first = np.ones(len(sel), bool)
+    first[1:] = p2[1:] != p2[:-1]
+    rid = np.cumsum(first) - 1
+    rs = np.flatnonzero(first)
+    rl = np.diff(np.append(rs, len(sel)))
+    loc = np.arange(len(sel)) - rs[rid]
+    L = rl[rid]
+    recv, src = [], []
+    for o in range(1, int(rl.max())):
+        i = np.flatnonzero(o < L)
+        recv.append(i)
+        src.append(rs[rid[i]] + (loc[i] + o) % L[i])
+    if not recv:
+        return empty, empty
+    f = flat[sel]
+    return f[np.concatenate(recv)], f[np.concatenate(src)]
+
+
+def _edge_terms(x, y, m00, m01, m11):
+    """``d, mx, my, 1/|M q|, f`` of :func:`_edge_distance` (shared with the Jacobian)."""
+    mx = m00 * x + m01 * y
+    my = m01 * x + m11 * y
+    f = np.sqrt(np.maximum(x * mx + y * my, 0.0))
+    g = np.sqrt(mx * mx + my * my)
+    inv_g = 1.0 / np.maximum(g, 1e-12)
+    d = np.where(g > 1e-12, (f - 1.0) * f * inv_g, -1.0 / np.sqrt(np.maximum(m00 + m11, 1e-12)))
+    return d, mx, my, inv_g, f
+
+
 def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=None,
-                   iterations: int = 3, sigma0: float = 0.8):
+                   iterations: int = 3, sigma0: float = 0.8, tol_px: float = 1e-3):
     """Fit a blurred filled ellipse to the pixel values around each dot (Gauss-Newton).
 
     Model of pixel ``q`` near dot ``i`` (grey levels):
@@ -656,6 +706,15 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     estimate under white noise; it reaches the Cramer-Rao bound of the edge (see
     scripts/bench_ellipses.py) where the dual-conic fit [2] carries a pixel-phase bias of
     ~0.01 px. Huber weights (3 robust sigmas) limit unmodelled clutter.
+
+    Implementation: the samples are laid out as an ``(n, m)`` array (``m`` the largest
+    sample count, zero-weight padding), so every per-dot parameter broadcasts as an
+    ``(n, 1)`` column and the normal equations of all dots are one batched product of the
+    weighted ``(n, 11, m)`` Jacobian-and-residual block. The neighbour term only concerns
+    pixels shared by several dots' bands; it is a sum over precomputed pairs of them. A dot
+    stops iterating once a robust step has moved its centre by less than ``tol_px``; its
+    residual and weights are those of its last evaluation (before that last sub-``tol_px``
+    step).
 
     Parameters
     ----------
@@ -674,8 +733,13 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     pixel : (S,) int, optional
         Pixel identity of each sample (e.g. flat index); enables the neighbour model.
     iterations : int
+        Largest number of Gauss-Newton iterations.
     sigma0 : float, pixels
         Initial edge sigma.
+    tol_px : float, pixels, default 1e-3
+        A dot whose centre step (from the second iteration on, once the Huber weights are
+        in use) is below this is converged and frozen; the steps that follow such a step are
+        ~5x smaller still (reports/ellipses.md). 0 runs every dot for ``iterations``.
 
     Returns
     -------
@@ -696,9 +760,12 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
 
     group = np.asarray(group, np.intp)
     S = len(group)
+    n = int(n)
     pol = np.asarray(polarity, float)
-    ang = np.asarray(angle, float)
-    a, b = axes[:, 0].astype(float), axes[:, 1].astype(float)
+    center = np.asarray(center, float).reshape(n, 2)
+    axes = np.asarray(axes, float).reshape(n, 2)
+    ang = np.asarray(angle, float).reshape(n)
+    a, b = axes[:, 0], axes[:, 1]
     c, s_ = np.cos(ang), np.sin(ang)
     # M = Rot diag(1/a^2, 1/b^2) Rot^T
     th = np.empty((n, _NP))
@@ -708,133 +775,146 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     th[:, 4] = s_ * s_ / a ** 2 + c * c / b ** 2
     th[:, 7] = sigma0
     th[:, 8:10] = 0.0
-    cref = np.asarray(center, float).copy()
-    du = xy[:, 0] - cref[:, 0].copy()[group]
-    dv = xy[:, 1] - cref[:, 1].copy()[group]
-    # initial levels: paper outside, ink inside
-    d0 = _edge_distance(du, dv, th[group, 2], th[group, 3], th[group, 4])
-    out_m = d0 > 1.2
-    in_m = d0 < -0.8
-    cnt_o = np.bincount(group, out_m, n)
-    cnt_i = np.bincount(group, in_m, n)
-    P = np.bincount(group, value * out_m, n) / np.maximum(cnt_o, 1)
-    Ink = np.bincount(group, value * in_m, n) / np.maximum(cnt_i, 1)
-    vmin = np.full(n, np.inf)
-    np.minimum.at(vmin, group, value * pol[group])
-    Ink = np.where(cnt_i > 0, Ink, vmin * pol)
-    th[:, 5] = P
-    th[:, 6] = P - Ink
-    counts = np.bincount(group, minlength=n)
-    ok = counts >= 3 * _NP
+    counts = np.bincount(group, minlength=n)[:n]
+    # padded (n, m) layout: sample k of dot i at [i, k]; du, dv relative to the start centre
+    m = max(int(counts.max()) if n else 1, 1)
     starts = np.cumsum(counts) - counts
-    pos = np.arange(S) - starts[group]
-    m = int(counts.max()) if S else 1
-    w = np.ones(S)
-    use_nb = pixel is not None
+    flat = group * m + (np.arange(S) - starts[group])
+    DU = np.zeros(n * m)
+    DV = np.zeros(n * m)
+    VAL = np.zeros(n * m)
+    VALID = np.zeros(n * m)
+    DU[flat] = xy[:, 0] - center[group, 0]
+    DV[flat] = xy[:, 1] - center[group, 1]
+    VAL[flat] = value
+    VALID[flat] = 1.0
+    DU, DV, VAL, VALID = (z.reshape(n, m) for z in (DU, DV, VAL, VALID))
+    vb = VALID > 0
+    # initial levels: paper outside, ink inside
+    d0 = _edge_terms(DU, DV, th[:, 2:3], th[:, 3:4], th[:, 4:5])[0]
+    out_m = (d0 > 1.2) & vb
+    in_m = (d0 < -0.8) & vb
+    cnt_o, cnt_i = out_m.sum(1), in_m.sum(1)
+    P = (VAL * out_m).sum(1) / np.maximum(cnt_o, 1)
+    Ink = (VAL * in_m).sum(1) / np.maximum(cnt_i, 1)
+    vmin = np.where(vb, VAL * pol[:, None], np.inf).min(1)
+    th[:, 5] = P
+    th[:, 6] = P - np.where(cnt_i > 0, Ink, vmin * pol)
+    ok = counts >= 3 * _NP
+    use_nb = pixel is not None and n > 1
     if use_nb:
-        nested = _nested(np.asarray(center, float), np.asarray(axes, float), polarity)
-        _, inv = np.unique(np.asarray(pixel), return_inverse=True)
-        nb_ok = ~nested[group]
+        nested = _nested(center, axes, polarity)
+        recv, src = _dup_pairs(pixel, flat, ~nested[group])
+        use_nb = len(recv) > 0
+        own_all = np.zeros((n, m))
+    W = VALID.copy()  # weights of each dot's last evaluation
+    R = np.zeros((n, m))  # residuals of each dot's last evaluation
+    JD = np.zeros((n, m))  # d model / d edge offset, ditto
+    eye = np.eye(_NP)
     lam = 1e-3
+    act = np.flatnonzero(ok)
     for it in range(int(iterations)):
-        tg = th[group]
-        x = xy[:, 0] - tg[:, 0]
-        y = xy[:, 1] - tg[:, 1]
-        d = _edge_distance(x, y, tg[:, 2], tg[:, 3], tg[:, 4])
-        sg = np.maximum(tg[:, 7], 0.05)
-        z = -d / sg
+        na = len(act)
+        if na == 0:
+            break
+        # rows of the dots still iterating (views while all of them are)
+        rows = slice(None) if na == n else act
+        t = th[rows]
+        du, dv, vl = DU[rows], DV[rows], VALID[rows]
+        x = du - (t[:, 0:1] - center[rows, 0:1])
+        y = dv - (t[:, 1:2] - center[rows, 1:2])
+        m00, m01, m11 = t[:, 2:3], t[:, 3:4], t[:, 4:5]
+        d, mx, my, inv_g, f = _edge_terms(x, y, m00, m01, m11)
+        sg = np.maximum(t[:, 7:8], 0.05)
+        A = t[:, 6:7]
+        z = d * (-1.0 / sg)
         cov = ndtr(z)
-        phi = np.exp(-0.5 * z * z) * (1 / np.sqrt(2 * np.pi))
-        A = tg[:, 6]
-        own = A * cov
+        dIdd = np.exp(-0.5 * z * z)
+        dIdd *= A / (sg * np.sqrt(2 * np.pi))  # dI/dd = A phi(z) / s
+        r = VAL[rows] - (t[:, 5:6] + t[:, 8:9] * du + t[:, 9:10] * dv)
+        r += A * cov
         if use_nb:
-            own_nb = np.where(nb_ok, own, 0.0)
-            tot = np.bincount(inv, own_nb)
-            other = np.where(nb_ok, tot[inv] - own_nb, 0.0)
-        else:
-            other = 0.0
-        model = tg[:, 5] + tg[:, 8] * du + tg[:, 9] * dv - own - other
-        r = value - model
+            own_all[rows] = A * cov
+            r += np.bincount(recv, own_all.ravel()[src], n * m).reshape(n, m)[rows]
         # robust scale per dot (after the first pass; mean |r| of a normal = 0.8 sigma) and
         # Huber weights at 3 sigma
         if it >= _ROBUST_FROM:
             ar = np.abs(r)
-            sig = np.maximum(1.25 * np.bincount(group, ar, n) / np.maximum(counts, 1), 0.5)
-            k = 3.0 * sig[group]
-            w = np.where(ar <= k, 1.0, k / np.maximum(ar, 1e-12))
-        # Jacobian of the model; of d = (F - sqrt F) / G, F = q^T M q, G = |M q|, analytically:
-        # dd = ((1 - 1 / (2 sqrt F)) dF - d dG) / G
-        J = np.empty((S, _NP))
-        dIdd = A * phi / sg  # dI/dd
-        m00, m01, m11 = tg[:, 2], tg[:, 3], tg[:, 4]
-        mx = m00 * x + m01 * y
-        my = m01 * x + m11 * y
-        G = np.maximum(np.sqrt(mx * mx + my * my), 1e-12)
-        f = np.sqrt(np.maximum(x * mx + y * my, 0.0))
-        hp = (1.0 - 0.5 / np.maximum(f, 1e-6)) / G
-        dg = d / G
-        kx, ky = dIdd / G, dIdd  # dG = (mx dmx + my dmy) / G
-        ex, ey = mx / G, my / G
+            k = 3.0 * np.maximum(1.25 * (ar * vl).sum(1) / np.maximum(counts[rows], 1), 0.5)[:, None]
+            w = np.minimum(k / np.maximum(ar, 1e-12), 1.0)
+            w *= vl
+            W[rows] = w
+            rw = np.sqrt(w)
+        else:
+            rw = vl
+        R[rows] = r
+        JD[rows] = dIdd
+        # weighted Jacobian rows (times sqrt w) and residual, (na, 11, m). Of
+        # d = (F - sqrt F) / G, F = q^T M q, G = |M q|, analytically:
+        # dd = ((1 - 1 / (2 sqrt F)) dF - d dG) / G, dG = (mx dmx + my dmy) / G
+        dw = dIdd * rw
+        c1 = (1.0 - 0.5 / np.maximum(f, 1e-6)) * inv_g
+        c1 *= dw
+        c2 = d * inv_g
+        c2 *= inv_g
+        c2 *= dw
+        c1x, c1y = c1 * x, c1 * y
+        aa = c1x - c2 * mx
+        bb = c1y - c2 * my
+        K = np.empty((na, _NP + 1, m))
         # centre: dF = -2 (M q), dmx = -(m00, m01), dmy = -(m01, m11)
-        J[:, 0] = dIdd * (hp * (-2 * mx) - dg * (-(ex * m00 + ey * m01)))
-        J[:, 1] = dIdd * (hp * (-2 * my) - dg * (-(ex * m01 + ey * m11)))
+        c1x += aa
+        c1y += bb
+        np.negative(m00 * c1x + m01 * c1y, out=K[:, 0])
+        np.negative(m01 * c1x + m11 * c1y, out=K[:, 1])
         # form: dF = (x^2, 2xy, y^2), dmx = (x, y, 0), dmy = (0, x, y)
-        J[:, 2] = dIdd * (hp * x * x - dg * ex * x)
-        J[:, 3] = dIdd * (hp * 2 * x * y - dg * (ex * y + ey * x))
-        J[:, 4] = dIdd * (hp * y * y - dg * ey * y)
-        del kx, ky
-        J[:, 5] = 1.0
-        J[:, 6] = -cov
-        J[:, 7] = -A * phi * d / (sg * sg)
-        J[:, 8] = du
-        J[:, 9] = dv
-        rw = np.sqrt(w)
-        Z = np.zeros((n, max(m, 1), _NP + 1))
-        Z[group, pos, :_NP] = J * rw[:, None]
-        Z[group, pos, _NP] = r * rw
-        G = np.swapaxes(Z, 1, 2) @ Z
-        H = G[:, :_NP, :_NP]
-        g = G[:, :_NP, _NP]
+        np.multiply(x, aa, out=K[:, 2])
+        np.multiply(y, aa, out=K[:, 3])
+        K[:, 3] += x * bb
+        np.multiply(y, bb, out=K[:, 4])
+        K[:, 5] = rw  # paper level
+        np.multiply(cov, -rw, out=K[:, 6])  # step
+        np.multiply(dw, d * (-1.0 / sg), out=K[:, 7])  # edge sigma
+        np.multiply(du, rw, out=K[:, 8])  # paper gradient
+        np.multiply(dv, rw, out=K[:, 9])
+        np.multiply(r, rw, out=K[:, 10])
+        Gm = K @ np.swapaxes(K, 1, 2)
+        H = Gm[:, :_NP, :_NP]
+        g = Gm[:, :_NP, _NP]
         dg = np.einsum("nii->ni", H)
-        H = H + lam * (dg[:, :, None] * np.eye(_NP)) + 1e-9 * np.eye(_NP) * np.maximum(dg.max(1), 1e-12)[:, None, None]
-        okh = ok & np.all(np.isfinite(H), axis=(1, 2)) & np.all(dg[:, :2] > 0, 1)
-        H[~okh] = np.eye(_NP)
+        H = H + (lam * dg)[:, :, None] * eye + 1e-9 * eye * np.maximum(dg.max(1), 1e-12)[:, None, None]
+        okh = np.all(np.isfinite(H), axis=(1, 2)) & np.all(dg[:, :2] > 0, 1)
+        H[~okh] = eye
         g[~okh] = 0.0
         step = np.linalg.solve(H, g[..., None])[..., 0]
         # keep steps sane: centre within 1 px, sigma positive, form positive definite
-        big = np.linalg.norm(step[:, :2], axis=1) > 1.0
-        step[big] *= (1.0 / np.linalg.norm(step[big, :2], axis=1))[:, None]
-        th_new = th + step
+        sn = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2)
+        big = sn > 1.0
+        step[big] *= (1.0 / sn[big])[:, None]
+        th_new = t + step
         pd = (th_new[:, 2] > 0) & (th_new[:, 4] > 0) & \
             (th_new[:, 2] * th_new[:, 4] - th_new[:, 3] ** 2 > 0) & (th_new[:, 7] > 0.05)
-        th = np.where((okh & pd)[:, None], th_new, th)
-        ok &= okh
-    # final quantities at the solution
-    tg = th[group]
-    x = xy[:, 0] - tg[:, 0]
-    y = xy[:, 1] - tg[:, 1]
-    d = _edge_distance(x, y, tg[:, 2], tg[:, 3], tg[:, 4])
-    sg = np.maximum(tg[:, 7], 0.05)
-    z = -d / sg
-    cov = ndtr(z)
-    phi = np.exp(-0.5 * z * z) * (1 / np.sqrt(2 * np.pi))
-    own = tg[:, 6] * cov
-    if use_nb:
-        own_nb = np.where(nb_ok, own, 0.0)
-        tot = np.bincount(inv, own_nb)
-        other = np.where(nb_ok, tot[inv] - own_nb, 0.0)
-    else:
-        other = 0.0
-    r = value - (tg[:, 5] + tg[:, 8] * du + tg[:, 9] * dv - own - other)
-    Jd = tg[:, 6] * phi / sg
-    sector = ((np.arctan2(y, x) + np.pi) * (16 / (2 * np.pi))).astype(int) % 16
-    key = group * 16 + sector
-    sw = np.bincount(key, w * Jd * Jd, n * 16)
-    sd = np.bincount(key, w * Jd * r, n * 16)
+        upd = okh & pd
+        th[act[upd]] = th_new[upd]
+        ok[act[~okh]] = False
+        # a dot whose robust step was tiny has converged; one that could not step is stuck
+        # (its next step would be the same)
+        done = ~upd | ((sn < tol_px) if it >= _ROBUST_FROM else False)
+        act = act[~done]
+    # residual per angular sector, from each dot's last evaluation
+    x = DU - (th[:, 0:1] - center[:, 0:1])
+    y = DV - (th[:, 1:2] - center[:, 1:2])
+    sector = ((np.arctan2(y, x) + np.pi) * (16 / (2 * np.pi))).astype(np.intp) % 16
+    sector += (16 * np.arange(n))[:, None]
+    key = sector.ravel()
+    wj = W * JD
+    wjj = wj * JD
+    sw = np.bincount(key, wjj.ravel(), n * 16)
+    sd = np.bincount(key, (wj * R).ravel(), n * 16)
     with np.errstate(invalid="ignore", divide="ignore"):
         # sector offset of the edge (px): r ~ J_d dd  ->  dd = sum J r / sum J^2; only sectors
         # with at least one edge pixel's worth of information
-        thr = 0.05 * np.maximum(np.bincount(group, w * Jd * Jd, n) / 16, 1e-12)
+        thr = 0.05 * np.maximum(wjj.sum(1) / 16, 1e-12)
         mean_d = np.where(sw > np.repeat(thr, 16), sd / sw, np.nan).reshape(n, 16)
     fin = np.isfinite(mean_d)
     nbs = fin.sum(1)
@@ -849,7 +929,7 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     C = normalize_conic(Mq)
     fine = ok & np.all(np.isfinite(th), 1)
     C[~fine] = np.nan
-    n_used = np.bincount(group, w > 0.5, n).astype(int)
+    n_used = ((W > 0.5) & vb).sum(1).astype(int)
     return C, th[:, 6] * pol, th[:, 7], residual, n_used
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .look import PHOTOS, Look
 
-__all__ = ["background", "illumination", "optics", "sensor"]
+__all__ = ["background", "illumination", "optics", "sensor", "gaussian_psf"]
 
 
 def _value_noise(shape: tuple[int, int], rng: np.random.Generator, cells: int) -> np.ndarray:
@@ -158,16 +158,35 @@ def _disc_kernel(radius: float) -> np.ndarray:
     return k / k.sum()
 
 
+def gaussian_psf(img: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian blur on the pixel grid (``sigma_px`` pixels, reflected borders).
+
+    Only for image-space content (backgrounds) or images not made by ``render_linear``: the
+    targets themselves are blurred before pixel integration (``raster.coverage``).
+    """
+    import cv2
+
+    out = np.asarray(img, np.float64)
+    if sigma_px <= 0:
+        return out
+    return cv2.GaussianBlur(out, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px, borderType=cv2.BORDER_REFLECT)
+
+
 def optics(img: np.ndarray, look: Look) -> np.ndarray:
-    """Defocus (pillbox of radius ``defocus_px``) then the Gaussian PSF (``blur_sigma_px``)."""
+    """Optics on the pixel grid after ``render_linear``: defocus, then (``psf='grid'``) the Gaussian.
+
+    Defocus is a pillbox of radius ``defocus_px`` (kernel area-sampled at 8x8), always a
+    post-filter on the pixel grid. The Gaussian PSF (``blur_sigma_px``) is applied here only
+    for ``look.psf == 'grid'``; with ``'continuous'`` ``render_linear`` has already sampled it
+    into the pixels (blur before pixel integration).
+    """
     import cv2
 
     out = img.astype(np.float64)
     if look.defocus_px > 0:
         out = cv2.filter2D(out, -1, _disc_kernel(look.defocus_px), borderType=cv2.BORDER_REFLECT)
-    if look.blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), sigmaX=look.blur_sigma_px, sigmaY=look.blur_sigma_px,
-                               borderType=cv2.BORDER_REFLECT)
+    if look.psf == "grid" and look.blur_sigma_px > 0:
+        out = gaussian_psf(out, look.blur_sigma_px)
     return out
 
 

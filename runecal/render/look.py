@@ -11,10 +11,13 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Look", "BACKGROUNDS", "PHOTOS"]
+__all__ = ["Look", "BACKGROUNDS", "PHOTOS", "PSF_MODES"]
 
 #: Kinds of scene behind the sheet.
 BACKGROUNDS = ("flat", "texture", "photo")
+
+#: Where the Gaussian PSF is applied (``Look.psf``).
+PSF_MODES = ("grid", "continuous")
 
 #: scikit-image bundled photos used by ``background='photo'`` (grey-converted).
 PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "camera", "brick", "grass", "gravel",
@@ -28,6 +31,8 @@ class Look:
     The pipeline (``runecal.render.scene``) is: area-sampled scene in linear light (paper, ink,
     occluders, background) -> illumination gradient and vignetting -> defocus (pillbox) ->
     Gaussian PSF -> sensor noise (read + shot) -> gamma encoding -> quantisation -> JPEG.
+    With ``psf='continuous'`` the Gaussian PSF is instead applied to the continuous image
+    before the pixels integrate it (inside the area sampling), and defocus follows it.
 
     Attributes
     ----------
@@ -39,6 +44,13 @@ class Look:
     blur_sigma_px : float, default 0.6, pixels
         Standard deviation of the Gaussian PSF (lens + sensor). 0 disables. Raise for soft
         lenses (1-2 px); the detector must cope with 0.3-1.5.
+    psf : str, default 'grid'
+        Where the Gaussian PSF acts. ``'grid'``: a discrete Gaussian on the pixel grid after
+        area sampling (fast; a small sharp dot keeps its pixel-grid aliasing, e.g. its centroid
+        is off the projected centre by up to 0.007 px at r = 2.5 px). ``'continuous'``: the
+        physical order -- the continuous image is blurred, then integrated over each pixel
+        (no aliasing: centroid error <= 1e-4 px for r >= 1.5 px, fronto-parallel); about 5x
+        slower per image on small-dot targets. Use it for accuracy studies at the 0.01 px level.
     defocus_px : float, default 0.0, pixels
         Radius of a pillbox (uniform disc) defocus kernel applied before the Gaussian PSF.
     noise_sigma : float, default 2.0, grey levels of 255
@@ -108,6 +120,7 @@ class Look:
     occlude_tag: int | None = None
     occluder_level: float = 0.3
     truth_margin_px: float = 1.5
+    psf: str = "grid"
 
     def __post_init__(self) -> None:
         if not isinstance(self.supersample, int) or isinstance(self.supersample, bool) or not 1 <= self.supersample <= 64:
@@ -126,6 +139,8 @@ class Look:
             raise ValueError(f"vignetting must be in [0, 1), got {self.vignetting!r}")
         if not (isinstance(self.gamma, (int, float)) and 0.1 <= self.gamma <= 10):
             raise ValueError(f"gamma must be in [0.1, 10], got {self.gamma!r}")
+        if self.psf not in PSF_MODES:
+            raise ValueError(f"psf must be one of {PSF_MODES}, got {self.psf!r}")
         if self.background not in BACKGROUNDS:
             raise ValueError(f"background must be one of {BACKGROUNDS}, got {self.background!r}")
         if self.dtype not in ("uint8", "uint16", "float32"):

@@ -277,12 +277,21 @@ def _depth(target: Target, rt: np.ndarray) -> float:
 
 def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]], look: Look,
                   rng: np.random.Generator) -> tuple[np.ndarray, list[ViewTruth], dict]:
-    """The scene in linear light before optics and sensor (see :func:`render_scene`).
+    """The scene in linear light as the pixels integrate it, before defocus and the sensor.
+
+    With ``look.psf == 'continuous'`` the Gaussian PSF (``look.blur_sigma_px``) is applied to
+    the continuous image *before* pixel integration (``raster.coverage``): edges are sampled
+    blurred, so the pixel values carry no pixel-grid aliasing; a textured or photo background
+    (an image-space picture) is blurred on the pixel grid. With ``'grid'`` (default) the
+    image is the sharp area-sampled scene. Either way
+    ``sensor(optics(render_linear(...)))`` is exactly what :func:`render_scene` returns
+    (:func:`runecal.render.effects.optics` applies the grid Gaussian only for ``'grid'``).
 
     Returns
     -------
     img : (H, W) float
-        Area-sampled radiance (fraction of full scale), with illumination applied.
+        Pixel-integrated radiance (fraction of full scale; PSF-blurred for
+        ``psf='continuous'``), with illumination applied.
     truths : list of ViewTruth, one per placement, in the given order
     info : dict
         What was drawn from ``rng``: background kind, gradient direction, occluders.
@@ -291,13 +300,17 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
     rays = pixel_rays(camera)
     img, bg_kind = effects.background((H, W), look, rng)
     img = img.copy()
+    blur = look.blur_sigma_px if look.psf == "continuous" else 0.0
+    if bg_kind != "flat" and blur > 0:
+        img = effects.gaussian_psf(img, blur)
     rts = [np.asarray(rt, float).ravel() for _, rt in placements]
     order = sorted(range(len(placements)), key=lambda i: -_depth(placements[i][0], rts[i]))  # far first
     occl: dict[int, list[np.ndarray]] = {}
     for i in order:
         target = placements[i][0]
         occl[i] = make_occluders(target, look, rng)
-        sheet, ink, occ, _ = coverage(camera, rts[i], target_shapes(target, occl[i]), look.supersample, rays)
+        sheet, ink, occ, _ = coverage(camera, rts[i], target_shapes(target, occl[i]), look.supersample, rays,
+                                      blur_sigma_px=blur)
         ink = np.minimum(ink, sheet)
         img = img * (1.0 - sheet) + look.paper * (sheet - ink) + look.ink * ink
         img = img * (1.0 - occ) + look.occluder_level * occ

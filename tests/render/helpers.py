@@ -51,3 +51,49 @@ def fronto_dot(camera: Camera, q: np.ndarray, r_px: float, depth: float = 400.0)
     rt = np.array([0, 0, 0, xy[0] - c[0], xy[1] - c[1], depth])
     return tgt, rt
 
+
+
+def crop_camera(camera: Camera, u0: int, v0: int, size: tuple[int, int]) -> Camera:
+    """The ``size = (w, h)`` window of ``camera``'s image whose top-left pixel is ``(u0, v0)``."""
+    K = camera.K.copy()
+    K[0, 2] -= u0
+    K[1, 2] -= v0
+    return Camera(K=K, dist=camera.dist.copy(), size=tuple(size))
+
+
+def upsampled_camera(camera: Camera, f: int) -> Camera:
+    """The same lens with pixels ``f`` times smaller: coarse ``q`` is fine ``f q + (f - 1) / 2``."""
+    K = camera.K.copy()
+    K[:2, :] *= f
+    K[0, 2] += (f - 1) / 2
+    K[1, 2] += (f - 1) / 2
+    return Camera(K=K, dist=camera.dist.copy(), size=(camera.size[0] * f, camera.size[1] * f))
+
+
+def brute_force_blurred(target, camera: Camera, rt, sigma_px: float, f: int = 8) -> np.ndarray:
+    """Reference ink coverage with a Gaussian PSF applied *before* pixel integration.
+
+    Renders hard edges (exact box integrals) at ``f`` times the resolution, convolves with a
+    sampled Gaussian of ``f sqrt(sigma^2 - 1 / (12 f^2))`` fine pixels (truncated at 7 sigma;
+    the fine pixels' own box adds the ``1 / (12 f^2)``), then averages ``f x f`` blocks.
+
+    Returns
+    -------
+    (H, W) float: blurred ink coverage of each coarse pixel.
+    """
+    import cv2
+
+    from runecal.render import Look, render_view
+
+    look = Look(blur_sigma_px=0.0, noise_sigma=0.0, dtype="float32", paper=1.0, ink=0.0, background_level=1.0)
+    fine = upsampled_camera(camera, f)
+    img = render_view(target, fine, rt, look)[0].astype(float)
+    cov = 1.0 - img
+    s = f * np.sqrt(sigma_px ** 2 - 1.0 / (12 * f * f))
+    n = int(np.ceil(7 * s))
+    x = np.arange(-n, n + 1, dtype=float)
+    g = np.exp(-0.5 * (x / s) ** 2)
+    g /= g.sum()
+    cov = cv2.sepFilter2D(cov, cv2.CV_64F, g, g, borderType=cv2.BORDER_REPLICATE)
+    W, H = camera.size
+    return cov.reshape(H, f, W, f).mean(axis=(1, 3))

@@ -85,3 +85,22 @@ def test_cli_writes_session(tmp_path, rune_target, capsys):
     assert rc == 2 and err.count("\n") == 1 and "not found" in err
     rc = main(["render", "--target", str(tfile), "--jpeg-quality", "50", "--dtype", "uint16", "-o", str(tmp_path / "y")])
     assert rc == 2 and "jpeg_quality" in capsys.readouterr().err
+
+
+def test_cli_options_table_matches_look_and_imports_nothing_heavy():
+    """The CLI's static option table lists every Look field with Look's default, and building
+    the parser imports neither numpy-heavy render modules nor runecal.render.look."""
+    import dataclasses
+    import subprocess
+    import sys
+
+    from runecal.commands.render import LOOK_OPTIONS
+
+    fields = {f.name: f.default for f in dataclasses.fields(Look)}
+    assert set(LOOK_OPTIONS) == set(fields)
+    assert all(LOOK_OPTIONS[k][2] == v for k, v in fields.items())
+    code = ("import argparse, sys; from runecal.commands import render as r; p = argparse.ArgumentParser(); "
+            "r.add_arguments(p); p.parse_args(['--target', 't', '-o', 'x', '--psf', 'continuous']); "
+            "print(any(m.startswith('runecal.render') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "False"

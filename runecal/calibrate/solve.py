@@ -1,0 +1,520 @@
+"""Mono calibration: Zhang -> robust non-linear refinement -> re-localisation loop -> final solve.
+
+The pipeline of issue 4, stages numbered as there:
+
+1. observations (:mod:`.observations`);
+2. Zhang initialisation (:mod:`.zhang`) then non-linear refinement with the chosen lens model
+   (mrcal's solver, :mod:`.mrcal_solve`);
+3. the refinement loop proposed at the end of section 3.2 of Bergamasco et al. (PAMI 2016):
+   with the current model, re-localise the dot centres where conics are true conics again
+   (undistorted), remove the perspective bias of the ellipse centre with the current pose, map
+   back through the distortion, re-calibrate; repeat until the model stops moving. The image
+   work is a callable hook ``relocalize(camera, rt_cam_board) -> Observations`` so the loop is
+   independent of the detector (``runecal.detect.centers.relocalize`` plugs in through
+   :func:`runecal.calibrate.relocalize.image_relocalizer`);
+4. robust rejection of dots and whole views (:mod:`.robust`), every rejection with its reason;
+5. final solve and uncertainty from mrcal (projection uncertainty) and from the Jacobian
+   (per-parameter sigma, :mod:`.uncertainty`).
+
+Symbols: ``V`` views, ``P`` target points, ``N_i`` observations of view i, ``I`` intrinsics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..camera import Camera
+from ..errors import CalibrationError
+from .checks import session_warnings
+from .mrcal_solve import MrcalSolution, build_cameramodel, mrcal_lensmodel, project_points, solve_mrcal
+from .observations import Observations
+from .robust import RejectedPoint, RejectedView, classify_observations
+from .uncertainty import (INTRINSIC_NAMES, camera_from_intrinsics, intrinsics_covariance,
+                          projection_error_vs_truth)
+from .zhang import ZhangResult, zhang_init
+
+__all__ = ["CalibrationParams", "IterationRecord", "CalibrationResult", "calibrate", "LENS_MODEL_CHOICES"]
+
+LENS_MODEL_CHOICES = ("opencv5", "opencv8", "opencv12", "splined")
+_NDIST = {"opencv4": 4, "opencv5": 5, "opencv8": 8, "opencv12": 12}
+
+
+@dataclass(frozen=True)
+class CalibrationParams:
+    """Parameters of the mono calibration.
+
+    Attributes
+    ----------
+    model : str
+        ``opencv5`` (default: k1 k2 p1 p2 k3, right for most lenses), ``opencv8`` (rational
+        k4..k6: wide angle), ``opencv12`` (thin prism s1..s4: decentred/cheap lenses), or
+        ``splined`` (mrcal's splined stereographic model: any lens, needs data over the whole
+        image).
+    k_sigma : float, multiples of the noise sigma per coordinate
+        A dot is rejected when its 2-D residual exceeds ``k_sigma * sigma_hat``. 4 rejects
+        3.4e-4 of good dots; lower it (3) for dirty data, raise it (5) for very few dots.
+    view_k_sigma : float
+        A view is rejected when its RMS per coordinate exceeds ``view_k_sigma`` times the
+        median view RMS (and ``min_outlier_px``): blurred or mis-associated views.
+    max_view_outlier_fraction : float in (0, 1)
+        A view is rejected when more of its dots than this are outliers.
+    min_points_per_view : int
+        Views with fewer usable dots are rejected (a pose has 6 unknowns; 12 dots keep a
+        view's pose well determined).
+    max_rejection_rounds : int
+        Solve/classify rounds of the robust stage (it stops earlier once nothing changes).
+    min_sigma_px : float, pixels
+        Floor of the noise estimate used for rejection (noise-free data).
+    min_outlier_px : float, pixels
+        A dot whose residual is below this is never an outlier, whatever ``k_sigma`` says:
+        real centre noise varies with dot size and blur (heavier tails than one Gaussian),
+        and rejecting 0.05 px residuals only throws data away. Lower it for very clean data.
+    max_iterations : int
+        Re-localisation iterations (stage 3); 0 disables the loop.
+    tol_px : float, pixels
+        The loop stops when successive models' projections differ by less than this (RMS
+        over the image).
+    focal : float or None, pixels
+        Known approximate focal length: skips Zhang's closed form (use when all views are
+        nearly fronto-parallel).
+    min_views : int
+        Fewer usable views raise a warning.
+    fronto_parallel_deg : float, degrees
+        A warning when no view is tilted more than this.
+    corner_fraction : float
+        Size of an image "corner" (fraction of width and height) for the coverage warning.
+    max_focal_rel_sigma : float
+        A warning when sigma(fx)/fx exceeds this.
+    spline_grid : (int, int)
+        Knots (Nx, Ny) of the splined model.
+    spline_coverage : float
+        A warning (splined) when fewer of the knot cells than this hold data.
+    """
+
+    model: str = "opencv5"
+    k_sigma: float = 4.0
+    view_k_sigma: float = 2.5
+    max_view_outlier_fraction: float = 0.3
+    min_points_per_view: int = 12
+    max_rejection_rounds: int = 8
+    min_sigma_px: float = 0.005
+    min_outlier_px: float = 0.15
+    max_iterations: int = 5
+    tol_px: float = 0.005
+    focal: float | None = None
+    min_views: int = 8
+    fronto_parallel_deg: float = 15.0
+    corner_fraction: float = 0.15
+    max_focal_rel_sigma: float = 0.01
+    spline_grid: tuple[int, int] = (16, 12)
+    spline_coverage: float = 0.8
+
+    def __post_init__(self) -> None:
+        if self.model not in LENS_MODEL_CHOICES:
+            raise ValueError(f"model must be one of {LENS_MODEL_CHOICES}, got {self.model!r}")
+        if not self.k_sigma > 0 or not self.view_k_sigma > 0:
+            raise ValueError(f"k_sigma and view_k_sigma must be positive, got {self.k_sigma}, {self.view_k_sigma}")
+        if not 0 < self.max_view_outlier_fraction < 1:
+            raise ValueError(f"max_view_outlier_fraction must be in (0, 1), got {self.max_view_outlier_fraction}")
+        if self.max_iterations < 0:
+            raise ValueError(f"max_iterations must be >= 0, got {self.max_iterations}")
+        if self.min_points_per_view < 6:
+            raise ValueError(f"min_points_per_view must be >= 6, got {self.min_points_per_view}")
+        if self.focal is not None and not self.focal > 0:
+            raise ValueError(f"focal must be positive (pixels), got {self.focal}")
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """State after one pass of the refinement loop (iteration 0: before any re-localisation).
+
+    Attributes
+    ----------
+    iteration : int
+    camera : Camera
+        The OpenCV-model estimate after this pass.
+    rms_per_coordinate_px, rms_per_point_px : float, pixels
+        Inlier residual RMS (mrcal's and OpenCV's definitions).
+    n_inliers : int
+    n_rejected_points, n_rejected_views : int
+    change_px : float, pixels
+        RMS over the image of the projection change from the previous pass (NaN for pass 0).
+    """
+
+    iteration: int
+    camera: Camera
+    rms_per_coordinate_px: float
+    rms_per_point_px: float
+    n_inliers: int
+    n_rejected_points: int
+    n_rejected_views: int
+    change_px: float
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A mono calibration.
+
+    Attributes
+    ----------
+    camera : Camera
+        The estimate in OpenCV form (for ``splined``: the opencv8 fit that seeded the spline;
+        the splined model itself is ``mrcal_model``). ``camera.extra`` holds the RMS values
+        and sigmas as written to camera.yaml.
+    lens_model : str
+        The model asked for.
+    lensmodel_mrcal : str
+    intrinsics : (I,) float
+        Final intrinsics in mrcal's layout.
+    rt_cam_board : (V, 6) float
+        Board -> camera pose of every input view; NaN rows for rejected views.
+    observations : Observations
+        The final observations (after the last re-localisation), all input views.
+    inlier : tuple of V (N_i,) bool
+    residuals : tuple of V (N_i, 2) float, pixels
+        ``q_hat - q`` of every final observation (NaN for rejected views).
+    rms_per_coordinate_px : float
+        mrcal's RMS: sqrt(mean r^2) over the u and v residuals of the inliers.
+    rms_per_point_px : float
+        OpenCV's RMS: sqrt(mean |r|^2) over inlier points (= sqrt(2) x per coordinate).
+    noise_sigma_px : float
+        Robust noise estimate per coordinate (1.4826 MAD).
+    sigma : dict of str -> float
+        1-sigma of each intrinsic (opencv models; pixels for fx..cy).
+    covariance : (I, I) float or None
+    rejected_points, rejected_views : tuple
+        :class:`RejectedPoint`, :class:`RejectedView`.
+    history : tuple of IterationRecord
+    converged : bool
+        The refinement loop met ``tol_px`` (True when the loop was not asked for).
+    warnings : tuple of str
+    zhang : ZhangResult
+    solution : MrcalSolution
+        The final mrcal solve (its ``optimization_inputs`` give the uncertainty).
+    params : CalibrationParams
+    """
+
+    camera: Camera
+    lens_model: str
+    lensmodel_mrcal: str
+    intrinsics: np.ndarray
+    rt_cam_board: np.ndarray
+    observations: Observations
+    inlier: tuple
+    residuals: tuple
+    rms_per_coordinate_px: float
+    rms_per_point_px: float
+    noise_sigma_px: float
+    sigma: dict
+    covariance: np.ndarray | None
+    rejected_points: tuple
+    rejected_views: tuple
+    history: tuple
+    converged: bool
+    warnings: tuple
+    zhang: ZhangResult
+    solution: MrcalSolution
+    params: CalibrationParams
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def mrcal_model(self):
+        """``mrcal.cameramodel`` of the final solve (built once)."""
+        if "model" not in self._cache:
+            self._cache["model"] = build_cameramodel(self.solution)
+        return self._cache["model"]
+
+    @property
+    def n_inliers(self) -> int:
+        return int(sum(int(m.sum()) for m in self.inlier))
+
+
+# ------------------------------------------------------------------------------------------
+
+@dataclass
+class _State:
+    lensmodel: str
+    intr: np.ndarray
+    rt: np.ndarray                   # (V, 6) all views
+    view_active: np.ndarray          # (V,) bool
+    view_reason: list
+    inlier: list
+    sigma_hat: float = float("nan")
+    solution: MrcalSolution | None = None
+    residuals: list | None = None
+
+
+def _residuals_all(obs: Observations, points, lensmodel, intr, rt, view_active) -> list[np.ndarray]:
+    out = []
+    for v in range(obs.n_views):
+        if view_active[v] and len(obs.q[v]):
+            out.append(project_points(lensmodel, intr, rt[v], points[obs.point_index[v]]) - obs.q[v])
+        else:
+            out.append(np.full((len(obs.q[v]), 2), np.nan))
+    return out
+
+
+def _robust_solve(obs: Observations, points: np.ndarray, st: _State, params: CalibrationParams,
+                  regularization: bool) -> _State:
+    """Stage 4 around stage 2b: solve, classify, re-solve until the classification is stable."""
+    V = obs.n_views
+    for _ in range(params.max_rejection_rounds):
+        act = [v for v in range(V) if st.view_active[v]]
+        if len(act) < 3:
+            raise CalibrationError(f"only {len(act)} usable views remain (need >= 3): "
+                                   + "; ".join(f"{obs.names[v]}: {st.view_reason[v]}" for v in range(V)
+                                               if st.view_reason[v])[:400])
+        remap = {v: i for i, v in enumerate(act)}
+        view = np.concatenate([np.full(int(st.inlier[v].sum()), remap[v]) for v in act])
+        pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
+        q = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
+        w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
+        sol = solve_mrcal(st.lensmodel, st.intr, st.rt[act], points, view, pidx, q, w, obs.image_size,
+                          regularization=regularization)
+        st.intr = sol.intrinsics
+        st.rt[act] = sol.rt_cam_board
+        st.solution = sol
+        st.residuals = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, st.view_active)
+        inl, view_ok, sigma, reasons = classify_observations(
+            st.residuals, list(obs.weight), st.view_active, st.inlier, params.k_sigma, params.view_k_sigma,
+            params.max_view_outlier_fraction, params.min_points_per_view, params.min_sigma_px,
+            params.min_outlier_px)
+        st.sigma_hat = sigma
+        # reject views gradually: only those within a factor 2 of the worst offender, so that a
+        # single bad view that has bent the intrinsics does not take good views with it
+        bad = [v for v in act if not view_ok[v]]
+        if bad:
+            def score(v):
+                r = st.residuals[v][inl[v]]
+                return np.sqrt(np.mean(r ** 2)) if len(r) else np.inf
+            worst = max(score(v) for v in bad)
+            for v in bad:
+                if score(v) >= 0.5 * worst or inl[v].sum() < params.min_points_per_view:
+                    st.view_active[v] = False
+                    st.view_reason[v] = reasons[v]
+        changed = bool(bad) or any(not np.array_equal(inl[v], st.inlier[v]) for v in act)
+        st.inlier = [inl[v] if st.view_active[v] else np.zeros(len(inl[v]), bool) for v in range(V)]
+        if not changed:
+            break
+    else:
+        # the last classification changed something: re-solve once on it
+        act = [v for v in range(V) if st.view_active[v]]
+        remap = {v: i for i, v in enumerate(act)}
+        view = np.concatenate([np.full(int(st.inlier[v].sum()), remap[v]) for v in act])
+        pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
+        q = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
+        w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
+        sol = solve_mrcal(st.lensmodel, st.intr, st.rt[act], points, view, pidx, q, w, obs.image_size,
+                          regularization=regularization)
+        st.intr, st.solution = sol.intrinsics, sol
+        st.rt[act] = sol.rt_cam_board
+        st.residuals = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, st.view_active)
+    return st
+
+
+def _rms(st: _State) -> tuple[float, int]:
+    r = np.concatenate([st.residuals[v][st.inlier[v]] for v in range(len(st.inlier)) if st.view_active[v]])
+    return float(np.sqrt(np.mean(r ** 2))), len(r)
+
+
+def _record(it: int, st: _State, size, prev: Camera | None, n_dist: int) -> IterationRecord:
+    cam = camera_from_intrinsics(st.intr[:4 + n_dist], size)
+    rms, n = _rms(st)
+    n_rej = int(sum(int((~st.inlier[v]).sum()) for v in range(len(st.inlier)) if st.view_active[v]))
+    change = float("nan") if prev is None else projection_error_vs_truth(cam, prev, fit_rotation=False)[0]
+    return IterationRecord(iteration=it, camera=cam, rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2),
+                           n_inliers=n, n_rejected_points=n_rej,
+                           n_rejected_views=int((~st.view_active).sum()), change_px=change)
+
+
+def _initial_state(obs: Observations, points: np.ndarray, params: CalibrationParams,
+                   lensmodel: str, n_dist: int) -> tuple[_State, ZhangResult]:
+    V = obs.n_views
+    reasons = [""] * V
+    active = np.ones(V, bool)
+    for v in range(V):
+        if len(obs.q[v]) < params.min_points_per_view:
+            active[v] = False
+            reasons[v] = f"only {len(obs.q[v])} dots detected (< {params.min_points_per_view})"
+    if active.sum() < 3:
+        raise CalibrationError(f"only {int(active.sum())} views have >= {params.min_points_per_view} dots (need >= 3)")
+    sub = obs.select([np.ones(len(a), bool) for a in obs.q], views=np.flatnonzero(active))
+    z = zhang_init(sub, points, focal=params.focal)
+    if not z:
+        raise CalibrationError(f"initialisation failed: {z.reason}; give --focal (approximate focal length in pixels)")
+    rt = np.full((V, 6), np.nan)
+    rt[active] = z.rt_cam_board
+    for v in np.flatnonzero(active):
+        if not np.all(np.isfinite(rt[v])):
+            active[v] = False
+            reasons[v] = "no homography (collinear dots)"
+    K = z.K
+    intr = np.r_[K[0, 0], K[1, 1], K[0, 2], K[1, 2], np.zeros(n_dist)]
+    st = _State(lensmodel=lensmodel, intr=intr, rt=rt, view_active=active, view_reason=reasons,
+                inlier=[np.ones(len(a), bool) if active[v] else np.zeros(len(a), bool) for v, a in enumerate(obs.q)])
+    zfull = ZhangResult(K=z.K, rt_cam_board=rt.copy(), method=z.method, reason=z.reason)
+    return st, zfull
+
+
+def calibrate(observations: Observations, points: np.ndarray, params: CalibrationParams = CalibrationParams(),
+              relocalize: Callable[[Camera, np.ndarray], Observations] | None = None) -> CalibrationResult:
+    """Calibrate one camera from planar-target observations.
+
+    Parameters
+    ----------
+    observations : Observations
+        V views of the target (image size in ``observations.image_size``).
+    points : (P, 3) float, mm, board frame (z = 0)
+        Target points indexed by ``observations.point_index``.
+    params : CalibrationParams
+    relocalize : callable, optional
+        ``relocalize(camera, rt_cam_board) -> Observations``: the re-localisation of stage 3.
+        ``camera`` is the current OpenCV-model estimate, ``rt_cam_board`` (V, 6) the current
+        poses (NaN rows for rejected views). It returns new observations of the same V views
+        (any subset of points). Without it, stage 3 is skipped.
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    ValueError
+        Malformed arguments.
+    CalibrationError
+        Too few usable views, or the initialisation failed.
+    """
+    if not isinstance(observations, Observations):
+        raise TypeError(f"observations must be Observations, got {type(observations).__name__}")
+    if not isinstance(params, CalibrationParams):
+        raise TypeError(f"params must be CalibrationParams, got {type(params).__name__}")
+    points = np.asarray(points, float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must be (P, 3), got shape {points.shape}")
+    for v, idx in enumerate(observations.point_index):
+        if len(idx) and (idx.min() < 0 or idx.max() >= len(points)):
+            raise ValueError(f"view {v}: point index out of range 0..{len(points) - 1}")
+    size = observations.image_size
+    base_model = "opencv8" if params.model == "splined" else params.model
+    n_dist = _NDIST[base_model]
+    lensmodel = mrcal_lensmodel(base_model)
+    obs = observations
+
+    # -- stage 2: Zhang, then the non-linear refinement (with stage 4 around it) ----------
+    st, zres = _initial_state(obs, points, params, lensmodel, n_dist)
+    if n_dist > 5:
+        # a rational/prism model from zero distortion can wander: seed it with opencv5
+        st.lensmodel = mrcal_lensmodel("opencv5")
+        st.intr = st.intr[:9]
+        st = _robust_solve(obs, points, st, params, regularization=False)
+        st.lensmodel = lensmodel
+        st.intr = np.r_[st.intr, np.zeros(n_dist - 5)]
+    st = _robust_solve(obs, points, st, params, regularization=False)
+    history = [_record(0, st, size, None, n_dist)]
+
+    # -- stage 3: re-localise with the current model, re-calibrate, until it stops moving --
+    converged = relocalize is None or params.max_iterations == 0
+    if relocalize is not None:
+        for it in range(1, params.max_iterations + 1):
+            rt_in = st.rt.copy()
+            rt_in[~st.view_active] = np.nan
+            new = relocalize(history[-1].camera, rt_in)
+            if not isinstance(new, Observations) or new.n_views != obs.n_views:
+                raise CalibrationError("relocalize must return Observations of the same views")
+            obs = new
+            for v in range(obs.n_views):
+                if st.view_active[v] and len(obs.q[v]) < params.min_points_per_view:
+                    st.view_active[v] = False
+                    st.view_reason[v] = f"only {len(obs.q[v])} dots re-localised (< {params.min_points_per_view})"
+            st.inlier = [np.full(len(a), bool(st.view_active[v])) for v, a in enumerate(obs.q)]
+            st = _robust_solve(obs, points, st, params, regularization=False)
+            history.append(_record(it, st, size, history[-1].camera, n_dist))
+            if history[-1].change_px < params.tol_px:
+                converged = True
+                break
+
+    # -- stage 5: final model -------------------------------------------------------------
+    cam_cv = history[-1].camera
+    if params.model == "splined":
+        st = _splined_solve(obs, points, st, params, cam_cv)
+    rms, n = _rms(st)
+    I = len(st.intr)
+    dof = max(2 * n - (I + 6 * int(st.view_active.sum())), 1)
+    sigma_noise = rms * np.sqrt(2 * n / dof)
+    sigma: dict = {}
+    cov = None
+    act = np.flatnonzero(st.view_active)
+    if params.model != "splined":
+        view = np.concatenate([np.full(int(st.inlier[v].sum()), v) for v in act])
+        pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
+        w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
+        cov = intrinsics_covariance(cam_cv, st.rt, points, view, pidx, sigma_noise, w)
+        diag = np.diag(cov)  # negative only when the problem is numerically singular
+        sigma = {k: float(np.sqrt(diag[i])) if diag[i] >= 0 else float("nan")
+                 for i, k in enumerate(INTRINSIC_NAMES(n_dist))}
+    rejected_views = tuple(RejectedView(int(v), obs.names[v], st.view_reason[v]) for v in range(obs.n_views)
+                           if not st.view_active[v])
+    rejected_points = []
+    for v in act:
+        e = np.linalg.norm(st.residuals[v], axis=1)
+        for j in np.flatnonzero(~st.inlier[v]):
+            rejected_points.append(RejectedPoint(int(v), obs.names[v], int(obs.point_index[v][j]), float(e[j]),
+                                                 f"residual {e[j]:.3f} px > max({params.k_sigma:g} x sigma, "
+                                                 f"{params.min_outlier_px:g} px) = "
+                                                 f"{max(params.k_sigma * st.sigma_hat, params.min_outlier_px):.3f} px"))
+    q_in = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
+    sig_for_warn = dict(sigma, fx_value=cam_cv.fx) if sigma else None
+    warns = session_warnings(q_in, st.rt[act], size, params.model, params, sig_for_warn)
+    if not converged:
+        warns.append(f"refinement loop did not converge in {params.max_iterations} iterations "
+                     f"(last change {history[-1].change_px:.4f} px > {params.tol_px:g} px)")
+    rt_out = st.rt.copy()
+    rt_out[~st.view_active] = np.nan
+    residuals = tuple(st.residuals[v] if st.view_active[v] else np.full((len(obs.q[v]), 2), np.nan)
+                      for v in range(obs.n_views))
+    extra = {"lens_model": params.model, "rms_per_point_px": rms * np.sqrt(2), "rms_per_coordinate_px": rms,
+             "rms_definition": "rms_per_point_px = sqrt(mean over inlier dots of |q - q_hat|^2) (OpenCV); "
+                               "rms_per_coordinate_px = sqrt(mean over inlier u and v residuals of r^2) (mrcal) "
+                               "= rms_per_point_px / sqrt(2)",
+             "noise_sigma_px": sigma_noise, "n_views": int(st.view_active.sum()), "n_points": int(n),
+             "n_rejected_views": len(rejected_views), "n_rejected_points": len(rejected_points),
+             "iterations": len(history) - 1}
+    extra.update({f"sigma_{k}": v for k, v in sigma.items()})
+    if params.model == "splined":
+        extra["note"] = ("camera_matrix and distortion_coefficients are the opencv8 fit that seeded the splined "
+                         "model; the splined model itself is in the .cameramodel file (mrcal)")
+    camera = cam_cv.replace(name="runecal-" + params.model, extra=extra)
+    return CalibrationResult(
+        camera=camera, lens_model=params.model, lensmodel_mrcal=st.lensmodel, intrinsics=st.intr.copy(),
+        rt_cam_board=rt_out, observations=obs, inlier=tuple(st.inlier), residuals=residuals,
+        rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2), noise_sigma_px=st.sigma_hat,
+        sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
+        history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,
+        params=params)
+
+
+def _splined_solve(obs: Observations, points: np.ndarray, st: _State, params: CalibrationParams,
+                   cam_cv: Camera) -> _State:
+    """Seed mrcal's splined model from the opencv8 fit, then solve it robustly on the data.
+
+    Seeding: with the poses fixed, fit the spline to the opencv8 model's own projections of
+    the observed dots (noise-free, so it converges from a zero spline), then release
+    everything on the real observations.
+    """
+    lensmodel = mrcal_lensmodel("splined", fx=cam_cv.fx, image_size=obs.image_size, spline_grid=params.spline_grid)
+    import mrcal
+
+    n_spline = mrcal.lensmodel_num_params(lensmodel) - 4
+    intr0 = np.r_[cam_cv.fx, cam_cv.fy, cam_cv.cx, cam_cv.cy, np.zeros(n_spline)]
+    act = [v for v in range(obs.n_views) if st.view_active[v]]
+    view = np.concatenate([np.full(int(st.inlier[v].sum()), i) for i, v in enumerate(act)])
+    pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
+    q_model = np.concatenate([cam_cv.project_board(st.rt[v], points[obs.point_index[v][st.inlier[v]]]) for v in act])
+    seed = solve_mrcal(lensmodel, intr0, st.rt[act], points, view, pidx, q_model, np.ones(len(pidx)),
+                       obs.image_size, optimize_extrinsics=False, regularization=True)
+    st.lensmodel = lensmodel
+    st.intr = seed.intrinsics
+    return _robust_solve(obs, points, st, params, regularization=True)

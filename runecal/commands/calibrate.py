@@ -1,0 +1,75 @@
+"""Calibrate one camera from photos of a RUNE-Tag target (or from detections.json).
+
+    runecal calibrate --target T.json [--model opencv5|opencv8|opencv12|splined]
+                      [--iterations N] [--focal F] [-j N] IMAGES_OR_DIRS_OR_DETECTIONS_JSON...
+                      -o camera.yaml [--report DIR] [--export ros|kalibr]
+
+Pipeline: detect the tags -> Zhang initialisation -> non-linear refinement (mrcal) with k-sigma
+rejection of bad dots and views -> N passes of re-localising every dot with the current model
+(undistorted neighbourhood, perspective bias removed with the current pose) and
+re-calibrating, until the model stops moving -> final solve and uncertainty (mrcal).
+
+Writes camera.yaml (OpenCV FileStorage: camera_matrix, distortion_coefficients, image_width,
+image_height, rms_per_point_px (OpenCV's), rms_per_coordinate_px (mrcal's = per point /
+sqrt 2), sigma_<param>), and next to it camera.json (everything, with rejections and
+iterations) and camera.cameramodel (mrcal, with its optimisation inputs for uncertainty).
+--export ros writes <stem>_ros.yaml (camera_info); --export kalibr <stem>_kalibr_camchain.yaml.
+
+Prints the estimate with 1-sigma per parameter, the RMS values, every iteration, every
+rejection with its reason and warnings about weak sessions.
+
+An input ending in .json is read as detections.json (the re-localisation loop then needs
+the images it names to be readable; otherwise it is skipped with a warning).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "calibrate a camera from images (or detections.json) of a RUNE target"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..calibrate.solve import CalibrationParams, LENS_MODEL_CHOICES
+
+    d = CalibrationParams()
+    parser.add_argument("inputs", nargs="+", metavar="IMAGES_OR_DIRS", help="images, folders of images, or detections.json")
+    parser.add_argument("--target", required=True, help="target description (runecal target JSON)")
+    parser.add_argument("-o", "--output", required=True, help="camera file to write (.yaml)")
+    parser.add_argument("--model", choices=LENS_MODEL_CHOICES, default=d.model,
+                        help=f"lens model (default {d.model}; splined: mrcal's, needs full image coverage)")
+    parser.add_argument("--iterations", type=int, default=d.max_iterations,
+                        help=f"re-localisation iterations (default {d.max_iterations}; 0: none)")
+    parser.add_argument("--focal", type=float, default=None, help="approximate focal length, pixels")
+    parser.add_argument("-j", "--jobs", type=int, default=1, help="worker processes/threads (default 1)")
+    parser.add_argument("--k-sigma", type=float, default=d.k_sigma,
+                        help=f"dot rejection threshold in noise sigmas (default {d.k_sigma:g})")
+    parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report with figures here")
+    parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
+                        help="also write ROS camera_info / Kalibr camchain YAML (repeatable)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+    from pathlib import Path
+
+    from ..calibrate.pipeline import calibrate_inputs
+
+    if args.iterations < 0:
+        raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
+    if args.jobs < 1:
+        raise ValueError(f"-j must be >= 1, got {args.jobs}")
+    if Path(args.output).suffix.lower() not in (".yaml", ".yml", ".xml", ".json"):
+        raise ValueError(f"-o must name a .yaml (or .xml) camera file, got {args.output}")
+    if Path(args.output).suffix.lower() == ".json":
+        raise ValueError("-o must be the .yaml camera file; camera.json is written next to it")
+    out = calibrate_inputs(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
+                           focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
+                           exports=tuple(args.export), progress=not args.quiet,
+                           argv=["runecal", "calibrate"] + sys.argv[2:])
+    print(out["summary"], end="")
+    for w in out["notes"]:
+        print(f"note: {w}")
+    print("wrote " + ", ".join(out["written"]))
+    return 0

@@ -1,0 +1,69 @@
+"""Run the whole pipeline on a built-in rendered session and compare with the truth.
+
+    runecal demo [-o DIR] [--views N] [--seed S] [--model opencv5] [-j N]
+
+Renders a RUNE-129 A4 board seen by the built-in 'strong' camera (1280x960, f = 900 px,
+k1 = -0.35) in N views (default 20; blur 0.6 px, noise 2 grey levels), writes the images and
+the target to DIR (default runecal-demo), detects, calibrates (Zhang -> mrcal refinement ->
+re-localisation loop -> final solve), writes DIR/camera.yaml (+ .json, .cameramodel) and the
+report DIR/report/index.html, and prints recovered vs true parameters and the projection
+error against the true camera (RMS over the image, after the rotation fit).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "render a built-in session, detect, calibrate, report; print errors vs the truth"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-o", "--output", default="runecal-demo", help="output folder (default runecal-demo)")
+    parser.add_argument("--views", type=int, default=20, help="number of views (default 20)")
+    parser.add_argument("--seed", type=int, default=1, help="random seed of poses and noise (default 1)")
+    parser.add_argument("--model", default="opencv5", choices=("opencv5", "opencv8", "opencv12", "splined"),
+                        help="lens model (default opencv5)")
+    parser.add_argument("--iterations", type=int, default=5, help="re-localisation iterations (default 5)")
+    parser.add_argument("-j", "--jobs", type=int, default=2, help="worker processes (default 2)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+    import time
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..calibrate.pipeline import calibrate_inputs
+    from ..camera import builtin_camera
+    from ..render import Look, sample_poses, write_session
+    from ..targets.layout import rune_board
+    from ..targets.model import write_target
+
+    if args.views < 3:
+        raise ValueError(f"--views must be >= 3, got {args.views}")
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    target = rune_board(family="rune129", sheet="A4")
+    write_target(out / "target.json", target)
+    cam = builtin_camera("strong")
+    rng = np.random.default_rng(args.seed)
+    poses = sample_poses(cam, target, args.views, rng)
+    look = Look(blur_sigma_px=0.6, noise_sigma=2.0)
+    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=False,
+                  meta={"command": "runecal demo", "seed": args.seed})
+    t_render = time.perf_counter() - t0
+    print(f"rendered {args.views} views of {target.name or 'RUNE-129 A4'} with builtin-strong in {t_render:.1f} s "
+          f"-> {out / 'images'}", file=sys.stderr)
+    res = calibrate_inputs([str(out / "images")], str(out / "target.json"), str(out / "camera.yaml"),
+                           model=args.model, iterations=args.iterations, jobs=args.jobs,
+                           report=str(out / "report"), progress=False, truth=cam,
+                           argv=["runecal", "demo"] + sys.argv[2:])
+    print(res["summary"], end="")
+    for n in res["notes"]:
+        print(f"note: {n}")
+    t = res["timings_s"]
+    print(f"time: render {t_render:.1f} s, detect {t['detect']:.1f} s, calibrate + refine {t['calibrate']:.1f} s")
+    print("wrote " + ", ".join(res["written"]))
+    return 0

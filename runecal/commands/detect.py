@@ -1,0 +1,82 @@
+"""Detect RUNE tags in images and write their dots as calibration observations.
+
+    runecal detect --target T.json [--camera C.yaml | --focal F] [-j N] [--draw DIR]
+                   IMAGES... -o detections.json
+
+IMAGES are files or folders (their .png/.jpg/.tif/... files, sorted). Without --camera or
+--focal the focal length is estimated per image (principal point at the image centre; the
+paper's section 2.2, refined from the decoded tags) and reported.
+
+Output (detections.json, see docs/detect.md): per image its size, per tag family, id (runecal
+and original numbering), rotation, errors, erasures, margin, homography, pose and dots with
+"xy" (best estimate of the projected dot centre: bias-corrected when a pose is known) and
+"xy_ellipse" (fitted ellipse centre), plus timings per stage. A bad or unreadable image is
+reported and skipped. Prints one summary line per image with --verbose, and a total:
+
+    detect: 12 images, 12 with tags, 24 tags, 0 skipped -> detections.json
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "detect RUNE tags in images -> detections.json"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("images", nargs="+", metavar="IMAGES", help="image files or folders")
+    p.add_argument("--target", required=True, help="target JSON written by 'runecal target'")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--camera", help="camera file (OpenCV YAML); skips the focal estimate")
+    g.add_argument("--focal", type=float, help="focal length, pixels (principal point at the image centre)")
+    p.add_argument("-o", "--output", required=True, help="detections JSON to write")
+    p.add_argument("-j", "--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--draw", metavar="DIR", help="write overlays (dots, ids, slots) into DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", "-v", action="store_true", help="one line per image")
+
+
+def run(args) -> int:
+    import sys
+
+    from ..camera import read_camera
+    from ..detect.io import write_detections, write_overlay
+    from ..detect.pipeline import DetectParams, detect_paths, list_images, read_image
+    from ..errors import DetectionError
+    from ..targets import read_target
+
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.focal is not None and not args.focal > 0:
+        raise ValueError(f"--focal must be a positive number of pixels, got {args.focal}")
+    target = read_target(args.target)
+    if target.kind != "rune" or not target.tags:
+        raise ValueError(f"{args.target} is not a RUNE target (kind {target.kind!r})")
+    camera = read_camera(args.camera) if args.camera else None
+    files = list_images(args.images)
+    if not files:
+        raise ValueError("no image files found in " + " ".join(args.images))
+    params = DetectParams()
+    dets = detect_paths(files, target, camera=camera, focal=args.focal, params=params,
+                        jobs=args.jobs, progress=not args.no_progress)
+    cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
+    write_detections(args.output, dets, target, params, target_path=args.target, camera=camera,
+                     command=cmd)
+    n_tags = sum(len(d.tags) for d in dets)
+    n_skip = sum(d.skipped for d in dets)
+    for d in dets:
+        if d.skipped:
+            print(f"detect: skipped {d.path}: {d.reason}", file=sys.stderr)
+        elif args.verbose:
+            ids = ", ".join(f"{t.family}:{t.id}" for t in d.tags) or d.reason
+            print(f"{d.path}: {len(d.tags)} tags ({ids}), {d.timings_ms.get('total', 0):.1f} ms")
+    if args.draw:
+        for d in dets:
+            img = read_image(d.path)
+            if img is not None and not d.skipped:
+                write_overlay(args.draw, d, img, target)
+    print(f"detect: {len(dets)} images, {sum(bool(d) for d in dets)} with tags, {n_tags} tags, "
+          f"{n_skip} skipped -> {args.output}")
+    if n_skip == len(dets):
+        raise DetectionError("no image could be read")
+    return 0

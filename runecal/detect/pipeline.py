@@ -1,0 +1,438 @@
+"""The detection pipeline: image -> tags -> board observation (stages 1-6, each timed by name).
+
+``detect_image`` runs, on one image: ``ellipses`` (stages 1-2), ``focal`` (stage 4, only without
+a camera or focal length), ``planes`` (per-dot cones, eq. (1)-(2)), ``rings`` (stage 3, which
+calls stage 5 on each new reading; the time spent there is reported as ``tags``), ``pose`` and
+``centers`` (stage 6). ``detect_paths`` runs it over files and folders with a worker pool; a bad
+image becomes an :class:`ImageDetections` carrying the reason, never an exception.
+
+Symbols: ``T`` detected tags, ``P`` board points observed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..camera import Camera, distort_normalized
+from .ellipses import EllipseParams, find_ellipses
+from .focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies
+from .rings import RingParams, dot_planes, find_rings
+from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
+
+__all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "list_images",
+           "IMAGE_EXTENSIONS"]
+
+#: File extensions taken from a folder (case-insensitive).
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm", ".webp")
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """Parameters of the whole detector: one frozen dataclass per stage plus pipeline switches.
+
+    Attributes
+    ----------
+    ellipses : EllipseParams
+        Stages 1-2.
+    rings : RingParams
+        Stage 3.
+    tags : TagParams
+        Stage 5.
+    focal : FocalParams
+        Stage 4.
+    correct_centres : bool, default True
+        Stage 6: report bias-corrected projected centres in ``xy`` when a pose is known. Turn it
+        off to get ellipse centres in ``xy`` too (e.g. to compare with other detectors).
+    refine_focal : bool, default True
+        Without a camera, refine the voted focal length from the decoded tags' homographies.
+    uncalibrated_normal_tol_deg : float, default 20, degrees
+        Normal tolerance of the ring search when the focal length is only estimated.
+    """
+
+    ellipses: EllipseParams = EllipseParams()
+    rings: RingParams = RingParams()
+    tags: TagParams = TagParams()
+    focal: FocalParams = FocalParams()
+    correct_centres: bool = True
+    refine_focal: bool = True
+    uncalibrated_normal_tol_deg: float = 20.0
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class BoardObservation:
+    """The detected dots of one target, as calibration points.
+
+    Attributes
+    ----------
+    point_index : (P,) int
+        Indices into ``target.points`` (= ``target.dot_xyz``).
+    xy : (P, 2) float, pixels
+        Best centre estimates (see ``ImageDetections.centre_kind``).
+    xy_ellipse : (P, 2) float, pixels
+        Ellipse centres.
+    """
+
+    point_index: np.ndarray
+    xy: np.ndarray
+    xy_ellipse: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.point_index)
+
+
+@dataclass(frozen=True)
+class ImageDetections:
+    """Everything detected in one image; falsy (with ``reason``) when no tag was found.
+
+    Attributes
+    ----------
+    path : str
+        As given ('' for an array).
+    size : (int, int)
+        ``(width, height)``; (0, 0) if the image could not be read.
+    tags : tuple of TagDetection
+    board : BoardObservation
+        All tags' dots as points of the target.
+    rt_cam_board : (6,) float or None
+        Board -> camera pose from all detected dots (with the camera or focal estimate).
+    camera_source : str
+        ``"camera"``, ``"focal"`` (given), ``"estimated"`` or ``""`` (not reached).
+    camera : Camera or None
+        The camera used (for ``estimated``: pinhole, principal point at the image centre).
+    focal : FocalEstimate or None
+        Stage 4's result when it ran.
+    n_ellipses : int
+        Dot candidates found.
+    timings_ms : dict str -> float
+        Per stage: ``ellipses``, ``focal``, ``planes``, ``rings``, ``tags``, ``pose``,
+        ``centers``, ``total``.
+    rejections : dict str -> int
+        Stage-5 verdicts on rejected readings (diagnostics).
+    centre_kind : str
+        ``"projected"`` when ``xy`` are bias-corrected projected centres, else ``"ellipse"``.
+    reason : str
+        Why nothing was found or the image was skipped ('' when tags were found).
+    skipped : bool
+        True when the image could not be processed at all (unreadable, bad size, ...).
+    """
+
+    path: str
+    size: tuple[int, int]
+    tags: tuple[TagDetection, ...] = ()
+    board: BoardObservation | None = None
+    rt_cam_board: np.ndarray | None = None
+    camera_source: str = ""
+    camera: Camera | None = None
+    focal: FocalEstimate | None = None
+    n_ellipses: int = 0
+    timings_ms: dict = field(default_factory=dict)
+    rejections: dict = field(default_factory=dict)
+    centre_kind: str = "ellipse"
+    reason: str = ""
+    skipped: bool = False
+
+    def __bool__(self) -> bool:
+        return len(self.tags) > 0
+
+
+def _in_image_fn(camera: Camera):
+    """Slot readability test: the whole expected dot lies inside the image (see find_rings)."""
+    w, h = camera.size
+
+    def in_image(x, H, t, dot_r):
+        q = camera.normalized_to_pixel(distort_normalized(x, camera.dist))
+        t2 = t + np.column_stack([dot_r, np.zeros_like(dot_r)])
+        x2h = t2 @ H[:, :2].T + H[:, 2]
+        with np.errstate(all="ignore"):
+            x2 = x2h[:, :2] / x2h[:, 2:3]
+        q2 = camera.normalized_to_pixel(distort_normalized(x2, camera.dist))
+        r = np.linalg.norm(q2 - q, axis=1) + 1.0  # + blur margin, px
+        with np.errstate(invalid="ignore"):
+            return ((q[:, 0] - r >= -0.5) & (q[:, 0] + r <= w - 0.5)
+                    & (q[:, 1] - r >= -0.5) & (q[:, 1] + r <= h - 0.5) & (x2h[:, 2] > 0))
+
+    return in_image
+
+
+def _pinhole(focal: float, size) -> Camera:
+    w, h = size
+    K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
+    return Camera(K=K, dist=np.zeros(0), size=(w, h), name="estimated")
+
+
+def _image_shape(image) -> tuple[int, int]:
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
+        raise ValueError(f"image must be a (H, W) or (H, W, C) numpy array, got "
+                         f"{type(image).__name__}{getattr(image, 'shape', '')}")
+    return int(image.shape[1]), int(image.shape[0])
+
+
+def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal: float | None = None,
+                 params: DetectParams = DetectParams(), path: str = "") -> ImageDetections:
+    """Detect the tags of ``target`` in one image.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3|4) array
+        Grey or BGR(A), uint8 / uint16 / float (see :func:`runecal.detect.ellipses.as_gray`).
+    target : runecal.targets.Target
+        A RUNE target (its tags' families are searched; only its ids are accepted).
+    camera : Camera, optional
+        Known intrinsics; its size must match the image's.
+    focal : float, optional, pixels
+        Known focal length (principal point at the image centre, no distortion). Ignored when
+        ``camera`` is given.
+    params : DetectParams
+    path : str
+        Recorded in the result.
+
+    Returns
+    -------
+    ImageDetections
+        Falsy with a reason when no tag was found or the image cannot be used.
+
+    Raises
+    ------
+    ValueError
+        For a target that is not a RUNE target, a non-positive focal, or a non-array image.
+    """
+    t_all = time.perf_counter()
+    if getattr(target, "kind", None) != "rune" or not target.tags:
+        raise ValueError("target must be a RUNE target with at least one tag")
+    if focal is not None and not (np.isfinite(focal) and focal > 0):
+        raise ValueError(f"focal must be a positive number of pixels, got {focal}")
+    size = _image_shape(image)
+    timings: dict[str, float] = {}
+
+    def done(**kw):
+        timings["total"] = (time.perf_counter() - t_all) * 1e3
+        return ImageDetections(path=path, size=size, timings_ms=timings, **kw)
+
+    if size[0] == 0 or size[1] == 0:
+        return done(reason="empty image", skipped=True)
+    if camera is not None and tuple(camera.size) != size:
+        return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
+                           f"{camera.size[0]}x{camera.size[1]}", skipped=True)
+    t = time.perf_counter()
+    try:
+        ell = find_ellipses(image, params.ellipses)
+    except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
+        return done(reason=str(e), skipped=True)
+    timings["ellipses"] = (time.perf_counter() - t) * 1e3
+    if not ell:
+        return done(reason=ell.reason or "no dot candidates", n_ellipses=0)
+
+    fest = None
+    rparams = params.rings
+    if camera is not None:
+        cam, source = camera, "camera"
+    elif focal is not None:
+        cam, source = _pinhole(float(focal), size), "focal"
+    else:
+        t = time.perf_counter()
+        fest = estimate_focal(ell.conic, size, params.focal)
+        timings["focal"] = (time.perf_counter() - t) * 1e3
+        f0 = fest.focal if fest else params.focal.fallback * max(size)
+        cam, source = _pinhole(f0, size), "estimated"
+        rparams = replace(rparams, normal_tol_deg=max(rparams.normal_tol_deg,
+                                                      params.uncalibrated_normal_tol_deg),
+                          sector_tol=max(rparams.sector_tol, 0.35))
+
+    t = time.perf_counter()
+    planes = dot_planes(ell.conic, cam)
+    timings["planes"] = (time.perf_counter() - t) * 1e3
+    in_image = _in_image_fn(cam)
+    verifier = TagVerifier(target, planes, ell, cam, in_image, params.tags, gray=image)
+    t_verify = [0.0]
+
+    def verify(cand):
+        t0 = time.perf_counter()
+        try:
+            return verifier(cand)
+        finally:
+            t_verify[0] += time.perf_counter() - t0
+
+    families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
+    t = time.perf_counter()
+    stats: dict = {}
+    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats)
+    timings["rings"] = (time.perf_counter() - t - t_verify[0]) * 1e3
+    timings["tags"] = t_verify[0] * 1e3
+    if not tags:
+        reason = "no tag found"
+        if verifier.rejections:
+            top = max(verifier.rejections, key=verifier.rejections.get)
+            reason += f" ({stats.get('verified', 0)} readings verified; most common rejection: {top})"
+        return done(reason=reason, n_ellipses=len(ell), camera_source=source, camera=cam, focal=fest,
+                    rejections=dict(verifier.rejections))
+
+    # pose (board and per tag), focal refinement when uncalibrated
+    t = time.perf_counter()
+    if source == "estimated" and params.refine_focal:
+        f_ref = focal_from_homographies([d.homography for d in tags], cam.K[:2, 2])
+        if np.isfinite(f_ref) and 0.2 * max(size) < f_ref < 20 * max(size):
+            if fest is None or not fest:
+                fest = FocalEstimate(focal=math.nan, principal_point=cam.K[:2, 2].copy(),
+                                     reason=fest.reason if fest is not None else "")
+            fest = replace(fest, refined=float(f_ref))
+            cam2 = _pinhole(f_ref, size)
+            Kr = cam2.K @ np.linalg.inv(cam.K)
+            tags = [replace(d, homography=(Kr @ d.homography) / (Kr @ d.homography)[2, 2]) for d in tags]
+            cam = cam2
+    idx_img = np.concatenate([d.dot_index_image for d in tags])
+    idx_tgt = np.concatenate([d.dot_index for d in tags])
+    x_norm = cam.unproject(ell.center[idx_img])
+    rt_board = pose_from_points(target.dot_xyz[idx_tgt], x_norm)
+    new_tags = []
+    for d in tags:
+        rt_tag = pose_from_points(target.dot_xyz[d.dot_index], cam.unproject(d.xy_ellipse))
+        new_tags.append(replace(d, rt_cam_tag=rt_tag))
+    tags = new_tags
+    timings["pose"] = (time.perf_counter() - t) * 1e3
+
+    # stage 6: bias-corrected projected centres
+    t = time.perf_counter()
+    kind = "ellipse"
+    if params.correct_centres and rt_board is not None:
+        from .centers import correct_centers
+
+        xy_all = correct_centers(ell.subset(idx_img), cam, rt_board)
+        if np.all(np.isfinite(xy_all)):
+            kind = "projected"
+            out, k0 = [], 0
+            for d in tags:
+                n = len(d)
+                out.append(replace(d, xy=np.asarray(xy_all[k0:k0 + n], float), centre_kind=kind))
+                k0 += n
+            tags = out
+            # re-estimate the pose from the corrected centres (ellipse centres are biased)
+            rt2 = pose_from_points(target.dot_xyz[idx_tgt], cam.unproject(xy_all))
+            if rt2 is not None:
+                rt_board = rt2
+    timings["centers"] = (time.perf_counter() - t) * 1e3
+    order = np.argsort(idx_tgt, kind="stable")
+    board = BoardObservation(point_index=idx_tgt[order],
+                             xy=np.concatenate([d.xy for d in tags])[order],
+                             xy_ellipse=np.concatenate([d.xy_ellipse for d in tags])[order])
+    return done(tags=tuple(sorted(tags, key=lambda d: (d.tag_index, d.id))), board=board,
+                rt_cam_board=rt_board, camera_source=source, camera=cam, focal=fest,
+                n_ellipses=len(ell), rejections=dict(verifier.rejections), centre_kind=kind)
+
+
+# ------------------------------------------------------------------------------------------
+# Batches
+# ------------------------------------------------------------------------------------------
+
+def list_images(paths: Sequence[str | os.PathLike]) -> list[str]:
+    """Expand files and folders (non-recursive, sorted, by :data:`IMAGE_EXTENSIONS`).
+
+    Raises
+    ------
+    ValueError
+        If a path does not exist.
+    """
+    out: list[str] = []
+    for p in paths:
+        p = Path(p)
+        if p.is_dir():
+            out.extend(str(q) for q in sorted(p.iterdir())
+                       if q.is_file() and q.suffix.lower() in IMAGE_EXTENSIONS)
+        elif p.exists():
+            out.append(str(p))
+        else:
+            raise ValueError(f"no such image file or folder: {p}")
+    return out
+
+
+def read_image(path: str) -> np.ndarray | None:
+    """Read an image file unchanged (8/16-bit, grey or colour); None when unreadable."""
+    import cv2
+
+    try:
+        if os.path.getsize(path) == 0:
+            return None
+        data = np.fromfile(path, np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
+    except (OSError, cv2.error):
+        return None
+    return img
+
+
+def _detect_one(path: str, target, camera, focal, params) -> ImageDetections:
+    img = read_image(path)
+    if img is None:
+        return ImageDetections(path=path, size=(0, 0), reason="unreadable or empty image file",
+                               skipped=True)
+    try:
+        return detect_image(img, target, camera=camera, focal=focal, params=params, path=path)
+    except ValueError as e:
+        h, w = img.shape[:2] if hasattr(img, "shape") else (0, 0)
+        return ImageDetections(path=path, size=(int(w), int(h)), reason=f"bad image: {e}", skipped=True)
+
+
+def _worker(args):
+    return _detect_one(*args)
+
+
+def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | None = None,
+                 focal: float | None = None, params: DetectParams = DetectParams(), jobs: int = 1,
+                 progress: bool = True) -> list[ImageDetections]:
+    """Detect in many images (files or folders); results in input order.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        Image files and folders (folders: their image files, sorted).
+    target, camera, focal, params
+        As for :func:`detect_image`.
+    jobs : int, default 1
+        Worker processes (1: in this process).
+    progress : bool
+        Show a progress bar on stderr (when more than one image).
+
+    Returns
+    -------
+    list of ImageDetections
+        One per image; an unreadable image gives a skipped entry with its reason.
+    """
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    files = list_images(paths)
+    bar = None
+    if progress and len(files) > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), unit="img", desc="detect", leave=False)
+    results: list[ImageDetections] = []
+    try:
+        if int(jobs) == 1 or len(files) < 2:
+            for f in files:
+                results.append(_detect_one(f, target, camera, focal, params))
+                if bar is not None:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+                for r in ex.map(_worker, [(f, target, camera, focal, params) for f in files]):
+                    results.append(r)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results

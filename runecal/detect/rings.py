@@ -1,0 +1,673 @@
+"""Stage 3: ring search with a known camera (Bergamasco et al. 2016, section 2.1).
+
+Every dot's conic is moved to undistorted normalized coordinates (principal point at the
+origin, divided by the focal length: the paper's eq. (1)); its two feasible plane orientations
+come from the eigen-decomposition of that cone (eq. (2)). Pairs of nearby dots with compatible
+plane normals and equal rectified radii span two ring hypotheses each (ring radius
+``kappa^-1 = 17.8`` rectified dot radii, through both centres); a slot grid of 43 sectors by L
+layers is generated on the image from each hypothesis, refined by a homography fitted to the dots
+it reads, and handed to a verifier (stage 5, :mod:`runecal.detect.tags`).
+
+Speed comes from pruning before any reading: a pair is only tried if its two dots are image
+neighbours, have compatible normals and rectified radii, are at most a ring diameter apart on the
+rectified plane, and subtend a multiple of the sector angle ``2 pi / 43`` on the hypothesised
+ring. Dots taken by an accepted tag are never used again, and a reading is only verified once
+(readings are hashed by the set of dots they contain).
+
+Frames: ``tag-reference`` coordinates are those of an (unknown) tag scaled so that its outer
+ring has radius 1, with the board's handedness (x right, y down the print), centre at the origin
+and observed sector position ``j`` at angle ``2 pi j / 43`` counter-clockwise on the print:
+``t = r_l (cos theta_j, -sin theta_j)``.
+
+Symbols: ``N`` dots, ``P`` candidate pairs, ``L`` layers (1 or 3), ``S = 43`` sectors.
+
+References
+----------
+.. [1] F. Bergamasco, A. Albarelli, L. Cosmo, E. Rodola, A. Torsello, "An Accurate and Robust
+   Artificial Marker based on Cyclic Codes", IEEE PAMI 38(12), 2016.
+.. [2] Q. Chen, H. Wu, T. Wada, "Camera calibration with two arbitrary coplanar circles",
+   ECCV 2004 (the cone/plane decomposition behind eq. (2), the paper's [27]).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+
+from ..targets.model import FAMILIES, RING_TO_DOT
+
+__all__ = [
+    "RingParams",
+    "DotPlanes",
+    "RingCandidate",
+    "layer_radii",
+    "normalized_conics",
+    "plane_normals",
+    "dot_planes",
+    "rotation_with_axis",
+    "rectify_conics",
+    "fit_homography",
+    "find_rings",
+]
+
+#: Sectors per tag (both families).
+SECTORS = 43
+
+
+@dataclass(frozen=True)
+class RingParams:
+    """Parameters of the ring search (stage 3).
+
+    Attributes
+    ----------
+    neighbours : int, default 10
+        Partners per dot considered for a pair (its nearest image neighbours). Raise it for
+        heavily occluded or very sparse tags; lower it for speed in dense clutter.
+    normal_tol_deg : float, default 14, degrees
+        Largest angle between the plane normals of the two dots of a pair (paper: "inner
+        product of the relative plane normals above a threshold"). Raise it when the focal
+        length is only guessed or the dots are tiny (< 4 px radius).
+    radius_ratio : float, default 1.3
+        Largest ratio of the two rectified dot radii of a pair (dots of one ring have equal
+        rectified radii). Raise it for blurry or tiny dots.
+    sector_tol : float, default 0.3, sectors
+        Largest distance of the pair's angular separation on the hypothesised ring from a whole
+        number of sectors (``2 pi / 43``). Raise it with the normal tolerance.
+    read_tol : float, default 0.9, dot radii
+        First reading: a dot is taken for a slot if its centre is within this many expected dot
+        radii (slots of one layer are 2.6 dot radii apart). Lower it for dense clutter.
+    refine_tol : float, default 0.5, dot radii
+        Readings after the homography refinement.
+    size_tol : float, default 0.35
+        Largest relative difference between a dot's rectified radius and the slot's expected
+        dot radius. Raise it for strongly blurred dots.
+    min_dots : int, default 8
+        Fewest dots a reading needs before it is verified.
+    max_hypotheses : int, default 4000
+        Budget of slot-grid readings per family and image (guards against pathological
+        clutter; each costs ~0.1 ms).
+    kappa_inv : float, default 17.8
+        Ring radius / dot radius of the printed tags (the paper's 1 / kappa). Change it only for
+        tags made by another generator.
+    """
+
+    neighbours: int = 10
+    normal_tol_deg: float = 14.0
+    radius_ratio: float = 1.3
+    sector_tol: float = 0.3
+    read_tol: float = 0.9
+    refine_tol: float = 0.5
+    size_tol: float = 0.35
+    min_dots: int = 8
+    max_hypotheses: int = 4000
+    kappa_inv: float = RING_TO_DOT
+
+    def __post_init__(self) -> None:
+        if self.neighbours < 1:
+            raise ValueError(f"neighbours must be >= 1, got {self.neighbours}")
+        if not 0 < self.normal_tol_deg < 90:
+            raise ValueError(f"normal_tol_deg must be in (0, 90), got {self.normal_tol_deg}")
+        if self.radius_ratio < 1:
+            raise ValueError(f"radius_ratio must be >= 1, got {self.radius_ratio}")
+        if not 0 < self.sector_tol <= 0.5:
+            raise ValueError(f"sector_tol must be in (0, 0.5], got {self.sector_tol}")
+        if self.read_tol <= 0 or self.refine_tol <= 0 or self.size_tol <= 0:
+            raise ValueError("read_tol, refine_tol and size_tol must be positive")
+        if self.min_dots < 4:
+            raise ValueError(f"min_dots must be >= 4, got {self.min_dots}")
+        if self.kappa_inv <= 1:
+            raise ValueError(f"kappa_inv must be > 1, got {self.kappa_inv}")
+
+
+def layer_radii(family: str) -> np.ndarray:
+    """Ring radii of a family's layers, as fractions of the outer ring radius ``R``.
+
+    Returns
+    -------
+    (L,) float
+        ``(4 + l) / 6`` for RUNE-129 (``l = 0`` innermost), ``[1]`` for RUNE-43.
+    """
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of {sorted(FAMILIES)}, got {family!r}")
+    n_layers = FAMILIES[family][0]
+    if n_layers == 1:
+        return np.ones(1)
+    return (4.0 + np.arange(n_layers)) / (3.0 + n_layers)
+
+
+# ------------------------------------------------------------------------------------------
+# Per-dot geometry
+# ------------------------------------------------------------------------------------------
+
+def _conic_center_shape(C: np.ndarray):
+    """Centre (N, 2) and shape matrix S (N, 2, 2) with ``(q - q0)^T S (q - q0) = 1``."""
+    A = C[:, :2, :2]
+    b = C[:, :2, 2]
+    with np.errstate(all="ignore"):
+        q0 = -np.linalg.solve(A, b[..., None])[..., 0]
+        k = np.einsum("ni,ni->n", b, -q0) - C[:, 2, 2]  # b^T A^-1 b - c
+        S = A / k[:, None, None]
+    return q0, S
+
+
+def normalized_conics(conic_px: np.ndarray, camera) -> tuple[np.ndarray, np.ndarray]:
+    """Dot conics in undistorted normalized coordinates (eq. (1) with ``f`` divided out).
+
+    Without distortion this is exact (``Q = K^T C K``); with distortion the ellipse is mapped
+    by the undistortion's Jacobian at its centre (first order: the dot is small).
+
+    Parameters
+    ----------
+    conic_px : (N, 3, 3) float
+        Pixel conics ``q_h^T C q_h = 0`` (distorted image).
+    camera : runecal.camera.Camera
+
+    Returns
+    -------
+    Q : (N, 3, 3) float
+        Conics in undistorted normalized coordinates, scaled so that ``Q[2, 2] < 0`` inside
+        ``(x - x0)^T S (x - x0) = 1`` form (``S`` positive definite).
+    x0 : (N, 2) float
+        Undistorted normalized images of the ellipse centres; NaN where undefined.
+    """
+    C = np.asarray(conic_px, float).reshape(-1, 3, 3)
+    q0, S = _conic_center_shape(C)
+    if not np.any(camera.dist):
+        Kinv = np.linalg.inv(camera.K)
+        x0 = (q0 - camera.K[:2, 2]) @ Kinv[:2, :2].T
+        # x = K^-1 q  =>  q - q0 = K2 (x - x0) with K2 the upper-left 2x2 of K
+        K2 = camera.K[:2, :2]
+        Sn = np.einsum("ji,njk,kl->nil", K2, S, K2)
+    else:
+        eps = 0.5  # px, finite-difference step of the undistortion Jacobian
+        pts = np.concatenate([q0, q0 + [eps, 0.0], q0 + [0.0, eps]])
+        un = camera.unproject(pts)
+        n = len(q0)
+        x0 = un[:n]
+        J = np.stack([(un[n:2 * n] - x0) / eps, (un[2 * n:] - x0) / eps], axis=-1)  # dx/dq (N,2,2)
+        with np.errstate(all="ignore"):
+            Ji = np.linalg.inv(J)
+        Sn = np.einsum("nji,njk,nkl->nil", Ji, S, Ji)  # J^-T S J^-1
+    Q = np.empty((len(C), 3, 3))
+    Q[:, :2, :2] = Sn
+    Sx = np.einsum("nij,nj->ni", Sn, x0)
+    Q[:, :2, 2] = -Sx
+    Q[:, 2, :2] = -Sx
+    Q[:, 2, 2] = np.einsum("ni,ni->n", x0, Sx) - 1.0
+    return Q, x0
+
+
+def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two feasible plane orientations of each circle's cone (eq. (2)).
+
+    With the cone ``X^T Q X = 0`` scaled to eigenvalues ``l1 >= l2 > 0 > l3`` and eigenvectors
+    ``v1, v2, v3``, the supporting plane's normal is ``h v1 +/- g v3`` with
+    ``h = sqrt((l1 - l2)/(l1 - l3))``, ``g = sqrt((l2 - l3)/(l1 - l3))`` (eq. (2), third column of
+    ``R_Q``; the two back-facing solutions are dropped).
+
+    Parameters
+    ----------
+    Q : (N, 3, 3) float
+        Conics in undistorted normalized coordinates.
+
+    Returns
+    -------
+    m : (N, 2, 3) float
+        Unit normals, camera frame, oriented as the board's ``z`` axis (into the print, away
+        from the camera: ``m_z > 0``).
+    ok : (N,) bool
+        False where the conic is not a real ellipse (signature not ``(+, +, -)``).
+    """
+    Q = np.asarray(Q, float)
+    with np.errstate(all="ignore"):
+        lam, V = np.linalg.eigh(Q)  # ascending
+    # make the signature (+, +, -): flip when two eigenvalues are negative
+    flip = (lam[:, 1] < 0)
+    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
+    V = np.where(flip[:, None, None], V[:, :, ::-1], V)
+    # now lam ascending: l3 = lam[:,0] < 0 < l2 = lam[:,1] <= l1 = lam[:,2]
+    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
+    ok = (l3 < 0) & (l2 > 0) & np.isfinite(l1)
+    den = np.where(ok, l1 - l3, 1.0)
+    h = np.sqrt(np.clip((l1 - l2) / den, 0, 1))
+    g = np.sqrt(np.clip((l2 - l3) / den, 0, 1))
+    v1 = V[:, :, 2]
+    v3 = V[:, :, 0]
+    m = np.stack([h[:, None] * v1 + g[:, None] * v3, -h[:, None] * v1 + g[:, None] * v3], axis=1)
+    m *= np.where(m[..., 2:3] < 0, -1.0, 1.0)
+    with np.errstate(all="ignore"):
+        m /= np.linalg.norm(m, axis=-1, keepdims=True)
+    ok &= np.all(np.isfinite(m), axis=(1, 2))
+    return m, ok
+
+
+@dataclass(frozen=True)
+class DotPlanes:
+    """Per-dot geometry in undistorted normalized coordinates (input of the ring search).
+
+    Attributes
+    ----------
+    Q : (N, 3, 3) float
+        Normalized conics.
+    x0 : (N, 2) float
+        Undistorted normalized ellipse centres.
+    normals : (N, 2, 3) float
+        The two feasible plane normals (board ``z`` axis in the camera frame, ``z > 0``).
+    size : (N,) float
+        Geometric-mean semi-axis, normalized units (a scale for neighbourhoods).
+    ok : (N,) bool
+        Usable dots (real ellipse, finite centre).
+    """
+
+    Q: np.ndarray
+    x0: np.ndarray
+    normals: np.ndarray
+    size: np.ndarray
+    ok: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.x0)
+
+
+def dot_planes(conic_px: np.ndarray, camera) -> DotPlanes:
+    """Precompute :class:`DotPlanes` for pixel conics ``(N, 3, 3)`` seen by ``camera``."""
+    Q, x0 = normalized_conics(conic_px, camera)
+    m, ok = plane_normals(Q)
+    _, S = _conic_center_shape(Q)
+    with np.errstate(all="ignore"):
+        size = np.linalg.det(S) ** -0.25
+    ok = ok & np.all(np.isfinite(x0), axis=1) & np.isfinite(size) & (size > 0)
+    return DotPlanes(Q=Q, x0=x0, normals=m, size=np.where(ok, size, np.nan), ok=ok)
+
+
+def rotation_with_axis(m: np.ndarray) -> np.ndarray:
+    """Rotations ``R`` (P, 3, 3) whose third column is the unit vector ``m`` (P, 3).
+
+    The first column is the camera ``x`` axis made orthogonal to ``m`` (the free in-plane angle
+    ``alpha`` of eq. (2) fixed this way), so ``R^T`` maps camera rays to a rectified plane with
+    the board's handedness.
+    """
+    m = np.asarray(m, float)
+    ex = np.zeros_like(m)
+    ex[:, 0] = 1.0
+    u1 = ex - m[:, 0:1] * m
+    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
+    u2 = np.cross(m, u1)
+    return np.stack([u1, u2, m], axis=-1)
+
+
+def rectify_conics(Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and radii of conics on the rectified plane ``z' = 1`` of rotations ``R``.
+
+    Parameters
+    ----------
+    Q : (P, 3, 3) float
+        Normalized conics.
+    R : (P, 3, 3) float
+        Rotations camera <- rectified (``X = R X'``).
+
+    Returns
+    -------
+    c : (P, 2) float
+        Rectified centres (units of the plane's distance along its normal).
+    r : (P,) float
+        Rectified radii (geometric mean of the semi-axes).
+    """
+    Qr = np.einsum("pji,pjk,pkl->pil", R, Q, R)  # R^T Q R
+    c, S = _conic_center_shape(Qr)
+    with np.errstate(all="ignore"):
+        r = np.linalg.det(S) ** -0.25
+    return c, r
+
+
+# ------------------------------------------------------------------------------------------
+# Homographies
+# ------------------------------------------------------------------------------------------
+
+def fit_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """Least-squares homography ``dst ~ H src`` over all points (OpenCV's normalized DLT + LM).
+
+    Parameters
+    ----------
+    src, dst : (M, 2) float, M >= 4
+
+    Returns
+    -------
+    H : (3, 3) float with ``H[2, 2] = 1``, or None when degenerate.
+    """
+    import cv2
+
+    src = np.ascontiguousarray(src, np.float64).reshape(-1, 2)
+    dst = np.ascontiguousarray(dst, np.float64).reshape(-1, 2)
+    if len(src) < 4 or not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        return None
+    try:
+        H, _ = cv2.findHomography(src, dst, 0)
+    except cv2.error:
+        return None
+    if H is None or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-300:
+        return None
+    return H / H[2, 2]
+
+
+def apply_h(H: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Apply a homography (3, 3) to points (M, 2)."""
+    ph = p @ H[:, :2].T + H[:, 2]
+    with np.errstate(all="ignore"):
+        return ph[:, :2] / ph[:, 2:3]
+
+
+# ------------------------------------------------------------------------------------------
+# Candidates
+# ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RingCandidate:
+    """One slot-grid reading of a hypothesised tag (output of stage 3, input of stage 5).
+
+    Attributes
+    ----------
+    family : str
+    slot_dot : (L, 43) int
+        Dot index read in each slot (layer, observed sector position), -1 if none.
+    slot_state : (L, 43) int8
+        1 dot present, 0 slot empty, -1 slot unreadable (outside the image: an erasure).
+    H : (3, 3) float
+        Homography tag-reference coordinates -> undistorted normalized image coordinates.
+    pair : (int, int)
+        The two dots that spawned the hypothesis.
+    """
+
+    family: str
+    slot_dot: np.ndarray
+    slot_state: np.ndarray
+    H: np.ndarray
+    pair: tuple[int, int]
+
+    @property
+    def members(self) -> frozenset:
+        """The set of dot indices read (the hash that keeps a ring from being decoded twice)."""
+        return frozenset(int(i) for i in self.slot_dot.ravel() if i >= 0)
+
+    @property
+    def n_dots(self) -> int:
+        return int((self.slot_dot >= 0).sum())
+
+
+def slot_coordinates(family: str) -> np.ndarray:
+    """Slot centres in tag-reference coordinates.
+
+    Returns
+    -------
+    t : (L, 43, 2) float
+        ``t[l, j] = r_l (cos theta_j, -sin theta_j)``, ``theta_j = 2 pi j / 43``, with ``r_l``
+        from :func:`layer_radii`.
+    """
+    r = layer_radii(family)
+    th = 2 * np.pi * np.arange(SECTORS) / SECTORS
+    return r[:, None, None] * np.stack([np.cos(th), -np.sin(th)], axis=-1)[None]
+
+
+class _Reader:
+    """Reads slot grids against the detected dots (one per image and family)."""
+
+    def __init__(self, planes: DotPlanes, family: str, params: RingParams, in_image: Callable):
+        from scipy.spatial import cKDTree
+
+        self.planes = planes
+        self.family = family
+        self.params = params
+        self.in_image = in_image
+        self.t = slot_coordinates(family)  # (L, 43, 2)
+        self.L = self.t.shape[0]
+        self.t_flat = self.t.reshape(-1, 2)
+        self.dot_r = (layer_radii(family) / params.kappa_inv)  # (L,) tag-reference dot radii
+        self.dot_r_flat = np.repeat(self.dot_r, SECTORS)
+        good = np.flatnonzero(planes.ok)
+        self.good = good
+        self.tree = cKDTree(planes.x0[good]) if len(good) else None
+
+    def read(self, H: np.ndarray, tol: float, used: np.ndarray, light: bool = False):
+        """Read all slots of the grid ``H``; returns (slot_dot (L,43), slot_state (L,43)).
+
+        ``light``: a quick first look (no image-border and dot-size checks; states unset).
+        """
+        nslot = len(self.t_flat)
+        slot_dot = np.full(nslot, -1)
+        state = np.zeros(nslot, np.int8)
+        x = apply_h(H, self.t_flat)
+        finite = np.all(np.isfinite(x), axis=1)
+        inside = np.zeros(nslot, bool)
+        if light:
+            inside = finite
+        elif finite.any():
+            inside[finite] = self.in_image(x[finite], H, self.t_flat[finite], self.dot_r_flat[finite])
+        state[~inside] = -1
+        if self.tree is None or not inside.any():
+            return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
+        idx_in = np.flatnonzero(inside)
+        _, nn = self.tree.query(x[idx_in], k=1)
+        cand = self.good[nn]
+        # back to tag-reference coordinates to measure distance and size in dot radii
+        try:
+            Hi = np.linalg.inv(H)
+        except np.linalg.LinAlgError:
+            return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
+        tc = apply_h(Hi, self.planes.x0[cand])
+        d = np.linalg.norm(tc - self.t_flat[idx_in], axis=1) / self.dot_r_flat[idx_in]
+        if light:
+            size_ok = True
+        else:
+            Qt = np.einsum("ji,njk,kl->nil", H, self.planes.Q[cand], H)  # H^T Q H
+            _, S = _conic_center_shape(Qt)
+            with np.errstate(all="ignore"):
+                rad = np.linalg.det(S) ** -0.25
+            size_ok = np.abs(rad / self.dot_r_flat[idx_in] - 1.0) < self.params.size_tol
+        hit = (d < tol) & size_ok & ~used[cand]
+        # a dot answers at most one slot: keep the closest
+        h_idx = np.flatnonzero(hit)
+        h_idx = h_idx[np.argsort(d[h_idx], kind="stable")]
+        _, first = np.unique(cand[h_idx], return_index=True)
+        win = h_idx[first]
+        slot_dot[idx_in[win]] = cand[win]
+        state[idx_in[win]] = 1
+        return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
+
+    def refine(self, H: np.ndarray, slot_dot: np.ndarray, used: np.ndarray, iterations: int = 2):
+        """Refit ``H`` to the dots of a first reading and reread with ``refine_tol``.
+
+        Returns ``(H, slot_dot, slot_state)`` or None when too few dots support the grid.
+        """
+        p = self.params
+        state = None
+        for _ in range(iterations):
+            m = slot_dot.ravel() >= 0
+            if m.sum() < max(6, p.min_dots // 2):
+                return None
+            H2 = fit_homography(self.t_flat[m], self.planes.x0[slot_dot.ravel()[m]])
+            if H2 is None:
+                return None
+            H = H2
+            slot_dot, state = self.read(H, p.refine_tol, used)
+        if state is None or (slot_dot >= 0).sum() < p.min_dots:
+            return None
+        return H, slot_dot, state
+
+
+def _candidate_pairs(planes: DotPlanes, params: RingParams, used: np.ndarray):
+    """Pairs of dots that may lie on one ring, best first, with their averaged rotations.
+
+    Returns
+    -------
+    pairs : (P, 2) int
+    R : (P, 3, 3) float
+        Averaged rotation (rectified -> camera) of each pair.
+    c : (P, 2, 2) float
+        Rectified centres of the two dots.
+    r : (P, 2) float
+        Rectified radii of the two dots.
+    """
+    from scipy.spatial import cKDTree
+
+    good = np.flatnonzero(planes.ok & ~used)
+    empty = (np.zeros((0, 2), int), np.zeros((0, 3, 3)), np.zeros((0, 2, 2)), np.zeros((0, 2)))
+    if len(good) < 2:
+        return empty
+    x = planes.x0[good]
+    sz = planes.size[good]
+    k = min(params.neighbours + 1, len(good))
+    tree = cKDTree(x)
+    # scale-free neighbourhood: the nearest neighbours in the image
+    dist, nn = tree.query(x, k=k)
+    i = np.repeat(np.arange(len(good)), k - 1)
+    j = nn[:, 1:].ravel()
+    dd = dist[:, 1:].ravel()
+    keep = np.isfinite(dd) & (j < len(good)) & (i < j)
+    # dots of one ring are at most a ring diameter apart (loose in the image: 2.5 x)
+    keep &= dd < 2.5 * params.kappa_inv * np.maximum(sz[i], sz[np.minimum(j, len(good) - 1)])
+    i, j, dd = i[keep], j[keep], dd[keep]
+    # dedupe symmetric pairs found from both ends
+    key = i * len(good) + j
+    key, first = np.unique(key, return_index=True)
+    i, j, dd = i[first], j[first], dd[first]
+    if not len(i):
+        return empty
+    ratio = sz[i] / sz[j]
+    keep = (ratio < 1.6) & (ratio > 1 / 1.6)
+    i, j, dd = i[keep], j[keep], dd[keep]
+    gi, gj = good[i], good[j]
+    # compatible normals: best of the 2 x 2 combinations (paper: inner product threshold)
+    mi = planes.normals[gi]  # (P,2,3)
+    mj = planes.normals[gj]
+    dots = np.einsum("pac,pbc->pab", mi, mj).reshape(-1, 4)
+    best = np.argmax(dots, axis=1)
+    cos_best = dots[np.arange(len(best)), best]
+    keep = cos_best > math.cos(math.radians(params.normal_tol_deg))
+    gi, gj, dd, best = gi[keep], gj[keep], dd[keep], best[keep]
+    if not len(gi):
+        return empty
+    a, b = best // 2, best % 2
+    m = planes.normals[gi, a] + planes.normals[gj, b]  # rotation average (axis mean)
+    m /= np.linalg.norm(m, axis=1, keepdims=True)
+    R = rotation_with_axis(m)
+    P = len(gi)
+    c, r = rectify_conics(np.concatenate([planes.Q[gi], planes.Q[gj]]), np.concatenate([R, R]))
+    c = np.stack([c[:P], c[P:]], axis=1)
+    r = np.stack([r[:P], r[P:]], axis=1)
+    with np.errstate(all="ignore"):
+        rr = r[:, 0] / r[:, 1]
+        chord = np.linalg.norm(c[:, 0] - c[:, 1], axis=1)
+        rho = params.kappa_inv * r.mean(1)
+        # angle subtended by the chord on the ring: a whole number of sectors
+        n_sec = 2 * np.arcsin(np.clip(chord / (2 * rho), 0, 1)) * SECTORS / (2 * np.pi)
+    keep = (np.isfinite(rr) & (rr < params.radius_ratio) & (rr > 1 / params.radius_ratio)
+            & (chord < 2 * rho) & (n_sec > 0.5)
+            & (np.abs(n_sec - np.round(n_sec)) < params.sector_tol))
+    # best first: close pairs (adjacent slots) in units of dot size
+    score = (dd / np.sqrt(sz[np.searchsorted(good, gi)] * sz[np.searchsorted(good, gj)]))
+    order = np.flatnonzero(keep)[np.argsort(score[keep], kind="stable")]
+    return np.stack([gi[order], gj[order]], axis=1), R[order], c[order], r[order]
+
+
+def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_inv: float):
+    """The ring hypotheses of one pair as initial grids ``H`` (tag-reference -> normalized).
+
+    Two centres (either side of the chord, paper Fig. 3b) times one hypothesis per layer the
+    pair's ring may be (RUNE-129: 3), the pair's first dot at observed position 0.
+    """
+    rho = kappa_inv * r.mean()
+    mid = c.mean(0)
+    chord = c[1] - c[0]
+    L = np.linalg.norm(chord)
+    perp = np.array([-chord[1], chord[0]]) / L
+    off = math.sqrt(max(rho * rho - L * L / 4, 0.0))
+    radii = layer_radii(family)
+    out = []
+    for centre in (mid + off * perp, mid - off * perp):
+        v = c[0] - centre
+        th = math.atan2(-v[1], v[0])  # CCW as seen on the print (y down)
+        ct, st = math.cos(th), math.sin(th)
+        for rl in radii:
+            s = rho / rl  # rectified outer radius when the pair is on this layer
+            A = np.array([[s * ct, s * st, centre[0]], [-s * st, s * ct, centre[1]], [0, 0, 1.0]])
+            out.append(R @ A)
+    return out
+
+
+def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_image: Callable,
+               params: RingParams = RingParams(), used: np.ndarray | None = None,
+               stats: dict | None = None) -> list:
+    """Search rings and hand each new reading to ``verify`` (stages 3 -> 5).
+
+    Parameters
+    ----------
+    planes : DotPlanes
+        From :func:`dot_planes`.
+    families : iterable of str
+        Families to look for.
+    verify : callable ``(RingCandidate) -> result or None``
+        Stage 5. A truthy result must have ``dot_index_image`` ((D,) int): the dots it takes,
+        which no later hypothesis may use.
+    in_image : callable ``(x (M,2), H, t (M,2), dot_r (M,)) -> (M,) bool``
+        Whether a slot (normalized image position ``x``) can be read: False outside the image.
+    params : RingParams
+    used : (N,) bool, optional
+        Dots already taken (updated in place).
+    stats : dict, optional
+        Filled with counters ``pairs``, ``readings``, ``verified``.
+
+    Returns
+    -------
+    list
+        The accepted results of ``verify``, in the order found.
+    """
+    n = len(planes)
+    used = np.zeros(n, bool) if used is None else used
+    results = []
+    st = {"pairs": 0, "readings": 0, "verified": 0}
+    for family in families:
+        reader = _Reader(planes, family, params, in_image)
+        pairs, R, c, r = _candidate_pairs(planes, params, used)
+        st["pairs"] += len(pairs)
+        seen: set = set()
+        budget = params.max_hypotheses
+        for p in range(len(pairs)):
+            k, w = pairs[p]
+            if used[k] or used[w]:
+                continue
+            if budget <= 0:
+                break
+            # first reading of every hypothesis of the pair; refine and verify the best ones
+            firsts = []
+            for H0 in _hypotheses(R[p], c[p], r[p], family, params.kappa_inv):
+                budget -= 1
+                st["readings"] += 1
+                sd, _ = reader.read(H0, params.read_tol, used, light=True)
+                firsts.append(((sd >= 0).sum(), H0, sd))
+            firsts.sort(key=lambda f: -f[0])
+            top = firsts[0][0]
+            for n_read, H0, sd in firsts:
+                if n_read < max(params.min_dots // 2, 0.5 * top) or used[k] or used[w]:
+                    break
+                got = reader.refine(H0, sd, used)
+                if got is None:
+                    continue
+                H, slot_dot, state = got
+                cand = RingCandidate(family=family, slot_dot=slot_dot, slot_state=state, H=H,
+                                     pair=(int(k), int(w)))
+                key = cand.members
+                if key in seen:
+                    continue
+                seen.add(key)
+                st["verified"] += 1
+                res = verify(cand)
+                if res:
+                    results.append(res)
+                    used[np.asarray(res.dot_index_image, int)] = True
+                    break
+    if stats is not None:
+        stats.update(st)
+    return results

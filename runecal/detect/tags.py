@@ -1,0 +1,561 @@
+"""Stage 5: decode, align and verify ring readings (Bergamasco et al. 2016, section 2.3).
+
+A :class:`~runecal.detect.rings.RingCandidate` (slots read present / empty / unreadable) becomes
+a word of 43 symbols (sectors with an unreadable slot, and empty RUNE-129 sectors, are erasures),
+which the family's cyclic-code decoder corrects (errors + erasures, ``2t + e <= d - 1``) and
+aligns (the rotation: observed position ``j`` is printed sector ``(j + rotation) % 43``).
+
+A decoded word is then *verified* against the target: a homography board (mm) -> undistorted
+normalized image is fitted to the dots read where the codeword has a dot, every dot of the tag
+is re-projected, detected dots are re-associated (recovering dots the first reading missed),
+dots inconsistent with the fit (residual > ``outlier_k`` robust sigmas) are dropped, and the
+detection is accepted only if enough of the expected visible dots agree, the fit residual is
+small and few dots sit in slots the codeword leaves empty. This is what keeps natural photos
+free of detections.
+
+Symbols: ``D`` dots of one detection, ``N`` image dots, ``L`` layers, ``S = 43`` sectors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..targets.model import FAMILIES, RING_TO_DOT
+from .rings import SECTORS, RingCandidate, apply_h, fit_homography
+
+__all__ = ["TagParams", "TagDetection", "TagVerifier"]
+
+
+@dataclass(frozen=True)
+class TagParams:
+    """Parameters of decoding and verification (stage 5).
+
+    Attributes
+    ----------
+    assoc_tol : float, default 0.5, dot radii
+        A detected dot is associated with a tag dot when its centre, mapped to the board by the
+        fitted homography, is within this many dot radii of it. Lower it in dense clutter.
+    size_tol : float, default 0.35
+        Largest relative error of an associated dot's radius on the board (rectified by the
+        homography) against the printed radius.
+    outlier_k : float, default 4.0, robust sigmas
+        Dots whose fit residual exceeds this many robust sigmas (1.4826 MAD, floored at
+        ``sigma_floor``) are dropped.
+    sigma_floor : float, default 0.02, dot radii
+        Floor of the robust sigma (the residual of perfect dots is noise only).
+    max_rms : float, default 0.12, dot radii
+        Largest RMS residual of the final homography fit (board frame, in printed dot radii).
+        The dominant guard against false positives; raise it only for strongly distorted lenses
+        used without a camera file.
+    min_fraction : float, default 0.5
+        Fewest associated dots, as a fraction of the tag's dots expected inside the image.
+        Lower it (e.g. 0.3) to accept heavily occluded RUNE-129 tags at some false-positive risk.
+    min_dots : int, default 10
+        Fewest associated dots, absolute.
+    max_spurious : float, default 0.15
+        Largest number of detected dots in slots the codeword leaves empty, as a fraction of the
+        associated dots.
+    min_margin : int, default 1, symbols
+        Smallest decision margin (decoder's ``margin``) accepted.
+    infer_occlusion : bool, default True
+        A slot read as empty is taken for an erasure (not a 0 symbol) unless the image there
+        looks like paper: brightness within ``paper_tol`` of the tag's paper level and little
+        texture. Occluders then cost erasures (1 unit of the ``2t + e <= d - 1`` budget) instead
+        of errors (2 units).
+    paper_tol : float, default 0.3, fraction of the paper-ink contrast
+        Tolerance of the paper test.
+    target_match : bool, default True
+        When the cyclic-code decoder gives up (more erasures than ``d - 1``, e.g. a sparse
+        RUNE-43 word under a large occluder), match the word against the *target's* codewords
+        at all 43 rotations instead: accepted if the best (tag, rotation) disagrees in at most
+        ``match_max_errors`` of at least ``match_min_known`` read symbols and every other one
+        disagrees in ``match_margin`` more. The restricted codebook (the target's few tags)
+        keeps this safe; the geometric verification still applies. Turn it off to use the
+        code alone.
+    match_max_errors : int, default 1, symbols
+    match_min_known : int, default 16, symbols
+    match_margin : int, default 6, symbols
+    """
+
+    assoc_tol: float = 0.5
+    size_tol: float = 0.35
+    outlier_k: float = 4.0
+    sigma_floor: float = 0.02
+    max_rms: float = 0.12
+    min_fraction: float = 0.5
+    min_dots: int = 10
+    max_spurious: float = 0.15
+    min_margin: int = 1
+    infer_occlusion: bool = True
+    paper_tol: float = 0.3
+    target_match: bool = True
+    match_max_errors: int = 1
+    match_min_known: int = 16
+    match_margin: int = 6
+
+    def __post_init__(self) -> None:
+        for name in ("assoc_tol", "size_tol", "outlier_k", "sigma_floor", "max_rms"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 <= self.min_fraction <= 1:
+            raise ValueError(f"min_fraction must be in [0, 1], got {self.min_fraction}")
+        if self.min_dots < 4:
+            raise ValueError(f"min_dots must be >= 4, got {self.min_dots}")
+        if self.max_spurious < 0:
+            raise ValueError(f"max_spurious must be >= 0, got {self.max_spurious}")
+
+
+@dataclass(frozen=True)
+class TagDetection:
+    """One detected, decoded and verified tag.
+
+    Attributes
+    ----------
+    family : str
+    id : int
+        runecal id (canonical rotation numbering).
+    original_id : int
+        The original implementation's numbering.
+    rotation : int
+        Observed position ``j`` of the reading is printed sector ``(j + rotation) % 43``.
+    errors, erasures : int
+        Symbols corrected and erased by the decoder.
+    margin : int
+        Decoder's decision margin (distance to the capability bound, symbols).
+    tag_index : int
+        Index into ``target.tags``.
+    dot_layer, dot_sector : (D,) int
+        Each dot's slot on the print.
+    dot_index : (D,) int
+        Index into ``target.dot_xyz`` (and ``target.points``).
+    dot_index_image : (D,) int
+        Index into the image's ellipses.
+    xy : (D, 2) float, pixels
+        Best estimate of the projected dot centre (bias-corrected when a pose is known;
+        see ``centre_kind``).
+    xy_ellipse : (D, 2) float, pixels
+        Fitted ellipse centres.
+    conic : (D, 3, 3) float
+        Pixel conics of the dots.
+    residual : (D,) float, pixels
+        Ellipse-fit residuals (stage 2).
+    fit_residual : (D,) float, dot radii
+        Distance of each dot from the fitted homography's prediction, on the board.
+    homography : (3, 3) float
+        Board frame (x, y mm, tag plane z = 0) -> undistorted pixels (``K H_normalized``).
+    rms_px : float, pixels
+        Per-point RMS of the homography fit, in undistorted pixels.
+    n_expected : int
+        Dots of the tag expected inside the image.
+    n_spurious : int
+        Detected dots found in slots the codeword leaves empty.
+    rt_cam_tag : (6,) float or None
+        Pose board -> camera from this tag's dots alone (Rodrigues rad, mm), with the camera
+        or focal-length estimate used.
+    centre_kind : str
+        ``"ellipse"`` (xy = ellipse centres) or ``"projected"`` (bias-corrected).
+    """
+
+    family: str
+    id: int
+    original_id: int
+    rotation: int
+    errors: int
+    erasures: int
+    margin: int
+    tag_index: int
+    dot_layer: np.ndarray
+    dot_sector: np.ndarray
+    dot_index: np.ndarray
+    dot_index_image: np.ndarray
+    xy: np.ndarray
+    xy_ellipse: np.ndarray
+    conic: np.ndarray
+    residual: np.ndarray
+    fit_residual: np.ndarray
+    homography: np.ndarray
+    rms_px: float
+    n_expected: int
+    n_spurious: int
+    rt_cam_tag: np.ndarray | None = None
+    centre_kind: str = "ellipse"
+
+    def __len__(self) -> int:
+        return len(self.dot_index)
+
+
+def _conic_radius(C: np.ndarray) -> np.ndarray:
+    """Geometric-mean semi-axis of conics (M, 3, 3)."""
+    A = C[:, :2, :2]
+    b = C[:, :2, 2]
+    with np.errstate(all="ignore"):
+        q0 = -np.linalg.solve(A, b[..., None])[..., 0]
+        k = np.einsum("ni,ni->n", b, -q0) - C[:, 2, 2]
+        return (np.linalg.det(A / k[:, None, None])) ** -0.25
+
+
+class TagVerifier:
+    """Stage 5 for one image: callable on ring candidates (``verify`` of :func:`find_rings`).
+
+    Parameters
+    ----------
+    target : runecal.targets.Target
+    planes : runecal.detect.rings.DotPlanes
+        The image's dots in normalized coordinates.
+    ellipses : Ellipses
+        The image's dots (pixel centres, conics, residuals).
+    camera : runecal.camera.Camera
+        Camera (or focal-length estimate) the normalized coordinates refer to.
+    in_image : callable
+        Whether normalized points (with their dot radius) can be read (see find_rings).
+    params : TagParams
+    """
+
+    def __init__(self, target, planes, ellipses, camera, in_image, params: TagParams = TagParams(),
+                 gray=None):
+        from scipy.spatial import cKDTree
+
+        try:
+            from ..coding import get_family
+        except ImportError:  # package __init__ not exporting yet
+            from ..coding.codes import get_family
+
+        self.target = target
+        self.planes = planes
+        self.ellipses = ellipses
+        self.camera = camera
+        self.in_image = in_image
+        self.params = params
+        self.fams = {}
+        self.tables = {}
+        for fam in {t.family for t in target.tags}:
+            f = get_family(fam)
+            self.fams[fam] = f
+            L = FAMILIES[fam][0]
+            self.tables[fam] = np.array(
+                [int(f.symbol_from_layers(np.array([(b >> l) & 1 for l in range(L)], bool)))
+                 for b in range(2 ** L)], int)
+        good = np.flatnonzero(planes.ok)
+        self.good = good
+        self.tree = cKDTree(planes.x0[good]) if len(good) else None
+        self.used = np.zeros(len(planes), bool)
+        self.rejections: dict[str, int] = {}
+        self._gray_src = gray
+        self._gray = None
+
+    def _sample(self, q: np.ndarray) -> np.ndarray:
+        """Grey levels (bilinear) at pixel points (M, 2); NaN outside the image."""
+        import cv2
+
+        if self._gray is None:
+            from .ellipses import as_gray
+
+            self._gray = as_gray(self._gray_src)
+        m = q.astype(np.float32).reshape(-1, 1, 2)
+        out = cv2.remap(self._gray, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+        return out.reshape(-1)
+
+    def _occluded(self, cand: RingCandidate) -> np.ndarray:
+        """(L, 43) bool: empty slots whose image does not look like paper (section 2.3 erasures)."""
+        from ..camera import distort_normalized
+        from .rings import layer_radii, slot_coordinates
+
+        st = cand.slot_state
+        empty = st == 0
+        occ = np.zeros_like(empty)
+        if self._gray_src is None or not empty.any() or not (st == 1).any():
+            return occ
+        t = slot_coordinates(cand.family)  # (L, 43, 2)
+        r = (layer_radii(cand.family) / RING_TO_DOT)[:, None] * np.ones((1, SECTORS))
+        # centre and 4 points at 0.6 dot radii
+        offs = np.array([[0, 0], [0.6, 0], [-0.6, 0], [0, 0.6], [0, -0.6]])
+        pts = t[..., None, :] + r[..., None, None] * offs  # (L, 43, 5, 2)
+        x = apply_h(cand.H, pts.reshape(-1, 2))
+        q = self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
+        v = self._sample(q).reshape(st.shape + (5,))
+        ink = np.nanmedian(v[st == 1][:, 0])
+        paper_samples = v[empty][:, 0]
+        if not np.isfinite(paper_samples).any():
+            return occ
+        paper = np.nanpercentile(paper_samples, 80)
+        contrast = paper - ink
+        if not contrast > 10:
+            return occ
+        tol = self.params.paper_tol * contrast
+        with np.errstate(invalid="ignore"):
+            looks_paper = (np.abs(v - paper) < tol).all(axis=-1)
+        occ = empty & ~looks_paper
+        return occ
+
+    def _reject(self, why: str):
+        self.rejections[why] = self.rejections.get(why, 0) + 1
+        return None
+
+    def word(self, cand: RingCandidate) -> np.ndarray:
+        """Observed symbols (43,) of a reading; -1 = erasure."""
+        L = cand.slot_state.shape[0]
+        bits = np.zeros(SECTORS, int)
+        for l in range(L):
+            bits |= (cand.slot_state[l] == 1).astype(int) << l
+        sym = self.tables[cand.family][bits]
+        bad = cand.slot_state < 0
+        if self.params.infer_occlusion:
+            bad = bad | self._occluded(cand)
+        sym[np.any(bad, axis=0)] = -1
+        return sym
+
+    def __call__(self, cand: RingCandidate):
+        fam = self.fams.get(cand.family)
+        if fam is None:
+            return self._reject("family not in target")
+        word = self.word(cand)
+        dec = fam.decode(word)
+        if not dec and self.params.target_match:
+            dec = self._match_target(word, cand.family, fam)
+        if not dec:
+            return self._reject("undecodable")
+        if int(dec.margin) < self.params.min_margin:
+            return self._reject("low margin")
+        ti = self.target.tag_index(cand.family, int(dec.id))
+        if ti is None:
+            return self._reject("id not in target")
+        return self._verify(cand, dec, ti)
+
+    def _match_target(self, word: np.ndarray, family: str, fam):
+        """Nearest codeword of the target's tags over all rotations (see ``target_match``)."""
+        from types import SimpleNamespace
+
+        p = self.params
+        known = word >= 0
+        if known.sum() < p.match_min_known:
+            return None
+        tags = [t for t in self.target.tags if t.family == family]
+        if not tags:
+            return None
+        j = np.arange(SECTORS)
+        rots = (j[None, :] + j[:, None]) % SECTORS  # [rotation, j] -> printed sector
+        best = []
+        for t in tags:
+            mism = ((t.codeword[rots] != word[None, :]) & known[None, :]).sum(1)  # per rotation
+            for r in np.argsort(mism)[:2]:
+                best.append((int(mism[r]), t.id, int(r)))
+        best.sort()
+        if best[0][0] > p.match_max_errors:
+            return None
+        if len(best) > 1 and best[1][0] - best[0][0] < p.match_margin:
+            return None
+        e, tid, rot = best[0]
+        return SimpleNamespace(id=tid, original_id=int(fam.original_id(tid)), rotation=rot, errors=e,
+                               erasures=int((~known).sum()),
+                               margin=int(best[1][0] - e) if len(best) > 1 else int(known.sum()))
+
+    # -- verification ---------------------------------------------------------------------
+    def _associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray):
+        """Nearest unused image dot to each board point under homography ``Hb`` (board -> norm).
+
+        Returns (image dot index or -1 (M,), board residual in dot radii (M,)).
+        """
+        p = self.params
+        M = len(xy_b)
+        out = np.full(M, -1)
+        res = np.full(M, np.inf)
+        if self.tree is None or M == 0:
+            return out, res
+        x = apply_h(Hb, xy_b)
+        fin = np.all(np.isfinite(x), axis=1)
+        if not fin.any():
+            return out, res
+        idx = np.flatnonzero(fin)
+        _, nn = self.tree.query(x[idx], k=1)
+        cand = self.good[nn]
+        try:
+            Hi = np.linalg.inv(Hb)
+        except np.linalg.LinAlgError:
+            return out, res
+        back = apply_h(Hi, self.planes.x0[cand])
+        d = np.linalg.norm(back - xy_b[idx], axis=1) / rad_b[idx]
+        Cb = np.einsum("ji,njk,kl->nil", Hb, self.planes.Q[cand], Hb)
+        size_ok = np.abs(_conic_radius(Cb) / rad_b[idx] - 1) < p.size_tol
+        ok = (d < p.assoc_tol) & size_ok & ~self.used[cand]
+        # one image dot per board dot: keep the closest
+        order = np.argsort(d)
+        taken = set()
+        for o in order:
+            if ok[o] and int(cand[o]) not in taken:
+                taken.add(int(cand[o]))
+                out[idx[o]] = cand[o]
+                res[idx[o]] = d[o]
+        return out, res
+
+    def _verify(self, cand: RingCandidate, dec, ti: int):
+        p = self.params
+        tg = self.target
+        tag = tg.tags[ti]
+        L = cand.slot_state.shape[0]
+        rot = int(dec.rotation)
+        sel = np.flatnonzero(tg.dot_tag == ti)
+        lay = tg.dot_layer[sel]
+        sec = tg.dot_sector[sel]
+        xy_b = tg.dot_xyz[sel, :2]
+        rad_b = tg.dot_radius[sel]
+        # observed position of each printed sector: j = (s - rotation) % 43
+        j = (sec - rot) % SECTORS
+        seed = cand.slot_dot[lay, j]
+        m = seed >= 0
+        if m.sum() < 6:
+            return self._reject("too few consistent dots")
+        Hb = fit_homography(xy_b[m], self.planes.x0[seed[m]])
+        if Hb is None:
+            return self._reject("degenerate fit")
+        # re-associate every tag dot, drop outliers, refit (twice)
+        for _ in range(2):
+            img, res = self._associate(Hb, xy_b, rad_b)
+            ok = img >= 0
+            if ok.sum() < max(6, p.min_dots // 2):
+                return self._reject("too few dots after association")
+            r = res[ok]
+            sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
+            keep = ok.copy()
+            keep[ok] = r <= np.median(r) + p.outlier_k * sigma
+            H2 = fit_homography(xy_b[keep], self.planes.x0[img[keep]])
+            if H2 is None:
+                return self._reject("degenerate fit")
+            Hb = H2
+        img, res = self._associate(Hb, xy_b, rad_b)
+        ok = img >= 0
+        if ok.any():  # the same robust cut on the final association
+            r = res[ok]
+            sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
+            bad = np.flatnonzero(ok)[r > np.median(r) + p.outlier_k * sigma]
+            ok[bad] = False
+            img[bad] = -1
+        n = int(ok.sum())
+        # expected visible dots: inside the image by the fitted homography
+        xn = apply_h(Hb, xy_b)
+        fin = np.all(np.isfinite(xn), axis=1)
+        vis = np.zeros(len(sel), bool)
+        if fin.any():
+            # tag-reference radii for the in-image test: the dot radius relative to R
+            t_ref = (xy_b - tag.center) / tag.radius
+            Hr = Hb @ np.array([[tag.radius, 0, tag.center[0]], [0, tag.radius, tag.center[1]], [0, 0, 1]])
+            vis[fin] = self.in_image(xn[fin], Hr, t_ref[fin], rad_b[fin] / tag.radius)
+        if p.infer_occlusion and self._gray_src is not None:
+            vis &= ~self._hidden(Hb, xy_b, tag, ti, cand.family, ok, vis)
+        n_exp = int(vis.sum())
+        if n < p.min_dots:
+            return self._reject("too few dots")
+        if n < p.min_fraction * n_exp:
+            return self._reject("too few of the expected dots")
+        resid = res[ok]
+        rms = float(np.sqrt(np.mean(resid ** 2)))
+        if rms > p.max_rms:
+            return self._reject("fit residual too large")
+        # spurious dots in slots the codeword leaves empty
+        n_spur = self._spurious(Hb, tag, ti, cand.family)
+        if n_spur > p.max_spurious * n:
+            return self._reject("dots in empty slots")
+        img_ok = img[ok]
+        self.used[img_ok] = True
+        ell = self.ellipses
+        K = self.camera.K
+        Hpx = K @ Hb
+        Hpx = Hpx / Hpx[2, 2]
+        # per-point RMS in undistorted pixels
+        und = self.camera.normalized_to_pixel(self.planes.x0[img_ok])
+        pred = apply_h(Hpx, xy_b[ok])
+        rms_px = float(np.sqrt(np.mean(np.sum((und - pred) ** 2, axis=1))))
+        xy_e = np.asarray(ell.center, float)[img_ok]
+        return TagDetection(
+            family=cand.family, id=int(dec.id), original_id=int(dec.original_id), rotation=rot,
+            errors=int(dec.errors), erasures=int(dec.erasures), margin=int(dec.margin), tag_index=ti,
+            dot_layer=lay[ok].astype(int), dot_sector=sec[ok].astype(int), dot_index=sel[ok].astype(int),
+            dot_index_image=img_ok.astype(int), xy=xy_e.copy(), xy_ellipse=xy_e,
+            conic=np.asarray(ell.conic, float)[img_ok], residual=np.asarray(ell.residual, float)[img_ok],
+            fit_residual=resid, homography=Hpx, rms_px=rms_px, n_expected=n_exp, n_spurious=n_spur)
+
+    def _hidden(self, Hb, xy_b, tag, ti, family, ok, vis) -> np.ndarray:
+        """Missing tag dots whose image is neither ink nor paper (under an occluder)."""
+        from ..camera import distort_normalized
+
+        miss = vis & ~ok
+        hidden = np.zeros(len(xy_b), bool)
+        if not miss.any() or not ok.any():
+            return hidden
+        emp = self._empty_slots(tag, ti, family)[0]
+
+        def px(xy):
+            x = apply_h(Hb, xy)
+            return self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
+
+        ink = np.nanmedian(self._sample(px(xy_b[ok])))
+        vp = self._sample(px(emp)) if len(emp) else np.zeros(0)
+        if not np.isfinite(vp).any():
+            return hidden
+        paper = np.nanpercentile(vp, 80)
+        contrast = paper - ink
+        if not contrast > 10:
+            return hidden
+        # a missing dot is genuinely missing (not hidden) if its slot shows paper, or shows a
+        # dark blob with paper around it (a dot stage 1-2 failed on); anything else is hidden
+        mi = np.flatnonzero(miss)
+        ang = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+        ring = xy_b[mi, None, :] + 1.8 * (np.linalg.norm(xy_b[mi] - tag.center, axis=1) / RING_TO_DOT)[:, None, None] \
+            * np.stack([np.cos(ang), np.sin(ang)], -1)[None]
+        vc = self._sample(px(xy_b[mi]))
+        vr = self._sample(px(ring.reshape(-1, 2))).reshape(len(mi), -1)
+        tol = self.params.paper_tol * contrast
+        with np.errstate(invalid="ignore"):
+            is_paper = np.abs(vc - paper) < tol
+            is_dot = (np.abs(vc - ink) < tol) & np.all(np.abs(vr - paper) < tol, axis=1)
+        hidden[mi] = ~(is_paper | is_dot)
+        return hidden
+
+    def _empty_slots(self, tag, ti: int, family: str):
+        """Board positions (M, 2) mm and dot radii (M,) of the slots the codeword leaves empty."""
+        from .rings import layer_radii
+
+        tg = self.target
+        L = FAMILIES[family][0]
+        radii = layer_radii(family) * tag.radius
+        full = np.ones((L, SECTORS), bool)
+        sel = tg.dot_tag == ti
+        full[tg.dot_layer[sel], tg.dot_sector[sel]] = False  # True where empty
+        l_e, s_e = np.nonzero(full)
+        th = 2 * np.pi * s_e / SECTORS
+        xy = np.column_stack([tag.center[0] + radii[l_e] * np.cos(th), tag.center[1] - radii[l_e] * np.sin(th)])
+        return xy.reshape(-1, 2), radii[l_e] / RING_TO_DOT
+
+    def _spurious(self, Hb: np.ndarray, tag, ti: int, family: str) -> int:
+        """Detected dots in the slots of tag ``ti`` that the codeword leaves empty."""
+        xy, rad = self._empty_slots(tag, ti, family)
+        if not len(xy):
+            return 0
+        img, _ = self._associate(Hb, xy, rad)
+        return int((img >= 0).sum())
+
+
+def pose_from_points(xyz: np.ndarray, x_norm: np.ndarray) -> np.ndarray | None:
+    """Pose ``rt_cam_board`` (6,) from board points (M, 3) mm and their undistorted normalized images.
+
+    Planar IPPE (OpenCV) followed by Levenberg-Marquardt refinement; None if it fails.
+    """
+    import cv2
+
+    if len(xyz) < 4:
+        return None
+    obj = np.ascontiguousarray(xyz, np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(x_norm, np.float64).reshape(-1, 1, 2)
+    I3 = np.eye(3)
+    try:
+        ok, r, t = cv2.solvePnP(obj, img, I3, None, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            return None
+        r, t = cv2.solvePnPRefineLM(obj, img, I3, None, r, t)
+    except cv2.error:
+        return None
+    rt = np.concatenate([r.ravel(), t.ravel()])
+    return rt if np.all(np.isfinite(rt)) else None

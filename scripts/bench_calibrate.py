@@ -1,0 +1,259 @@
+"""Benchmark of the mono calibration (runecal issue 4) -> reports/calibration.md + .json.
+
+    .venv/bin/python scripts/bench_calibrate.py [--quick] [-j 2]
+
+Parts:
+
+A. Rendered sessions (images through the real detector), per built-in camera ('mild',
+   'strong'): RUNE-129 A4 board vs OpenCV's best chessboard pipeline (findChessboardCornersSB
+   with CALIB_CB_ACCURACY, calibrateCamera, opencv5) on the same poses, the same A4 sheet,
+   the same look (blur 0.6 px, noise 2 grey levels). Metric: RMS over a 40x30 image grid of
+   estimated minus true projection after the rotation fit (projection_error_vs_truth), plus
+   parameter errors. Records Zhang-only (iteration 0) vs after the re-localisation loop,
+   and the end-to-end time (detect + calibrate + refine).
+B. Cramer-Rao check (no images): the same poses, centre noise = the noise measured in part A,
+   many seeds; spread of each parameter vs the bound from the Jacobian at the truth.
+C. Iteration gain on synthetic ellipse-centre observations (no images, several seeds, strong
+   distortion, large dots): Zhang-only vs loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from runecal import __version__  # noqa: E402
+from runecal.camera import builtin_camera  # noqa: E402
+from runecal.calibrate import (CalibrationParams, calibrate, intrinsics_covariance, intrinsics_vector,  # noqa: E402
+                               projection_error_vs_truth, synthetic_observations)
+from runecal.calibrate.uncertainty import INTRINSIC_NAMES, camera_from_intrinsics  # noqa: E402
+from runecal.fileio import write_json, write_text  # noqa: E402
+
+NAMES = INTRINSIC_NAMES(5)
+
+
+def chessboard_baseline(images, board, size):
+    """OpenCV's best chessboard pipeline on rendered images: SB + ACCURACY, calibrateCamera."""
+    import cv2
+
+    cols, rows = board.corners_shape
+    obj = board.corner_xyz.astype(np.float32)
+    objs, imgs = [], []
+    flags = cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
+    for img in images:
+        ok, corners = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
+        if ok:
+            objs.append(obj)
+            imgs.append(corners.reshape(-1, 1, 2).astype(np.float32))
+    if len(objs) < 3:
+        return None, len(objs)
+    rms, K, dist, _, _ = cv2.calibrateCamera(objs, imgs, size, None, None)
+    from runecal.camera import Camera
+
+    return Camera(K=K, dist=dist.ravel()[:5], size=size, extra={"rms_per_point_px": rms}), len(objs)
+
+
+def param_errors(cam, truth):
+    return {n: float(e) for n, e in zip(NAMES, intrinsics_vector(cam) - intrinsics_vector(truth))}
+
+
+def part_a(name, n_views, seed, jobs, workdir, report=None):
+    import cv2
+
+    from runecal.calibrate.pipeline import calibrate_inputs
+    from runecal.render import Look, render_view, sample_poses
+    from runecal.targets.layout import chessboard, rune_board
+    from runecal.targets.model import write_target
+
+    cam = builtin_camera(name)
+    rune = rune_board(family="rune129", sheet="A4")
+    chess = chessboard(inner=(9, 6), square=25.0, sheet="A4")
+    rng = np.random.default_rng(seed)
+    poses = sample_poses(cam, rune, n_views, rng)
+    look = Look(blur_sigma_px=0.6, noise_sigma=2.0)
+    d = Path(workdir) / f"{name}_{seed}"
+    (d / "images").mkdir(parents=True, exist_ok=True)
+    write_target(d / "target.json", rune)
+    t0 = time.perf_counter()
+    chess_imgs = []
+    for i, rt in enumerate(poses):
+        img, _ = render_view(rune, cam, rt, look, np.random.default_rng([seed, i, 0]))
+        cv2.imwrite(str(d / "images" / f"view_{i:03d}.png"), img)
+        cimg, _ = render_view(chess, cam, rt, look, np.random.default_rng([seed, i, 1]))
+        chess_imgs.append(cimg)
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = calibrate_inputs([str(d / "images")], str(d / "target.json"), str(d / "camera.yaml"), iterations=5,
+                           jobs=jobs, progress=False, truth=cam, report=report)
+    t_rune = time.perf_counter() - t0
+    r = res["result"]
+    t0 = time.perf_counter()
+    cb, n_cb = chessboard_baseline(chess_imgs, chess, cam.size)
+    t_cb = time.perf_counter() - t0
+    out = {
+        "camera": name, "seed": seed, "views": n_views, "render_s": t_render,
+        "rune": {"views_detected": r.observations.n_views, "views_used": int(np.isfinite(r.rt_cam_board[:, 0]).sum()),
+                 "dots_used": r.n_inliers, "rejected_dots": len(r.rejected_points),
+                 "rms_per_point_px": r.rms_per_point_px, "rms_per_coordinate_px": r.rms_per_coordinate_px,
+                 "projection_error_px": projection_error_vs_truth(r.camera, cam)[0],
+                 "zhang_only_projection_error_px": projection_error_vs_truth(r.history[0].camera, cam)[0],
+                 "zhang_only_pp_error_px": float(np.hypot(*(r.history[0].camera.K[:2, 2] - cam.K[:2, 2]))),
+                 "pp_error_px": float(np.hypot(*(r.camera.K[:2, 2] - cam.K[:2, 2]))),
+                 "iterations": [{"iteration": h.iteration, "error_px": projection_error_vs_truth(h.camera, cam)[0],
+                                 "change_px": None if not np.isfinite(h.change_px) else h.change_px,
+                                 "rms_per_coordinate_px": h.rms_per_coordinate_px} for h in r.history],
+                 "param_errors": param_errors(r.camera, cam), "sigma": r.sigma,
+                 "time_detect_s": res["timings_s"]["detect"], "time_calibrate_s": res["timings_s"]["calibrate"],
+                 "time_total_s": t_rune, "warnings": list(r.warnings)},
+        "chessboard": None if cb is None else {
+            "views_detected": n_cb, "rms_per_point_px": cb.extra["rms_per_point_px"],
+            "projection_error_px": projection_error_vs_truth(cb, cam)[0], "param_errors": param_errors(cb, cam),
+            "time_s": t_cb},
+        "_poses": poses, "_obs": res["observations"], "_rt": r.rt_cam_board, "_points": res["target"].points,
+    }
+    return out
+
+
+def part_b(cam, rt, obs_idx, points, sigma, n_seeds, rng_seed):
+    """Spread of the estimates over seeds vs the Cramer-Rao bound (same poses, same dots)."""
+    ok = np.all(np.isfinite(rt), axis=1)
+    rts = rt[ok]
+    idx = [obs_idx[v] for v in np.flatnonzero(ok)]
+    est = []
+    for s in range(n_seeds):
+        rng = np.random.default_rng([rng_seed, s])
+        qs = [cam.project_board(rts[i], points[idx[i]]) + rng.normal(0, sigma, (len(idx[i]), 2)) for i in range(len(rts))]
+        from runecal.calibrate.observations import Observations
+
+        o = Observations(point_index=tuple(idx), q=tuple(qs), image_size=cam.size)
+        r = calibrate(o, points, CalibrationParams(max_iterations=0, min_outlier_px=1.0))
+        est.append(intrinsics_vector(r.camera))
+    est = np.array(est)
+    view = np.concatenate([np.full(len(a), i) for i, a in enumerate(idx)])
+    crb = np.sqrt(np.diag(intrinsics_covariance(cam, rts, points, view, np.concatenate(idx), sigma)))
+    spread = est.std(axis=0, ddof=1)
+    return {"sigma_px": sigma, "seeds": n_seeds, "views": len(rts),
+            "crb": dict(zip(NAMES, crb.tolist())), "spread": dict(zip(NAMES, spread.tolist())),
+            "ratio": dict(zip(NAMES, (spread / crb).tolist())),
+            "bias_over_crb": dict(zip(NAMES, ((est.mean(0) - intrinsics_vector(cam)) / crb).tolist()))}
+
+
+def part_c(n_seeds):
+    from runecal.calibrate.synthetic import (SyntheticRelocalizer, ellipse_centre_observations, planar_dot_grid,
+                                             sample_views)
+
+    cam = builtin_camera("strong")
+    P, rad = planar_dot_grid(spacing=20.0, radius=6.0, margin=15.0)
+    rows = []
+    for s in range(n_seeds):
+        rng = np.random.default_rng(100 + s)
+        rts = sample_views(cam, (297.0, 210.0), 20, rng, tilt_deg=(20.0, 55.0))
+        obs, noise = ellipse_centre_observations(cam, P, rad, rts, 0.02, rng)
+        r = calibrate(obs, P, CalibrationParams(), relocalize=SyntheticRelocalizer(cam, P, rad, rts, obs, noise))
+        h0 = r.history[0].camera
+        rows.append({"seed": 100 + s, "iterations": len(r.history) - 1,
+                     "zhang_only_error_px": projection_error_vs_truth(h0, cam)[0],
+                     "loop_error_px": projection_error_vs_truth(r.camera, cam)[0],
+                     "zhang_only_pp_px": float(np.hypot(*(h0.K[:2, 2] - cam.K[:2, 2]))),
+                     "loop_pp_px": float(np.hypot(*(r.camera.K[:2, 2] - cam.K[:2, 2])))})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer views and seeds (smoke run)")
+    ap.add_argument("-j", "--jobs", type=int, default=2)
+    ap.add_argument("--workdir", default="/tmp/runecal-bench-calibrate")
+    ap.add_argument("--out", default=str(ROOT / "reports" / "calibration"))
+    args = ap.parse_args(argv)
+    t_all = time.perf_counter()
+    sessions = [("mild", 8 if args.quick else 15, 0), ("strong", 10 if args.quick else 30, 0)]
+    A = []
+    for name, n, seed in sessions:
+        print(f"part A: {name}, {n} views, seed {seed}", file=sys.stderr)
+        A.append(part_a(name, n, seed, args.jobs, args.workdir,
+                        report=args.out if name == "strong" else None))
+    B = []
+    for a in A:
+        cam = builtin_camera(a["camera"])
+        B.append(dict(camera=a["camera"], **part_b(cam, a["_rt"], list(a["_obs"].point_index), a["_points"],
+                                                   a["rune"]["rms_per_coordinate_px"], 8 if args.quick else 40, 7)))
+    C = part_c(2 if args.quick else 5)
+    for a in A:
+        for k in [k for k in a if k.startswith("_")]:
+            del a[k]
+    cmd = "cd /work/main && .venv/bin/python scripts/bench_calibrate.py" + (" --quick" if args.quick else "")
+    rep = {"runecal": __version__, "command": cmd, "elapsed_s": time.perf_counter() - t_all,
+           "look": {"blur_sigma_px": 0.6, "noise_sigma": 2.0}, "target": "rune129 A4 (rune_board)",
+           "chessboard": "9x6 inner corners, 25 mm, A4 (chessboard(inner=(9, 6), square=25.0, sheet='A4'))",
+           "params": {"model": "opencv5", "iterations": 5, "k_sigma": 4.0}, "seeds": {"poses": [s for _, _, s in sessions],
+                                                                                     "crb": 7, "loop": "100.."},
+           "rendered": A, "cramer_rao": B, "loop_synthetic": C}
+    out = Path(args.out)
+    write_json(out.with_suffix(".json"), rep)
+    write_text(out.with_suffix(".md"), markdown(rep))
+    print(markdown(rep))
+    return 0
+
+
+def markdown(rep) -> str:
+    L = [f"# Mono calibration benchmark (runecal {rep['runecal']})", "",
+         f"Regenerate: `{rep['command']}` ({rep['elapsed_s']:.0f} s on this machine). Raw numbers: "
+         "`reports/calibration.json`.", "",
+         "Report with figures of the strong session: `reports/calibration/index.html`.", "",
+         "Projection error = RMS over a 40x30 grid of the image of estimated minus true projection, after the "
+         "rotation fit (as mrcal's projection_diff). RMS per point is OpenCV's definition (per coordinate = "
+         "per point / sqrt 2).", "",
+         "## A. Rendered sessions: RUNE-129 vs OpenCV chessboard, same poses, sheet and look", "",
+         "| camera | views | RUNE views used | RUNE dots | RUNE RMS/pt px | RUNE proj. err px | Zhang-only proj. err px | "
+         "chessboard views | chess RMS/pt px | chess proj. err px | ratio RUNE/chess | RUNE time s (detect+cal) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for a in rep["rendered"]:
+        r, c = a["rune"], a["chessboard"]
+        ratio = "n/a" if c is None else f"{r['projection_error_px'] / c['projection_error_px']:.2f}"
+        L.append(f"| {a['camera']} | {a['views']} | {r['views_used']}/{r['views_detected']} | {r['dots_used']} | "
+                 f"{r['rms_per_point_px']:.4f} | {r['projection_error_px']:.4f} | {r['zhang_only_projection_error_px']:.4f} | "
+                 + ("n/a | n/a | n/a" if c is None else
+                    f"{c['views_detected']} | {c['rms_per_point_px']:.4f} | {c['projection_error_px']:.4f}")
+                 + f" | {ratio} | {r['time_total_s']:.1f} ({r['time_detect_s']:.1f}+{r['time_calibrate_s']:.1f}) |")
+    L += ["", "Parameter errors (estimate - truth):", "",
+          "| camera | method | " + " | ".join(NAMES) + " |", "|---|---|" + "---|" * len(NAMES)]
+    for a in rep["rendered"]:
+        for meth, d in (("RUNE", a["rune"]), ("chessboard", a["chessboard"])):
+            if d is not None:
+                L.append(f"| {a['camera']} | {meth} | " + " | ".join(f"{d['param_errors'][n]:+.2e}" for n in NAMES) + " |")
+    L += ["", "Iterations of the re-localisation loop (error vs truth per pass):", ""]
+    for a in rep["rendered"]:
+        its = ", ".join(f"{h['iteration']}: {h['error_px']:.4f}" for h in a["rune"]["iterations"])
+        L.append(f"- {a['camera']}: {its} px; principal point error {a['rune']['zhang_only_pp_error_px']:.3f} -> "
+                 f"{a['rune']['pp_error_px']:.3f} px")
+    L += ["", "## B. Spread over seeds vs the Cramer-Rao bound", "",
+          "Same poses and dots as part A, centre noise = the per-coordinate RMS measured in part A, "
+          "synthetic centres (no images). Ratio = sample std over seeds / CRB (target <= 1.25).", "",
+          "| camera | sigma px | seeds | " + " | ".join(NAMES) + " |", "|---|---|---|" + "---|" * len(NAMES)]
+    for b in rep["cramer_rao"]:
+        L.append(f"| {b['camera']} | {b['sigma_px']:.4f} | {b['seeds']} | " + " | ".join(f"{b['ratio'][n]:.2f}" for n in NAMES) + " |")
+    L += ["", "## C. Iteration gain on synthetic ellipse centres (strong distortion, 6 mm dots, 0.02 px noise)", "",
+          "| seed | iterations | Zhang-only proj. err px | loop proj. err px | gain | pp err before px | pp err after px |",
+          "|---|---|---|---|---|---|---|"]
+    for c in rep["loop_synthetic"]:
+        L.append(f"| {c['seed']} | {c['iterations']} | {c['zhang_only_error_px']:.4f} | {c['loop_error_px']:.4f} | "
+                 f"{c['zhang_only_error_px'] / c['loop_error_px']:.1f}x | {c['zhang_only_pp_px']:.3f} | {c['loop_pp_px']:.3f} |")
+    L += ["", "## Targets of issue 4", "",
+          "- Accuracy <= 0.5x chessboard: see the ratio column of A.",
+          "- Iteration gain >= 3x with strong distortion: see A (iterations) and C.",
+          "- Spread within 1.25x of the CRB: see B.",
+          "- 30 images end to end <= 15 s: see the time column of A (strong, 30 views)."]
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

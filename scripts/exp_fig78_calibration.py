@@ -1,0 +1,482 @@
+"""The paper's Fig. 7 and 8 protocol on rendered sessions with known truth -> reports/exp_fig78.md/.json.
+
+    .venv/bin/python scripts/exp_fig78_calibration.py [--full] [-j 2] [--cameras mild[,strong]]
+                                                      [--seed 78] [--out reports]
+
+Bergamasco et al. (PAMI 2016), Sec. 3.2: camera poses in 3 tilt groups (0-20, 20-40, 0-60 deg
+between the camera z-axis and the target normal), a growing number of photos drawn at random
+from a pool, many repeats; mean and spread of fx, fy, cx, cy, k1, k2 against the truth.
+
+Targets (one pool of rendered views per tilt bin per target, all fully in frame, the default
+``Look``: Gaussian PSF 0.6 px, read noise 2 grey levels):
+
+* ``tag``   a single RUNE-129 tag, R = 50 mm (the paper's Fig. 7 target);
+* ``board`` the RUNE-129 A4 board (3x2 tags);
+* ``cb10``  a 10x10 inner-corner chessboard of 10 mm squares (110 mm, about the tag's size;
+  the paper's Fig. 8 baseline);
+* ``cbA4``  a 10x6 inner-corner chessboard of 25 mm squares filling the same A4 sheet.
+
+Views are rendered for tilt bins 0-20, 20-40 and 40-60 deg; the 0-60 group is the union of the
+three bins. Each view is detected once (RUNE: ``runecal.detect.detect_image`` without a camera,
+as ``runecal calibrate`` does; chessboards: OpenCV's classic detector + cornerSubPix and
+``findChessboardCornersSB`` + ``CALIB_CB_ACCURACY`` through ``runecal.chessboard``), then every
+(group, N, repeat) draws N usable views and calibrates with:
+
+* ``rune``        runecal calibrate (Zhang, mrcal, robust), no refinement loop;
+* ``rune+loop``   the same with the image re-localisation loop (``image_relocalizer``);
+* ``cv-classic`` / ``cv-sb``   plain ``cv2.calibrateCamera`` on the classic / SB corners;
+* ``runecal-chess``   runecal calibrate on the better chessboard detector's corners.
+
+All fits are opencv5 (k1 k2 p1 p2 k3). Prints one line per stage and writes the report, the
+JSON (every calibration) and PNG figures under ``reports/exp/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+QUICK = dict(pool=5, ns=(3, 5, 10), repeats=5)
+FULL = dict(pool=40, ns=(5, 10, 15, 20, 30), repeats=30)
+BINS = ((0.0, 20.0), (20.0, 40.0), (40.0, 60.0))
+GROUPS = {"0-20": (0,), "20-40": (1,), "0-60": (0, 1, 2)}
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--full", action="store_true", help=f"complete protocol {FULL} (hours); default quick {QUICK}")
+    p.add_argument("-j", "--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--cameras", default=None, help="built-in cameras, comma separated (quick: mild; full: mild,strong)")
+    p.add_argument("--seed", type=int, default=78, help="master seed (default 78)")
+    p.add_argument("--pool", type=int, default=None, help="views per tilt bin per target (overrides the preset)")
+    p.add_argument("--repeats", type=int, default=None, help="random subsets per (group, N) (overrides the preset)")
+    p.add_argument("--ns", default=None, help="numbers of photos, comma separated (overrides the preset)")
+    p.add_argument("--out", default="reports", help="report folder (default reports)")
+    return p.parse_args(argv)
+
+
+ARGS = parse_args() if __name__ == "__main__" else None
+
+import numpy as np  # noqa: E402
+
+from _exp_common import (PARAM6, SCRATCH, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
+                         opencv_calibrate, render_cached, report_header, run_tasks, rune_detect_cached,
+                         chess_detect_cached, subset_draws)
+
+TARGET_KEYS = ("tag", "board", "cb10", "cbA4")
+METHODS = {"tag": ("rune", "rune+loop"), "board": ("rune", "rune+loop"),
+           "cb10": ("cv-classic", "cv-sb", "runecal-chess"), "cbA4": ("cv-classic", "cv-sb", "runecal-chess")}
+LABEL = {"tag": "RUNE-129 tag", "board": "RUNE-129 A4 board", "cb10": "chessboard 10x10", "cbA4": "chessboard A4 10x6"}
+MIN_POINTS = 12
+
+# Filled before the worker processes fork (read-only there).
+_DATA: dict = {}
+
+
+def make_targets() -> dict:
+    from runecal.targets import chessboard, rune_board, rune_tag
+
+    return {"tag": rune_tag("rune129", radius=50.0), "board": rune_board("rune129", sheet="A4"),
+            "cb10": chessboard(inner=(10, 10), square=10.0), "cbA4": chessboard(inner=(10, 6), square=25.0, sheet="A4")}
+
+
+def _render_task(t):
+    cam_name, tkey, b, i, rt, seed = t
+    from runecal.camera import builtin_camera
+    from runecal.render import Look
+
+    target = _DATA["targets"][tkey]
+    v = render_cached(SCRATCH / "fig78" / cam_name / tkey, [(target, rt)], builtin_camera(cam_name), Look(),
+                      (seed, 1, TARGET_KEYS.index(tkey), b, i))
+    if target.kind == "rune":
+        return v, {"rune": rune_detect_cached(v, target)}
+    return v, {m: chess_detect_cached(v, target.corners_shape, m) for m in ("classic", "sb")}
+
+
+def _calib_task(t):
+    """One calibration: (camera, target key, method, group, N, repeat, view indices into the pool)."""
+    cam_name, tkey, method, group, n, rep, views = t
+    from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+    from runecal.camera import builtin_camera
+    from runecal.errors import RunecalError
+
+    truth = builtin_camera(cam_name)
+    target = _DATA["targets"][tkey]
+    pool = _DATA["pools"][(cam_name, tkey)]
+    out = {"camera": cam_name, "target": tkey, "method": method, "group": group, "n": int(n), "repeat": int(rep),
+           "views": [int(v) for v in views], "ok": False, "reason": ""}
+    t0 = time.perf_counter()
+    try:
+        if target.kind == "rune":
+            dets = [pool["det"][v]["rune"] for v in views]
+            obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], truth.size,
+                                          [pool["views"][v].path for v in views])
+            reloc = None
+            params = CalibrationParams(max_iterations=0)
+            if method == "rune+loop":
+                from runecal.calibrate.relocalize import image_relocalizer
+
+                imgs = [pool["views"][v] for v in views]
+                reloc = image_relocalizer(lambda i: imgs[i].image(), target, obs)
+                params = CalibrationParams(max_iterations=5)
+            res = calibrate(obs, target.points, params, relocalize=reloc)
+            cam = res.camera
+            out["views_used"] = int(np.isfinite(res.rt_cam_board[:, 0]).sum())
+            out["iterations"] = len(res.history) - 1
+        else:
+            det_name = {"cv-classic": "classic", "cv-sb": "sb"}.get(method, _DATA["best_chess"][(cam_name, tkey)])
+            dets = [pool["det"][v][det_name] for v in views]
+            idx = [np.arange(len(d["corners"])) for d in dets]
+            qs = [d["corners"] for d in dets]
+            if method.startswith("cv-"):
+                cam, rms, reason = opencv_calibrate(idx, qs, target.points, truth.size)
+                if cam is None:
+                    out["reason"] = reason
+                    return out
+                out["views_used"] = len(views)
+            else:
+                obs = observations_from_lists(idx, qs, truth.size)
+                res = calibrate(obs, target.points, CalibrationParams(max_iterations=0))
+                cam = res.camera
+                out["views_used"] = int(np.isfinite(res.rt_cam_board[:, 0]).sum())
+    except (RunecalError, ValueError, np.linalg.LinAlgError) as e:
+        out["reason"] = f"{type(e).__name__}: {e}"
+        return out
+    out.update(ok=True, params=intrinsics6(cam).tolist(), dist=np.asarray(cam.dist).ravel().tolist(),
+               projection_error_px=projection_error_vs_truth(cam, truth)[0], time_s=time.perf_counter() - t0)
+    return out
+
+
+def build_pools(cam_name: str, targets: dict, pool_n: int, seed: int, jobs: int) -> dict:
+    from runecal.camera import builtin_camera
+    from runecal.render import sample_poses
+
+    cam = builtin_camera(cam_name)
+    tasks = []
+    for tkey in TARGET_KEYS:
+        for b, tilt in enumerate(BINS):
+            rng = np.random.default_rng([seed, 0, TARGET_KEYS.index(tkey), b])
+            poses = sample_poses(cam, targets[tkey], pool_n, rng, tilt_deg=tilt, out_of_frame_fraction=0.0)
+            tasks += [(cam_name, tkey, b, i, poses[i], seed) for i in range(pool_n)]
+    res = run_tasks(_render_task, tasks, jobs, progress=f"{cam_name}: render + detect")
+    pools = {}
+    for tkey in TARGET_KEYS:
+        sel = [(t, r) for t, r in zip(tasks, res) if t[1] == tkey]
+        pools[(cam_name, tkey)] = {"views": [r[0] for _, r in sel], "det": [r[1] for _, r in sel],
+                                   "bin": np.array([t[2] for t, _ in sel])}
+    return pools
+
+
+def usable(pool: dict, tkey: str, det_name: str) -> np.ndarray:
+    """Pool indices whose detection can enter a calibration."""
+    ok = []
+    for d in pool["det"]:
+        x = d[det_name]
+        ok.append(x["found"] and (len(x["point_index"]) >= MIN_POINTS if det_name == "rune" else True))
+    return np.array(ok, bool)
+
+
+def detection_stats(pool: dict, target) -> dict:
+    out = {}
+    for name in (("rune",) if target.kind == "rune" else ("classic", "sb")):
+        ok = usable(pool, "", name)
+        e = []
+        for v, d in zip(pool["views"], pool["det"]):
+            x = d[name]
+            if not x["found"]:
+                continue
+            if name == "rune":
+                e.append(np.sqrt(np.mean(np.sum((x["xy"] - v.point_xy[x["point_index"]]) ** 2, axis=1))))
+            else:
+                e.append(x["corner_rms_px"])
+        n_pts = [len(d[name]["point_index"]) if name == "rune" else len(d[name]["corners"]) for d in pool["det"]]
+        out[name] = {"views": int(len(ok)), "usable": int(ok.sum()), "median_point_rms_px": float(np.median(e)) if e else None,
+                     "mean_points_per_view": float(np.mean(n_pts)),
+                     "median_time_s": float(np.median([d[name]["time_s"] for d in pool["det"]]))}
+    return out
+
+
+def summarise(results: list, truth_params: np.ndarray) -> dict:
+    """Per (camera, target, method, group, n): mean, std, RMS error vs truth of each parameter."""
+    groups: dict = {}
+    for r in results:
+        groups.setdefault((r["camera"], r["target"], r["method"], r["group"], r["n"]), []).append(r)
+    out = {}
+    for k, rs in groups.items():
+        ok = [r for r in rs if r["ok"]]
+        P = np.array([r["params"] for r in ok]) if ok else np.zeros((0, 6))
+        s = {"runs": len(rs), "ok": len(ok), "failures": sorted({r["reason"] for r in rs if not r["ok"]})}
+        for j, name in enumerate(PARAM6):
+            m, sd, n = mean_std(P[:, j]) if len(P) else (float("nan"), float("nan"), 0)
+            err = P[:, j] - truth_params[k[0]][j] if len(P) else np.zeros(0)
+            s[name] = {"mean": m, "std": sd, "rms_err": float(np.sqrt(np.mean(err ** 2))) if len(err) else float("nan"),
+                       "bias": float(np.mean(err)) if len(err) else float("nan")}
+        pe = [r["projection_error_px"] for r in ok]
+        s["projection_error_px"] = {"median": float(np.median(pe)) if pe else float("nan"),
+                                    "rms": float(np.sqrt(np.mean(np.square(pe)))) if pe else float("nan")}
+        out[k] = s
+    return out
+
+
+def plot(summary: dict, cam_name: str, truth, methods: list, title: str, path: Path, ns) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(PARAM6), len(GROUPS), figsize=(11, 13), sharex=True)
+    colours = ["C0", "C3", "C2", "C1", "C4", "C5"]
+    tp = intrinsics6(truth)
+    for gi, g in enumerate(GROUPS):
+        for pi, pname in enumerate(PARAM6):
+            ax = axes[pi, gi]
+            ax.axhline(tp[pi], color="k", lw=1, label="truth")
+            for mi, (tkey, method) in enumerate(methods):
+                xs, ms, ss = [], [], []
+                for n in ns:
+                    s = summary.get((cam_name, tkey, method, g, n))
+                    if s and s["ok"]:
+                        xs.append(n + (mi - (len(methods) - 1) / 2) * 0.12)
+                        ms.append(s[pname]["mean"])
+                        ss.append(s[pname]["std"] if np.isfinite(s[pname]["std"]) else 0.0)
+                if xs:
+                    ax.errorbar(xs, ms, yerr=ss, color=colours[mi % len(colours)], marker="o", ms=3, lw=1, capsize=2,
+                                label=f"{LABEL[tkey]}: {method}")
+            if pi == 0:
+                ax.set_title(f"tilt {g} deg")
+            if gi == 0:
+                ax.set_ylabel(pname)
+            if pi == len(PARAM6) - 1:
+                ax.set_xlabel("photos")
+            ax.tick_params(labelsize=7)
+            ax.yaxis.get_offset_text().set_fontsize(7)
+    h, lab = axes[0, 0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="lower center", ncol=3, fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=60)
+    plt.close(fig)
+
+
+def main(args) -> int:
+    from runecal.camera import builtin_camera
+    from runecal.fileio import write_json, write_text
+
+    t_start = time.perf_counter()
+    preset = dict(FULL if args.full else QUICK)
+    if args.pool:
+        preset["pool"] = args.pool
+    if args.repeats:
+        preset["repeats"] = args.repeats
+    if args.ns:
+        preset["ns"] = tuple(int(v) for v in args.ns.split(","))
+    cams = (args.cameras or ("mild,strong" if args.full else "mild")).split(",")
+    targets = make_targets()
+    _DATA["targets"] = targets
+    _DATA["pools"] = {}
+    _DATA["best_chess"] = {}
+    det_stats = {}
+    for cam_name in cams:
+        print(f"[{cam_name}] rendering and detecting {len(TARGET_KEYS)} x {len(BINS)} x {preset['pool']} views", flush=True)
+        pools = build_pools(cam_name, targets, preset["pool"], args.seed, args.jobs)
+        _DATA["pools"].update(pools)
+        for tkey in TARGET_KEYS:
+            ds = detection_stats(pools[(cam_name, tkey)], targets[tkey])
+            det_stats[f"{cam_name}/{tkey}"] = ds
+            if targets[tkey].kind == "chessboard":
+                e = {m: ds[m]["median_point_rms_px"] if ds[m]["median_point_rms_px"] is not None else np.inf for m in ds}
+                _DATA["best_chess"][(cam_name, tkey)] = min(e, key=e.get)
+            print(f"  {tkey}: {ds}", flush=True)
+    # the calibrations
+    tasks = []
+    for cam_name in cams:
+        for tkey in TARGET_KEYS:
+            pool = _DATA["pools"][(cam_name, tkey)]
+            for method in METHODS[tkey]:
+                det_name = "rune" if targets[tkey].kind == "rune" else {"cv-classic": "classic", "cv-sb": "sb"}.get(
+                    method, _DATA["best_chess"][(cam_name, tkey)])
+                ok = usable(pool, tkey, det_name)
+                for gi, (g, bins) in enumerate(GROUPS.items()):
+                    cand = np.flatnonzero(ok & np.isin(pool["bin"], bins))
+                    for n in preset["ns"]:
+                        # the same seed for every method of a target: the same subsets where possible
+                        rng = np.random.default_rng([args.seed, 2, cams.index(cam_name), TARGET_KEYS.index(tkey), gi, n])
+                        for rep, sub in enumerate(subset_draws(len(cand), n, preset["repeats"], rng)):
+                            tasks.append((cam_name, tkey, method, g, n, rep, cand[sub]))
+    print(f"calibrating {len(tasks)} subsets", flush=True)
+    # the expensive (loop) tasks first so the pool stays balanced
+    order = sorted(range(len(tasks)), key=lambda i: (tasks[i][2] != "rune+loop", -tasks[i][4]))
+    res_sorted = run_tasks(_calib_task, [tasks[i] for i in order], args.jobs, progress="calibrate")
+    results = [None] * len(tasks)
+    for i, r in zip(order, res_sorted):
+        results[i] = r
+    truth_params = {c: intrinsics6(builtin_camera(c)) for c in cams}
+    summary = summarise(results, truth_params)
+    elapsed = time.perf_counter() - t_start
+    write_outputs(args, preset, cams, targets, det_stats, results, summary, elapsed)
+    return 0
+
+
+def _fmt(x, p=3):
+    if x is None or not np.isfinite(x):
+        return "-"
+    return f"{x:.{p}g}" if abs(x) < 1e-2 else f"{x:.{p}f}"
+
+
+def write_outputs(args, preset, cams, targets, det_stats, results, summary, elapsed):
+    from runecal.camera import builtin_camera
+    from runecal.fileio import write_json, write_text
+
+    out = Path(args.out)
+    figdir = out / "exp"
+    argv = sys.argv[1:]
+    cmd = command_line(__file__, argv)
+    ns = preset["ns"]
+    nmax = max(ns)
+    figs = []
+    for cam_name in cams:
+        truth = builtin_camera(cam_name)
+        f7 = figdir / f"fig7_{cam_name}.png"
+        plot(summary, cam_name, truth, [("tag", "rune"), ("tag", "rune+loop")],
+             f"Fig. 7 protocol, single RUNE-129 tag, camera '{cam_name}': mean +- std over {preset['repeats']} subsets", f7, ns)
+        f8 = figdir / f"fig8_{cam_name}.png"
+        plot(summary, cam_name, truth,
+             [("tag", "rune+loop"), ("cb10", "cv-" + _best(cam_name)[0]), ("board", "rune+loop"),
+              ("cbA4", "cv-" + _best(cam_name)[1])],
+             f"Fig. 8 protocol, RUNE vs chessboard (OpenCV's best), camera '{cam_name}'", f8, ns)
+        figs += [f7, f8]
+    L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos (issue 6)", cmd, args.seed, elapsed)
+    L += ["## Setup", "",
+          f"* Preset: {'full' if args.full else 'quick'}: {preset['pool']} rendered views per tilt bin (0-20, 20-40, "
+          f"40-60 deg) per target; group 0-60 = the union of the three bins; N in {list(ns)} photos; "
+          f"{preset['repeats']} random subsets per (group, N). Cameras: {', '.join(cams)} (`runecal.camera.builtin_camera`).",
+          "* Poses: `sample_poses(camera, target, n, rng, tilt_deg=bin, out_of_frame_fraction=0)` (whole image "
+          "covered, corners first; every view fully in frame). Look: runecal's default (`Look()`: PSF sigma 0.6 px, "
+          "read noise 2 grey levels, 8 bit, area sampling 4x4).",
+          "* Targets: " + "; ".join(f"`{k}` = {LABEL[k]} ({targets[k].name}, {len(targets[k].points)} points, sheet "
+                                     f"{targets[k].sheet_size[0]:g} x {targets[k].sheet_size[1]:g} mm)" for k in TARGET_KEYS) + ".",
+          "* Detection once per view: RUNE by `runecal.detect.detect_image` without a camera (focal estimated, as "
+          "`runecal calibrate`); a RUNE view is usable with >= 12 dots. Chessboards by `runecal.chessboard."
+          "detect_chessboard` with `method='classic'` (findChessboardCorners + cornerSubPix) and `method='sb'` "
+          "(findChessboardCornersSB + CALIB_CB_ACCURACY); a chessboard view is usable only when the whole board is "
+          "found. 'OpenCV's best' = the detector with the smaller median corner error vs truth on the pool.",
+          "* Methods: `rune` = runecal calibrate (Zhang, mrcal, robust), no loop; `rune+loop` = with the image "
+          "re-localisation loop (max 5 passes); `cv-classic`, `cv-sb` = plain `cv2.calibrateCamera` (default flags, "
+          "opencv5, as the paper); `runecal-chess` = runecal calibrate on the better chessboard corners. All opencv5.",
+          "* Metric: RMS over the repeats of (estimate - truth) per parameter; projection error = RMS over a 40x30 "
+          "image grid of estimated minus true projection after the best rotation (`projection_error_vs_truth`), "
+          "median over the repeats.", ""]
+    L += ["## Detection on the pools", "",
+          "| camera / target | detector | views | usable | points per view | median point error vs truth px | median time s |",
+          "|---|---|---|---|---|---|---|"]
+    for k, ds in det_stats.items():
+        for m, s in ds.items():
+            L.append(f"| {k} | {m} | {s['views']} | {s['usable']} | {s['mean_points_per_view']:.1f} | "
+                     f"{_fmt(s['median_point_rms_px'])} | {s['median_time_s']:.2f} |")
+    L += ["", "The point error of RUNE is that of the detector's bias-corrected centres (focal estimated from the "
+          "image); the loop re-localises them with the current model.", ""]
+    # main tables
+    for cam_name in cams:
+        tp = intrinsics6(builtin_camera(cam_name))
+        L += [f"## Camera '{cam_name}': RMS error vs truth at N = {nmax} photos", "",
+              f"Truth: fx {tp[0]:g}, fy {tp[1]:g}, cx {tp[2]:g}, cy {tp[3]:g}, k1 {tp[4]:g}, k2 {tp[5]:g}. "
+              "Cells: RMS error over the successful repeats (ok/runs); px for fx..cy.", "",
+              "| group | target | method | ok/runs | fx | fy | cx | cy | k1 | k2 | proj. err px (median) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for g in GROUPS:
+            for tkey in TARGET_KEYS:
+                for method in METHODS[tkey]:
+                    n_use = max([n for n in ns if (cam_name, tkey, method, g, n) in summary], default=None)
+                    s = summary.get((cam_name, tkey, method, g, n_use))
+                    if not s:
+                        continue
+                    tag = "" if n_use == nmax else f" (N={n_use})"
+                    L.append(f"| {g} | {tkey} | {method}{tag} | {s['ok']}/{s['runs']} | "
+                             + " | ".join(_fmt(s[p]["rms_err"]) for p in PARAM6)
+                             + f" | {_fmt(s['projection_error_px']['median'])} |")
+        L += [""]
+        L += [f"### Verdict per (group, N): is RUNE + loop better than OpenCV's best chessboard on every parameter? ('{cam_name}')", "",
+              "Pairs of equal size: single tag vs 10x10 chessboard (the paper's Fig. 8), A4 board vs A4 chessboard. "
+              "A cell lists the parameters where RUNE's RMS error is *not* lower ('all' = better on every one).", "",
+              "Columns 'vs runecal' compare with runecal's own calibration of the same chessboard corners.", "",
+              "| group | N | tag vs cb10 (OpenCV) | board vs cbA4 (OpenCV) | tag vs cb10 (runecal) | board vs cbA4 (runecal) |",
+              "|---|---|---|---|---|---|"]
+        bc = _best(cam_name)
+        verdicts = []
+        for g in GROUPS:
+            for n in ns:
+                cells = []
+                for rk, ck, cm in (("tag", "cb10", "cv-" + bc[0]), ("board", "cbA4", "cv-" + bc[1]),
+                                   ("tag", "cb10", "runecal-chess"), ("board", "cbA4", "runecal-chess")):
+                    a = summary.get((cam_name, rk, "rune+loop", g, n))
+                    b = summary.get((cam_name, ck, cm, g, n))
+                    if not a or not b or not a["ok"] or not b["ok"]:
+                        cells.append("n/a")
+                        continue
+                    worse = [p for p in PARAM6 if not a[p]["rms_err"] < b[p]["rms_err"]]
+                    if not (a["projection_error_px"]["median"] < b["projection_error_px"]["median"]):
+                        worse.append("proj")
+                    if cm.startswith("cv-"):
+                        verdicts.append(not worse)
+                    cells.append("all" if not worse else "not: " + ", ".join(worse))
+                L.append(f"| {g} | {n} | " + " | ".join(cells) + " |")
+        L += ["", f"RUNE + loop better on every parameter (and the projection) in {sum(verdicts)} of {len(verdicts)} "
+              "comparisons with OpenCV's best chessboard pipeline.", ""]
+        L += ["### Loop vs no loop (single tag and board, RMS error ratio loop / no loop at N = %d)" % nmax, "",
+              "| group | target | " + " | ".join(PARAM6) + " | proj. |", "|---|---|" + "---|" * (len(PARAM6) + 1)]
+        for g in GROUPS:
+            for tkey in ("tag", "board"):
+                n_use = max([n for n in ns if (cam_name, tkey, "rune", g, n) in summary], default=None)
+                a, b = summary.get((cam_name, tkey, "rune+loop", g, n_use)), summary.get((cam_name, tkey, "rune", g, n_use))
+                if a and b and a["ok"] and b["ok"]:
+                    L.append(f"| {g} | {tkey} | " + " | ".join(_fmt(a[p]["rms_err"] / b[p]["rms_err"], 2) for p in PARAM6)
+                             + f" | {_fmt(a['projection_error_px']['median'] / b['projection_error_px']['median'], 2)} |")
+        L += [""]
+        L += [f"![Fig. 7 protocol, {cam_name}](exp/fig7_{cam_name}.png)", "",
+              f"![Fig. 8 protocol, {cam_name}](exp/fig8_{cam_name}.png)", ""]
+    fails = {}
+    for r in results:
+        if not r["ok"]:
+            fails.setdefault(f"{r['camera']}/{r['target']}/{r['method']}", []).append(r["reason"])
+    L += ["## Failures", ""]
+    if fails:
+        for k, v in fails.items():
+            L.append(f"* {k}: {len(v)} ({'; '.join(sorted(set(v))[:3])})")
+    else:
+        L.append("None.")
+    L += ["", "## The paper beside ours", "",
+          "* Paper, Fig. 7 (single RUNE-129, real camera, >200 photos per group, truth from a 20x20 chessboard in 200 "
+          "poses): the spread of every parameter falls as photos are added; the focal length is better with the "
+          "0-60 deg group, the principal point better with views closer to fronto-parallel (attributed to the "
+          "ellipse-centre bias); k1 behaves like the principal point, k2 like the focal length. The paper proposes "
+          "(end of Sec. 3.2) the re-localisation loop that `rune+loop` implements.",
+          "* Paper, Fig. 8 (RUNE vs a 10x10 chessboard, OpenCV calibrateCamera): comparable results; the chessboard "
+          "more stable on the principal point, RUNE better on the focal length.",
+          "* Ours (rendered truth, so the 'truth' is exact rather than another calibration): see the tables and the "
+          "verdict above. Issue 6's target is RUNE + loop better on every parameter.", "",
+          "## Limits", "",
+          "* Quick preset: small pools and few repeats; the spreads themselves have ~30 % uncertainty at 5 repeats "
+          "(the std of a std from n samples is ~1/sqrt(2(n-1))). Use `--full` for the complete protocol.",
+          "* Rendered images: the renderer is exact to ~0.01 px (reports/render.md); real prints add printing and "
+          "flatness errors that affect both targets.", ""]
+    write_text(out / "exp_fig78.md", "\n".join(L))
+    doc = {"command": cmd, "seed": args.seed, "preset": {k: list(v) if isinstance(v, tuple) else v for k, v in preset.items()},
+           "cameras": cams, "bins_deg": BINS, "groups": {k: list(v) for k, v in GROUPS.items()},
+           "targets": {k: targets[k].name for k in TARGET_KEYS}, "best_chess_detector": {f"{c}/{t}": v for (c, t), v in _DATA["best_chess"].items()},
+           "detection": det_stats, "params": list(PARAM6),
+           "truth": {c: intrinsics6(builtin_camera(c)).tolist() for c in cams},
+           "summary": [dict(zip(("camera", "target", "method", "group", "n"), k), **v) for k, v in summary.items()],
+           "calibrations": results, "elapsed_s": elapsed, "figures": [str(f) for f in figs]}
+    write_json(out / "exp_fig78.json", doc)
+    print(f"wrote {out / 'exp_fig78.md'}, {out / 'exp_fig78.json'}, " + ", ".join(map(str, figs)), flush=True)
+
+
+def _best(cam_name):
+    return (_DATA["best_chess"][(cam_name, "cb10")], _DATA["best_chess"][(cam_name, "cbA4")])
+
+
+if __name__ == "__main__":
+    sys.exit(main(ARGS))

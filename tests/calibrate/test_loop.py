@@ -1,0 +1,58 @@
+"""Stage 3: the re-localisation loop removes the ellipse-centre bias under strong distortion."""
+
+import numpy as np
+import pytest
+
+from runecal.camera import builtin_camera
+from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+from runecal.calibrate.synthetic import (SyntheticRelocalizer, circle_image_centres, ellipse_centre_observations,
+                                         planar_dot_grid, sample_views)
+
+
+def test_circle_centre_image_is_exact_under_pinhole():
+    cam = builtin_camera("mild")
+    K = cam.K
+    rt = np.array([0.5, -0.2, 0.1, -150.0, -100.0, 500.0])
+    P = np.array([[10.0, 20.0, 0.0], [100.0, 50.0, 0.0]])
+    e, c = circle_image_centres(K, rt, P, np.array([1e-6, 8.0]))
+    # a vanishing circle's ellipse centre is its centre's image; a large one is biased
+    np.testing.assert_allclose(e[0], c[0], atol=1e-6)
+    assert np.linalg.norm(e[1] - c[1]) > 0.05
+    q = cam.replace(dist=np.zeros(5)).project_board(rt, P)
+    np.testing.assert_allclose(c, q, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_loop_lowers_the_error_with_strong_distortion(seed):
+    cam = builtin_camera("strong")
+    P, rad = planar_dot_grid(spacing=20.0, radius=6.0, margin=15.0)
+    rng = np.random.default_rng(seed)
+    rts = sample_views(cam, (297.0, 210.0), 20, rng, tilt_deg=(20.0, 55.0))
+    sigma = 0.005
+    obs, noise = ellipse_centre_observations(cam, P, rad, rts, sigma, rng)
+    reloc = SyntheticRelocalizer(cam, P, rad, rts, obs, noise)
+    res = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=reloc)
+    assert res.converged and 1 <= len(res.history) - 1 <= 6 and reloc.calls == len(res.history) - 1
+    before = projection_error_vs_truth(res.history[0].camera, cam)[0]
+    after = projection_error_vs_truth(res.camera, cam)[0]
+    assert after < before / 3, (before, after)
+    pp_before = np.hypot(*(res.history[0].camera.K[:2, 2] - cam.K[:2, 2]))
+    pp_after = np.hypot(*(res.camera.K[:2, 2] - cam.K[:2, 2]))
+    assert pp_after < pp_before
+    # after the loop the residuals are the noise: the bias is gone
+    assert res.rms_per_coordinate_px == pytest.approx(sigma, rel=0.15)
+    assert res.history[0].rms_per_coordinate_px > 1.2 * res.rms_per_coordinate_px
+    # iterations are reported and the change shrinks
+    ch = [h.change_px for h in res.history[1:]]
+    assert ch[-1] < res.params.tol_px and all(np.diff(ch) < 0)
+
+
+def test_loop_off_keeps_one_record():
+    cam = builtin_camera("mild")
+    P, rad = planar_dot_grid()
+    rng = np.random.default_rng(0)
+    rts = sample_views(cam, (297.0, 210.0), 10, rng)
+    obs, noise = ellipse_centre_observations(cam, P, rad, rts, 0.05, rng)
+    reloc = SyntheticRelocalizer(cam, P, rad, rts, obs, noise)
+    res = calibrate(obs, P, CalibrationParams(max_iterations=0), relocalize=reloc)
+    assert reloc.calls == 0 and len(res.history) == 1 and res.converged

@@ -1,0 +1,52 @@
+"""The chessboard path on OpenCV's real stereo sample photos: runecal's calibration machinery.
+
+Expected ranges: plain OpenCV (findChessboardCorners + cornerSubPix 5 px half-window +
+calibrateCamera, opencv5) gives per-point RMS 0.195 px (left) / 0.207 px (right) and fx 532.8 /
+537.5 px on these photos (command in reports/chessboard_real.md); the README's 0.41 / 0.46 px
+come from an 11 px half-window that reaches the neighbouring corners. Our calibration of the
+same corners must land in the same place: RMS within 0.15-0.30 px, fx within 3 sigma-ish of
+OpenCV's (sigma_fx ~ 0.45 px; tolerance 2 px also covers the different rejection).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path("/work/shared/data/opencv-stereo-chessboard")
+pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="real chessboard photos not present")
+
+
+@pytest.mark.parametrize("side,fx_cv", [("left", 532.8), ("right", 537.5)])
+def test_mono_real(side, fx_cv, tmp_path):
+    from runecal.camera import read_camera
+    from runecal.chessboard.detect import ChessboardParams
+    from runecal.chessboard.pipeline import calibrate_chessboard
+
+    files = sorted(str(p) for p in DATA.glob(f"{side}*.jpg"))
+    out = calibrate_chessboard(files, "9x6", None, str(tmp_path / "cam.yaml"),
+                               det_params=ChessboardParams(method="classic"))
+    r = out["result"]
+    assert sum(bool(d) for d in out["detections"]) == 13
+    assert 0.15 < r.rms_per_point_px < 0.30
+    assert abs(r.rms_per_coordinate_px * np.sqrt(2) - r.rms_per_point_px) < 1e-12
+    assert abs(r.camera.fx - fx_cv) < 2.0
+    assert 0 < r.sigma["fx"] < 2.0
+    cam = read_camera(tmp_path / "cam.yaml")
+    assert np.allclose(cam.K, r.camera.K) and cam.extra["sigma_fx"] == pytest.approx(r.sigma["fx"])
+    assert (tmp_path / "cam.cameramodel").is_file()
+    assert "1 square" in out["notes"][0]
+
+
+def test_stereo_real():
+    from runecal.chessboard.pipeline import calibrate_chessboard_stereo
+
+    out = calibrate_chessboard_stereo(sorted(str(p) for p in DATA.glob("left*.jpg")),
+                                      sorted(str(p) for p in DATA.glob("right*.jpg")), "9x6", None, None)
+    res = out["rig_result"]
+    assert res and len(out["pairs"]) == 13
+    assert res.pair_used.sum() >= 10
+    assert 0.1 < res.rms_per_point_px < 0.5
+    # README: almost purely horizontal baseline of about 3.3 squares
+    t = res.rig.rt_right_left[3:]
+    assert 3.2 < np.linalg.norm(t) < 3.45 and abs(t[0]) / np.linalg.norm(t) > 0.99

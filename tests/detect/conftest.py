@@ -1,0 +1,34 @@
+"""Shared fixtures of the detector tests (targets, camera, seeded rng)."""
+
+import numpy as np
+import pytest
+
+from runecal.camera import builtin_camera
+
+import runecal.coding as _coding
+
+if not hasattr(_coding, "get_family"):  # until runecal/coding/__init__.py exports it
+    from runecal.coding.codes import get_family as _gf
+    _coding.get_family = _gf
+
+
+@pytest.fixture(scope="session")
+def camera():
+    return builtin_camera("small")
+
+
+@pytest.fixture(scope="session")
+def tag129():
+    from runecal.targets.layout import rune_tag
+    return rune_tag("rune129", radius=50.0)
+
+
+@pytest.fixture(scope="session")
+def tag43():
+    from runecal.targets.layout import rune_tag
+    return rune_tag("rune43", radius=50.0)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20160101)

@@ -1,0 +1,68 @@
+"""``runecal detect`` end to end: files and folders, JSON schema, bad images skipped, overlays."""
+
+import json
+
+import cv2
+import numpy as np
+
+from runecal.cli import main
+from runecal.targets import write_target
+
+from .detect_synth import look_at_pose, render
+
+
+def test_detect_command(tmp_path, camera, tag129, rng, capsys):
+    from runecal.camera import write_camera
+    tpath = tmp_path / "t.json"
+    write_target(tpath, tag129)
+    cpath = tmp_path / "cam.yaml"
+    write_camera(cpath, camera)
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    truths = {}
+    for k, tilt in enumerate((10.0, 40.0)):
+        rt = look_at_pose(tag129, 430, tilt_deg=tilt, center=tag129.tags[0].center)
+        img, (tr,) = render(camera, [(tag129, rt)], rng)
+        cv2.imwrite(str(imgs / f"v{k}.png"), img)
+        truths[f"v{k}.png"] = tr["xy"]
+    (imgs / "empty.png").write_bytes(b"")
+    (imgs / "corrupt.jpg").write_bytes(b"\xff\xd8 this is not a jpeg")
+    cv2.imwrite(str(imgs / "colour16.png"), np.zeros((768, 1024, 3), np.uint16))
+    out = tmp_path / "det.json"
+    draw = tmp_path / "draw"
+    rc = main(["detect", "--target", str(tpath), "--camera", str(cpath), "--no-progress",
+               "--draw", str(draw), str(imgs), "-o", str(out), "-j", "2"])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    from runecal.detect import read_detections
+    assert read_detections(out)["images"] == d["images"]
+    assert d["runecal"] and d["target"]["ids"] == [tag129.tags[0].id]
+    by = {p["path"].split("/")[-1]: p for p in d["images"]}
+    assert by["empty.png"]["skipped"] and by["corrupt.jpg"]["skipped"]
+    assert not by["colour16.png"]["tags"]
+    for name, xy in truths.items():
+        im = by[name]
+        assert im["size"] == [1024, 768]
+        (tag,) = im["tags"]
+        for key in ("family", "id", "original_id", "rotation", "errors", "erasures", "margin", "dots",
+                    "homography", "rt_cam_tag"):
+            assert key in tag
+        assert tag["id"] == tag129.tags[0].id
+        dots = tag["dots"]
+        assert {"layer", "sector", "xy", "xy_ellipse", "residual"} <= set(dots[0])
+        q = np.array([x["xy"] for x in dots])
+        idx = [tag129.dot_index(0, x["layer"], x["sector"]) for x in dots]
+        assert np.sqrt(((q - xy[idx]) ** 2).sum(1).mean()) < 0.06
+        assert (draw / (name[:-4] + ".detect.png")).exists()
+    assert "skipped" in capsys.readouterr().err
+
+
+def test_detect_command_bad_arguments(tmp_path, tag129, capsys):
+    tpath = tmp_path / "t.json"
+    write_target(tpath, tag129)
+    assert main(["detect", "--target", str(tpath), str(tmp_path / "nope.png"), "-o", str(tmp_path / "o.json")]) == 2
+    assert "no such image" in capsys.readouterr().err
+    assert main(["detect", "--target", str(tmp_path / "missing.json"), str(tmp_path), "-o", "o.json"]) == 2
+    img = tmp_path / "a.png"
+    cv2.imwrite(str(img), np.full((50, 60), 200, np.uint8))
+    assert main(["detect", "--target", str(tpath), "--focal", "-5", str(img), "-o", str(tmp_path / "o.json")]) == 2

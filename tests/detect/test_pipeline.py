@@ -1,0 +1,194 @@
+"""The whole detector on rendered images with known truth (seeded), and on bad input.
+
+Centre tolerance: with noise sigma = 2 grey levels on a 180-level edge blurred by 0.6 px, the
+edge gradient is ~70 levels/px, so each edge pixel is located to ~0.03 px and a dot with ~50
+edge pixels to ~0.03 * sqrt(2 / 50) ~ 0.006 px per coordinate; the 96-gon rendering adds
+< 0.001 px. We allow 0.06 px RMS (10 x the noise term: the ellipse stage's own bias budget),
+and require the bias-corrected centres to beat the ellipse centres at strong tilt, where the
+perspective bias of the ellipse centre (~0.03-0.05 px here) dominates.
+"""
+
+import numpy as np
+import pytest
+
+from runecal.detect import DetectParams, detect_image
+from runecal.detect.focal import estimate_focal
+
+from .detect_synth import look_at_pose, render
+
+
+def _err(d, truth):
+    e = d.xy - truth["xy"][d.dot_index]
+    e_ell = d.xy_ellipse - truth["xy"][d.dot_index]
+    return np.sqrt((e ** 2).sum(1).mean()), np.sqrt((e_ell ** 2).sum(1).mean())
+
+
+@pytest.mark.parametrize("family", ["rune129", "rune43"])
+@pytest.mark.parametrize("tilt", [0.0, 30.0, 55.0])
+def test_recall_id_and_centres(family, tilt, camera, tag129, tag43, rng):
+    tg = tag129 if family == "rune129" else tag43
+    rt = look_at_pose(tg, 430, tilt_deg=tilt, tilt_axis_deg=rng.uniform(0, 180), roll_deg=rng.uniform(0, 360),
+                      center=tg.tags[0].center)
+    img, (truth,) = render(camera, [(tg, rt)], rng, blur=0.6, noise=2.0)
+    det = detect_image(img, tg, camera=camera)
+    assert det, det.reason
+    assert len(det.tags) == 1
+    d = det.tags[0]
+    assert (d.family, d.id) == (family, tg.tags[0].id)
+    assert d.centre_kind == "projected"
+    # recall of stages 3-5: every dot stage 1-2 found (an ellipse within 0.5 px of the truth)
+    from scipy.spatial import cKDTree
+    from runecal.detect.ellipses import find_ellipses
+    dist, _ = cKDTree(find_ellipses(img).center).query(truth["xy"])
+    have = np.flatnonzero(dist < 0.5)
+    assert np.isin(have, d.dot_index).mean() >= 0.98
+    # overall (stage 1-2 lose some far, foreshortened dots at 55 deg)
+    assert len(d) >= (0.95 if tilt < 50 else 0.75) * truth["visible"].sum()
+    rms, rms_ell = _err(d, truth)
+    assert rms < 0.06
+    if tilt >= 50:  # the correction removes the perspective bias (not worse beyond noise)
+        assert rms < rms_ell + 0.005
+    # pose: board -> camera close to the truth (translation in mm, rotation in degrees)
+    assert np.linalg.norm(det.rt_cam_board[3:] - rt[3:]) < 2.0
+    from runecal.camera import R_from_r
+    dR = R_from_r(det.rt_cam_board[:3]).T @ R_from_r(rt[:3])
+    assert np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 0.5
+    assert {"ellipses", "rings", "tags", "centers", "total"} <= set(det.timings_ms)
+
+
+def test_several_tags_and_board_observation(camera, rng):
+    from runecal.targets.layout import rune_board
+    board = rune_board("rune129", sheet="A4")
+    rt = look_at_pose(board, 400, tilt_deg=25, tilt_axis_deg=60, roll_deg=5)
+    img, (truth,) = render(camera, [(board, rt)], rng)
+    det = detect_image(img, board, camera=camera)
+    fully = [i for i in range(len(board.tags)) if truth["visible"][board.dot_tag == i].all()]
+    assert len(fully) >= 4
+    found = {d.tag_index for d in det.tags}
+    assert set(fully) <= found
+    assert all(d.id == board.tags[d.tag_index].id for d in det.tags)
+    ob = det.board
+    assert len(ob) == sum(len(d) for d in det.tags)
+    assert len(np.unique(ob.point_index)) == len(ob)
+    e = ob.xy - truth["xy"][ob.point_index]
+    assert np.sqrt((e ** 2).sum(1).mean()) < 0.06
+
+
+def test_two_targets_in_one_image_each_found(camera, tag129, tag43, rng):
+    rt1 = look_at_pose(tag129, 560, tilt_deg=20, offset=(-75, 0), center=tag129.tags[0].center)
+    rt2 = look_at_pose(tag43, 560, tilt_deg=20, offset=(85, 0), center=tag43.tags[0].center)
+    img, truths = render(camera, [(tag129, rt1), (tag43, rt2)], rng)
+    d1 = detect_image(img, tag129, camera=camera)
+    d2 = detect_image(img, tag43, camera=camera)
+    assert [t.id for t in d1.tags] == [tag129.tags[0].id]
+    assert [t.id for t in d2.tags] == [tag43.tags[0].id]
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.5])
+def test_occluded_rune129(fraction, camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=20, roll_deg=40, center=tag129.tags[0].center)
+    q = camera.project_board(rt, tag129.dot_xyz)
+    # occluder: a half-plane through the tag hiding `fraction` of its dots
+    d = np.array([np.cos(0.7), np.sin(0.7)])
+    s = (q - q.mean(0)) @ d
+    cut = np.quantile(s, 1 - fraction)
+    c0 = q.mean(0) + d * cut
+    n = np.array([-d[1], d[0]])
+    P = [c0 + 2000 * n, c0 + 2000 * n + 2000 * d, c0 - 2000 * n + 2000 * d, c0 - 2000 * n]
+    img, (truth,) = render(camera, [(tag129, rt)], rng, occluders=[P])
+    det = detect_image(img, tag129, camera=camera)
+    assert det, det.reason
+    t = det.tags[0]
+    assert t.id == tag129.tags[0].id
+    # no dot reported under the occluder; a dot cut by its edge, if kept, must still be accurate
+    err = np.linalg.norm(t.xy - truth["xy"][t.dot_index], axis=1)
+    assert np.all(truth["visible"][t.dot_index] | (err < 0.25))
+    assert len(t) >= 0.9 * truth["visible"].sum()
+
+
+def test_tag_partly_out_of_frame(camera, tag129, rng):
+    rt = look_at_pose(tag129, 380, tilt_deg=15, offset=(150, 0), center=tag129.tags[0].center)
+    img, (truth,) = render(camera, [(tag129, rt)], rng)
+    assert 0.3 < truth["visible"].mean() < 0.9
+    det = detect_image(img, tag129, camera=camera)
+    assert det, det.reason
+    t = det.tags[0]
+    assert t.id == tag129.tags[0].id and t.erasures > 0
+    assert truth["visible"][t.dot_index].all()
+
+
+@pytest.mark.parametrize("tilt", [35.0, 55.0])
+def test_uncalibrated_focal_estimate(tilt, camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=tilt, tilt_axis_deg=10, center=tag129.tags[0].center)
+    img, (truth,) = render(camera, [(tag129, rt)], rng)
+    det = detect_image(img, tag129)  # no camera, no focal
+    assert det, det.reason
+    assert det.camera_source == "estimated"
+    f = det.focal
+    assert abs(f.focal / camera.fx - 1) < 0.25  # the vote (paper: "a raw estimation")
+    # refined from the homography (principal point off by 0-0.5 px, lens k1 = -0.08 ignored)
+    assert abs(f.refined / camera.fx - 1) < 0.05
+    assert det.tags[0].id == tag129.tags[0].id
+
+
+def test_focal_vote_falsy_when_frontal(camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=0, center=tag129.tags[0].center)
+    img, _ = render(camera, [(tag129, rt)], rng)
+    from runecal.detect.ellipses import find_ellipses
+    est = estimate_focal(find_ellipses(img).conic, camera.size)
+    assert not est and "frontal" in est.reason
+    det = detect_image(img, tag129)  # still detected: the focal hardly matters frontally
+    assert det and det.tags[0].id == tag129.tags[0].id
+
+
+def test_given_focal_is_used(camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=30, center=tag129.tags[0].center)
+    img, _ = render(camera, [(tag129, rt)], rng)
+    det = detect_image(img, tag129, focal=1100.0)
+    assert det and det.camera_source == "focal" and det.focal is None
+
+
+NATURAL = ["astronaut", "coffee", "chelsea", "camera", "coins", "rocket", "page", "text", "moon",
+           "horse", "clock", "immunohistochemistry", "hubble_deep_field", "brick", "grass", "gravel",
+           "cell", "retina"]
+
+
+@pytest.mark.parametrize("name", NATURAL)
+def test_no_detection_in_natural_photos(name, tag129, tag43):
+    import skimage.data
+    from runecal.targets.layout import rune_board
+    img = getattr(skimage.data, name)()
+    if img.ndim == 3:
+        img = img[..., ::-1].copy()  # RGB -> BGR like cv2.imread
+    for tg in (tag129, tag43, rune_board("rune43", sheet="A4")):
+        det = detect_image(img, tg)
+        assert not det.tags, (name, [(t.family, t.id) for t in det.tags])
+
+
+def test_bad_images_are_reported_not_raised(camera, tag129, rng):
+    det = detect_image(np.zeros((0, 0), np.uint8), tag129)
+    assert not det and det.skipped and "empty" in det.reason
+    det = detect_image(np.full((768, 1024), 200, np.uint8), tag129, camera=camera)
+    assert not det and not det.skipped and det.reason
+    det = detect_image(np.zeros((100, 100), np.uint8), tag129, camera=camera)
+    assert not det and det.skipped and "camera" in det.reason
+    with pytest.raises(ValueError):
+        detect_image("not an image", tag129)
+    with pytest.raises(ValueError):
+        detect_image(np.zeros((10, 10), np.uint8), tag129, focal=-3)
+
+
+def test_sixteen_bit_and_colour_images(camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=30, center=tag129.tags[0].center)
+    img, _ = render(camera, [(tag129, rt)], rng)
+    d8 = detect_image(img, tag129, camera=camera)
+    d16 = detect_image(img.astype(np.uint16) * 257, tag129, camera=camera)
+    dc = detect_image(np.dstack([img, img, img]), tag129, camera=camera)
+    for d in (d16, dc):
+        assert d and d.tags[0].id == d8.tags[0].id
+        np.testing.assert_allclose(d.tags[0].xy, d8.tags[0].xy, atol=1e-3)
+
+
+def test_huge_blank_image_is_handled(tag129):
+    det = detect_image(np.full((6000, 8000), 255, np.uint8), tag129)
+    assert not det and det.reason

@@ -1,0 +1,145 @@
+"""Stage 3 (section 2.1): plane normals of eq. (2), rectification, ring search on exact conics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from runecal.camera import Camera, R_from_r, builtin_camera
+from runecal.detect.rings import (RingParams, dot_planes, find_rings, plane_normals, rectify_conics,
+                                  rotation_with_axis, slot_coordinates, normalized_conics)
+
+from .detect_synth import look_at_pose
+
+
+def circle_conic(K, R, t, c, rho):
+    """Pixel conic of a board circle (centre c (3,), radius rho mm) under pinhole K, pose R, t."""
+    H = K @ np.column_stack([R[:, 0], R[:, 1], R @ c + t])
+    Hi = np.linalg.inv(H)
+    return Hi.T @ np.diag([1.0, 1.0, -rho ** 2]) @ Hi
+
+
+def test_plane_normals_recover_the_true_normal(rng):
+    K = builtin_camera("small").K
+    cam = Camera(K=K, dist=[], size=(1024, 768))
+    worst = 0.0
+    for _ in range(300):
+        r = rng.normal(size=3)
+        r *= rng.uniform(0.05, 1.1) / np.linalg.norm(r)
+        R = R_from_r(r)
+        if R[2, 2] < 0.35:
+            continue
+        t = np.array([*rng.uniform(-60, 60, 2), rng.uniform(300, 900)])
+        c = np.array([*rng.uniform(-40, 40, 2), 0.0])
+        dp = dot_planes(circle_conic(K, R, t, c, 2.5)[None], cam)
+        assert dp.ok[0]
+        ang = np.degrees(np.arccos(np.clip(dp.normals[0] @ R[:, 2], -1, 1)))
+        worst = max(worst, ang.min())
+        # rectified by the true normal, the conic is the circle scaled by the plane distance
+        Rr = rotation_with_axis(R[:, 2][None])
+        cc, rr = rectify_conics(dp.Q, Rr)
+        X = Rr[0].T @ (R @ c + t)
+        np.testing.assert_allclose(cc[0], X[:2] / X[2], atol=1e-9)
+        np.testing.assert_allclose(rr[0], 2.5 / X[2], rtol=1e-9)
+    assert worst < 1e-4  # degrees: exact conics give the exact normal
+
+
+def test_plane_normals_flag_non_ellipses():
+    Q = np.diag([1.0, 1.0, 1.0])[None]  # no real points
+    _, ok = plane_normals(Q)
+    assert not ok[0]
+
+
+def test_distorted_conics_move_to_normalized_coordinates(rng):
+    cam = builtin_camera("mild")  # k1 = -0.1
+    R, t = R_from_r([0.3, -0.2, 0.1]), np.array([20.0, -10.0, 600.0])
+    c = np.array([80.0, 60.0, 0.0])
+    # sample the distorted image of the circle, fit a pixel conic, compare the normalized one
+    th = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    pts = c + 3.0 * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)])
+    q = cam.project(pts @ R.T + t)
+    from runecal.detect.conics import fit_conic_points
+    C = fit_conic_points(q[None])[0]
+    Q, x0 = normalized_conics(C[None], cam)
+    xs = cam.unproject(q)
+    val = np.einsum("ni,ij,nj->n", np.column_stack([xs, np.ones(len(xs))]), Q[0],
+                    np.column_stack([xs, np.ones(len(xs))]))
+    # points of the undistorted circle image lie on Q to first order (relative to Q's scale)
+    assert np.max(np.abs(val)) < 0.02
+    ang = np.degrees(np.arccos(np.clip(plane_normals(Q)[0][0] @ R[:, 2], -1, 1))).min()
+    assert ang < 1.0
+
+
+class _Ell:
+    """Exact ellipses of the projected dots (stand-in for stage 1-2 output)."""
+
+    def __init__(self, C, center):
+        self.conic = C
+        self.center = center
+        self.residual = np.zeros(len(C))
+
+
+def exact_dots(target, camera, rt, extra=0, rng=None):
+    R = R_from_r(rt[:3])
+    t = rt[3:]
+    C = np.array([circle_conic(camera.K, R, t, p, r) for p, r in zip(target.dot_xyz, target.dot_radius)])
+    ctr = camera.project_board(rt, target.dot_xyz)
+    if extra:
+        # clutter: random circles of similar size anywhere in the image, wrong orientation
+        for _ in range(extra):
+            u, v = rng.uniform([50, 50], [970, 710])
+            a = rng.uniform(2, 8)
+            Cc = np.array([[1, 0, -u], [0, 1, -v], [-u, -v, u * u + v * v - a * a]])
+            C = np.concatenate([C, Cc[None]])
+            ctr = np.concatenate([ctr, [[u, v]]])
+    return C, ctr
+
+
+@pytest.mark.parametrize("family", ["rune129", "rune43"])
+@pytest.mark.parametrize("tilt", [0.0, 35.0, 60.0])
+def test_ring_search_finds_and_reads_the_tag(family, tilt, tag129, tag43, rng):
+    from runecal.detect.tags import TagVerifier
+    target = tag129 if family == "rune129" else tag43
+    cam = Camera(K=builtin_camera("small").K, dist=[], size=(1024, 768))
+    rt = look_at_pose(target, 420, tilt_deg=tilt, tilt_axis_deg=30, roll_deg=17, center=target.tags[0].center)
+    C, ctr = exact_dots(target, cam, rt, extra=40, rng=rng)
+    planes = dot_planes(C, cam)
+    ell = _Ell(C, ctr)
+    calls = []
+
+    def in_image(x, H, t, r):
+        return np.ones(len(x), bool)
+
+    ver = TagVerifier(target, planes, ell, cam, in_image)
+
+    def verify(cand):
+        calls.append(cand.members)
+        return ver(cand)
+
+    stats = {}
+    found = find_rings(planes, [family], verify, in_image, RingParams(), stats=stats)
+    assert len(found) == 1
+    d = found[0]
+    assert d.id == target.tags[0].id
+    K = len(target.dot_xyz)
+    assert len(d) == K and d.errors == 0 and d.erasures == 0
+    # each dot of the tag is assigned to itself (exact conics, images indices 0..K-1)
+    np.testing.assert_array_equal(d.dot_index_image, d.dot_index)
+    # never the same ring twice, and few readings (pruning before decoding)
+    assert len(calls) == len(set(calls))
+    assert stats["verified"] <= 5
+
+
+def test_slot_grid_geometry():
+    t = slot_coordinates("rune129")
+    assert t.shape == (3, 43, 2)
+    np.testing.assert_allclose(np.linalg.norm(t, axis=-1), np.array([4, 5, 6])[:, None] / 6 * np.ones(43))
+    # sector 1 is counter-clockwise on the print from sector 0: y decreases (y down)
+    assert t[2, 1, 1] < 0 and abs(t[2, 0, 1]) < 1e-12
+
+
+def test_params_validate():
+    with pytest.raises(ValueError):
+        RingParams(normal_tol_deg=0)
+    with pytest.raises(ValueError):
+        RingParams(min_dots=2)
