@@ -28,6 +28,8 @@ __all__ = [
     "rt_from_Rt",
     "R_from_r",
     "r_from_R",
+    "compose_rt",
+    "invert_rt",
     "transform_points",
     "read_camera",
     "write_camera",
@@ -147,11 +149,39 @@ def R_from_r(r: np.ndarray) -> np.ndarray:
 
 
 def r_from_R(R: np.ndarray) -> np.ndarray:
-    """Rodrigues vector (3,) in radians from a rotation matrix (3, 3)."""
-    import cv2
+    """Rodrigues vector (3,) in radians from a rotation matrix (3, 3), accurate for tiny angles.
 
-    r, _ = cv2.Rodrigues(np.asarray(R, dtype=float))
-    return r.ravel()
+    ``cv2.Rodrigues`` returns exactly zero for rotations below about 1e-5 rad (2e-3 degrees),
+    which would hide the rotation errors runecal measures. Here the angle is
+    ``atan2(|w| / 2, (trace R - 1) / 2)`` with ``w`` the axial vector of ``R - R^T`` (full
+    precision near zero); near pi, where ``w`` vanishes, OpenCV's formula is used.
+    """
+    R = np.asarray(R, dtype=float)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = 0.5 * float(np.linalg.norm(w))
+    c = 0.5 * (float(np.trace(R)) - 1.0)
+    th = math.atan2(s, c)
+    if th > math.pi - 1e-3:
+        import cv2
+
+        r, _ = cv2.Rodrigues(R)
+        return r.ravel()
+    f = 0.5 * (1.0 + th * th / 6.0) if s < 1e-8 else 0.5 * th / s
+    return f * w
+
+
+def compose_rt(rt_AB: np.ndarray, rt_BC: np.ndarray) -> np.ndarray:
+    """(6,) ``rt_AC`` = ``rt_AB`` after ``rt_BC``: ``p_A = R_AB (R_BC p_C + t_BC) + t_AB``."""
+    a = np.asarray(rt_AB, float).ravel()
+    b = np.asarray(rt_BC, float).ravel()
+    Ra = R_from_r(a[:3])
+    return np.concatenate([r_from_R(Ra @ R_from_r(b[:3])), Ra @ b[3:] + a[3:]])
+
+
+def invert_rt(rt_AB: np.ndarray) -> np.ndarray:
+    """(6,) ``rt_BA`` from ``rt_AB``."""
+    a = np.asarray(rt_AB, float).ravel()
+    return np.concatenate([-a[:3], -R_from_r(a[:3]).T @ a[3:]])
 
 
 def Rt_from_rt(rt: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ and (Fig. 9 right) the first tag's rotation about its normal, mono vs stereo.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -54,6 +55,36 @@ from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, builtin_camera, transform_points  # noqa: E402
 from runecal.stereo import (RigObservations, RigParams, calibrate_rig, compose_rt, epipolar_distances,  # noqa: E402
                             fit_rigid, r_from_R, rotation_angle_deg, triangulate)
+
+
+_CACHE: dict = {"dir": None, "n": 0, "seed": 0}
+
+
+def render_cached(target, camera, rt, look, rng):
+    """``render_view`` with its own generator per image, ``default_rng([seed, 7, k])`` for the
+    k-th image, so that the images do not depend on anything else drawn; memoised on disk in
+    ``--cache`` (re-runs with the same arguments skip rendering). ``rng`` is not used."""
+    import pickle
+
+    from runecal.render import render_view
+
+    k = _CACHE["n"]
+    _CACHE["n"] += 1
+    d = _CACHE["dir"]
+    if d is not None:
+        p = Path(d) / f"img_{k:04d}.pkl"
+        key = (target.name, camera.name, tuple(np.round(camera.K.ravel(), 9)), repr(look))
+        if p.is_file():
+            saved = pickle.loads(p.read_bytes())
+            img, truth, rt_saved = saved[:3]
+            if np.allclose(rt_saved, rt) and (len(saved) == 3 or saved[3] == key):
+                return img, truth
+    img, truth = render_view(target, camera, rt, look, np.random.default_rng([_CACHE["seed"], 7, k]))
+    if d is not None:
+        Path(d).mkdir(parents=True, exist_ok=True)
+        p.write_bytes(pickle.dumps((img, truth, np.asarray(rt),
+                                    (target.name, camera.name, tuple(np.round(camera.K.ravel(), 9)), repr(look)))))
+    return img, truth
 
 
 def right_camera() -> Camera:
@@ -129,8 +160,10 @@ def chessboard_views(images, truths, target):
         errs.append(e)
         out.append(c)
     e = np.concatenate(errs) if errs else np.zeros((0, 2))
+    per_view = [float(np.sqrt(np.mean(np.sum(x**2, axis=1)))) for x in errs]
     return out, {"found": int(sum(o is not None for o in out)), "n_images": len(out),
-                 "corner_rms_per_point_px": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if len(e) else None}
+                 "corner_rms_per_point_px": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if len(e) else None,
+                 "corner_rms_per_view_px": per_view}
 
 
 # ------------------------------------------------------------------------------------------
@@ -158,24 +191,39 @@ def metrics(cl_est, cr_est, rt_est, rt_true, tp):
             "epipolar_rms_truth_px": float(np.sqrt(np.mean(d**2)))}
 
 
-def opencv_chessboard_stereo(corners_l, corners_r, target, cl0, cr0):
+def opencv_chessboard_stereo(corners_l, corners_r, target, cl0, cr0, prune: bool = False):
+    """OpenCV's chessboard stereo calibration: calibrateCamera per camera, then stereoCalibrate.
+
+    With ``prune``, the usual manual clean-up: pairs whose stereoCalibrate per-view RMS exceeds
+    3x the median are dropped and both steps are repeated once.
+    """
     import cv2
 
     obj = target.corner_xyz.astype(np.float32)
-    res = {}
-    cams = []
-    for side, cs, cam in (("left", corners_l, cl0), ("right", corners_r, cr0)):
-        views = [c.astype(np.float32) for c in cs if c is not None]
-        rms, K, D, _, _ = cv2.calibrateCamera([obj] * len(views), views, cam.size, None, None)
-        cams.append((K, D.ravel()[:5]))
-        res[f"mono_rms_{side}"] = float(rms)
     both = [v for v in range(len(corners_l)) if corners_l[v] is not None and corners_r[v] is not None]
-    out = cv2.stereoCalibrate([obj] * len(both), [corners_l[v].astype(np.float32) for v in both],
-                              [corners_r[v].astype(np.float32) for v in both], cams[0][0], cams[0][1],
-                              cams[1][0], cams[1][1], cl0.size, flags=cv2.CALIB_USE_INTRINSIC_GUESS,
-                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
-    rms, K1, D1, K2, D2, R, T = out[:7]
-    res.update({"stereo_rms_per_point_px": float(rms), "n_pairs": len(both)})
+    dropped: list[int] = []
+    for attempt in range(2 if prune else 1):
+        res = {}
+        cams = []
+        for side, cs, cam in (("left", corners_l, cl0), ("right", corners_r, cr0)):
+            views = [c.astype(np.float32) for v, c in enumerate(cs) if c is not None and v not in dropped]
+            rms, K, D, _, _ = cv2.calibrateCamera([obj] * len(views), views, cam.size, None, None)
+            cams.append((K, D.ravel()[:5]))
+            res[f"mono_rms_{side}"] = float(rms)
+        use = [v for v in both if v not in dropped]
+        out = cv2.stereoCalibrateExtended(
+            [obj] * len(use), [corners_l[v].astype(np.float32) for v in use],
+            [corners_r[v].astype(np.float32) for v in use], cams[0][0], cams[0][1], cams[1][0], cams[1][1],
+            cl0.size, None, None, flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
+        rms, K1, D1, K2, D2, R, T = out[:7]
+        per_view = np.asarray(out[-1]).reshape(len(use), -1).max(axis=1)
+        bad = [use[i] for i in np.flatnonzero(per_view > 3 * np.median(per_view))]
+        if not bad:
+            break
+        if attempt == 0 and prune:
+            dropped = bad
+    res.update({"stereo_rms_per_point_px": float(rms), "n_pairs": len(use), "dropped_pairs": dropped})
     cl = Camera(K=K1, dist=D1.ravel(), size=cl0.size)
     cr = Camera(K=K2, dist=D2.ravel(), size=cr0.size)
     return cl, cr, np.r_[r_from_R(R), T.ravel()], res
@@ -206,7 +254,7 @@ def mono_then_rig(obs: RigObservations, points):
 # ------------------------------------------------------------------------------------------
 
 def experiment_a(args, rng, figdir):
-    from runecal.render import Look, render_view, sample_stereo_poses, sample_stereo_rig
+    from runecal.render import Look, sample_stereo_poses, sample_stereo_rig
     from runecal.targets.layout import chessboard, rune_board
 
     cl, cr = builtin_camera("mild"), right_camera()
@@ -219,8 +267,8 @@ def experiment_a(args, rng, figdir):
     imgs = {"rune": ([], [], [], []), "cb": ([], [], [], [])}
     for pose in poses:
         for key, tgt in (("rune", rune), ("cb", cb)):
-            il, tl = render_view(tgt, cl, pose, look, rng)
-            ir, tr = render_view(tgt, cr, compose_rt(rt_rl, pose), look, rng)
+            il, tl = render_cached(tgt, cl, pose, look, rng)
+            ir, tr = render_cached(tgt, cr, compose_rt(rt_rl, pose), look, rng)
             for lst, x in zip(imgs[key], (il, tl, ir, tr)):
                 lst.append(x)
     t_render = time.perf_counter() - t0
@@ -260,16 +308,17 @@ def experiment_a(args, rng, figdir):
     il, tl, ir, tr = imgs["cb"]
     cbl, info_cl = chessboard_views(il, tl, cb)
     cbr, info_cr = chessboard_views(ir, tr, cb)
-    cam_l, cam_r, rt_cv, info = opencv_chessboard_stereo(cbl, cbr, cb, cl, cr)
-    mc = metrics(cam_l, cam_r, rt_cv, rt_rl, tp)
     both = [v for v in range(len(poses)) if cbl[v] is not None and cbr[v] is not None]
     allidx = np.arange(len(cb.points))
-    ql = [cbl[v] for v in both]
-    qr = [cbr[v] for v in both]
-    d = np.concatenate([epipolar_distances(cam_l, cam_r, rt_cv, a, b) for a, b in zip(ql, qr)])
-    mc.update(info)
-    mc.update({"epipolar_rms_px": float(np.sqrt(np.mean(d**2))), "detection_left": info_cl, "detection_right": info_cr})
-    out["chessboard_opencv"] = mc
+    for key, prune in (("chessboard_opencv", False), ("chessboard_opencv_pruned", True)):
+        cam_l, cam_r, rt_cv, info = opencv_chessboard_stereo(cbl, cbr, cb, cl, cr, prune=prune)
+        mc = metrics(cam_l, cam_r, rt_cv, rt_rl, tp)
+        use = [v for v in both if v not in info["dropped_pairs"]]
+        d = np.concatenate([epipolar_distances(cam_l, cam_r, rt_cv, cbl[v], cbr[v]) for v in use])
+        mc.update(info)
+        mc.update({"epipolar_rms_px": float(np.sqrt(np.mean(d**2))), "detection_left": info_cl,
+                   "detection_right": info_cr})
+        out[key] = mc
     vl = [(allidx, c) if c is not None else (np.zeros(0, int), np.zeros((0, 2))) for c in cbl]
     vr = [(allidx, c) if c is not None else (np.zeros(0, int), np.zeros((0, 2))) for c in cbr]
     obs_cb = rig_from_views(vl, vr, cl.size, cr.size, [f"pair{i:02d}" for i in range(len(poses))])
@@ -301,7 +350,7 @@ def experiment_a(args, rng, figdir):
 def experiment_b(args, rng, rig_est, rig_true, figdir):
     import cv2
 
-    from runecal.render import Look, render_view
+    from runecal.render import Look
     from runecal.targets.layout import rune_board
 
     cl_t, cr_t, rt_t = rig_true
@@ -321,8 +370,8 @@ def experiment_b(args, rng, rig_est, rig_true, figdir):
         z = rng.uniform(230, 320)
         c = np.r_[60 + rng.uniform(-30, 30), rng.uniform(-25, 25), z]
         pose = np.r_[r_from_R(R), c - R @ mid]
-        il, tl = render_view(tgt, cl_t, pose, look, rng)
-        ir, tr = render_view(tgt, cr_t, compose_rt(rt_t, pose), look, rng)
+        il, tl = render_cached(tgt, cl_t, pose, look, rng)
+        ir, tr = render_cached(tgt, cr_t, compose_rt(rt_t, pose), look, rng)
         (vl, vr), info = rune_views([il, ir], [tl, tr], tgt, args.fallback_sigma, rng)
         detector_used += 2 * int(info["mode"] == "detector")
         row = {"angle_deg": float(np.degrees(np.arccos(abs(R[2, 2])))), "depth_mm": float(z),
@@ -370,9 +419,11 @@ def experiment_b(args, rng, rig_est, rig_true, figdir):
     ax = axes[0]
     for key, col, lab in (("left_mm", "r", "left camera (PnP)"), ("right_mm", "g", "right camera (PnP)"),
                           ("stereo_mm", "b", "stereo (triangulation)")):
-        pts = np.array([(r["angle_deg"], r[key]) for r in rows if key in r])
-        if len(pts):
-            ax.plot(pts[:, 0], pts[:, 1], "o", color=col, ms=4, label=lab)
+        for mode, fill in (("detector", col), ("fallback", "none")):
+            pts = np.array([(r["angle_deg"], r[key]) for r in rows if key in r and r["mode"] == mode])
+            if len(pts):
+                ax.plot(pts[:, 0], pts[:, 1], "o", color=col, mfc=fill, ms=4,
+                        label=lab + ("" if mode == "detector" else " (truth + noise)"))
     ax.axhline(d_true, color="k", lw=0.8, ls="--", label=f"true {d_true:.1f} mm")
     ax.set_xlabel("angle between tag normal and left optical axis (deg)")
     ax.set_ylabel("distance between tag centres (mm)")
@@ -423,6 +474,7 @@ def main() -> int:
     ap.add_argument("--fallback-sigma", type=float, default=0.02, help="px per coordinate (see the docstring)")
     ap.add_argument("--fig9-poses", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cache", default=None, help="folder to keep rendered images in (re-runs skip rendering)")
     ap.add_argument("--out", default=str(ROOT / "reports"))
     args = ap.parse_args()
     if args.quick:
@@ -431,6 +483,8 @@ def main() -> int:
     figdir = out / "stereo"
     figdir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
+    _CACHE["dir"] = args.cache
+    _CACHE["seed"] = args.seed
     t0 = time.perf_counter()
     a, rig_est = experiment_a(args, rng, figdir)
     cl, cr = builtin_camera("mild"), right_camera()
@@ -439,7 +493,8 @@ def main() -> int:
     b = experiment_b(args, rng, rig_est, (cl, cr, rt_true), figdir)
     doc = {"runecal": __version__, "command": "python scripts/bench_stereo.py " + " ".join(sys.argv[1:]),
            "seed": args.seed, "parameters": vars(args), "python": platform.python_version(),
-           "machine": platform.machine(), "total_s": time.perf_counter() - t0, "experiment_a": a,
+           "machine": platform.machine(), "total_s": time.perf_counter() - t0,
+           "cpu_s": time.process_time(), "load_average": list(os.getloadavg()), "experiment_a": a,
            "experiment_b": b}
     from runecal.fileio import write_json, write_text
 
@@ -457,7 +512,9 @@ def markdown(doc) -> str:
     L = [f"# Stereo rig calibration: accuracy on rendered rigs", "",
          f"runecal {doc['runecal']}; regenerate with `.venv/bin/python scripts/bench_stereo.py"
          f"{' --quick' if p['quick'] else ''}` (seed {doc['seed']}; also writes `reports/stereo.json` and "
-         f"`reports/stereo/*.png`); {doc['total_s']:.0f} s on this machine.", "",
+         f"`reports/stereo/*.png`; `--cache DIR` keeps the rendered images for re-runs); {doc['total_s']:.0f} s wall, "
+         f"{doc.get('cpu_s', float('nan')):.0f} s CPU on this shared machine (load average "
+         f"{', '.join(f'{x:.1f}' for x in doc.get('load_average', []))}; rendering dominates).", "",
          f"Rig: left builtin `mild`, right a slightly different 1280x960 lens; true baseline "
          f"{a['rig_truth']['baseline_mm']:.3f} mm (`sample_stereo_rig(120)`, 2 deg vergence + jitter). "
          f"{p['pairs']} pairs from `sample_stereo_poses`, rendered with noise {p['noise']} grey levels.", "",
@@ -483,9 +540,12 @@ def markdown(doc) -> str:
         L.append(f"| {lab} | {X['pairs_used']} | {X['baseline_error_mm']:+.4f} | "
                  f"{X['baseline_error_pct']:+.4f} | {X['rotation_error_deg']:.5f} | {X['epipolar_rms_px']:.4f} | "
                  f"{X['epipolar_rms_truth_px']:.4f} | {X['sigma_baseline_mm']:.4f} | {X['sigma_rotation_deg']:.5f} |")
-    L.append(f"| chessboard, OpenCV calibrateCamera + stereoCalibrate | {C['n_pairs']} | {C['baseline_error_mm']:+.4f} | "
-             f"{C['baseline_error_pct']:+.4f} | {C['rotation_error_deg']:.5f} | {C['epipolar_rms_px']:.4f} | "
-             f"{C['epipolar_rms_truth_px']:.4f} | - | - |")
+    CP = a["chessboard_opencv_pruned"]
+    for lab, X in (("chessboard, OpenCV calibrateCamera + stereoCalibrate", C),
+                   ("chessboard, OpenCV, pairs with per-view RMS > 3x median dropped", CP)):
+        L.append(f"| {lab} | {X['n_pairs']} | {X['baseline_error_mm']:+.4f} | "
+                 f"{X['baseline_error_pct']:+.4f} | {X['rotation_error_deg']:.5f} | {X['epipolar_rms_px']:.4f} | "
+                 f"{X['epipolar_rms_truth_px']:.4f} | - | - |")
     L.append(f"| chessboard corners, runecal solver | {S['pairs_used']} | {S['baseline_error_mm']:+.4f} | "
              f"{S['baseline_error_pct']:+.4f} | {S['rotation_error_deg']:.5f} | {S['epipolar_rms_px']:.4f} | "
              f"{S['epipolar_rms_truth_px']:.4f} | {S['sigma_baseline_mm']:.4f} | {S['sigma_rotation_deg']:.5f} |")
@@ -495,13 +555,17 @@ def markdown(doc) -> str:
             continue
         ok_b = abs(X["baseline_error_pct"]) <= 0.05
         ok_r = X["rotation_error_deg"] <= 0.005
-        better = abs(X["baseline_error_mm"]) < abs(C["baseline_error_mm"]) and X["rotation_error_deg"] < C["rotation_error_deg"]
+        better = all(abs(X["baseline_error_mm"]) < abs(Y["baseline_error_mm"])
+                     and X["rotation_error_deg"] < Y["rotation_error_deg"] for Y in (C, CP))
         L.append(f"Targets, RUNE {lab} (noise 2, 20 pairs): baseline error <= 0.05 %: **{'met' if ok_b else 'NOT met'}**; "
-                 f"rotation error <= 0.005 deg: **{'met' if ok_r else 'NOT met'}**; better than the chessboard on both: "
+                 f"rotation error <= 0.005 deg: **{'met' if ok_r else 'NOT met'}**; better than both OpenCV chessboard rows on both: "
                  f"**{'yes' if better else 'no'}**; reprojection RMS {X['rms_per_point_px']:.4f} px per point = "
                  f"{X['rms_per_coordinate_px']:.4f} px per coordinate.  ")
     L += ["", "One seed: an error within ~2 sigma of zero is what to expect; the sigma columns give the expected size.", "",
-          f"Chessboard stereoCalibrate RMS {C['stereo_rms_per_point_px']:.4f} px per point (OpenCV's). "
+          f"Chessboard stereoCalibrate RMS {C['stereo_rms_per_point_px']:.4f} px per point (OpenCV's; "
+          f"{CP['stereo_rms_per_point_px']:.4f} after dropping pairs {CP['dropped_pairs']}). "
+          f"Chessboard corner RMS per view vs truth, right camera: "
+          + ", ".join(f"{x:.3f}" for x in C['detection_right']['corner_rms_per_view_px']) + " px. "
           f"Chessboard corner error vs truth: left {f(C['detection_left']['corner_rms_per_point_px'])}, right "
           f"{f(C['detection_right']['corner_rms_per_point_px'])} px per point "
           f"({C['detection_left']['found']}/{C['detection_left']['n_images']} and "

@@ -113,3 +113,24 @@ def test_camera_rejects_malformed_arguments():
         Camera(K=np.eye(3), dist=[0.1, 0.2, 0.3], size=(10, 10))
     with pytest.raises(ValueError, match="size"):
         Camera(K=np.eye(3), dist=[], size=(0, 10))
+
+
+def test_r_from_R_is_exact_for_tiny_and_large_angles():
+    rng = np.random.default_rng(5)
+    for angle in (1e-9, 1e-7, 1e-5, 1e-3, 0.5, 3.0, np.pi - 1e-4):
+        axis = rng.normal(size=3)
+        r = axis / np.linalg.norm(axis) * angle
+        r2 = r_from_R(R_from_r(r))
+        # relative precision on the angle, not an absolute one that hides tiny rotations
+        assert np.linalg.norm(r2 - r) <= 1e-9 * max(angle, 1e-3), angle
+
+
+def test_compose_and_invert_rt():
+    from runecal.camera import compose_rt, invert_rt
+
+    rng = np.random.default_rng(6)
+    a = np.r_[rng.normal(size=3), rng.normal(size=3) * 100]
+    b = np.r_[rng.normal(size=3), rng.normal(size=3) * 100]
+    p = rng.normal(size=(7, 3))
+    assert np.allclose(transform_points(compose_rt(a, b), p), transform_points(a, transform_points(b, p)))
+    assert np.allclose(transform_points(compose_rt(invert_rt(a), a), p), p, atol=1e-9)

@@ -10,21 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Camera, R_from_r, r_from_R, transform_points
+from ..camera import Camera, R_from_r, compose_rt, r_from_R, transform_points
 from ..targets.model import Target
 
 __all__ = ["sample_poses", "sample_stereo_rig", "sample_stereo_poses", "compose_rt", "in_frame_fraction"]
 
 #: Margin (pixels) a fully in-frame view keeps between every point and the image border.
 _IN_FRAME_MARGIN_PX = 8.0
-
-
-def compose_rt(rt_AB: np.ndarray, rt_BC: np.ndarray) -> np.ndarray:
-    """``rt_AC`` from ``rt_AB`` and ``rt_BC`` (``p_A = R_AB (R_BC p_C + t_BC) + t_AB``)."""
-    a = np.asarray(rt_AB, float).ravel()
-    b = np.asarray(rt_BC, float).ravel()
-    Ra, Rb = R_from_r(a[:3]), R_from_r(b[:3])
-    return np.concatenate([r_from_R(Ra @ Rb), Ra @ b[3:] + a[3:]])
 
 
 def in_frame_fraction(camera: Camera, target: Target, rt_cam_board: np.ndarray, margin_px: float = _IN_FRAME_MARGIN_PX) -> float:

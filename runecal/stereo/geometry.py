@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera, R_from_r
+from ..camera import Camera, R_from_r, compose_rt, invert_rt, r_from_R
 
 __all__ = [
     "r_from_R", "compose_rt", "invert_rt", "rotation_angle_deg", "so3_left_jacobian", "skew",
@@ -36,44 +36,6 @@ def skew(v: np.ndarray) -> np.ndarray:
     """(3, 3) cross-product matrix ``[v]_x`` of a (3,) vector (``[v]_x w = v x w``)."""
     v = np.asarray(v, float).ravel()
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def r_from_R(R: np.ndarray) -> np.ndarray:
-    """Rodrigues vector (3,) in radians from a rotation matrix (3, 3), accurate for tiny angles.
-
-    ``cv2.Rodrigues`` (and so :func:`runecal.camera.r_from_R`) returns exactly zero for rotations
-    below about 1e-5 rad (2e-3 degrees), which would hide the rig-rotation errors this package
-    measures. Here the angle is ``atan2(|w| / 2, (trace R - 1) / 2)`` with ``w`` the axial vector
-    of ``R - R^T`` (full precision near zero); near pi, where ``w`` vanishes, OpenCV is used.
-    """
-    import cv2
-
-    R = np.asarray(R, float)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = 0.5 * np.linalg.norm(w)
-    c = 0.5 * (np.trace(R) - 1.0)
-    th = math.atan2(s, c)
-    if th > math.pi - 1e-3:
-        r, _ = cv2.Rodrigues(R)
-        return r.ravel()
-    f = 0.5 * (1.0 + th * th / 6.0) if s < 1e-8 else 0.5 * th / s
-    return f * w
-
-
-def compose_rt(rt_AB: np.ndarray, rt_BC: np.ndarray) -> np.ndarray:
-    """(6,) ``rt_AC`` = ``rt_AB`` after ``rt_BC``: ``p_A = R_AB (R_BC p_C + t_BC) + t_AB``."""
-    rt_AB = np.asarray(rt_AB, float).ravel()
-    rt_BC = np.asarray(rt_BC, float).ravel()
-    R_AB = R_from_r(rt_AB[:3])
-    R = R_AB @ R_from_r(rt_BC[:3])
-    return np.r_[r_from_R(R), R_AB @ rt_BC[3:] + rt_AB[3:]]
-
-
-def invert_rt(rt_AB: np.ndarray) -> np.ndarray:
-    """(6,) ``rt_BA`` from ``rt_AB``."""
-    rt_AB = np.asarray(rt_AB, float).ravel()
-    R = R_from_r(rt_AB[:3])
-    return np.r_[-rt_AB[:3], -R.T @ rt_AB[3:]]
 
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:

@@ -126,7 +126,7 @@ def write_report(folder: str | Path, res, obs, rect, pairs: Sequence[tuple[str, 
     ax.set_xticklabels([str(v) for v in x], fontsize=7)
     ax.set_xlabel("pair (red: rejected)")
     ax.set_ylabel("pixels")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3)
     ax.set_title("per-pair errors")
     _save(fig, folder / "per_pair.png")
     figs.append(("per_pair.png", "Per-pair reprojection RMS of each camera and epipolar RMS (distance of a dot to "

@@ -126,7 +126,8 @@ def test_partial_views_use_every_dot_seen_by_either_camera():
     res = calibrate_rig(obs, pts, perturbed(cl, rng), perturbed(cr, rng), RigParams(noise_px=SIGMA))
     assert res
     used = sum(int(res.inlier_left[v].sum() + res.inlier_right[v].sum()) for v in range(obs.n_pairs))
-    assert used + res.rejected_dots == c[res.pair_used].sum() > 2 * n_common[res.pair_used].sum() - 1
+    # every dot of the used pairs entered the solve (inlier or rejected), not only the common ones
+    assert used + res.rejected_dots == c[res.pair_used].sum() > 2 * n_common[res.pair_used].sum()
     eb, er = _errors(res, rt_rl)
     assert abs(eb) < 4 * res.sigma_baseline_mm and er < 3 * res.sigma_rotation_deg
 
