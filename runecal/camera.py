@@ -32,6 +32,7 @@ __all__ = [
     "invert_rt",
     "transform_points",
     "read_camera",
+    "filestorage_extras",
     "write_camera",
     "builtin_camera",
 ]
@@ -338,6 +339,29 @@ class Camera:
 # Camera files: OpenCV FileStorage YAML
 # ------------------------------------------------------------------------------------------
 
+def filestorage_extras(fs, known) -> dict[str, Any]:
+    """Every top-level FileStorage node not in ``known``: numbers, strings and matrices.
+
+    Used by the camera and rig readers so that optional fields (RMS, sigmas, provenance) survive
+    a read-write round trip.
+    """
+    extra: dict[str, Any] = {}
+    root = fs.root()
+    for key in root.keys():
+        if key in known:
+            continue
+        node = root.getNode(key)
+        if node.isReal() or node.isInt():
+            extra[key] = node.real()
+        elif node.isString():
+            extra[key] = node.string()
+        elif node.isMap() or node.isSeq():
+            m = node.mat()
+            if m is not None:
+                extra[key] = np.asarray(m, float)
+    return extra
+
+
 def read_camera(path: str | Path) -> Camera:
     """Read a camera file (OpenCV FileStorage YAML/XML/JSON).
 
@@ -372,20 +396,7 @@ def read_camera(path: str | Path) -> Camera:
         if fs.getNode("image_width").empty() or fs.getNode("image_height").empty():
             raise CameraFileError(f"{path}: missing image_width/image_height")
         dist = np.zeros(0) if D is None else D.ravel().astype(float)
-        extra: dict[str, Any] = {}
-        root = fs.root()
-        for key in root.keys():
-            if key in ("camera_matrix", "distortion_coefficients", "image_width", "image_height"):
-                continue
-            node = root.getNode(key)
-            if node.isReal() or node.isInt():
-                extra[key] = node.real()
-            elif node.isString():
-                extra[key] = node.string()
-            elif node.isMap() or node.isSeq():
-                m = node.mat()
-                if m is not None:
-                    extra[key] = m
+        extra = filestorage_extras(fs, ("camera_matrix", "distortion_coefficients", "image_width", "image_height"))
         name = extra.pop("camera_name", "") if isinstance(extra.get("camera_name"), str) else ""
         try:
             return Camera(K=K, dist=dist, size=(int(round(w)), int(round(h))), name=name, extra=extra)

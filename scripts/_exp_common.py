@@ -40,7 +40,7 @@ from runecal.targets.model import Target  # noqa: E402
 
 __all__ = ["SCRATCH", "PARAM6", "aruco_target", "blank_card", "normal_angle_deg", "match_grid_order",
            "subset_draws", "intrinsics6", "param_errors6", "opencv_calibrate", "observations_from_lists",
-           "render_cached", "ViewRecord", "rune_detect_cached", "chess_detect_cached", "run_tasks",
+           "render_cached", "ViewRecord", "code_hash", "cached_result", "rune_detect_cached", "chess_detect_cached", "run_tasks",
            "command_line", "git_revision", "report_header", "mean_std", "robust_summary"]
 
 #: Scratch folder for rendered images and detections (outside the repository).
@@ -397,6 +397,41 @@ def chess_detect_cached(view: ViewRecord, pattern: tuple[int, int], method: str)
     return out
 
 
+_CODE_HASH: list = []
+
+
+def code_hash() -> str:
+    """Hash of every ``runecal/**/*.py`` file: cached results are reused only with the same code."""
+    if not _CODE_HASH:
+        h = hashlib.sha1()
+        for f in sorted((ROOT / "runecal").rglob("*.py")):
+            h.update(str(f.relative_to(ROOT)).encode())
+            h.update(f.read_bytes())
+        _CODE_HASH.append(h.hexdigest()[:16])
+    return _CODE_HASH[0]
+
+
+def cached_result(folder: str | Path, key_parts, fn: Callable[[], dict]) -> dict:
+    """``fn()`` (a JSON-able dict), cached under ``folder`` by ``key_parts`` and :func:`code_hash`.
+
+    Used for calibrations, which are cheap to store and slow to redo; a change anywhere in
+    ``runecal/`` (other engineers' work) invalidates the cache.
+    """
+    from runecal.fileio import write_json
+
+    folder = Path(folder)
+    f = folder / f"{_key(code_hash(), key_parts)}.json"
+    if f.is_file():
+        try:
+            return json.loads(f.read_text())
+        except (OSError, ValueError):
+            pass
+    out = fn()
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(f, out, indent=None)
+    return json.loads(f.read_text())  # the same types as a cache hit (lists, floats)
+
+
 # ------------------------------------------------------------------------------------------
 # Running and reporting
 # ------------------------------------------------------------------------------------------
@@ -450,7 +485,8 @@ def report_header(title: str, command: str, seed: int, elapsed_s: float, extra: 
              f"Regenerate: `cd /work/main && {command}` ({elapsed_s:.0f} s on this machine, 2 shared cores; "
              f"rendered images and detections cached under `{SCRATCH}`, so a re-run is faster).", "",
              f"runecal {__version__} (git {git_revision()}), OpenCV {cv2.__version__}, numpy {np.__version__}, "
-             f"Python {platform.python_version()}. Master seed {seed} (every random draw is "
+             f"Python {platform.python_version()}, runecal source hash {code_hash()} (other engineers are changing "
+             f"runecal/ while these run: the hash names the code the numbers came from). Master seed {seed} (every random draw is "
              f"`numpy.random.default_rng` seeded from it; see the JSON for the derived seeds).", ""]
     lines += list(extra)
     return lines

@@ -15,6 +15,11 @@ B. Cramer-Rao check (no images): the same poses, centre noise = the noise measur
    many seeds; spread of each parameter vs the bound from the Jacobian at the truth.
 C. Iteration gain on synthetic ellipse-centre observations (no images, several seeds, strong
    distortion, large dots): Zhang-only vs loop.
+D. (``--loop-gain``, run on its own and spliced into the report) loop gain on rendered
+   sessions with the refine_dots re-localisation: Zhang-only / first solve / after the loop.
+
+    .venv/bin/python scripts/bench_calibrate.py --loop-gain [--loop-cameras strong,mild]
+        [--loop-seeds 0,1,2] [--loop-views 15] [--loop-psf grid,continuous]
 """
 
 from __future__ import annotations
@@ -167,13 +172,157 @@ def part_c(n_seeds):
     return rows
 
 
+def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid"):
+    """Loop gain on rendered sessions: Zhang-only / first solve / after the refine_dots loop.
+
+    Each session: ``n_views`` poses from ``sample_poses``, the A4 RUNE-129 board, blur 0.6 px,
+    noise 2 grey levels (``Look.psf`` as given); detection by the real detector; calibrate with
+    ``image_relocalizer(method='model')`` (runecal.detect.refine.refine_dots). Errors vs truth:
+    projection error (40x30 grid, rotation fit) and principal-point distance.
+    """
+    import cv2
+
+    from runecal.calibrate.pipeline import observations_from_image_detections
+    from runecal.calibrate.relocalize import image_relocalizer
+    from runecal.detect.pipeline import detect_image
+    from runecal.render import Look, render_view, sample_poses
+    from runecal.targets.layout import rune_board
+
+    rune = rune_board(family="rune129", sheet="A4")
+    look = Look(blur_sigma_px=0.6, noise_sigma=2.0, psf=psf)
+    rows = []
+    for name in cameras:
+        cam = builtin_camera(name)
+        for seed in seeds:
+            rng = np.random.default_rng(seed)
+            poses = sample_poses(cam, rune, n_views, rng)
+            imgs, dets = [], []
+            c0 = time.process_time()
+            for i, rt in enumerate(poses):
+                img, _ = render_view(rune, cam, rt, look, np.random.default_rng([seed, i, 0]))
+                imgs.append(img)
+            c_render = time.process_time() - c0
+            c0 = time.process_time()
+            for i, img in enumerate(imgs):
+                dets.append(detect_image(img, rune, path=f"view_{i:03d}"))
+            c_detect = time.process_time() - c0
+            obs, names, _ = observations_from_image_detections(dets, rune)
+            index = {f"view_{i:03d}": i for i in range(len(imgs))}
+            order = [index[p] for p in names]
+            c0 = time.process_time()
+            r0 = calibrate(obs, rune.points, CalibrationParams(max_iterations=0))
+            c_first = time.process_time() - c0
+            hook = image_relocalizer(lambda v: imgs[order[v]], rune, obs, jobs=jobs)
+            c0 = time.process_time()
+            r = calibrate(obs, rune.points, CalibrationParams(max_iterations=5), relocalize=hook)
+            c_loop = time.process_time() - c0
+            zK = r.zhang.K
+            from runecal.camera import Camera
+
+            zcam = Camera(K=zK, dist=np.zeros(5), size=cam.size)
+
+            def pp(c):
+                return float(np.hypot(*(c.K[:2, 2] - cam.K[:2, 2])))
+
+            row = {"camera": name, "seed": seed, "views": n_views, "views_detected": obs.n_views,
+                   "dots": int(sum(len(a) for a in obs.q)), "psf": psf,
+                   "zhang_only": {"projection_error_px": projection_error_vs_truth(zcam, cam)[0], "pp_error_px": pp(zcam)},
+                   "first_solve": {"projection_error_px": projection_error_vs_truth(r0.camera, cam)[0],
+                                   "pp_error_px": pp(r0.camera), "rms_per_point_px": r0.rms_per_point_px,
+                                   "param_errors": param_errors(r0.camera, cam)},
+                   "loop": {"projection_error_px": projection_error_vs_truth(r.camera, cam)[0],
+                            "pp_error_px": pp(r.camera), "rms_per_point_px": r.rms_per_point_px,
+                            "iterations": len(r.history) - 1, "converged": r.converged, "dots_used": r.n_inliers,
+                            "per_pass_error_px": [projection_error_vs_truth(h.camera, cam)[0] for h in r.history],
+                            "param_errors": param_errors(r.camera, cam), "sigma": r.sigma},
+                   "cpu_s": {"render": c_render, "detect": c_detect, "first_solve": c_first,
+                             "calibrate_with_loop": c_loop}}
+            print(f"loop gain {name} seed {seed}: first {row['first_solve']['projection_error_px']:.4f} -> loop "
+                  f"{row['loop']['projection_error_px']:.4f} px; pp {row['first_solve']['pp_error_px']:.4f} -> "
+                  f"{row['loop']['pp_error_px']:.4f} px", file=sys.stderr)
+            rows.append(row)
+    return rows
+
+
+LOOP_GAIN_TITLE = "## D. Loop gain on rendered sessions (refine_dots re-localisation)"
+
+
+def loop_gain_markdown(D) -> list[str]:
+    L = [LOOP_GAIN_TITLE, "",
+         f"Regenerate this section only: `{D['command']}` ({D['elapsed_s']:.0f} s wall on this loaded machine). "
+         "Rendered A4 RUNE-129 sessions (sample_poses), blur 0.6 px, noise 2 grey levels, the real detector; "
+         "opencv5. *Zhang-only*: Zhang's closed form (no distortion); *first solve*: Zhang + mrcal refinement + "
+         "robust stage on the detector's bias-corrected centres (iteration 0 of the loop); *loop*: "
+         "re-localisation with `runecal.detect.refine.refine_dots` (blurred-disc model fitted in the distorted "
+         "image through the current camera and pose) and re-calibration until the model moves < 0.005 px. "
+         "Errors vs truth: projection error px (40x30 grid, rotation fit) / principal-point distance px.", "",
+         "| camera | psf | seed | views | dots | Zhang-only proj / pp | first solve proj / pp | loop proj / pp | "
+         "gain proj (first/loop) | gain pp | passes | per-pass proj. err | loop CPU s |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in D["rows"]:
+        z, f, lp = r["zhang_only"], r["first_solve"], r["loop"]
+        L.append(f"| {r['camera']} | {r['psf']} | {r['seed']} | {r['views_detected']}/{r['views']} | {r['dots']} | "
+                 f"{z['projection_error_px']:.2f} / {z['pp_error_px']:.2f} | "
+                 f"{f['projection_error_px']:.4f} / {f['pp_error_px']:.4f} | "
+                 f"{lp['projection_error_px']:.4f} / {lp['pp_error_px']:.4f} | "
+                 f"{f['projection_error_px'] / lp['projection_error_px']:.2f}x | "
+                 f"{f['pp_error_px'] / lp['pp_error_px']:.2f}x | {lp['iterations']} | "
+                 + ", ".join(f"{e:.4f}" for e in lp["per_pass_error_px"])
+                 + f" | {r['cpu_s']['calibrate_with_loop']:.1f} |")
+    L += [""] + [f"- {s}" for s in D.get("notes", [])]
+    return L
+
+
+def main_loop_gain(args) -> int:
+    t0 = time.perf_counter()
+    cams = args.loop_cameras.split(",")
+    seeds = [int(s) for s in args.loop_seeds.split(",")]
+    rows = []
+    for psf in args.loop_psf.split(","):
+        rows += part_loop_gain(cams, seeds, args.loop_views, args.workdir, args.jobs, psf=psf)
+    cmd = ("cd /work/main && .venv/bin/python scripts/bench_calibrate.py --loop-gain "
+           f"--loop-cameras {args.loop_cameras} --loop-seeds {args.loop_seeds} --loop-views {args.loop_views} "
+           f"--loop-psf {args.loop_psf} -j {args.jobs}")
+    D = {"command": cmd, "elapsed_s": time.perf_counter() - t0, "rows": rows, "notes": LOOP_GAIN_NOTES}
+    out = Path(args.out)
+    rep = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    rep["loop_gain_rendered"] = D
+    write_json(out.with_suffix(".json"), rep)
+    md_path = out.with_suffix(".md")
+    md = md_path.read_text() if md_path.is_file() else ""
+    write_text(md_path, splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n"))
+    print("\n".join(loop_gain_markdown(D)))
+    return 0
+
+
+def splice_loop_gain(md: str, section: str) -> str:
+    """Replace section D of an existing report (or insert it before the targets section)."""
+    if LOOP_GAIN_TITLE in md:
+        a = md.index(LOOP_GAIN_TITLE)
+        b = md.find("\n## ", a + 1)
+        return md[:a] + section + ("" if b < 0 else "\n" + md[b + 1:])
+    k = md.find("## Targets of issue 4")
+    return md + "\n" + section if k < 0 else md[:k] + section + "\n" + md[k:]
+
+
+LOOP_GAIN_NOTES = []
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer views and seeds (smoke run)")
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--workdir", default="/tmp/runecal-bench-calibrate")
     ap.add_argument("--out", default=str(ROOT / "reports" / "calibration"))
+    ap.add_argument("--loop-gain", action="store_true",
+                    help="run only part D (loop gain on rendered sessions) and splice it into the report")
+    ap.add_argument("--loop-cameras", default="strong,mild")
+    ap.add_argument("--loop-seeds", default="0,1,2")
+    ap.add_argument("--loop-views", type=int, default=15)
+    ap.add_argument("--loop-psf", default="grid", help="Look.psf values, comma-separated (grid, continuous)")
     args = ap.parse_args(argv)
+    if args.loop_gain:
+        return main_loop_gain(args)
     t_all = time.perf_counter()
     sessions = [("mild", 8 if args.quick else 15, 0), ("strong", 10 if args.quick else 30, 0)]
     A = []

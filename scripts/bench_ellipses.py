@@ -172,6 +172,15 @@ def run_accuracy(args, params, tg, look):
 
 
 def run_timing(args, params, tg, look):
+    """CPU time (``time.process_time``, OpenCV on one thread) per stage, min / median.
+
+    CPU time rather than wall time because the benchmark machines are shared: the wall time
+    of a loaded 2-core machine is 3-8x inflated and varies run to run, the CPU time of this
+    process much less so (it still grows under load, through cache sharing and page faults).
+    """
+    import cv2
+
+    cv2.setNumThreads(1)
     cam = builtin_camera("small")
     rng = np.random.default_rng([args.seed, 99])
     rt = pose(tg, 480, 30, 20, 10, tg.tags[0].center)
@@ -180,19 +189,23 @@ def run_timing(args, params, tg, look):
     truth = truths[0].dot_xy
     rad = cam.fx * tg.dot_radius / rt[5]
     stage1 = replace(params, refine=False)
-    times = {"find_ellipses": [], "stage1_only": [], "correct_centers": [], "relocalize": []}
+    dual = replace(params, model_fit=False)
     E = find_ellipses(img, params)
+    steps = {"find_ellipses": lambda: find_ellipses(img, params),
+             "stage1_only": lambda: find_ellipses(img, stage1),
+             "find_ellipses_model_fit_false": lambda: find_ellipses(img, dual),
+             "correct_centers": lambda: correct_centers(E, cam, rt),
+             "relocalize": lambda: relocalize(img, cam, truth, rad, rt, params)}
+    times = {k: [] for k in steps}
     for _ in range(args.timing_runs):
-        t0 = time.perf_counter(); E = find_ellipses(img, params); t1 = time.perf_counter()
-        find_ellipses(img, stage1); t2 = time.perf_counter()
-        correct_centers(E, cam, rt); t3 = time.perf_counter()
-        relocalize(img, cam, truth, rad, rt, params); t4 = time.perf_counter()
-        for k, a, b in (("find_ellipses", t0, t1), ("stage1_only", t1, t2),
-                        ("correct_centers", t2, t3), ("relocalize", t3, t4)):
-            times[k].append((b - a) * 1e3)
+        for k, f in steps.items():
+            t0 = time.process_time()
+            f()
+            times[k].append((time.process_time() - t0) * 1e3)
     return ({k: dict(min=float(np.min(v)), median=float(np.median(v))) for k, v in times.items()},
             dict(size=list(cam.size), dots=int(len(truth)), candidates=len(E),
-                 rt_cam_board=rt.tolist()))
+                 rt_cam_board=rt.tolist(), clock="process_time", opencv_threads=1,
+                 runs=args.timing_runs))
 
 
 def rms(e):
@@ -248,8 +261,9 @@ def write_reports(out_dir, cmd, rows, timing, timing_image, params, setup):
     o = overall
     L += ["", f"Overall: found {o['found'][0]}/{o['found'][1]}; " + ", ".join(
         f"{k} RMS {o[k]['rms']:.4f} / max {o[k]['max']:.4f} px" for k in KEYS)]
-    L += ["", f"Speed on {timing_image['size'][0]}x{timing_image['size'][1]}, one RUNE-129 tag "
-          f"({timing_image['dots']} dots), min / median of the runs, ms:", "",
+    L += ["", f"CPU time on {timing_image['size'][0]}x{timing_image['size'][1]}, one RUNE-129 tag "
+          f"({timing_image['dots']} dots), one OpenCV thread, min / median of "
+          f"{timing_image['runs']} runs, ms (load average {os.getloadavg()[0]:.1f}):", "",
           "| step | min | median |", "|---|---|---|"]
     L += [f"| {k} | {v['min']:.2f} | {v['median']:.2f} |" for k, v in timing.items()]
     text = "\n".join(L)

@@ -38,7 +38,7 @@ import sys
 import time
 from pathlib import Path
 
-QUICK = dict(pool=5, ns=(3, 5, 10), repeats=5)
+QUICK = dict(pool=5, ns=(3, 4, 10), repeats=5)
 FULL = dict(pool=40, ns=(5, 10, 15, 20, 30), repeats=30)
 BINS = ((0.0, 20.0), (20.0, 40.0), (40.0, 60.0))
 GROUPS = {"0-20": (0,), "20-40": (1,), "0-60": (0, 1, 2)}
@@ -61,7 +61,7 @@ ARGS = parse_args() if __name__ == "__main__" else None
 
 import numpy as np  # noqa: E402
 
-from _exp_common import (PARAM6, SCRATCH, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
+from _exp_common import (PARAM6, SCRATCH, cached_result, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
                          opencv_calibrate, render_cached, report_header, run_tasks, rune_detect_cached,
                          chess_detect_cached, subset_draws)
 
@@ -97,6 +97,13 @@ def _render_task(t):
 
 def _calib_task(t):
     """One calibration: (camera, target key, method, group, N, repeat, view indices into the pool)."""
+    cam_name, tkey, method, group, n, rep, views = t
+    pool = _DATA["pools"][(cam_name, tkey)]
+    key = (t[:6], [pool["views"][v].path for v in views], _DATA["best_chess"].get((cam_name, tkey)))
+    return cached_result(SCRATCH / "fig78" / "calib", key, lambda: _calibrate(t))
+
+
+def _calibrate(t):
     cam_name, tkey, method, group, n, rep, views = t
     from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
     from runecal.camera import builtin_camera
@@ -193,6 +200,8 @@ def detection_stats(pool: dict, target) -> dict:
                 e.append(x["corner_rms_px"])
         n_pts = [len(d[name]["point_index"]) if name == "rune" else len(d[name]["corners"]) for d in pool["det"]]
         out[name] = {"views": int(len(ok)), "usable": int(ok.sum()), "median_point_rms_px": float(np.median(e)) if e else None,
+                     "max_point_rms_px": float(np.max(e)) if e else None,
+                     "views_over_0.2px": int(np.sum(np.asarray(e) > 0.2)),
                      "mean_points_per_view": float(np.mean(n_pts)),
                      "median_time_s": float(np.median([d[name]["time_s"] for d in pool["det"]]))}
     return out
@@ -261,6 +270,48 @@ def plot(summary: dict, cam_name: str, truth, methods: list, title: str, path: P
     plt.close(fig)
 
 
+def plot_rms(summary: dict, cam_name: str, path: Path, ns) -> None:
+    """RMS error vs truth of each parameter vs N (log axis), every method: the comparison at a glance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(PARAM6) + 1, len(GROUPS), figsize=(11, 15), sharex=True)
+    style = {"tag": ("C0", "-"), "board": ("C2", "-"), "cb10": ("C3", "--"), "cbA4": ("C1", "--")}
+    marks = {"rune": "o", "rune+loop": "s", "cv-classic": "v", "cv-sb": "^", "runecal-chess": "D"}
+    for gi, g in enumerate(GROUPS):
+        for pi, pname in enumerate(PARAM6 + ("proj",)):
+            ax = axes[pi, gi]
+            for tkey in TARGET_KEYS:
+                for method in METHODS[tkey]:
+                    xs, ys = [], []
+                    for n in ns:
+                        st = summary.get((cam_name, tkey, method, g, n))
+                        if st and st["ok"]:
+                            xs.append(n)
+                            ys.append(st["projection_error_px"]["median"] if pname == "proj" else st[pname]["rms_err"])
+                    if xs:
+                        c, ls = style[tkey]
+                        ax.plot(xs, ys, color=c, ls=ls, marker=marks[method], ms=4, lw=1,
+                                mfc="none" if method in ("rune", "cv-classic") else c, label=f"{tkey}: {method}")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.tick_params(labelsize=7)
+            if pi == 0:
+                ax.set_title(f"tilt {g} deg")
+            if gi == 0:
+                ax.set_ylabel(("RMS err " + pname) if pname != "proj" else "proj. err px (median)", fontsize=8)
+            if pi == len(PARAM6):
+                ax.set_xlabel("photos")
+    h, lab = axes[0, 2].get_legend_handles_labels()
+    fig.legend(h, lab, loc="lower center", ncol=5, fontsize=7)
+    fig.suptitle(f"RMS error vs truth, camera '{cam_name}' (solid: RUNE, dashed: chessboard)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.98))
+    fig.savefig(path, dpi=60)
+    plt.close(fig)
+
+
 def main(args) -> int:
     from runecal.camera import builtin_camera
     from runecal.fileio import write_json, write_text
@@ -290,6 +341,10 @@ def main(args) -> int:
                 e = {m: ds[m]["median_point_rms_px"] if ds[m]["median_point_rms_px"] is not None else np.inf for m in ds}
                 _DATA["best_chess"][(cam_name, tkey)] = min(e, key=e.get)
             print(f"  {tkey}: {ds}", flush=True)
+            if targets[tkey].kind == "rune":
+                rc = relocalize_check(pools[(cam_name, tkey)], targets[tkey], builtin_camera(cam_name))
+                det_stats[f"{cam_name}/{tkey}"]["relocalize_with_truth"] = rc
+                print(f"  {tkey} relocalize with the true model: {rc}", flush=True)
     # the calibrations
     tasks = []
     for cam_name in cams:
@@ -302,6 +357,8 @@ def main(args) -> int:
                 for gi, (g, bins) in enumerate(GROUPS.items()):
                     cand = np.flatnonzero(ok & np.isin(pool["bin"], bins))
                     for n in preset["ns"]:
+                        if n >= len(cand):  # every subset would be the whole pool: no spread to measure
+                            continue
                         # the same seed for every method of a target: the same subsets where possible
                         rng = np.random.default_rng([args.seed, 2, cams.index(cam_name), TARGET_KEYS.index(tkey), gi, n])
                         for rep, sub in enumerate(subset_draws(len(cand), n, preset["repeats"], rng)):
@@ -344,10 +401,12 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
              f"Fig. 7 protocol, single RUNE-129 tag, camera '{cam_name}': mean +- std over {preset['repeats']} subsets", f7, ns)
         f8 = figdir / f"fig8_{cam_name}.png"
         plot(summary, cam_name, truth,
-             [("tag", "rune+loop"), ("cb10", "cv-" + _best(cam_name)[0]), ("board", "rune+loop"),
-              ("cbA4", "cv-" + _best(cam_name)[1])],
+             [("tag", "rune+loop"), ("cb10", _best_cv(summary, cam_name, "cb10")), ("board", "rune+loop"),
+              ("cbA4", _best_cv(summary, cam_name, "cbA4"))],
              f"Fig. 8 protocol, RUNE vs chessboard (OpenCV's best), camera '{cam_name}'", f8, ns)
-        figs += [f7, f8]
+        fr = figdir / f"fig78_rmserr_{cam_name}.png"
+        plot_rms(summary, cam_name, fr, ns)
+        figs += [f7, f8, fr]
     L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos (issue 6)", cmd, args.seed, elapsed)
     L += ["## Setup", "",
           f"* Preset: {'full' if args.full else 'quick'}: {preset['pool']} rendered views per tilt bin (0-20, 20-40, "
@@ -370,14 +429,29 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
           "image grid of estimated minus true projection after the best rotation (`projection_error_vs_truth`), "
           "median over the repeats.", ""]
     L += ["## Detection on the pools", "",
-          "| camera / target | detector | views | usable | points per view | median point error vs truth px | median time s |",
-          "|---|---|---|---|---|---|---|"]
+          "Point error = RMS over a view's points of detected minus true projected position; median and worst "
+          "over the views found.", "",
+          "| camera / target | detector | views | usable | points per view | median point error px | worst view px | views > 0.2 px | median time s |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for k, ds in det_stats.items():
         for m, s in ds.items():
+            if m == "relocalize_with_truth":
+                continue
             L.append(f"| {k} | {m} | {s['views']} | {s['usable']} | {s['mean_points_per_view']:.1f} | "
-                     f"{_fmt(s['median_point_rms_px'])} | {s['median_time_s']:.2f} |")
+                     f"{_fmt(s['median_point_rms_px'])} | {_fmt(s['max_point_rms_px'])} | {s['views_over_0.2px']} | "
+                     f"{s['median_time_s']:.2f} |")
     L += ["", "The point error of RUNE is that of the detector's bias-corrected centres (focal estimated from the "
-          "image); the loop re-localises them with the current model.", ""]
+          "image); the loop re-localises them with the current model.", "",
+          "**The loop's floor**: the dots of the first 6 usable views re-localised by `image_relocalizer` with the "
+          "*true* camera and poses (what the loop would do with a perfect model), RMS vs the true projected centres:", "",
+          "| camera / target | views | dots (re-localised) | detector centres px | ellipse centres px | re-localised px |",
+          "|---|---|---|---|---|---|"]
+    for k, ds in det_stats.items():
+        rc = ds.get("relocalize_with_truth")
+        if rc:
+            L.append(f"| {k} | {rc['views']} | {rc['dots']} ({rc['dots_relocalised']}) | {_fmt(rc['detector_rms_px'])} | "
+                     f"{_fmt(rc['ellipse_rms_px'])} | {_fmt(rc['relocalised_rms_px'])} |")
+    L += [""]
     # main tables
     for cam_name in cams:
         tp = intrinsics6(builtin_camera(cam_name))
@@ -400,6 +474,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
         L += [""]
         L += [f"### Verdict per (group, N): is RUNE + loop better than OpenCV's best chessboard on every parameter? ('{cam_name}')", "",
               "Pairs of equal size: single tag vs 10x10 chessboard (the paper's Fig. 8), A4 board vs A4 chessboard. "
+              "'OpenCV' = plain calibrateCamera on the corners of whichever OpenCV detector (classic or SB) gives the "
+              "smaller projection error in that cell (the strongest OpenCV baseline). "
               "A cell lists the parameters where RUNE's RMS error is *not* lower ('all' = better on every one).", "",
               "Columns 'vs runecal' compare with runecal's own calibration of the same chessboard corners.", "",
               "| group | N | tag vs cb10 (OpenCV) | board vs cbA4 (OpenCV) | tag vs cb10 (runecal) | board vs cbA4 (runecal) |",
@@ -409,17 +485,22 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
         for g in GROUPS:
             for n in ns:
                 cells = []
-                for rk, ck, cm in (("tag", "cb10", "cv-" + bc[0]), ("board", "cbA4", "cv-" + bc[1]),
+                for rk, ck, cm in (("tag", "cb10", "cv"), ("board", "cbA4", "cv"),
                                    ("tag", "cb10", "runecal-chess"), ("board", "cbA4", "runecal-chess")):
                     a = summary.get((cam_name, rk, "rune+loop", g, n))
-                    b = summary.get((cam_name, ck, cm, g, n))
+                    if cm == "cv":  # OpenCV's best in this cell: the detector whose calibration projects better
+                        cands = [summary.get((cam_name, ck, m, g, n)) for m in ("cv-classic", "cv-sb")]
+                        cands = [c for c in cands if c and c["ok"]]
+                        b = min(cands, key=lambda c: c["projection_error_px"]["median"]) if cands else None
+                    else:
+                        b = summary.get((cam_name, ck, cm, g, n))
                     if not a or not b or not a["ok"] or not b["ok"]:
                         cells.append("n/a")
                         continue
                     worse = [p for p in PARAM6 if not a[p]["rms_err"] < b[p]["rms_err"]]
                     if not (a["projection_error_px"]["median"] < b["projection_error_px"]["median"]):
                         worse.append("proj")
-                    if cm.startswith("cv-"):
+                    if cm == "cv":
                         verdicts.append(not worse)
                     cells.append("all" if not worse else "not: " + ", ".join(worse))
                 L.append(f"| {g} | {n} | " + " | ".join(cells) + " |")
@@ -435,7 +516,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
                     L.append(f"| {g} | {tkey} | " + " | ".join(_fmt(a[p]["rms_err"] / b[p]["rms_err"], 2) for p in PARAM6)
                              + f" | {_fmt(a['projection_error_px']['median'] / b['projection_error_px']['median'], 2)} |")
         L += [""]
-        L += [f"![Fig. 7 protocol, {cam_name}](exp/fig7_{cam_name}.png)", "",
+        L += [f"![RMS error vs N, {cam_name}](exp/fig78_rmserr_{cam_name}.png)", "",
+              f"![Fig. 7 protocol, {cam_name}](exp/fig7_{cam_name}.png)", "",
               f"![Fig. 8 protocol, {cam_name}](exp/fig8_{cam_name}.png)", ""]
     fails = {}
     for r in results:
@@ -472,6 +554,42 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
            "calibrations": results, "elapsed_s": elapsed, "figures": [str(f) for f in figs]}
     write_json(out / "exp_fig78.json", doc)
     print(f"wrote {out / 'exp_fig78.md'}, {out / 'exp_fig78.json'}, " + ", ".join(map(str, figs)), flush=True)
+
+
+def _best_cv(summary, cam_name, tkey):
+    """The plain-OpenCV chessboard method (cv-classic or cv-sb) with the smaller median projection error overall."""
+    def score(m):
+        v = [s["projection_error_px"]["median"] for k, s in summary.items() if k[:3] == (cam_name, tkey, m) and s["ok"]]
+        return float(np.median(v)) if v else np.inf
+    return min(("cv-classic", "cv-sb"), key=score)
+
+
+def relocalize_check(pool: dict, target, truth, max_views: int = 6) -> dict:
+    """Re-localise the detected dots with the *true* camera and poses: the loop's floor.
+
+    The refinement loop can only help if its re-localised centres, given a perfect model, are
+    closer to the truth than the detector's bias-corrected centres. Returns the RMS (px, over
+    all dots of the first ``max_views`` usable views) of detector centres, ellipse centres and
+    re-localised centres vs the true projected centres.
+    """
+    from runecal.calibrate.relocalize import image_relocalizer
+
+    vs = [i for i in np.flatnonzero(usable(pool, "", "rune"))[:max_views]]
+    dets = [pool["det"][v]["rune"] for v in vs]
+    views = [pool["views"][v] for v in vs]
+    obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], truth.size)
+    hook = image_relocalizer(lambda i: views[i].image(), target, obs)
+    new = hook(truth, np.array([v.rt_cam_board for v in views]))
+
+    def rms(qs, idxs):
+        e = np.concatenate([q - views[i].point_xy[ix] for i, (q, ix) in enumerate(zip(qs, idxs))])
+        return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+
+    return {"views": len(vs), "dots": int(sum(len(d["point_index"]) for d in dets)),
+            "dots_relocalised": int(new.n_observations),
+            "detector_rms_px": rms([d["xy"] for d in dets], [d["point_index"] for d in dets]),
+            "ellipse_rms_px": rms([d["xy_ellipse"] for d in dets], [d["point_index"] for d in dets]),
+            "relocalised_rms_px": rms(list(new.q), list(new.point_index))}
 
 
 def _best(cam_name):

@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-QUICK = dict(noise=(0, 20, 40, 60, 80), blur=(0.0, 1.0, 2.0, 3.0), angle=(0, 20, 40, 60, 70), repeats=4)
+QUICK = dict(noise=(0, 20, 50, 80), blur=(0.0, 1.5, 3.0), angle=(0, 30, 60, 70), repeats=3)
 FULL = dict(noise=(0, 5, 10, 20, 30, 40, 50, 60, 70, 80), blur=(0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0),
             angle=(0, 10, 20, 30, 40, 50, 60, 70), repeats=30)
 BASE = dict(noise=5.0, blur=0.0, angle=float(__import__("math").degrees(0.3)))
@@ -279,7 +279,7 @@ def main(args) -> int:
           "* Ours: see the ratio columns. The tables give the numbers; the figure has the same layout as the paper's "
           "Fig. 6 (error on a log axis vs noise, blur, angle).", "",
           "## Limits", "",
-          "* Quick preset: 4 repeats per condition; medians of 4 have ~+-40 % scatter. `--full`: 30 repeats.",
+          "* Quick preset: 3 repeats per condition, so a median is one draw of three and the ratios are rough. `--full`: 30 repeats.",
           "* ArUco corners come from 4 points only (the marker's outer corners); refinement methods other than "
           "SUBPIX (CONTOUR, APRILTAG) were not tried here.", ""]
     write_text(out / "exp_pose.md", "\n".join(L))

@@ -1,10 +1,17 @@
 """The stage-3 hook on real images: re-localise dots with the current model and pose.
 
-:func:`image_relocalizer` wraps ``runecal.detect.centers.relocalize`` (undistort each dot's
-neighbourhood with the current model, re-fit the conic where it is a true conic, remove the
-perspective bias with the current pose, map back through the distortion) into the
-``relocalize(camera, rt_cam_board) -> Observations`` callable that
-:func:`runecal.calibrate.calibrate` drives.
+:func:`image_relocalizer` builds the ``relocalize(camera, rt_cam_board) -> Observations``
+callable that :func:`runecal.calibrate.calibrate` drives. Two image steps:
+
+``method='model'`` (default): :func:`runecal.detect.refine.refine_dots`, a blurred-disc model
+fitted in the *distorted* image with every pixel mapped to the board plane through the current
+camera and pose; the result is the projected circle centre by construction (no ellipse, no
+ellipse-centre bias, the blur in the domain where it happens). No re-detection.
+
+``method='conic'``: ``runecal.detect.centers.relocalize`` (re-detect, undistort each dot's
+neighbourhood, re-fit the conic there, remove the perspective bias with the pose, map back).
+Kept for comparison: on rendered sessions it makes the calibration worse (its isotropic blur
+model in undistorted pixels is wrong under strong distortion; reports/calibration.md).
 """
 
 from __future__ import annotations
@@ -20,7 +27,8 @@ __all__ = ["image_relocalizer"]
 
 
 def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], target, initial: Observations,
-                      jobs: int = 1, params=None) -> Callable[[Camera, np.ndarray], Observations]:
+                      jobs: int = 1, params=None, method: str = "model",
+                      weighted: bool = False) -> Callable[[Camera, np.ndarray], Observations]:
     """Build the re-localisation hook for a set of images.
 
     Parameters
@@ -33,7 +41,14 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         The dots each view saw in the first detection (the loop re-localises those).
     jobs : int
         Threads (the image work releases the GIL in OpenCV/numpy).
-    params : runecal.detect.ellipses.EllipseParams, optional
+    params : runecal.detect.refine.RefineParams (``model``) or
+        runecal.detect.ellipses.EllipseParams (``conic``), optional
+    method : {'model', 'conic'}
+        The image step (module docstring).
+    weighted : bool
+        ``model`` only: weight each dot by ``median(sigma) / sigma`` of its predicted centre
+        error (:attr:`RefinedDots.centre_sigma_px`, clipped to 0.25..2), so small, blurred or
+        crowded dots count less. Off by default (the robust stage assumes one noise level).
 
     Returns
     -------
@@ -41,8 +56,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         ``(camera, rt_cam_board (V, 6)) -> Observations``; views with NaN poses keep their
         previous observations, dots that fail to re-localise are dropped for that pass.
     """
-    from ..detect.centers import relocalize as _reloc
-
+    if method not in ("model", "conic"):
+        raise ValueError(f"method must be 'model' or 'conic', got {method!r}")
     if isinstance(images, Sequence) and len(images) != initial.n_views:
         raise ValueError(f"{len(images)} images for {initial.n_views} views")
     cache: dict[int, np.ndarray] = {}
@@ -61,20 +76,43 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             cache[i] = img
         return cache[i]
 
-    kw = {} if params is None else {"params": params}
+    if method == "model":
+        from ..detect.refine import RefineParams, refine_dots
 
-    def one(args):
-        v, camera, rt = args
-        idx = initial.point_index[v]
-        if not np.all(np.isfinite(rt)) or len(idx) == 0:
-            return initial.q[v], np.ones(len(idx), bool)
-        p = target.dot_xyz[idx]
-        approx = camera.project_board(rt, p)
-        z = transform_points(rt, p)[:, 2]
-        rad = target.dot_radius[idx] * camera.fx / np.maximum(z, 1e-9)
-        xy, _, _, ok = _reloc(load(v), camera, approx, rad, rt, **kw)
-        ok &= np.all(np.isfinite(xy), axis=1)
-        return np.where(ok[:, None], xy, initial.q[v]), ok
+        rp = RefineParams() if params is None else params
+        if not isinstance(rp, RefineParams):
+            raise TypeError(f"method 'model' needs RefineParams, got {type(rp).__name__}")
+
+        def one(args):
+            v, camera, rt = args
+            idx = initial.point_index[v]
+            w0 = initial.weight[v]
+            if not np.all(np.isfinite(rt)) or len(idx) == 0:
+                return initial.q[v], np.ones(len(idx), bool), w0
+            r = refine_dots(load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp)
+            ok = r.ok & np.all(np.isfinite(r.xy), axis=1)
+            w = w0
+            if weighted and ok.any():
+                s = r.centre_sigma_px
+                w = np.where(ok, np.clip(np.nanmedian(s[ok]) / np.where(ok, s, 1.0), 0.25, 2.0), w0)
+            return np.where(ok[:, None], r.xy, initial.q[v]), ok, w
+    else:
+        from ..detect.centers import relocalize as _reloc
+
+        kw = {} if params is None else {"params": params}
+
+        def one(args):
+            v, camera, rt = args
+            idx = initial.point_index[v]
+            if not np.all(np.isfinite(rt)) or len(idx) == 0:
+                return initial.q[v], np.ones(len(idx), bool), initial.weight[v]
+            p = target.dot_xyz[idx]
+            approx = camera.project_board(rt, p)
+            z = transform_points(rt, p)[:, 2]
+            rad = target.dot_radius[idx] * camera.fx / np.maximum(z, 1e-9)
+            xy, _, _, ok = _reloc(load(v), camera, approx, rad, rt, **kw)
+            ok &= np.all(np.isfinite(xy), axis=1)
+            return np.where(ok[:, None], xy, initial.q[v]), ok, initial.weight[v]
 
     def hook(camera: Camera, rt_cam_board: np.ndarray) -> Observations:
         tasks = [(v, camera, rt_cam_board[v]) for v in range(initial.n_views)]
@@ -85,6 +123,9 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
                 out = list(ex.map(one, tasks))
         else:
             out = [one(t) for t in tasks]
-        return initial.with_q([o[0] for o in out], keep=[o[1] for o in out])
+        new = Observations(point_index=initial.point_index, q=tuple(o[0] for o in out),
+                           image_size=initial.image_size, weight=tuple(o[2] for o in out), names=initial.names,
+                           q_ellipse=initial.q_ellipse, radius_px=initial.radius_px)
+        return new.select([o[1] for o in out])
 
     return hook

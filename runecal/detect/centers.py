@@ -192,13 +192,52 @@ def _undistort_samples(camera: Camera, xy: np.ndarray, grad: np.ndarray):
     return q_u, g_u
 
 
+def _find_near(gray: np.ndarray, q: np.ndarray, reach: np.ndarray, params: EllipseParams) -> Ellipses:
+    """Stages 1-2 (dual conic only) on the crop of ``gray`` that holds the predicted dots.
+
+    The crop is the bounding box of ``q`` (M, 2) distorted pixels, grown by ``reach`` (M,)
+    pixels and by the threshold's half-window plus the refinement band, so that every
+    candidate within ``reach`` of a prediction sees the same threshold context as in the
+    whole image (even offsets keep the 2x downscale of stage 1 aligned). The result is in
+    whole-image pixels. When the crop would cover most of the image the whole image is used.
+    """
+    from dataclasses import replace
+
+    h, w = gray.shape
+    # the dual conic only gives the start and the band of the edge-model fit that follows (which
+    # applies max_residual_px itself), and it is ~2x noisier on crowded, thin dots: twice the
+    # residual is allowed here so that it does not drop dots the edge model keeps
+    quick = replace(params, model_fit=False, max_residual_px=2 * params.max_residual_px) \
+        if params.model_fit else params
+    if len(q) == 0:
+        return Ellipses.empty("no finite prediction")
+    margin = int(params.block_size_px) // 2 + params.band_px + 4
+    lo = np.floor(np.min(q - reach[:, None], 0) - margin)
+    hi = np.ceil(np.max(q + reach[:, None], 0) + margin)
+    u0, v0 = (max(int(x) // 2 * 2, 0) for x in lo)
+    u1, v1 = min(int(hi[0]) + 1, w), min(int(hi[1]) + 1, h)
+    if u1 <= u0 or v1 <= v0:
+        return Ellipses.empty("predictions outside the image")
+    if (u1 - u0) * (v1 - v0) > 0.6 * w * h:
+        return find_ellipses(gray, quick)
+    found = find_ellipses(gray[v0:v1, u0:u1], quick)
+    if not found:
+        return found
+    # crop -> image pixels: q_crop = q - (u0, v0), so C = T^T C_crop T, T = [[1,0,-u0],[0,1,-v0],[0,0,1]]
+    T = np.array([[1.0, 0.0, -u0], [0.0, 1.0, -v0], [0.0, 0.0, 1.0]])
+    return Ellipses.from_conics(T.T @ found.conic @ T, found.residual, found.contrast,
+                                found.n_edge, found.polarity)
+
+
 def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: np.ndarray, pose,
                params: EllipseParams = EllipseParams(), max_match_px: float | None = None):
     """Re-localise known dots in the distortion-corrected neighbourhood (calibration loop).
 
-    1. Candidates near ``approx_xy`` are found with :func:`find_ellipses` (stages 1-2 in the
-       distorted image), matched to the nearest approximate position within
-       ``max_match_px`` (default ``max(3, approx_radius_px)``) with a radius within a factor 2.
+    1. Candidates near ``approx_xy`` are found with :func:`find_ellipses` (stage 1 and the
+       dual-conic stage 2, in the distorted image, on the crop that holds the predictions
+       plus the threshold's window: no whole-image detection), matched to the nearest
+       approximate position within ``max_match_px`` (default ``max(3, approx_radius_px)``)
+       with a radius within a factor 2.
     2. Each matched dot's band pixels are moved to undistorted pixels with the current model
        (:func:`_undistort_samples`), where the dot is a true conic again, and the
        blurred-edge model (:func:`runecal.detect.ellipses.fit_edge_model`, neighbours
@@ -225,7 +264,9 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
     xy : (N, 2) float, distorted pixels
         Bias-corrected projected centres (NaN where not ``ok``).
     xy_ellipse : (N, 2) float, distorted pixels
-        Ellipse centres in the distorted image (stage 2), NaN where not found.
+        Ellipse centres in the distorted image (stage 2), NaN where not found. With
+        ``params.model_fit`` the centre of the edge model fitted in undistorted pixels,
+        mapped back through the lens.
     residual : (N,) float, pixels
         Residual of the undistorted re-fit (as :attr:`Ellipses.residual`).
     ok : (N,) bool
@@ -249,12 +290,12 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
     gray = _gray_native(image, params.max_image_pixels)
     if N == 0 or gray.size == 0:
         return xy, xy_e, residual, ok
-    found = find_ellipses(gray, params)
+    lim = np.maximum(3.0, rad) if max_match_px is None else np.full(N, float(max_match_px))
+    fin = np.all(np.isfinite(approx_xy), 1)
+    found = _find_near(gray, approx_xy[fin], (lim + 2 * rad)[fin], params)
     if not found:
         return xy, xy_e, residual, ok
     tree = cKDTree(found.center)
-    lim = np.maximum(3.0, rad) if max_match_px is None else np.full(N, float(max_match_px))
-    fin = np.all(np.isfinite(approx_xy), 1)
     d, j = tree.query(np.where(fin[:, None], approx_xy, 0.0))
     match = fin & (d <= lim)
     ra = found.axes[np.minimum(j, len(found) - 1), 0]
@@ -273,12 +314,18 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
     dots = found.subset(j[idx])
     xy_e[idx] = dots.center
     n = len(dots)
+    fitted = False
     # band samples come from the distorted-image conics; the fit runs in undistorted pixels
     Cu = undistort_conics(dots.conic, camera)
-    smp = _band_samples(gray, dots.conic, params.band_px, return_index=True)
+    smp = _band_samples(gray, dots.conic, params.band_px, return_index=True,
+                        gradient=not params.model_fit)
     if smp is not None:
         grp, q, grad, _, _, pix = smp
-        q_u, g_u = _undistort_samples(camera, q, grad)
+        if params.model_fit:  # positions only
+            q_u = camera.normalized_to_pixel(camera.unproject(q))
+            g_u = np.zeros_like(q_u)
+        else:
+            q_u, g_u = _undistort_samples(camera, q, grad)
         good = np.all(np.isfinite(q_u), 1)
         grp, q_u, g_u, pix = grp[good], q_u[good], g_u[good], pix[good]
         val = gray.ravel()[pix].astype(float)
@@ -299,6 +346,14 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
         fine = np.all(np.isfinite(Cn), axis=(1, 2)) & np.isfinite(res)
         Cu = np.where(fine[:, None, None], Cn, np.nan)
         residual[idx] = res
+        fitted = params.model_fit
+    if fitted:
+        # the stage-2 ellipse centre (xy_ellipse) from the edge model: the centre of the
+        # undistorted fit mapped back through the lens (the distortion is affine to ~1e-3 px
+        # over a dot, so this is the distorted image's ellipse centre)
+        cu_fit = ellipse_from_conic(Cu)[0]
+        back = _project_undistorted(camera, cu_fit) if np.any(camera.dist) else cu_fit
+        xy_e[idx] = np.where(np.isfinite(back), back, xy_e[idx])
     qc = circle_center_image(Cu, camera.K, R[:, 2])
     q_d = _project_undistorted(camera, qc) if np.any(camera.dist) else qc
     good = np.all(np.isfinite(q_d), 1) & (residual[idx] <= params.max_residual_px)

@@ -360,8 +360,11 @@ def fit_dual_conics(group: np.ndarray, xy: np.ndarray, normal: np.ndarray, weigh
     ok &= np.all(diag > 0, axis=1)
     Nm[~ok] = np.eye(5)
     bv[~ok] = 0
+    # Nm is symmetric positive semi-definite: its 2-norm condition number is the ratio of its
+    # extreme eigenvalues (eigvalsh is ~2x cheaper than the SVD of np.linalg.cond)
     with np.errstate(all="ignore"):
-        cond = np.linalg.cond(Nm)
+        ev = np.abs(np.linalg.eigvalsh(Nm))
+        cond = ev.max(1) / ev.min(1)
     ok &= cond < 1e12
     p = np.linalg.solve(Nm, bv[..., None])[..., 0]
     A, B, Cc, D, E = (p[:, i] for i in range(5))

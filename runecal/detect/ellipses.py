@@ -329,7 +329,72 @@ def as_gray(image, max_pixels: int = 100_000_000) -> np.ndarray:
 # stage 1: candidates
 # ----------------------------------------------------------------------------------------------
 
-def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float = 0.5) -> np.ndarray:
+class _LocalRange:
+    """Local paper and ink levels for the threshold, computed once per image: the maximum
+    (``hi``) and minimum (``lo``) over a ``block_size_px`` window of a 2x area-downscaled copy
+    (which also averages the noise); ``f`` is the downscale factor (1 for tiny images)."""
+
+    def __init__(self, gray: np.ndarray, params: EllipseParams):
+        import cv2
+
+        h, w = gray.shape
+        self.shape = (h, w)
+        self.f = f = 2 if min(h, w) >= 32 else 1
+        small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+        k = max(3, int(params.block_size_px) // f) | 1
+        k = min(k, (2 * (min(small.shape) // 2) - 1)) if min(small.shape) < k else k
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (max(k, 3), max(k, 3)))
+        self.hi = cv2.dilate(small, kernel)
+        self.lo = cv2.erode(small, kernel)
+        self.u8 = gray.dtype == np.uint8
+        # (2x upscaling of a crop with a one-pixel margin is then exact, see _level_image)
+        self.exact2 = f == 2 and h % 2 == 0 and w % 2 == 0
+
+
+def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: float,
+                 box=None) -> np.ndarray:
+    """Full-resolution threshold image of ``level`` (or its ``box = (u0, v0, u1, v1)`` crop,
+    full-resolution pixels, end exclusive): uint8 for uint8 input (``gray < t`` / ``gray > t``
+    is then the exact integer form of the float comparison), float32 otherwise."""
+    import cv2
+
+    h, w = rng.shape
+    off = float(params.threshold_offset)
+    if rng.u8:
+        # t = ceil(lo + level (hi - lo)) = lo + ceil(level r) (dark), hi - ceil(level r)
+        # (light), exact for the dyadic levels used; where the local range r is too small
+        # nothing is ink: t = 0 (dark) / 255 (light), a level no pixel passes
+        r = cv2.subtract(rng.hi, rng.lo)
+        lut = np.ceil(np.float32(level) * np.arange(256, dtype=np.float32)).astype(np.uint8)
+        stepv = cv2.LUT(r, lut)
+        live = cv2.compare(r, np.full_like(r, min(int(np.floor(2 * off)), 255)), cv2.CMP_GT) \
+            if 2 * off < 255 else np.zeros_like(r)
+        if sign > 0:
+            t = cv2.bitwise_and(cv2.add(rng.lo, stepv), live)
+        else:
+            t = cv2.bitwise_or(cv2.subtract(rng.hi, stepv), cv2.bitwise_not(live))
+    else:
+        hi = rng.hi.astype(np.float32)
+        lo = rng.lo.astype(np.float32)
+        t = (lo + level * (hi - lo)) if sign > 0 else (hi - level * (hi - lo))
+        t[(hi - lo) <= 2.0 * off] = np.float32(-1e6 if sign > 0 else 1e6)
+    if rng.f == 1:
+        return t if box is None else t[box[1]:box[3], box[0]:box[2]]
+    if box is None or not rng.exact2:
+        full = cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR)
+        return full if box is None else full[box[1]:box[3], box[0]:box[2]]
+    # crop of the small image with a one-pixel margin, upscaled 2x: bit-identical to the
+    # same crop of the full upscale (the bilinear weights of an exact 2x are periodic)
+    u0, v0, u1, v1 = box
+    su0, sv0 = max(u0 // 2 - 1, 0), max(v0 // 2 - 1, 0)
+    su1, sv1 = min((u1 + 1) // 2 + 1, t.shape[1]), min((v1 + 1) // 2 + 1, t.shape[0])
+    up = cv2.resize(t[sv0:sv1, su0:su1], (2 * (su1 - su0), 2 * (sv1 - sv0)),
+                    interpolation=cv2.INTER_LINEAR)
+    return up[v0 - 2 * sv0:v1 - 2 * sv0, u0 - 2 * su0:u1 - 2 * su0]
+
+
+def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float = 0.5,
+               rng: _LocalRange | None = None) -> np.ndarray:
     """Binary uint8 mask (255 = ink) from a local mid-level threshold ([1] sec. 2.1).
 
     The local paper and ink levels are the maximum and minimum over a ``block_size_px``
@@ -341,42 +406,44 @@ def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float 
     """
     import cv2
 
-    h, w = gray.shape
-    f = 2 if min(h, w) >= 32 else 1
-    small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
-    k = max(3, int(params.block_size_px) // f) | 1
-    k = min(k, (2 * (min(small.shape) // 2) - 1)) if min(small.shape) < k else k
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (max(k, 3), max(k, 3)))
-    hi = cv2.dilate(small, kernel).astype(np.float32)
-    lo = cv2.erode(small, kernel).astype(np.float32)
-    # level 0.5: mid-level; a deeper level (towards the ink) for the split pass
-    mid = (lo + level * (hi - lo)) if sign > 0 else (hi - level * (hi - lo))
-    flat = (hi - lo) <= 2.0 * float(params.threshold_offset)
-    u8 = gray.dtype == np.uint8
-    # where the local range is too small nothing is ink: a level no pixel passes
-    never = (-1.0 if sign > 0 else 256.0) if u8 else (-np.inf if sign > 0 else np.inf)
-    mid[flat] = never
-    if u8:
-        # round so that "gray < mid" keeps its meaning on integers: g < m  <=>  g < ceil(m)
-        mid = np.clip(np.ceil(mid) if sign > 0 else np.floor(mid), -1, 256)
-        lo_u8 = np.clip(mid, 0, 255).astype(np.uint8)
-        if f > 1:
-            lo_u8 = cv2.resize(lo_u8, (w, h), interpolation=cv2.INTER_LINEAR)
-        binary = cv2.compare(gray, lo_u8, cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
-        return binary
-    if f > 1:
-        fin = np.where(np.isfinite(mid), mid, np.float32(-1e6 if sign > 0 else 1e6))
-        mid = cv2.resize(fin.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-    return cv2.compare(gray.astype(np.float32), mid.astype(np.float32),
-                       cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+    rng = rng if rng is not None else _LocalRange(gray, params)
+    t = _level_image(rng, params, sign, level)
+    g = gray if rng.u8 else gray.astype(np.float32)
+    return cv2.compare(g, t, cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
 
 
-def _candidates(gray: np.ndarray, params: EllipseParams, sign: int) -> Ellipses:
+def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
+                rng: _LocalRange | None = None) -> Ellipses:
     """Stage 1 for one polarity: mid-level blobs, then a deeper-threshold pass for the dots that
     merged with a neighbour at the mid-level (packed dots under steep tilt) and were rejected
-    as non-elliptical; its new blobs not already inside a first-pass ellipse are added."""
-    first = _candidates_at(gray, params, sign, 0.5, 0.5)
-    second = _candidates_at(gray, params, sign, _SPLIT_LEVEL, _SPLIT_GROW)
+    as non-elliptical; its new blobs not already inside a first-pass ellipse are added.
+
+    The deeper level's ink is a subset of the mid-level's, so each of its blobs lies inside
+    one mid-level blob: the split pass is run only inside the mid-level blobs that were
+    rejected (masked to them, on the crop that holds them)."""
+    import cv2
+
+    rng = rng if rng is not None else _LocalRange(gray, params)
+    binary = _threshold(gray, params, sign, 0.5, rng)
+    contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    first, rejected = _candidates_from(contours, hier, gray.shape, params, sign, 0.0)
+    if not rejected:
+        return first
+    h, w = gray.shape
+    boxes = np.array([cv2.boundingRect(contours[i]) for i in rejected])
+    u0, v0 = max(int(boxes[:, 0].min()) - 1, 0), max(int(boxes[:, 1].min()) - 1, 0)
+    u1 = min(int((boxes[:, 0] + boxes[:, 2]).max()) + 1, w)
+    v1 = min(int((boxes[:, 1] + boxes[:, 3]).max()) + 1, h)
+    mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    for i in rejected:  # one by one: filled together, nested contours would cancel out
+        cv2.drawContours(mask, contours, int(i), 255, -1, offset=(-u0, -v0))
+    t = _level_image(rng, params, sign, _SPLIT_LEVEL, (u0, v0, u1, v1))
+    g = gray[v0:v1, u0:u1]
+    b2 = cv2.compare(g if rng.u8 else g.astype(np.float32), t,
+                     cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+    b2 = cv2.bitwise_and(b2, mask)
+    c2, h2 = cv2.findContours(b2, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE, offset=(u0, v0))
+    second, _ = _candidates_from(c2, h2, gray.shape, params, sign, _SPLIT_GROW)
     if not second:
         return first
     if first:
@@ -399,29 +466,68 @@ _SPLIT_LEVEL = 0.25
 _SPLIT_GROW = 0.45
 
 
+def _contour_moments(pts: np.ndarray, grp: np.ndarray, n: int):
+    """``m00, m10, m01, m20, m11, m02`` of closed polygons (Green's theorem, as
+    ``cv2.moments`` of a contour, orientation-free).
+
+    ``pts`` (P, 2) float vertices of all polygons in order, ``grp`` (P,) sorted polygon index.
+    """
+    x, y = pts[:, 0], pts[:, 1]
+    nxt = np.arange(1, len(pts) + 1)
+    last = np.flatnonzero(np.r_[grp[1:] != grp[:-1], True])
+    first = np.r_[0, last[:-1] + 1]
+    nxt[last] = first
+    x1, y1 = x[nxt], y[nxt]
+    a = x * y1 - x1 * y
+    xs, ys = x + x1, y + y1
+    m00 = np.bincount(grp, a, n) / 2
+    m10 = np.bincount(grp, a * xs, n) / 6
+    m01 = np.bincount(grp, a * ys, n) / 6
+    m20 = np.bincount(grp, a * (x * x + x * x1 + x1 * x1), n) / 12
+    m11 = np.bincount(grp, a * (xs * ys + x * y + x1 * y1), n) / 24
+    m02 = np.bincount(grp, a * (y * y + y * y1 + y1 * y1), n) / 12
+    sgn = np.where(m00 < 0, -1.0, 1.0)
+    return tuple(v * sgn for v in (m00, m10, m01, m20, m11, m02))
+
+
 def _candidates_at(gray: np.ndarray, params: EllipseParams, sign: int, level: float,
                    grow: float) -> Ellipses:
-    """Stage 1 for one polarity and threshold level: contours -> moment ellipses -> filters."""
+    """Stage 1 for one polarity and one threshold level over the whole image."""
     import cv2
 
-    h, w = gray.shape
     binary = _threshold(gray, params, sign, level)
     contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    return _candidates_from(contours, hier, gray.shape, params, sign, grow)[0]
+
+
+def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, grow: float):
+    """Contours -> moment ellipses -> filters.
+
+    Returns the candidates and the indices of the outer contours of a plausible length
+    that did not become one (where the split pass looks)."""
+    h, w = shape
     if not contours:
-        return Ellipses.empty("no ink regions after thresholding")
+        return Ellipses.empty("no ink regions after thresholding"), []
     outer = hier[0][:, 3] < 0
     # a contour of an ellipse with semi-axes a >= b has ~ 4 * 0.9 * (a + b) >= 7 b pixels
     lmin = max(5, int(4 * params.min_axis_px))
     lmax = int(2 * np.pi * params.max_axis_px * 1.5) + 8
     lens = np.fromiter((len(c) for c in contours), int, len(contours))
-    keep = np.flatnonzero(outer & (lens >= lmin) & (lens <= lmax))
+    plausible = outer & (lens >= lmin)
+    keep = np.flatnonzero(plausible & (lens <= lmax))
     if len(keep) > params.max_candidates:
         keep = keep[np.argsort(-lens[keep], kind="stable")[: params.max_candidates]]
+    accepted = np.zeros(len(contours), bool)
+
+    def rejected():
+        return list(np.flatnonzero(plausible & ~accepted))
+
     if len(keep) == 0:
-        return Ellipses.empty("no contour of a plausible dot size")
-    mom = np.array([list(cv2.moments(contours[i]).values())[:10] for i in keep])
-    # cv2.moments order: m00 m10 m01 m20 m11 m02 m30 m21 m12 m03, then mu.., nu..
-    m00, m10, m01, m20, m11, m02 = (mom[:, i] for i in range(6))
+        return Ellipses.empty("no contour of a plausible dot size"), rejected()
+    n_k = lens[keep]
+    grp = np.repeat(np.arange(len(keep)), n_k)
+    P = np.concatenate([contours[i].reshape(-1, 2) for i in keep]).astype(float)
+    m00, m10, m01, m20, m11, m02 = _contour_moments(P, grp, len(keep))
     good = m00 > 0
     m00s = np.where(good, m00, 1.0)
     cu, cv_ = m10 / m00s, m01 / m00s
@@ -436,8 +542,8 @@ def _candidates_at(gray: np.ndarray, params: EllipseParams, sign: int, level: fl
     good &= l2 > 0
     # the contour runs through the centres of the boundary pixels, half a pixel inside the
     # region's true boundary: add it back
-    a = 2 * np.sqrt(np.maximum(l1, 0)) + 0.5 + (grow if level != 0.5 else 0.0)
-    b = 2 * np.sqrt(np.maximum(l2, 0)) + 0.5 + (grow if level != 0.5 else 0.0)
+    a = 2 * np.sqrt(np.maximum(l1, 0)) + 0.5 + grow
+    b = 2 * np.sqrt(np.maximum(l2, 0)) + 0.5 + grow
     ang = 0.5 * np.arctan2(2 * suv, suu - svv)
     good &= (b >= params.min_axis_px) & (a <= params.max_axis_px)
     good &= b >= params.min_axis_ratio * a
@@ -445,58 +551,74 @@ def _candidates_at(gray: np.ndarray, params: EllipseParams, sign: int, level: fl
     ex = np.sqrt((a * np.cos(ang)) ** 2 + (b * np.sin(ang)) ** 2) + params.band_px + 2
     ey = np.sqrt((a * np.sin(ang)) ** 2 + (b * np.cos(ang)) ** 2) + params.band_px + 2
     good &= (cu - ex >= 0) & (cu + ex <= w - 1) & (cv_ - ey >= 0) & (cv_ + ey <= h - 1)
-    idx = np.flatnonzero(good)
-    if len(idx) == 0:
-        return Ellipses.empty("no contour passed the size, axis-ratio and border filters")
-    center = np.stack([cu[idx], cv_[idx]], -1)
-    axes = np.stack([a[idx], b[idx]], -1)
-    C = conic_from_ellipse(center, axes, ang[idx])
     # contour residual: RMS Sampson distance of the contour pixels (shifted outwards by the
-    # half pixel added above, approximately, by comparing against the ellipse shrunk by 0.5)
-    pts = [contours[keep[i]].reshape(-1, 2) for i in idx]
-    n_pts = np.fromiter((len(p) for p in pts), int, len(pts))
-    grp = np.repeat(np.arange(len(idx)), n_pts)
-    P = np.concatenate(pts).astype(float)
-    C_in = conic_from_ellipse(center, np.maximum(axes - 0.5, 0.25), ang[idx])
-    qh = np.concatenate([P, np.ones((len(P), 1))], 1)
-    Cq = np.einsum("sij,sj->si", C_in[grp], qh)
+    # half pixel added above, approximately, by comparing against the ellipse shrunk by 0.5):
+    # in centred form, Q = x^T M x - 1, grad Q = 2 M x, M = Rot diag(1/a'^2, 1/b'^2) Rot^T
+    ai, bi = np.maximum(a - 0.5, 0.25), np.maximum(b - 0.5, 0.25)
+    c, s_ = np.cos(ang), np.sin(ang)
     with np.errstate(all="ignore"):
-        d = (Cq * qh).sum(1) / np.maximum(2 * np.linalg.norm(Cq[:, :2], axis=1), 1e-300)
+        M00 = c * c / ai ** 2 + s_ * s_ / bi ** 2
+        M01 = c * s_ * (1 / ai ** 2 - 1 / bi ** 2)
+        M11 = s_ * s_ / ai ** 2 + c * c / bi ** 2
+        x = P[:, 0] - cu[grp]
+        y = P[:, 1] - cv_[grp]
+        mx = M00[grp] * x + M01[grp] * y
+        my = M01[grp] * x + M11[grp] * y
+        d = (x * mx + y * my - 1.0) / np.maximum(2 * np.sqrt(mx * mx + my * my), 1e-300)
         d = np.where(np.isfinite(d), np.minimum(np.abs(d), 1e6), 1e6)
-        res = np.sqrt(np.bincount(grp, d * d, len(idx)) / n_pts)
-    sel = res <= params.max_contour_residual_px
-    if not sel.any():
-        return Ellipses.empty("no contour is elliptical within max_contour_residual_px")
-    center, axes, Csel = center[sel], axes[sel], C[sel]
-    angle = ang[idx][sel]
+        res = np.sqrt(np.bincount(grp, d * d, len(keep)) / n_k)
+    sel = np.flatnonzero(good & (res <= params.max_contour_residual_px))
+    accepted[keep[sel]] = True
+    if len(sel) == 0:
+        why = "no contour passed the size, axis-ratio and border filters" if not good.any() \
+            else "no contour is elliptical within max_contour_residual_px"
+        return Ellipses.empty(why), rejected()
+    center = np.stack([cu[sel], cv_[sel]], -1)
+    axes = np.stack([a[sel], b[sel]], -1)
+    angle = ang[sel]
+    C = conic_from_ellipse(center, axes, angle)
     angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
-    n = int(sel.sum())
-    return Ellipses(center=center, axes=axes, angle=angle, conic=Csel, residual=res[sel],
-                    contrast=np.full(n, np.nan), n_edge=n_pts[sel],
-                    polarity=np.full(n, sign, int))
+    return (Ellipses(center=center, axes=axes, angle=angle, conic=C, residual=res[sel],
+                     contrast=np.full(len(sel), np.nan), n_edge=n_k[sel],
+                     polarity=np.full(len(sel), sign, int)), rejected())
 
 
 # ----------------------------------------------------------------------------------------------
 # stage 2: dual-conic refinement
 # ----------------------------------------------------------------------------------------------
 
-# 3x3 Scharr derivative kernels (d/du, d/dv), rows of the neighbourhood in raster order,
-# normalised by 1/32 to grey levels per pixel
-_SCHARR = np.array([[-3, -3], [0, -10], [3, -3],
-                    [-10, 0], [0, 0], [10, 0],
-                    [-3, 3], [0, 10], [3, 3]], float) / 32.0
+def _scharr_at(gray: np.ndarray, i: np.ndarray) -> np.ndarray:
+    """Scharr gradient (S, 2) float, grey levels per pixel (``d/du, d/dv``, the 3x3 kernel
+    normalised by 1/32), at the flat pixel indices ``i`` (S,) of ``gray`` (one pixel of
+    margin assumed): eight gathers of the neighbours, no image-wide filter."""
+    w = gray.shape[1]
+    g = gray.ravel()
+    dt = np.int32 if gray.dtype == np.uint8 else np.float64
+
+    def at(o):
+        return g[i + o].astype(dt)
+
+    p00, p01, p02 = at(-w - 1), at(-w), at(-w + 1)
+    p10, p12 = at(-1), at(1)
+    p20, p21, p22 = at(w - 1), at(w), at(w + 1)
+    a = p22 - p00
+    b = p02 - p20
+    out = np.empty((len(i), 2))
+    out[:, 0] = 3 * (a + b) + 10 * (p12 - p10)
+    out[:, 1] = 3 * (a - b) + 10 * (p21 - p01)
+    out *= 1.0 / 32.0
+    return out
 
 
-def _nb_offsets(w: int) -> np.ndarray:
-    """Flat-index offsets of a 3x3 neighbourhood in a row-major image of width ``w``."""
-    return (np.arange(-1, 2)[:, None] * w + np.arange(-1, 2)[None, :]).ravel()
-
-
-def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index: bool = False):
+def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index: bool = False,
+                  gradient: bool = True):
     """Pixels within ``band`` of each conic, with Scharr gradients (flat, grouped by conic).
 
     Returns ``group (S,), xy (S, 2) float px, grad (S, 2) grey/px, dist (S,) px`` (Sampson
-    distance to the conic, negative inside) or None when no conic is usable.
+    distance to the conic, negative inside), ``normal (S, 2)`` (unit normal of the conic at
+    the pixel) and, with ``return_index``, the flat pixel index ``(S,) int``; or None when no
+    conic is usable. Samples are in conic order, then row-major within the conic's box.
+    ``grad`` is None when ``gradient`` is False.
     """
     h, w = gray.shape
     center, axes, angle = ellipse_from_conic(conic)
@@ -518,36 +640,56 @@ def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index
     total = int(cnt.sum())
     if total == 0:
         return None
-    grp = np.repeat(np.arange(n), cnt)
-    start = np.cumsum(cnt) - cnt
-    loc = (np.arange(total) - start[grp]).astype(float)
-    bwg = bw[grp].astype(float)
-    dv_i = np.floor((loc + 0.5) / bwg)  # exact: loc < 2^52, row index = loc // bw
-    du_i = loc - dv_i * bwg
-    x = (u0 - np.where(ok, center[:, 0], 0.0))[grp] + du_i  # u - u_c
-    y = (v0 - np.where(ok, center[:, 1], 0.0))[grp] + dv_i  # v - v_c
     # Sampson distance to the current conic in centred form: Q(q) = (q-q0)^T M (q-q0) + k,
     # grad Q = 2 M (q - q0), negative inside
     Cn = normalize_conic(conic)
     cc = np.where(ok[:, None], center, 0.0)
     k = Cn[:, 2, 2] + Cn[:, 0, 2] * cc[:, 0] + Cn[:, 1, 2] * cc[:, 1]
     m00, m01, m11 = Cn[:, 0, 0].copy(), Cn[:, 0, 1].copy(), Cn[:, 1, 1].copy()
-    c01 = m01[grp]
-    mx = m00[grp] * x + c01 * y
-    my = c01 * x + m11[grp] * y
-    gn = np.sqrt(mx * mx + my * my)
-    dist = (x * mx + y * my + k[grp]) / np.maximum(2 * gn, 1e-300)
-    sel = np.flatnonzero(np.abs(dist) <= band)
-    grp, dist, gn = grp[sel], dist[sel], np.maximum(gn[sel], 1e-300)
-    normal = np.stack([mx[sel] / gn, my[sel] / gn], -1)
-    xy = np.empty((len(sel), 2))
-    xy[:, 0] = x[sel] + cc[:, 0].copy()[grp]
-    xy[:, 1] = y[sel] + cc[:, 1].copy()[grp]
-    # Scharr gradient at the kept pixels only (3x3, normalised to grey levels per pixel):
-    # one gather of the 3x3 neighbourhoods, then a (9, 2) kernel product
+    bwm, bhm = int(bw.max()), int(bh.max())
+    if n * bwm * bhm <= 2 * total + 4096:
+        # boxes of similar size: one padded (n, bh, bw) grid, broadcast per conic
+        col = np.arange(bwm)
+        row = np.arange(bhm)
+        x = (u0 - cc[:, 0])[:, None, None] + col[None, None, :]
+        y = (v0 - cc[:, 1])[:, None, None] + row[None, :, None]
+        c00, c01, c11 = m00[:, None, None], m01[:, None, None], m11[:, None, None]
+        mx = c00 * x + c01 * y
+        my = c01 * x + c11 * y
+        gn = np.sqrt(mx * mx + my * my)
+        dist = (x * mx + y * my + k[:, None, None]) / np.maximum(2 * gn, 1e-300)
+        keep = np.abs(dist) <= band
+        keep &= col[None, None, :] < bw[:, None, None]
+        keep &= row[None, :, None] < bh[:, None, None]
+        grp, ri, ci = np.nonzero(keep)
+        dist, gn = dist[keep], np.maximum(gn[keep], 1e-300)
+        normal = np.stack([mx[keep] / gn, my[keep] / gn], -1)
+        xy = np.empty((len(grp), 2))
+        xy[:, 0] = u0[grp] + ci
+        xy[:, 1] = v0[grp] + ri
+    else:
+        # very different box sizes: flat enumeration of every box pixel
+        grp = np.repeat(np.arange(n), cnt)
+        start = np.cumsum(cnt) - cnt
+        loc = (np.arange(total) - start[grp]).astype(float)
+        bwg = bw[grp].astype(float)
+        dv_i = np.floor((loc + 0.5) / bwg)  # exact: loc < 2^52, row index = loc // bw
+        du_i = loc - dv_i * bwg
+        x = (u0 - cc[:, 0])[grp] + du_i  # u - u_c
+        y = (v0 - cc[:, 1])[grp] + dv_i  # v - v_c
+        c01 = m01[grp]
+        mx = m00[grp] * x + c01 * y
+        my = c01 * x + m11[grp] * y
+        gn = np.sqrt(mx * mx + my * my)
+        dist = (x * mx + y * my + k[grp]) / np.maximum(2 * gn, 1e-300)
+        sel = np.flatnonzero(np.abs(dist) <= band)
+        grp, dist, gn = grp[sel], dist[sel], np.maximum(gn[sel], 1e-300)
+        normal = np.stack([mx[sel] / gn, my[sel] / gn], -1)
+        xy = np.empty((len(sel), 2))
+        xy[:, 0] = x[sel] + cc[:, 0].copy()[grp]
+        xy[:, 1] = y[sel] + cc[:, 1].copy()[grp]
     i = (xy[:, 1] * w + xy[:, 0] + 0.5).astype(np.intp)
-    nb = gray.ravel()[i[:, None] + _nb_offsets(w)]
-    grad = nb.astype(float) @ _SCHARR
+    grad = _scharr_at(gray, i) if gradient else None
     if return_index:
         return grp, xy, grad, dist, normal, i
     return grp, xy, grad, dist, normal
@@ -604,6 +746,9 @@ _NP = 10
 #: First Gauss-Newton iteration with Huber weights (earlier ones would down-weight the edge
 #: pixels of a still misplaced edge and slow convergence).
 _ROBUST_FROM = 1
+
+#: First iteration after which a converged dot may stop (see fit_edge_model, tol_px).
+_FREEZE_FROM = 1
 
 
 def _edge_distance(x, y, m00, m01, m11):
@@ -714,7 +859,8 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     pixels shared by several dots' bands; it is a sum over precomputed pairs of them. A dot
     stops iterating once a robust step has moved its centre by less than ``tol_px``; its
     residual and weights are those of its last evaluation (before that last sub-``tol_px``
-    step).
+    step); the dots still moving after ``iterations`` are evaluated once more at their final
+    parameters.
 
     Parameters
     ----------
@@ -813,6 +959,8 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     eye = np.eye(_NP)
     lam = 1e-3
     act = np.flatnonzero(ok)
+    # one Jacobian block for all iterations (fresh large arrays cost page faults)
+    K_all = np.empty((len(act), _NP + 1, m))
     for it in range(int(iterations)):
         na = len(act)
         if na == 0:
@@ -861,7 +1009,7 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
         c1x, c1y = c1 * x, c1 * y
         aa = c1x - c2 * mx
         bb = c1y - c2 * my
-        K = np.empty((na, _NP + 1, m))
+        K = K_all[:na]
         # centre: dF = -2 (M q), dmx = -(m00, m01), dmy = -(m01, m11)
         c1x += aa
         c1y += bb
@@ -899,8 +1047,27 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
         ok[act[~okh]] = False
         # a dot whose robust step was tiny has converged; one that could not step is stuck
         # (its next step would be the same)
-        done = ~upd | ((sn < tol_px) if it >= _ROBUST_FROM else False)
+        done = ~upd | ((sn < tol_px) if it >= max(_ROBUST_FROM, _FREEZE_FROM) else False)
         act = act[~done]
+    if len(act):
+        # dots that were still moving when the iterations ran out: evaluate them again at
+        # their final parameters (the others' last evaluation was at a sub-tol_px distance)
+        rows = act
+        t = th[rows]
+        du, dv = DU[rows], DV[rows]
+        x = du - (t[:, 0:1] - center[rows, 0:1])
+        y = dv - (t[:, 1:2] - center[rows, 1:2])
+        d = _edge_terms(x, y, t[:, 2:3], t[:, 3:4], t[:, 4:5])[0]
+        sg = np.maximum(t[:, 7:8], 0.05)
+        z = d * (-1.0 / sg)
+        own = t[:, 6:7] * ndtr(z)
+        r = VAL[rows] - (t[:, 5:6] + t[:, 8:9] * du + t[:, 9:10] * dv)
+        r += own
+        if use_nb:
+            own_all[rows] = own
+            r += np.bincount(recv, own_all.ravel()[src], n * m).reshape(n, m)[rows]
+        R[rows] = r
+        JD[rows] = np.exp(-0.5 * z * z) * (t[:, 6:7] / (sg * np.sqrt(2 * np.pi)))
     # residual per angular sector, from each dot's last evaluation
     x = DU - (th[:, 0:1] - center[:, 0:1])
     y = DV - (th[:, 1:2] - center[:, 1:2])
@@ -1010,7 +1177,8 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
         alive[idx[~good]] = False
     if params.model_fit:
         idx = np.flatnonzero(alive)
-        smp = _band_samples(gray, C[idx], params.band_px, return_index=True) if len(idx) else None
+        smp = _band_samples(gray, C[idx], params.band_px, return_index=True,
+                             gradient=False) if len(idx) else None
         if smp is not None:
             grp, xy, _, _, _, pix = smp
             val = gray.ravel()[pix].astype(float)
@@ -1065,7 +1233,8 @@ def find_ellipses(image, params: EllipseParams = EllipseParams()) -> Ellipses:
     if min(gray.shape) < 8:
         return Ellipses.empty(f"image too small ({gray.shape[1]}x{gray.shape[0]})")
     signs = {"dark": (1,), "light": (-1,), "both": (1, -1)}[params.polarity]
-    parts = [_candidates(gray, params, s) for s in signs]
+    rng = _LocalRange(gray, params)  # shared by both polarities and both threshold levels
+    parts = [_candidates(gray, params, s, rng) for s in signs]
     cand = Ellipses.concatenate(parts)
     if not cand:
         return cand

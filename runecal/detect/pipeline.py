@@ -252,6 +252,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
 
     t = time.perf_counter()
     planes = dot_planes(ell.conic, cam)
+    planes_cam = cam
     timings["planes"] = (time.perf_counter() - t) * 1e3
     in_image = _in_image_fn(cam)
     verifier = TagVerifier(target, planes, ell, cam, in_image, params.tags, gray=image)
@@ -267,7 +268,8 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
     t = time.perf_counter()
     stats: dict = {}
-    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats)
+    n_tags = {f: sum(tg.family == f for tg in target.tags) for f in families}
+    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats, max_tags=n_tags)
     timings["rings"] = (time.perf_counter() - t - t_verify[0]) * 1e3
     timings["tags"] = t_verify[0] * 1e3
     if not tags:
@@ -293,11 +295,12 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
             cam = cam2
     idx_img = np.concatenate([d.dot_index_image for d in tags])
     idx_tgt = np.concatenate([d.dot_index for d in tags])
-    x_norm = cam.unproject(ell.center[idx_img])
-    rt_board = pose_from_points(target.dot_xyz[idx_tgt], x_norm)
+    # undistorted normalized ellipse centres: the planes stage has them for its camera
+    x_all = planes.x0 if cam is planes_cam else cam.unproject(ell.center)
+    rt_board = pose_from_points(target.dot_xyz[idx_tgt], x_all[idx_img])
     new_tags = []
     for d in tags:
-        rt_tag = pose_from_points(target.dot_xyz[d.dot_index], cam.unproject(d.xy_ellipse))
+        rt_tag = pose_from_points(target.dot_xyz[d.dot_index], x_all[d.dot_index_image])
         new_tags.append(replace(d, rt_cam_tag=rt_tag))
     tags = new_tags
     timings["pose"] = (time.perf_counter() - t) * 1e3

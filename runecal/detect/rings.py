@@ -182,15 +182,13 @@ def normalized_conics(conic_px: np.ndarray, camera) -> tuple[np.ndarray, np.ndar
         K2 = camera.K[:2, :2]
         Sn = np.einsum("ji,njk,kl->nil", K2, S, K2)
     else:
-        eps = 0.5  # px, finite-difference step of the undistortion Jacobian
-        pts = np.concatenate([q0, q0 + [eps, 0.0], q0 + [0.0, eps]])
-        un = camera.unproject(pts)
-        n = len(q0)
-        x0 = un[:n]
-        J = np.stack([(un[n:2 * n] - x0) / eps, (un[2 * n:] - x0) / eps], axis=-1)  # dx/dq (N,2,2)
-        with np.errstate(all="ignore"):
-            Ji = np.linalg.inv(J)
-        Sn = np.einsum("nji,njk,nkl->nil", Ji, S, Ji)  # J^-T S J^-1
+        from ..camera import distort_normalized
+
+        x0 = camera.unproject(q0)
+        # dq/dx at the centre: K2 (d x_distorted / d x), analytic (the inverse of dx/dq)
+        _, Jd = distort_normalized(np.nan_to_num(x0), camera.dist, jacobian=True)
+        Ji = np.einsum("ij,njk->nik", camera.K[:2, :2], Jd)
+        Sn = np.einsum("nji,njk,nkl->nil", Ji, S, Ji)  # J^-T S J^-1 with J = dx/dq
     Q = np.empty((len(C), 3, 3))
     Q[:, :2, :2] = Sn
     Sx = np.einsum("nij,nj->ni", Sn, x0)
@@ -430,10 +428,13 @@ class _Reader:
         self.good = good
         self.tree = cKDTree(planes.x0[good]) if len(good) else None
 
-    def read(self, H: np.ndarray, tol: float, used: np.ndarray, light: bool = False):
+    def read(self, H: np.ndarray, tol: float, used: np.ndarray, light: bool = False,
+             border: bool = True):
         """Read all slots of the grid ``H``; returns (slot_dot (L,43), slot_state (L,43)).
 
         ``light``: a quick first look (no image-border and dot-size checks; states unset).
+        ``border``: test which slots lie inside the image (state -1 outside); off for the
+        intermediate readings of :meth:`refine`, whose states are not used.
         """
         nslot = len(self.t_flat)
         slot_dot = np.full(nslot, -1)
@@ -441,7 +442,7 @@ class _Reader:
         x = apply_h(H, self.t_flat)
         finite = np.all(np.isfinite(x), axis=1)
         inside = np.zeros(nslot, bool)
-        if light:
+        if light or not border:
             inside = finite
         elif finite.any():
             inside[finite] = self.in_image(x[finite], H, self.t_flat[finite], self.dot_r_flat[finite])
@@ -456,16 +457,18 @@ class _Reader:
             Hi = np.linalg.inv(H)
         except np.linalg.LinAlgError:
             return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
-        tc = apply_h(Hi, self.planes.x0[cand])
-        d = np.linalg.norm(tc - self.t_flat[idx_in], axis=1) / self.dot_r_flat[idx_in]
-        if light:
-            size_ok = True
-        else:
-            Qt = np.einsum("ji,njk,kl->nil", H, self.planes.Q[cand], H)  # H^T Q H
-            _, S = _conic_center_shape(Qt)
-            with np.errstate(all="ignore"):
-                rad = np.linalg.det(S) ** -0.25
-            size_ok = np.abs(rad / self.dot_r_flat[idx_in] - 1.0) < self.params.size_tol
+        xc = self.planes.x0[cand]
+        wh = xc @ Hi[2, :2] + Hi[2, 2]
+        with np.errstate(all="ignore"):
+            tc = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
+            d = np.linalg.norm(tc - self.t_flat[idx_in], axis=1) / self.dot_r_flat[idx_in]
+            if light:
+                size_ok = True
+            else:
+                # rectified radius: normalized size x sqrt(|det| of the Jacobian of H^-1), which
+                # is det(H^-1) / w^3 for a homography (first order over the dot)
+                rad = self.planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
+                size_ok = np.abs(rad / self.dot_r_flat[idx_in] - 1.0) < self.params.size_tol
         hit = (d < tol) & size_ok & ~used[cand]
         # a dot answers at most one slot: keep the closest
         h_idx = np.flatnonzero(hit)
@@ -476,6 +479,46 @@ class _Reader:
         state[idx_in[win]] = 1
         return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
 
+    def read_light_many(self, Hs: np.ndarray, tol: float, used: np.ndarray):
+        """Quick first look at several grids at once (no border or size checks).
+
+        Parameters
+        ----------
+        Hs : (h, 3, 3) float
+            Grids (tag-reference -> normalized).
+
+        Returns
+        -------
+        counts : (h,) int
+            Slots answered by an unused dot within ``tol`` slot dot radii.
+        slot_dot : (h, L, 43) int
+            The dot read in each slot, -1 if none. With ``tol`` below half the slot spacing
+            (1.3 dot radii) no dot can answer two slots, so no de-duplication is needed.
+        """
+        nh = len(Hs)
+        nslot = len(self.t_flat)
+        slot_dot = np.full((nh, nslot), -1)
+        if self.tree is None or nh == 0:
+            return np.zeros(nh, int), slot_dot.reshape(nh, self.L, SECTORS)
+        th = np.concatenate([self.t_flat, np.ones((nslot, 1))], 1)  # (S, 3)
+        xh = np.einsum("hij,sj->hsi", Hs, th)
+        with np.errstate(all="ignore"):
+            x = xh[..., :2] / xh[..., 2:3]
+        fin = np.all(np.isfinite(x), axis=-1)
+        x = np.where(fin[..., None], x, 1e9)
+        _, nn = self.tree.query(x.reshape(-1, 2), k=1)
+        nn = np.minimum(nn, len(self.good) - 1).reshape(nh, nslot)
+        cand = self.good[nn]
+        with np.errstate(all="ignore"):
+            Hi = np.linalg.inv(Hs)
+            ch = np.einsum("hij,hsj->hsi", Hi, np.concatenate(
+                [self.planes.x0[cand], np.ones((nh, nslot, 1))], -1))
+            tc = ch[..., :2] / ch[..., 2:3]
+            d = np.linalg.norm(tc - self.t_flat[None], axis=-1) / self.dot_r_flat[None]
+            hit = fin & (d < tol) & ~used[cand]
+        slot_dot[hit] = cand[hit]
+        return hit.sum(1), slot_dot.reshape(nh, self.L, SECTORS)
+
     def refine(self, H: np.ndarray, slot_dot: np.ndarray, used: np.ndarray, iterations: int = 2):
         """Refit ``H`` to the dots of a first reading and reread with ``refine_tol``.
 
@@ -483,7 +526,7 @@ class _Reader:
         """
         p = self.params
         state = None
-        for _ in range(iterations):
+        for it in range(iterations):
             m = slot_dot.ravel() >= 0
             if m.sum() < max(6, p.min_dots // 2):
                 return None
@@ -491,7 +534,7 @@ class _Reader:
             if H2 is None:
                 return None
             H = H2
-            slot_dot, state = self.read(H, p.refine_tol, used)
+            slot_dot, state = self.read(H, p.refine_tol, used, border=(it == iterations - 1))
         if state is None or (slot_dot >= 0).sum() < p.min_dots:
             return None
         return H, slot_dot, state
@@ -577,6 +620,10 @@ def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_
 
     Two centres (either side of the chord, paper Fig. 3b) times one hypothesis per layer the
     pair's ring may be (RUNE-129: 3), the pair's first dot at observed position 0.
+
+    Returns
+    -------
+    (2 L, 3, 3) float
     """
     rho = kappa_inv * r.mean()
     mid = c.mean(0)
@@ -585,21 +632,25 @@ def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_
     perp = np.array([-chord[1], chord[0]]) / L
     off = math.sqrt(max(rho * rho - L * L / 4, 0.0))
     radii = layer_radii(family)
-    out = []
-    for centre in (mid + off * perp, mid - off * perp):
-        v = c[0] - centre
-        th = math.atan2(-v[1], v[0])  # CCW as seen on the print (y down)
-        ct, st = math.cos(th), math.sin(th)
-        for rl in radii:
-            s = rho / rl  # rectified outer radius when the pair is on this layer
-            A = np.array([[s * ct, s * st, centre[0]], [-s * st, s * ct, centre[1]], [0, 0, 1.0]])
-            out.append(R @ A)
-    return out
+    centres = np.stack([mid + off * perp, mid - off * perp])  # (2, 2)
+    v = c[0] - centres
+    th = np.arctan2(-v[:, 1], v[:, 0])  # CCW as seen on the print (y down)
+    ct, st = np.cos(th)[:, None], np.sin(th)[:, None]
+    sc = rho / radii[None, :]  # (1, L): rectified outer radius when the pair is on layer l
+    A = np.zeros((2, len(radii), 3, 3))
+    A[..., 0, 0] = sc * ct
+    A[..., 0, 1] = sc * st
+    A[..., 1, 0] = -sc * st
+    A[..., 1, 1] = sc * ct
+    A[..., 0, 2] = centres[:, None, 0]
+    A[..., 1, 2] = centres[:, None, 1]
+    A[..., 2, 2] = 1.0
+    return np.einsum("ij,hjk->hik", R, A.reshape(-1, 3, 3))
 
 
 def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_image: Callable,
                params: RingParams = RingParams(), used: np.ndarray | None = None,
-               stats: dict | None = None) -> list:
+               stats: dict | None = None, max_tags: dict | None = None) -> list:
     """Search rings and hand each new reading to ``verify`` (stages 3 -> 5).
 
     Parameters
@@ -618,6 +669,10 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         Dots already taken (updated in place).
     stats : dict, optional
         Filled with counters ``pairs``, ``readings``, ``verified``.
+    max_tags : dict str -> int, optional
+        Most tags of each family that can be present (the target's count): the search of a
+        family stops once that many are accepted. It also stops when fewer than
+        ``params.min_dots`` unused dots are left.
 
     Returns
     -------
@@ -634,25 +689,26 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         st["pairs"] += len(pairs)
         seen: set = set()
         budget = params.max_hypotheses
+        want = None if max_tags is None else max_tags.get(family)
+        n_found = 0
+        n_free = int((planes.ok & ~used).sum())
         for p in range(len(pairs)):
+            # stop once every tag of the family is found or too few dots are left for one
+            if budget <= 0 or n_free < params.min_dots or (want is not None and n_found >= want):
+                break
             k, w = pairs[p]
             if used[k] or used[w]:
                 continue
-            if budget <= 0:
-                break
-            # first reading of every hypothesis of the pair; refine and verify the best ones
-            firsts = []
-            for H0 in _hypotheses(R[p], c[p], r[p], family, params.kappa_inv):
-                budget -= 1
-                st["readings"] += 1
-                sd, _ = reader.read(H0, params.read_tol, used, light=True)
-                firsts.append(((sd >= 0).sum(), H0, sd))
-            firsts.sort(key=lambda f: -f[0])
-            top = firsts[0][0]
-            for n_read, H0, sd in firsts:
-                if n_read < max(params.min_dots // 2, 0.5 * top) or used[k] or used[w]:
+            # first reading of every hypothesis of the pair at once; refine the best ones
+            Hs = _hypotheses(R[p], c[p], r[p], family, params.kappa_inv)
+            budget -= len(Hs)
+            st["readings"] += len(Hs)
+            counts, sds = reader.read_light_many(Hs, params.read_tol, used)
+            top = counts.max()
+            for h in np.argsort(-counts, kind="stable"):
+                if counts[h] < max(params.min_dots // 2, 0.5 * top) or used[k] or used[w]:
                     break
-                got = reader.refine(H0, sd, used)
+                got = reader.refine(Hs[h], sds[h], used)
                 if got is None:
                     continue
                 H, slot_dot, state = got
@@ -666,7 +722,10 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
                 res = verify(cand)
                 if res:
                     results.append(res)
-                    used[np.asarray(res.dot_index_image, int)] = True
+                    took = np.asarray(res.dot_index_image, int)
+                    n_free -= int((planes.ok[took] & ~used[took]).sum())
+                    used[took] = True
+                    n_found += 1
                     break
     if stats is not None:
         stats.update(st)

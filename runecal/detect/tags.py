@@ -29,6 +29,10 @@ from .rings import SECTORS, RingCandidate, apply_h, fit_homography
 __all__ = ["TagParams", "TagDetection", "TagVerifier"]
 
 
+#: Default ``TagParams.match_min_known`` per family (symbols): about 16-22 bits of evidence.
+_MATCH_MIN_KNOWN = {"rune43": 16, "rune129": 8}
+
+
 @dataclass(frozen=True)
 class TagParams:
     """Parameters of decoding and verification (stage 5).
@@ -76,7 +80,11 @@ class TagParams:
         keeps this safe; the geometric verification still applies. Turn it off to use the
         code alone.
     match_max_errors : int, default 1, symbols
-    match_min_known : int, default 16, symbols
+        Errors allowed in a target match with at least ``match_min_known + 4`` read symbols;
+        with fewer, the match must be exact.
+    match_min_known : int or None, default None, symbols
+        Fewest read (non-erased) symbols for a target match. None: 16 for RUNE-43 (16 bits) and
+        8 for RUNE-129 (8 x log2 7 = 22 bits; a tag 70% hidden shows ~12 sectors).
     match_margin : int, default 6, symbols
     """
 
@@ -93,7 +101,7 @@ class TagParams:
     paper_tol: float = 0.3
     target_match: bool = True
     match_max_errors: int = 1
-    match_min_known: int = 16
+    match_min_known: int | None = None
     match_margin: int = 6
 
     def __post_init__(self) -> None:
@@ -218,10 +226,7 @@ class TagVerifier:
                  gray=None):
         from scipy.spatial import cKDTree
 
-        try:
-            from ..coding import get_family
-        except ImportError:  # package __init__ not exporting yet
-            from ..coding.codes import get_family
+        from ..coding import get_family
 
         self.target = target
         self.planes = planes
@@ -259,9 +264,35 @@ class TagVerifier:
                         borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
         return out.reshape(-1)
 
+    def _to_px(self, H: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Pixels (M, 2) of tag-reference points ``t`` (M, 2) under ``H`` (tag-reference -> normalized)."""
+        from ..camera import distort_normalized
+
+        x = apply_h(H, t)
+        return self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
+
+    def _paper_level(self, H: np.ndarray, family: str, sectors: np.ndarray) -> float:
+        """Grey level of the paper of a tag, NaN if it cannot be measured.
+
+        Sampled in the gaps between (and just outside) the layers of the sectors in ``sectors``
+        (observed positions holding a detected dot): those points are paper whenever the sector
+        is visible, whatever the codeword, and are at least ~0.8 dot radii from any dot edge. The
+        empty slots themselves are no good under a large occluder, which hides most of them.
+        """
+        from .rings import layer_radii
+
+        if len(sectors) < 2:
+            return math.nan
+        r = layer_radii(family)
+        gaps = np.concatenate([(r[:-1] + r[1:]) / 2, [r[-1] + 0.1]]) if len(r) > 1 \
+            else np.array([r[0] - 0.1, r[0] + 0.1])
+        th = 2 * np.pi * np.asarray(sectors, float) / SECTORS
+        t = (gaps[:, None, None] * np.stack([np.cos(th), -np.sin(th)], -1)[None]).reshape(-1, 2)
+        v = self._sample(self._to_px(H, t))
+        return float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
+
     def _occluded(self, cand: RingCandidate) -> np.ndarray:
         """(L, 43) bool: empty slots whose image does not look like paper (section 2.3 erasures)."""
-        from ..camera import distort_normalized
         from .rings import layer_radii, slot_coordinates
 
         st = cand.slot_state
@@ -274,14 +305,9 @@ class TagVerifier:
         # centre and 4 points at 0.6 dot radii
         offs = np.array([[0, 0], [0.6, 0], [-0.6, 0], [0, 0.6], [0, -0.6]])
         pts = t[..., None, :] + r[..., None, None] * offs  # (L, 43, 5, 2)
-        x = apply_h(cand.H, pts.reshape(-1, 2))
-        q = self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
-        v = self._sample(q).reshape(st.shape + (5,))
+        v = self._sample(self._to_px(cand.H, pts.reshape(-1, 2))).reshape(st.shape + (5,))
         ink = np.nanmedian(v[st == 1][:, 0])
-        paper_samples = v[empty][:, 0]
-        if not np.isfinite(paper_samples).any():
-            return occ
-        paper = np.nanpercentile(paper_samples, 80)
+        paper = self._paper_level(cand.H, cand.family, np.flatnonzero((st == 1).any(axis=0)))
         contrast = paper - ink
         if not contrast > 10:
             return occ
@@ -297,13 +323,16 @@ class TagVerifier:
 
     def word(self, cand: RingCandidate) -> np.ndarray:
         """Observed symbols (43,) of a reading; -1 = erasure."""
+        return self._word(cand, self.params.infer_occlusion)
+
+    def _word(self, cand: RingCandidate, occlusion: bool) -> np.ndarray:
         L = cand.slot_state.shape[0]
         bits = np.zeros(SECTORS, int)
         for l in range(L):
             bits |= (cand.slot_state[l] == 1).astype(int) << l
         sym = self.tables[cand.family][bits]
         bad = cand.slot_state < 0
-        if self.params.infer_occlusion:
+        if occlusion:
             bad = bad | self._occluded(cand)
         sym[np.any(bad, axis=0)] = -1
         return sym
@@ -312,8 +341,12 @@ class TagVerifier:
         fam = self.fams.get(cand.family)
         if fam is None:
             return self._reject("family not in target")
-        word = self.word(cand)
+        # fast path: a reading that decodes with no correction needs no occlusion analysis
+        word = self._word(cand, False)
         dec = fam.decode(word)
+        if not (dec and dec.errors == 0) and self.params.infer_occlusion:
+            word = self._word(cand, True)
+            dec = fam.decode(word)
         if not dec and self.params.target_match:
             dec = self._match_target(word, cand.family, fam)
         if not dec:
@@ -331,8 +364,13 @@ class TagVerifier:
 
         p = self.params
         known = word >= 0
-        if known.sum() < p.match_min_known:
+        min_known = p.match_min_known
+        if min_known is None:
+            min_known = _MATCH_MIN_KNOWN[family]
+        n_known = int(known.sum())
+        if n_known < min_known:
             return None
+        max_err = p.match_max_errors if n_known >= min_known + 4 else 0
         tags = [t for t in self.target.tags if t.family == family]
         if not tags:
             return None
@@ -344,7 +382,7 @@ class TagVerifier:
             for r in np.argsort(mism)[:2]:
                 best.append((int(mism[r]), t.id, int(r)))
         best.sort()
-        if best[0][0] > p.match_max_errors:
+        if best[0][0] > max_err:
             return None
         if len(best) > 1 and best[1][0] - best[0][0] < p.match_margin:
             return None
@@ -376,19 +414,22 @@ class TagVerifier:
             Hi = np.linalg.inv(Hb)
         except np.linalg.LinAlgError:
             return out, res
-        back = apply_h(Hi, self.planes.x0[cand])
-        d = np.linalg.norm(back - xy_b[idx], axis=1) / rad_b[idx]
-        Cb = np.einsum("ji,njk,kl->nil", Hb, self.planes.Q[cand], Hb)
-        size_ok = np.abs(_conic_radius(Cb) / rad_b[idx] - 1) < p.size_tol
+        xc = self.planes.x0[cand]
+        wh = xc @ Hi[2, :2] + Hi[2, 2]
+        with np.errstate(all="ignore"):
+            back = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
+            d = np.linalg.norm(back - xy_b[idx], axis=1) / rad_b[idx]
+            # radius on the board: normalized size x sqrt(|det J|) of H^-1 (= det(H^-1) / w^3)
+            rad = self.planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
+            size_ok = np.abs(rad / rad_b[idx] - 1) < p.size_tol
         ok = (d < p.assoc_tol) & size_ok & ~self.used[cand]
-        # one image dot per board dot: keep the closest
-        order = np.argsort(d)
-        taken = set()
-        for o in order:
-            if ok[o] and int(cand[o]) not in taken:
-                taken.add(int(cand[o]))
-                out[idx[o]] = cand[o]
-                res[idx[o]] = d[o]
+        # one image dot per board dot: the closest board dot wins (vectorised)
+        h = np.flatnonzero(ok)
+        h = h[np.argsort(d[h], kind="stable")]
+        _, first = np.unique(cand[h], return_index=True)
+        win = h[first]
+        out[idx[win]] = cand[win]
+        res[idx[win]] = d[win]
         return out, res
 
     def _verify(self, cand: RingCandidate, dec, ti: int):
@@ -408,11 +449,16 @@ class TagVerifier:
         m = seed >= 0
         if m.sum() < 6:
             return self._reject("too few consistent dots")
-        Hb = fit_homography(xy_b[m], self.planes.x0[seed[m]])
-        if Hb is None:
-            return self._reject("degenerate fit")
-        # re-associate every tag dot, drop outliers, refit (twice)
-        for _ in range(2):
+        # the reading's grid, re-expressed from the board: printed sector s sits at observed
+        # position s - rotation, i.e. tag-reference = rotation by -theta_rot of (board - c) / R
+        thr = 2 * np.pi * rot / SECTORS
+        c_, s_ = math.cos(thr), math.sin(thr)
+        A = np.array([[tag.radius * c_, tag.radius * s_, tag.center[0]],
+                      [-tag.radius * s_, tag.radius * c_, tag.center[1]], [0.0, 0.0, 1.0]])
+        Hb = cand.H @ np.linalg.inv(A)
+        Hb = Hb / Hb[2, 2]
+        # re-associate every tag dot, drop outliers, refit
+        for _ in range(1):
             img, res = self._associate(Hb, xy_b, rad_b)
             ok = img >= 0
             if ok.sum() < max(6, p.min_dots // 2):
@@ -485,17 +531,15 @@ class TagVerifier:
         hidden = np.zeros(len(xy_b), bool)
         if not miss.any() or not ok.any():
             return hidden
-        emp = self._empty_slots(tag, ti, family)[0]
-
         def px(xy):
             x = apply_h(Hb, xy)
             return self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
 
         ink = np.nanmedian(self._sample(px(xy_b[ok])))
-        vp = self._sample(px(emp)) if len(emp) else np.zeros(0)
-        if not np.isfinite(vp).any():
-            return hidden
-        paper = np.nanpercentile(vp, 80)
+        # paper: between the layers of the printed sectors whose dots were found
+        Hr = Hb @ np.array([[tag.radius, 0, tag.center[0]], [0, tag.radius, tag.center[1]], [0, 0, 1]])
+        sec = self.target.dot_sector[self.target.dot_tag == ti][ok]
+        paper = self._paper_level(Hr, family, np.unique(sec))
         contrast = paper - ink
         if not contrast > 10:
             return hidden

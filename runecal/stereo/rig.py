@@ -23,7 +23,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..camera import Camera, R_from_r
+from ..camera import Camera, R_from_r, filestorage_extras
 from ..errors import CameraFileError
 
 __all__ = ["Rig", "write_rig", "read_rig", "ros_camera_info_pair", "write_ros_camera_info_pair",
@@ -221,20 +221,7 @@ def read_rig(path: str | Path):
             raise CameraFileError(f"{path}: {e}") from None
         known = {"image_width", "image_height", "image_width_2", "image_height_2", "K1", "K2", "D1", "D2",
                  "R", "T", "R1", "R2", "P1", "P2", "Q", "roi1", "roi2"}
-        extra: dict[str, Any] = {}
-        root = fs.root()
-        for key in root.keys():
-            if key in known:
-                continue
-            node = root.getNode(key)
-            if node.isReal() or node.isInt():
-                extra[key] = node.real()
-            elif node.isString():
-                extra[key] = node.string()
-            else:
-                m = node.mat()
-                if m is not None:
-                    extra[key] = np.asarray(m, float)
+        extra = filestorage_extras(fs, known)
         rect = None
         if not fs.getNode("P1").empty():
             roi1 = mat("roi1", (4,), required=False)

@@ -5,12 +5,6 @@ import pytest
 
 from runecal.camera import builtin_camera
 
-import runecal.coding as _coding
-
-if not hasattr(_coding, "get_family"):  # until runecal/coding/__init__.py exports it
-    from runecal.coding.codes import get_family as _gf
-    _coding.get_family = _gf
-
 
 @pytest.fixture(scope="session")
 def camera():
