@@ -3,7 +3,6 @@
 import subprocess
 import sys
 
-import pytest
 
 from runecal.cli import COMMANDS, build_parser, main
 

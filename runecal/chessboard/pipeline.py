@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 
 from ..errors import CalibrationError, DetectionError
 from .detect import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,

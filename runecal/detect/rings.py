@@ -180,7 +180,7 @@ def normalized_conics(conic_px: np.ndarray, camera) -> tuple[np.ndarray, np.ndar
         x0 = (q0 - camera.K[:2, 2]) @ Kinv[:2, :2].T
         # x = K^-1 q  =>  q - q0 = K2 (x - x0) with K2 the upper-left 2x2 of K
         K2 = camera.K[:2, :2]
-        Sn = np.einsum("ji,njk,kl->nil", K2, S, K2)
+        Sn = K2.T @ S @ K2
     else:
         from ..camera import distort_normalized
 
@@ -188,7 +188,7 @@ def normalized_conics(conic_px: np.ndarray, camera) -> tuple[np.ndarray, np.ndar
         # dq/dx at the centre: K2 (d x_distorted / d x), analytic (the inverse of dx/dq)
         _, Jd = distort_normalized(np.nan_to_num(x0), camera.dist, jacobian=True)
         Ji = np.einsum("ij,njk->nik", camera.K[:2, :2], Jd)
-        Sn = np.einsum("nji,njk,nkl->nil", Ji, S, Ji)  # J^-T S J^-1 with J = dx/dq
+        Sn = np.swapaxes(Ji, 1, 2) @ S @ Ji  # J^-T S J^-1 with J = dx/dq
     Q = np.empty((len(C), 3, 3))
     Q[:, :2, :2] = Sn
     Sx = np.einsum("nij,nj->ni", Sn, x0)
@@ -314,7 +314,7 @@ def rectify_conics(Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray
     r : (P,) float
         Rectified radii (geometric mean of the semi-axes).
     """
-    Qr = np.einsum("pji,pjk,pkl->pil", R, Q, R)  # R^T Q R
+    Qr = np.swapaxes(R, 1, 2) @ Q @ R  # R^T Q R
     c, S = _conic_center_shape(Qr)
     with np.errstate(all="ignore"):
         r = np.linalg.det(S) ** -0.25
@@ -501,7 +501,7 @@ class _Reader:
         if self.tree is None or nh == 0:
             return np.zeros(nh, int), slot_dot.reshape(nh, self.L, SECTORS)
         th = np.concatenate([self.t_flat, np.ones((nslot, 1))], 1)  # (S, 3)
-        xh = np.einsum("hij,sj->hsi", Hs, th)
+        xh = th @ np.swapaxes(Hs, 1, 2)  # (h, S, 3)
         with np.errstate(all="ignore"):
             x = xh[..., :2] / xh[..., 2:3]
         fin = np.all(np.isfinite(x), axis=-1)
@@ -511,8 +511,8 @@ class _Reader:
         cand = self.good[nn]
         with np.errstate(all="ignore"):
             Hi = np.linalg.inv(Hs)
-            ch = np.einsum("hij,hsj->hsi", Hi, np.concatenate(
-                [self.planes.x0[cand], np.ones((nh, nslot, 1))], -1))
+            ch = np.concatenate([self.planes.x0[cand], np.ones((nh, nslot, 1))], -1) \
+                @ np.swapaxes(Hi, 1, 2)
             tc = ch[..., :2] / ch[..., 2:3]
             d = np.linalg.norm(tc - self.t_flat[None], axis=-1) / self.dot_r_flat[None]
             hit = fin & (d < tol) & ~used[cand]
@@ -645,7 +645,7 @@ def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_
     A[..., 0, 2] = centres[:, None, 0]
     A[..., 1, 2] = centres[:, None, 1]
     A[..., 2, 2] = 1.0
-    return np.einsum("ij,hjk->hik", R, A.reshape(-1, 3, 3))
+    return R @ A.reshape(-1, 3, 3)
 
 
 def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_image: Callable,
