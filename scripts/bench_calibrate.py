@@ -305,7 +305,23 @@ def splice_loop_gain(md: str, section: str) -> str:
     return md + "\n" + section if k < 0 else md[:k] + section + "\n" + md[k:]
 
 
-LOOP_GAIN_NOTES = []
+LOOP_GAIN_NOTES = [
+    "Before (runecal.detect.centers.relocalize as the hook, part A above): the loop made rendered sessions "
+    "worse, 0.0046 -> 0.0073 px (mild) and 0.0114 -> 0.0138 px (strong).",
+    "Against Zhang's closed form (no distortion) every session gains > 500x; that comparison is trivial. "
+    "The meaningful one is first solve -> loop: the projection error drops 2-3x on the strong lens; the "
+    "principal-point error is at the level of its own 1-sigma (~0.02 px, `sigma` in the JSON) before and "
+    "after, so its ratio is noise, not a gain (>= 3x on it is not reached and cannot be shown with 15 views).",
+    "refine_dots alone (tests/detect/test_refine.py, psf='continuous', exact pose): per-coordinate error = "
+    "its own predicted sigma (0.0044-0.014 px; the larger values are the strong lens's corners, where dots "
+    "are squeezed to ~2 px); noise-free residual error <= 0.0023 px RMS in the strong corners, 1e-4 px "
+    "elsewhere. With psf='grid' (the default renderer, used here) pixel-grid aliasing adds ~0.004-0.01 px "
+    "on small dots, which limits the loop on these sessions.",
+    "What remains: dots smaller than ~1.5 px or closer than ~1 px to a neighbour (extreme corners of "
+    "strong-lens views) are biased (0.05-0.15 px) and only caught by the robust stage; weighting by "
+    "RefinedDots.centre_sigma_px (image_relocalizer(weighted=True)) is implemented but not benchmarked; "
+    "no illumination-gradient term in the model yet; more views/seeds for a principal-point statement.",
+]
 
 
 def main(argv=None) -> int:

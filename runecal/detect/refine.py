@@ -1,0 +1,587 @@
+"""Model-based dot localisation with a known camera and pose (the calibration loop's image step).
+
+The end of section 3.2 of [1] proposes to iterate calibration: with the current model,
+re-localise the dot centres where the outlines are true conics again, remove the perspective
+bias, map back through the distortion, re-calibrate. Doing that through ellipse fits in
+*undistorted* pixels puts the blur and the pixel integration in the wrong domain: they act in
+the distorted image, and under strong distortion the undistortion map is very anisotropic
+(radial/tangential scale 0.49/0.83 near the corners for k1 = -0.35), so an isotropic blurred
+edge in undistorted pixels is the wrong model there.
+
+:func:`refine_dots` needs no ellipse (and so has no ellipse-centre bias): every pixel centre of
+a small patch around a dot's predicted image is mapped *once* to the board plane through the
+current camera (exact inverse distortion, ray-plane intersection with the pose), with the
+Jacobian ``J = d p_board / d q`` of that map. The pixel value is modelled in the distorted
+image itself::
+
+    I(q) = P - A Phi(-d(q) / sigma) - sum over neighbours j of A_j Phi(-d_j(q) / sigma_j)
+    d(q) = (|p(q) - c - o| - s rho) / |J(q)^T n(q)|,   n = (p - c - o) / |p - c - o|
+
+``d`` is the signed distance in *pixels* from the pixel to the image of the dot's outline
+(board-plane signed distance over the norm of its image-space gradient), ``Phi`` the unit
+normal CDF (a straight edge blurred by a Gaussian PSF; the pixel box adds ~1/12 px^2 to
+``sigma^2``). Unknowns per dot: the board-plane centre offset ``o`` (2, mm), the radius scale
+``s`` (print scale, ink spread, the inward shift of a blurred curved edge), the edge sigma,
+the paper level ``P`` and the step ``A = P - ink``. Neighbouring dots' ink is part of the model
+(their current estimates, updated every iteration), so a neighbour's edge is explained rather
+than absorbed. The fit is Gauss-Newton with Huber weights, vectorised over all dots (one
+batched 6x6 solve per iteration). The result is ``xy = camera.project_board(rt, c + o)``: the
+projected circle centre by construction. A slightly wrong camera or pose (the loop's early
+iterations) only moves the board-plane map by a near-affine amount, which ``o`` and ``s``
+absorb; the output goes back through the same camera and pose, so it stays consistent.
+
+Symbols: ``N`` dots, ``m`` pixels per dot patch (padded), ``k`` neighbours per dot.
+
+References
+----------
+.. [1] F. Bergamasco, A. Albarelli, L. Cosmo, E. Rodola, A. Torsello, "An Accurate and Robust
+   Artificial Marker based on Cyclic Codes", IEEE PAMI 38(12), 2016, end of section 3.2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera, R_from_r, distort_normalized
+
+__all__ = ["RefineParams", "RefinedDots", "refine_dots", "board_plane_map"]
+
+#: Unknowns per dot: offset u, offset v (mm, board frame), radius scale, sigma (px), paper, step.
+_NP = 6
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Parameters of :func:`refine_dots`.
+
+    Attributes
+    ----------
+    margin_px : float, pixels, default 2.5
+        A dot's patch holds the pixels whose predicted distance outside its outline is below
+        this (the whole interior included). ~4 blur sigmas; raise it for blur > 0.8 px.
+    sigma0_px : float, pixels, default 0.7
+        Initial edge sigma (PSF sigma combined with the pixel box, sqrt(s^2 + 1/12)).
+    iterations : int, default 8
+        Largest number of Gauss-Newton iterations.
+    tol_px : float, pixels, default 1e-4
+        A dot whose centre step is below this (after the Huber weights are in use) stops.
+    max_offset_px : float, pixels, default 2.0
+        A dot whose fitted centre lies farther than this from its prediction is not ``ok``
+        (wrong association or a pose far off). Raise it for poor initial models.
+    neighbours : bool, default True
+        Model the other dots' ink in each patch. Off only for isolated dots.
+    max_neighbours : int, default 8
+        Neighbours per dot considered (the nearest whose patches can overlap).
+    huber_k : float, multiples of the robust noise sigma, default 3.0
+        Huber threshold of the pixel residuals (print defects, clutter, other marks).
+    min_contrast : float, grey levels, default 8.0
+        Smallest accepted ``paper - ink``.
+    sigma_range_px : (float, float), pixels, default (0.2, 4.0)
+        Accepted edge sigmas.
+    scale_range : (float, float), default (0.7, 1.3)
+        Accepted radius scales ``s``.
+    max_residual : float, fraction of the contrast, default 0.08
+        Largest accepted RMS pixel residual relative to the contrast (noise 2 grey levels on a
+        contrast of 200 gives ~0.01).
+    tangent_nodes : int, default 5
+        Gauss-Hermite nodes across the PSF along the outline (the forward model's quadrature,
+        :func:`_chord_ink`). 3 is 40 % faster and a little less exact on 1-2 px dots.
+    """
+
+    margin_px: float = 2.5
+    sigma0_px: float = 0.7
+    iterations: int = 8
+    tol_px: float = 1e-4
+    max_offset_px: float = 2.0
+    neighbours: bool = True
+    max_neighbours: int = 8
+    huber_k: float = 3.0
+    min_contrast: float = 8.0
+    sigma_range_px: tuple[float, float] = (0.2, 4.0)
+    scale_range: tuple[float, float] = (0.7, 1.3)
+    max_residual: float = 0.08
+    tangent_nodes: int = 5
+
+    def __post_init__(self) -> None:
+        if not self.margin_px > 0.5:
+            raise ValueError(f"margin_px must be > 0.5 px, got {self.margin_px}")
+        if not self.sigma0_px > 0:
+            raise ValueError(f"sigma0_px must be positive, got {self.sigma0_px}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if not self.tol_px >= 0 or not self.max_offset_px > 0:
+            raise ValueError(f"tol_px must be >= 0 and max_offset_px > 0, got {self.tol_px}, {self.max_offset_px}")
+        if not (isinstance(self.max_neighbours, int) and self.max_neighbours >= 0):
+            raise ValueError(f"max_neighbours must be an int >= 0, got {self.max_neighbours!r}")
+        if not (isinstance(self.tangent_nodes, int) and 1 <= self.tangent_nodes <= 15):
+            raise ValueError(f"tangent_nodes must be an int in 1..15, got {self.tangent_nodes!r}")
+        if not self.huber_k > 0 or not self.max_residual > 0:
+            raise ValueError(f"huber_k and max_residual must be positive, got {self.huber_k}, {self.max_residual}")
+        lo, hi = self.sigma_range_px
+        if not 0 < lo < hi:
+            raise ValueError(f"sigma_range_px must be 0 < lo < hi, got {self.sigma_range_px}")
+        lo, hi = self.scale_range
+        if not 0 < lo < 1 < hi:
+            raise ValueError(f"scale_range must bracket 1, got {self.scale_range}")
+
+
+@dataclass(frozen=True)
+class RefinedDots:
+    """Dots localised by :func:`refine_dots`; falsy when none is ``ok``.
+
+    Attributes
+    ----------
+    xy : (N, 2) float, pixels (distorted image)
+        Projected circle centres ``camera.project_board(rt, c + offset)``; NaN where not ``ok``.
+    offset_mm : (N, 2) float, mm, board frame
+        Fitted centre offset from the nominal ``dot_xyz`` (absorbs pose/model errors).
+    residual : (N,) float, fraction of the contrast
+        RMS pixel residual of the fit over the patch divided by ``paper - ink``.
+    ok : (N,) bool
+    scale : (N,) float
+        Fitted radius scale ``s`` (outline radius / nominal radius).
+    sigma_px : (N,) float, pixels
+        Fitted edge sigma (PSF and pixel box together).
+    contrast : (N,) float, grey levels
+        Fitted ``paper - ink``.
+    n_pixels : (N,) int
+        Pixels in the dot's patch.
+    centre_sigma_px : (N,) float, pixels
+        1-sigma error of ``xy`` per coordinate predicted from the fit (Gauss-Newton covariance
+        times the fit's residual variance): the Cramer-Rao bound when the model is right;
+        larger for small, blurred or crowded dots. A calibration can weight dots by it.
+    reason : str
+        Why dots failed (counts per cause); '' when all are ``ok``.
+    """
+
+    xy: np.ndarray
+    offset_mm: np.ndarray
+    residual: np.ndarray
+    ok: np.ndarray
+    scale: np.ndarray
+    sigma_px: np.ndarray
+    contrast: np.ndarray
+    n_pixels: np.ndarray
+    centre_sigma_px: np.ndarray
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return bool(np.any(self.ok))
+
+    def __len__(self) -> int:
+        return len(self.ok)
+
+
+def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray):
+    """Board-plane points of pixels and the Jacobian of the map (exact inverse distortion).
+
+    Parameters
+    ----------
+    camera : Camera
+    rt_cam_board : (6,) float
+        Board -> camera pose (Rodrigues rad, mm).
+    q : (..., 2) float, pixels
+        Pixel positions ``(u, v)``.
+
+    Returns
+    -------
+    p : (..., 2) float, mm, board frame (z = 0)
+        Intersection of each pixel's ray with the board plane; NaN where the ray misses it
+        (behind the camera) or the distortion cannot be inverted.
+    J : (..., 2, 2) float, mm per pixel
+        ``J[..., i, j] = d p_i / d q_j``.
+    """
+    q = np.asarray(q, float)
+    xy = camera.unproject(q)  # undistorted normalized
+    _, Jd = distort_normalized(xy, camera.dist, jacobian=True)  # d xy_d / d xy
+    R = R_from_r(np.asarray(rt_cam_board, float)[:3])
+    H = np.column_stack([R[:, 0], R[:, 1], np.asarray(rt_cam_board, float)[3:6]])
+    Hi = np.linalg.inv(H)
+    w0 = Hi[0, 0] * xy[..., 0] + Hi[0, 1] * xy[..., 1] + Hi[0, 2]
+    w1 = Hi[1, 0] * xy[..., 0] + Hi[1, 1] * xy[..., 1] + Hi[1, 2]
+    w2 = Hi[2, 0] * xy[..., 0] + Hi[2, 1] * xy[..., 1] + Hi[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iw = np.where(w2 > 0, 1.0 / w2, np.nan)  # w2 = 1 / depth: the plane is in front
+    X, Y = w0 * iw, w1 * iw
+    # d(X, Y)/d(x, y) of the homography, then through the inverse distortion and K
+    Jh = np.empty(q.shape[:-1] + (2, 2))
+    Jh[..., 0, 0] = (Hi[0, 0] - X * Hi[2, 0]) * iw
+    Jh[..., 0, 1] = (Hi[0, 1] - X * Hi[2, 1]) * iw
+    Jh[..., 1, 0] = (Hi[1, 0] - Y * Hi[2, 0]) * iw
+    Jh[..., 1, 1] = (Hi[1, 1] - Y * Hi[2, 1]) * iw
+    Kinv = np.linalg.inv(camera.K[:2, :2])
+    with np.errstate(invalid="ignore"):
+        Jq = np.linalg.solve(Jd, np.broadcast_to(Kinv, Jd.shape))  # d xy / d q
+    return np.stack([X, Y], -1), Jh @ Jq
+
+
+def _gray(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        import cv2
+
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise ValueError(f"image must be (H, W) or (H, W, 3|4), got shape {np.shape(image)}")
+    return img
+
+
+def _distance(px, py, J, cx, cy, rho):
+    """Signed pixel distance to the outline and its pieces, all broadcast to the sample shape.
+
+    ``px, py`` board points (mm), ``J`` (..., 2, 2) their Jacobians, ``cx, cy, rho`` the
+    circle (mm). Returns ``d, D, r, nx, ny, G, mx, my`` with ``m = J g``, ``g = J^T n``.
+    """
+    ex, ey = px - cx, py - cy
+    r = np.hypot(ex, ey)
+    r_safe = np.maximum(r, 1e-12)
+    nx, ny = ex / r_safe, ey / r_safe
+    gx = J[..., 0, 0] * nx + J[..., 1, 0] * ny
+    gy = J[..., 0, 1] * nx + J[..., 1, 1] * ny
+    G = np.maximum(np.hypot(gx, gy), 1e-300)
+    D = r - rho
+    mx = J[..., 0, 0] * gx + J[..., 0, 1] * gy
+    my = J[..., 1, 0] * gx + J[..., 1, 1] * gy
+    return D / G, D, r_safe, nx, ny, G, mx, my
+
+
+def _chord_ink(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):
+    """Blurred ink fraction of a dot at pixels, and its derivatives (the forward model).
+
+    The isotropic Gaussian PSF (sigma ``sg`` px) at pixel ``q`` is split into a part along the
+    image normal ``n`` of the outline (``n`` along ``J^T (p - c)``) and a tangential part
+    ``y``. For each Gauss-Hermite node ``y_k = sg * gh_y[k]`` the chord of the dot along ``n``
+    through ``q + y_k tau`` is exact under the pixel's local affine map ``p + J dq``: the roots
+    ``x_+-`` of ``|w_k + x J n|^2 = rr^2`` with ``w_k = p - c + y_k J tau``; its blurred mass is
+    ``Phi(x_+ / sg) - Phi(x_- / sg)``. Unlike ``Phi(-d / sigma)`` of a straight edge this holds
+    for dots of radius comparable to the blur (1-2 px in the corners of a wide-angle image).
+
+    Parameters
+    ----------
+    px, py : array, mm, board frame
+        Board points of the pixels.
+    J : array (..., 2, 2), mm per pixel
+        ``d p / d q`` at the pixels.
+    cx, cy, rr : array broadcasting to ``px``, mm
+        Dot centre and radius.
+    sg : array broadcasting to ``px``, pixels
+        Edge sigma.
+    gh_y, gh_w : (K,) float
+        Probabilists' Gauss-Hermite nodes and normalised weights.
+    deriv : bool
+        Also return the derivatives.
+
+    Returns
+    -------
+    f : array
+        Ink fraction in [0, 1].
+    df_dcx, df_dcy, df_drr, df_dsg : arrays, only if ``deriv``
+        Derivatives with respect to the centre (per mm), the radius (per mm) and the sigma
+        (per px); the normal direction is held fixed (the exact integral does not depend on
+        it), chord ends closer than 0.05 px to tangency have their derivatives capped.
+    """
+    from scipy.special import ndtr
+
+    wx, wy = px - cx, py - cy
+    J00, J01, J10, J11 = J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1]
+    gu = J00 * wx + J10 * wy
+    gv = J01 * wx + J11 * wy
+    gn = np.hypot(gu, gv)
+    has = gn > 1e-300
+    nu = np.where(has, gu / np.where(has, gn, 1.0), 1.0)
+    nv = np.where(has, gv / np.where(has, gn, 1.0), 0.0)
+    anx, any_ = J00 * nu + J01 * nv, J10 * nu + J11 * nv  # J n, mm per px
+    atx, aty = -J00 * nv + J01 * nu, -J10 * nv + J11 * nu  # J tau
+    B = anx * anx + any_ * any_
+    iB = 1.0 / B
+    rr2 = rr * rr
+    isg = 1.0 / sg
+    f = 0.0
+    if deriv:
+        dcx = dcy = drr = dsg = 0.0
+    for yk, wk in zip(gh_y, gh_w):
+        y = yk * sg
+        ux, uy = wx + y * atx, wy + y * aty
+        Cb = ux * anx + uy * any_
+        disc = Cb * Cb - B * (ux * ux + uy * uy - rr2)
+        inside = disc > 0
+        sq = np.sqrt(np.where(inside, disc, 0.0))
+        xp, xm = (sq - Cb) * iB, (-sq - Cb) * iB
+        zp, zm = xp * isg, xm * isg
+        f = f + wk * np.where(inside, ndtr(zp) - ndtr(zm), 0.0)
+        if not deriv:
+            continue
+        php = np.where(inside, np.exp(-0.5 * zp * zp), 0.0) * (wk / np.sqrt(2 * np.pi)) * isg
+        phm = np.where(inside, np.exp(-0.5 * zm * zm), 0.0) * (wk / np.sqrt(2 * np.pi)) * isg
+        isq = 1.0 / np.maximum(sq, 0.05 * B)
+        # x_+ (sign +1) and x_- (sign -1): d x / d c = s (u + x J n) / sq, d x / d rr = s rr / sq,
+        # d x / d y = -s (u + x J n) . J tau / sq
+        epx, epy = ux + xp * anx, uy + xp * any_
+        emx, emy = ux + xm * anx, uy + xm * any_
+        dcx = dcx + (php * epx + phm * emx) * isq
+        dcy = dcy + (php * epy + phm * emy) * isq
+        drr = drr + (php + phm) * rr * isq
+        dyp = -(epx * atx + epy * aty) * isq
+        dym = (emx * atx + emy * aty) * isq
+        dsg = dsg + php * (dyp * yk - zp) - phm * (dym * yk - zm)
+    if not deriv:
+        return f
+    return f, dcx, dcy, drr, dsg
+
+
+def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.ndarray, dot_radius: np.ndarray,
+                params: RefineParams = RefineParams()) -> RefinedDots:
+    """Localise known dots by fitting a blurred-disc model in the distorted image.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3|4) array, ``image[v, u]``
+        Grey levels (any dtype; linear response assumed).
+    camera : Camera
+        Current model (intrinsics and distortion).
+    rt_cam_board : (6,) float
+        Current board -> camera pose (Rodrigues rad, mm).
+    dot_xyz : (N, 3) float, mm, board frame (z = 0)
+        Nominal dot centres.
+    dot_radius : (N,) float, mm
+        Nominal dot radii.
+    params : RefineParams
+
+    Returns
+    -------
+    RefinedDots
+        Falsy (with a reason) when no dot could be refined. Dots whose patch leaves the image,
+        whose ray misses the board, or whose fit fails or lands farther than
+        ``params.max_offset_px`` from the prediction are not ``ok``.
+
+    Raises
+    ------
+    ValueError
+        Malformed arguments.
+    """
+    from scipy.special import ndtr
+
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a runecal Camera, got {type(camera).__name__}")
+    if not isinstance(params, RefineParams):
+        raise TypeError(f"params must be RefineParams, got {type(params).__name__}")
+    rt = np.asarray(rt_cam_board, float).ravel()
+    if rt.shape != (6,) or not np.all(np.isfinite(rt)):
+        raise ValueError(f"rt_cam_board must be a finite (6,) pose, got {np.shape(rt_cam_board)}")
+    P3 = np.asarray(dot_xyz, float)
+    if P3.ndim != 2 or P3.shape[1] != 3:
+        raise ValueError(f"dot_xyz must be (N, 3), got shape {P3.shape}")
+    N = len(P3)
+    rho = np.broadcast_to(np.asarray(dot_radius, float).ravel(), (N,)) if np.size(dot_radius) in (1, N) else None
+    if rho is None or not np.all(rho > 0):
+        raise ValueError(f"dot_radius must be positive, scalar or ({N},), got shape {np.shape(dot_radius)}")
+    gray = _gray(image)
+    Hh, Ww = gray.shape
+    out_xy = np.full((N, 2), np.nan)
+    empty = dict(offset_mm=np.zeros((N, 2)), residual=np.full(N, np.nan), scale=np.full(N, np.nan),
+                 sigma_px=np.full(N, np.nan), contrast=np.full(N, np.nan), n_pixels=np.zeros(N, int),
+                 centre_sigma_px=np.full(N, np.nan))
+    if N == 0:
+        return RefinedDots(xy=out_xy, ok=np.zeros(0, bool), reason="no dots", **empty)
+    c = P3[:, :2].copy()
+
+    # -- patches: predicted centre and outline size from the map's Jacobian at the centre ----
+    q0 = camera.project_board(rt, P3)
+    fin = np.all(np.isfinite(q0), 1)
+    q0s = np.where(fin[:, None], q0, 0.0)
+    p0, J0 = board_plane_map(camera, rt, q0s)
+    fin &= np.all(np.isfinite(p0), 1) & np.all(np.isfinite(J0), axis=(1, 2))
+    J0 = np.where(fin[:, None, None], J0, np.eye(2))
+    A0 = np.linalg.inv(J0)  # pixels per mm at the centre
+    a_px = rho * np.linalg.svd(A0, compute_uv=False)[:, 0]  # semi-major axis, pixels
+    half = np.ceil(a_px + params.margin_px + 1.0).astype(int)
+    u0, v0 = np.rint(q0s[:, 0]).astype(int), np.rint(q0s[:, 1]).astype(int)
+    inside = fin & (u0 - half >= 0) & (v0 - half >= 0) & (u0 + half <= Ww - 1) & (v0 + half <= Hh - 1)
+    reasons: dict[str, int] = {}
+
+    def fail(mask, why):
+        n_ = int(mask.sum())
+        if n_:
+            reasons[why] = reasons.get(why, 0) + n_
+
+    fail(~fin, "not in front of the camera")
+    fail(fin & ~inside, "patch leaves the image")
+    idx = np.flatnonzero(inside)
+    if len(idx) == 0:
+        return RefinedDots(xy=out_xy, ok=np.zeros(N, bool), reason=_reason(reasons), **empty)
+    n = len(idx)
+    Hm = int(half[idx].max())
+    g = np.arange(-Hm, Hm + 1)
+    du, dv = np.meshgrid(g, g)
+    du, dv = du.ravel(), dv.ravel()
+    U = u0[idx, None] + du[None]
+    V = v0[idx, None] + dv[None]
+    in_box = (np.abs(du)[None] <= half[idx, None]) & (np.abs(dv)[None] <= half[idx, None])
+    # board points and Jacobians of the box pixels (once per patch)
+    qb = np.stack([U[in_box], V[in_box]], -1).astype(float)
+    pb, Jb = board_plane_map(camera, rt, qb)
+    okb = np.all(np.isfinite(pb), 1) & np.all(np.isfinite(Jb), axis=(1, 2))
+    cid = np.nonzero(in_box)[0]
+    dpred = _distance(pb[:, 0], pb[:, 1], Jb, c[idx][cid, 0], c[idx][cid, 1], rho[idx][cid])[0]
+    keep = okb & (dpred < params.margin_px)
+    cid, pb, Jb = cid[keep], pb[keep], Jb[keep]
+    pix_u, pix_v = U[in_box][keep], V[in_box][keep]
+    counts = np.bincount(cid, minlength=n)
+    m = int(counts.max())
+    starts = np.cumsum(counts) - counts
+    col = np.arange(len(cid)) - starts[cid]
+    PX, PY = np.zeros((n, m)), np.zeros((n, m))
+    JJ = np.tile(np.eye(2), (n, m, 1, 1))
+    VAL, VALID = np.zeros((n, m)), np.zeros((n, m))
+    PX[cid, col], PY[cid, col] = pb[:, 0], pb[:, 1]
+    JJ[cid, col] = Jb
+    VAL[cid, col] = gray[pix_v, pix_u].astype(float)
+    VALID[cid, col] = 1.0
+    vb = VALID > 0
+    cxi, cyi, rhoi = c[idx, 0:1], c[idx, 1:2], rho[idx, None]
+
+    # -- neighbours whose outline can reach a patch (nearest first) --------------------------
+    k = params.max_neighbours if params.neighbours and n > 1 else 0
+    NB = np.zeros((n, 0), int)
+    if k:
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(q0s[idx])
+        kk = min(k + 1, n)
+        dist, nb = tree.query(q0s[idx], k=kk)
+        dist, nb = dist.reshape(n, kk)[:, 1:], nb.reshape(n, kk)[:, 1:]
+        reach = half[idx, None] + a_px[idx][nb] + params.margin_px
+        NB = np.where(dist <= reach * np.sqrt(2), nb, -1)
+        keep_cols = np.any(NB >= 0, axis=0)
+        NB = NB[:, keep_cols]
+
+    # -- initial levels: paper outside, ink inside -------------------------------------------
+    d0 = _distance(PX, PY, JJ, cxi, cyi, rhoi)[0]
+    out_m = (d0 > 1.5) & vb
+    in_m = (d0 < -1.0) & vb
+    paper = np.array([np.median(VAL[i][out_m[i]]) if out_m[i].any() else VAL[i][vb[i]].max() for i in range(n)])
+    ink = np.array([VAL[i][in_m[i]].min() if in_m[i].any() else VAL[i][vb[i]].min() for i in range(n)])
+    th = np.zeros((n, _NP))
+    th[:, 2] = 1.0
+    th[:, 3] = params.sigma0_px
+    th[:, 4] = paper
+    th[:, 5] = paper - ink
+    # neighbour pairs: sample (row i, column) of dot i reached by the blurred ink of dot j
+    pr_i = pr_c = pr_j = np.zeros(0, int)
+    if NB.shape[1]:
+        li, lc, lj = [], [], []
+        for col_j in range(NB.shape[1]):
+            jj = NB[:, col_j]
+            has = jj >= 0
+            js = np.where(has, jj, 0)
+            dj = _distance(PX, PY, JJ, c[idx][js, 0:1], c[idx][js, 1:2], rho[idx][js, None])[0]
+            hit = vb & has[:, None] & (dj < params.margin_px)
+            ii, cc = np.nonzero(hit)
+            li.append(ii), lc.append(cc), lj.append(js[ii])
+        pr_i, pr_c, pr_j = (np.concatenate(z) for z in (li, lc, lj))
+    gh_y, gh_w = np.polynomial.hermite_e.hermegauss(params.tangent_nodes)
+    gh_w = gh_w / gh_w.sum()
+    W = VALID.copy()
+    lam = 1e-4
+    eye = np.eye(_NP)
+    active = np.ones(n, bool)
+    okfit = counts >= 4 * _NP
+    fail_local = np.zeros(n, bool)
+    R = np.zeros((n, m))
+    cov_px = np.full((n, 2, 2), np.nan)
+    for it in range(params.iterations):
+        ox, oy, s, sg, Pl, A = (th[:, j:j + 1] for j in range(_NP))
+        sg = np.maximum(sg, 0.05)
+        f, dfo_x, dfo_y, dfr, dfs = _chord_ink(PX, PY, JJ, cxi + ox, cyi + oy, s * rhoi, sg, gh_y, gh_w, True)
+        model = Pl - A * f
+        if len(pr_i):
+            t = th[pr_j]
+            fj = _chord_ink(PX[pr_i, pr_c], PY[pr_i, pr_c], JJ[pr_i, pr_c], c[idx][pr_j, 0] + t[:, 0],
+                            c[idx][pr_j, 1] + t[:, 1], t[:, 2] * rho[idx][pr_j], np.maximum(t[:, 3], 0.05),
+                            gh_y, gh_w, False)
+            model -= np.bincount(pr_i * m + pr_c, t[:, 5] * fj, n * m).reshape(n, m)
+        res = VAL - model
+        if it >= 1:
+            ar = np.abs(res)
+            scale_r = 1.25 * (ar * VALID).sum(1) / np.maximum(counts, 1)
+            kh = params.huber_k * np.maximum(scale_r, 0.25)[:, None]
+            W = np.minimum(kh / np.maximum(ar, 1e-12), 1.0) * VALID
+        R = np.where(active[:, None], res, R)
+        if not active.any():
+            break
+        Jm = np.empty((n, _NP, m))
+        Jm[:, 0] = -A * dfo_x
+        Jm[:, 1] = -A * dfo_y
+        Jm[:, 2] = -A * dfr * rhoi
+        Jm[:, 3] = -A * dfs
+        Jm[:, 4] = 1.0
+        Jm[:, 5] = -f
+        Jw = Jm * W[:, None, :]
+        Hs = Jw @ np.swapaxes(Jm, 1, 2)
+        gs = (Jw * res[:, None, :]).sum(2)
+        dg = np.einsum("nii->ni", Hs)
+        Hs = Hs + lam * dg[:, :, None] * eye + 1e-12 * eye * np.maximum(dg.max(1), 1e-300)[:, None, None]
+        good = np.all(np.isfinite(Hs), axis=(1, 2)) & np.all(np.isfinite(gs), 1) & (dg[:, 0] > 0) & okfit
+        Hs[~good] = eye
+        gs[~good] = 0.0
+        step = np.linalg.solve(Hs, gs[..., None])[..., 0]
+        # centre covariance (pixels^2 per unit noise variance) from this evaluation's Hessian
+        Ci = np.linalg.inv(Hs)[:, :2, :2]
+        cov_px = np.where(active[:, None, None], A0[idx] @ Ci @ np.swapaxes(A0[idx], 1, 2), cov_px)
+        spx = np.einsum("nij,nj->ni", A0[idx], step[:, :2])
+        sn = np.hypot(spx[:, 0], spx[:, 1])
+        big = sn > 1.0
+        step[big] *= (1.0 / sn[big])[:, None]
+        step[:, 2] = np.clip(step[:, 2], -0.1, 0.1)
+        step[:, 3] = np.clip(step[:, 3], -0.5 * th[:, 3], 0.5 * th[:, 3])
+        step[~active] = 0.0
+        fail_local |= active & ~good
+        th += step
+        if it >= 1:
+            active &= ~(sn < params.tol_px) & good
+        else:
+            active &= good
+    # -- outputs and checks --------------------------------------------------------------------
+    off = th[:, :2]
+    xy = camera.project_board(rt, np.column_stack([c[idx] + off, np.zeros(n)]))
+    off_px = np.hypot(*np.einsum("nij,nj->ni", A0[idx], off).T)
+    contrast = th[:, 5]
+    rms_gl = np.sqrt((R * R * VALID).sum(1) / np.maximum(counts, 1))
+    rms = rms_gl / np.maximum(np.abs(contrast), 1e-12)
+    # 1-sigma centre error: sqrt of the mean eigenvalue of the centre covariance, with the
+    # fit's own noise (RMS residual, degrees-of-freedom corrected)
+    noise2 = rms_gl ** 2 * counts / np.maximum(counts - _NP, 1)
+    csig = np.sqrt(0.5 * np.abs(np.trace(cov_px, axis1=1, axis2=2)) * noise2)
+    lo_s, hi_s = params.sigma_range_px
+    lo_k, hi_k = params.scale_range
+    checks = [
+        (~okfit, "too few pixels"),
+        (fail_local, "singular fit"),
+        (~np.all(np.isfinite(th), 1) | ~np.all(np.isfinite(xy), 1), "fit diverged"),
+        (contrast < params.min_contrast, f"contrast < {params.min_contrast:g} grey levels"),
+        ((th[:, 3] < lo_s) | (th[:, 3] > hi_s), f"edge sigma outside {lo_s:g}..{hi_s:g} px"),
+        ((th[:, 2] < lo_k) | (th[:, 2] > hi_k), f"radius scale outside {lo_k:g}..{hi_k:g}"),
+        (off_px > params.max_offset_px, f"centre moved > {params.max_offset_px:g} px from the prediction"),
+        (~(rms <= params.max_residual), f"residual > {params.max_residual:g} of the contrast"),
+    ]
+    bad = np.zeros(n, bool)
+    for mask, why in checks:
+        fail(mask & ~bad, why)
+        bad |= mask
+    ok = np.zeros(N, bool)
+    ok[idx] = ~bad
+    out_xy[idx] = np.where(bad[:, None], np.nan, xy)
+    offset = np.zeros((N, 2))
+    offset[idx] = off
+    full = lambda a, fill=np.nan: (lambda o: (o.__setitem__(idx, a), o)[1])(np.full(N, fill, dtype=float))  # noqa: E731
+    npx = np.zeros(N, int)
+    npx[idx] = counts
+    return RefinedDots(xy=out_xy, offset_mm=offset, residual=full(rms), ok=ok, scale=full(th[:, 2]),
+                       sigma_px=full(th[:, 3]), contrast=full(contrast), n_pixels=npx,
+                       centre_sigma_px=full(csig), reason=_reason(reasons))
+
+
+def _reason(reasons: dict[str, int]) -> str:
+    return "; ".join(f"{v} dot{'s' if v != 1 else ''}: {k}" for k, v in reasons.items())

@@ -1,0 +1,71 @@
+"""The calibration loop's image hook (runecal.calibrate.relocalize.image_relocalizer).
+
+Small rendered views (a 320x240 crop of the strong camera's corner region) so the test stays
+fast; the hook must return Observations of the same views whose centres, given the true camera
+and pose, are at the noise floor, and keep views with NaN poses as they were.
+"""
+
+import numpy as np
+import pytest
+
+from runecal.calibrate.observations import Observations
+from runecal.calibrate.relocalize import image_relocalizer
+from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
+from runecal.render import Look, render_view
+from runecal.targets.layout import rune_tag
+
+
+@pytest.fixture(scope="module")
+def session():
+    tag = rune_tag("rune129", radius=50.0)
+    big = builtin_camera("strong")
+    K = big.K.copy()
+    K[0, 2] -= 40
+    K[1, 2] -= 40
+    cam = Camera(K=K, dist=big.dist, size=(320, 240))
+    rng = np.random.default_rng(5)
+    imgs, truths, rts = [], [], []
+    for i, tilt in enumerate((10.0, 40.0)):
+        R = R_from_r(np.array([0.6, 0.8, 0.0]) * np.deg2rad(tilt))
+        ray = np.r_[cam.unproject(np.array([[160.0, 120.0]]))[0], 1.0]
+        rt = np.r_[r_from_R(R), ray * 600.0 - R @ np.r_[tag.tags[0].center, 0.0]]
+        img, tr = render_view(tag, cam, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng)
+        imgs.append(img), truths.append(tr), rts.append(rt)
+    idx = tuple(np.flatnonzero(t.dot_visible) for t in truths)
+    # initial observations: truth plus 0.05 px of "detector" noise
+    q = tuple(t.dot_xy[i] + rng.normal(0, 0.05, (len(i), 2)) for t, i in zip(truths, idx))
+    obs = Observations(point_index=idx, q=q, image_size=cam.size)
+    return tag, cam, imgs, truths, np.array(rts), obs
+
+
+def test_hook_refines_to_truth(session):
+    tag, cam, imgs, truths, rts, obs = session
+    hook = image_relocalizer(lambda v: imgs[v], tag, obs)
+    new = hook(cam, rts)
+    assert isinstance(new, Observations) and new.n_views == obs.n_views
+    for v in range(obs.n_views):
+        assert len(new.q[v]) >= 0.95 * len(obs.q[v])
+        err = new.q[v] - truths[v].dot_xy[new.point_index[v]]
+        assert np.sqrt(np.mean(err ** 2)) < 0.02  # per coordinate, vs 0.05 before (grid PSF, squeezed dots)
+        assert np.all(new.weight[v] == 1.0)
+
+
+def test_hook_weighted_and_nan_pose(session):
+    tag, cam, imgs, truths, rts, obs = session
+    hook = image_relocalizer(lambda v: imgs[v], tag, obs, weighted=True)
+    rt = rts.copy()
+    rt[1] = np.nan  # a rejected view keeps its observations
+    new = hook(cam, rt)
+    assert np.array_equal(new.q[1], obs.q[1])
+    w = new.weight[0]
+    assert np.all((w >= 0.25) & (w <= 2.0)) and np.isclose(np.median(w), 1.0, atol=0.05)
+
+
+def test_hook_arguments(session):
+    tag, cam, imgs, truths, rts, obs = session
+    with pytest.raises(ValueError):
+        image_relocalizer(lambda v: imgs[v], tag, obs, method="centroid")
+    with pytest.raises(ValueError):
+        image_relocalizer(["a.png"], tag, obs)
+    with pytest.raises(TypeError):
+        image_relocalizer(lambda v: imgs[v], tag, obs, params=object())

@@ -1,0 +1,158 @@
+"""Tests of runecal.detect.refine.refine_dots on rendered images with known truth.
+
+Images are small crops of the built-in cameras (the crop is exact: a camera whose principal
+point is shifted by the crop origin), rendered with ``Look(psf='continuous')`` (blur before
+pixel integration, no aliasing) so that the noise floor can be checked; blur 0.6 px, noise 2
+grey levels as in the ellipse report (Cramer-Rao floor ~0.006 px per coordinate for dots of
+radius 3-6 px).
+"""
+
+import numpy as np
+import pytest
+
+from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
+from runecal.detect.refine import RefineParams, RefinedDots, board_plane_map, refine_dots
+from runecal.render import Look, render_view
+from runecal.targets.layout import rune_tag
+
+LOOK = Look(blur_sigma_px=0.6, noise_sigma=2.0, psf="continuous")
+
+
+@pytest.fixture(scope="module")
+def tag():
+    return rune_tag("rune129", radius=50.0)
+
+
+def crop(camera: Camera, u0: int, v0: int, w: int, h: int) -> Camera:
+    """The camera seeing only pixels [u0, u0 + w) x [v0, v0 + h) of ``camera``."""
+    K = camera.K.copy()
+    K[0, 2] -= u0
+    K[1, 2] -= v0
+    return Camera(K=K, dist=camera.dist, size=(w, h))
+
+
+def pose_at(camera: Camera, target, q_target, tilt_deg, azimuth_deg=30.0, depth=550.0):
+    """Pose putting the tag centre on pixel ``q_target``, tilted about an axis at ``azimuth``."""
+    a, t = np.deg2rad(azimuth_deg), np.deg2rad(tilt_deg)
+    R = R_from_r(np.array([np.cos(a), np.sin(a), 0.0]) * t) @ R_from_r([0, 0, 0.4])
+    ray = np.r_[camera.unproject(np.asarray(q_target, float)[None])[0], 1.0]
+    c = np.r_[target.tags[0].center, 0.0]
+    return np.r_[r_from_R(R), ray * depth - R @ c]
+
+
+def render_crop(camera, target, rt, look, seed, size=(240, 240)):
+    q = camera.project_board(rt, np.r_[target.tags[0].center, 0.0][None])[0]
+    u0 = int(np.clip(q[0] - size[0] / 2, 0, camera.size[0] - size[0]))
+    v0 = int(np.clip(q[1] - size[1] / 2, 0, camera.size[1] - size[1]))
+    cam = crop(camera, u0, v0, *size)
+    img, truth = render_view(target, cam, rt, look, np.random.default_rng(seed))
+    return cam, img, truth
+
+
+@pytest.mark.parametrize("cam_name,where,tilt,azimuth", [
+    ("strong", "centre", 0.0, 30.0), ("strong", "corner", 30.0, 30.0), ("strong", "corner", 60.0, 210.0),
+    ("mild", "corner", 45.0, 30.0), ("mild", "centre", 60.0, 30.0)])
+def test_noise_floor(tag, cam_name, where, tilt, azimuth):
+    camera = builtin_camera(cam_name)
+    W, H = camera.size
+    q = (W / 2, H / 2) if where == "centre" else (0.12 * W, 0.85 * H)
+    rt = pose_at(camera, tag, q, tilt, azimuth)
+    cam, img, truth = render_crop(camera, tag, rt, LOOK, seed=int(tilt) + 7)
+    vis = truth.dot_visible
+    assert vis.sum() >= 40
+    res = refine_dots(img, cam, rt, tag.dot_xyz[vis], tag.dot_radius[vis])
+    assert res and res.ok.mean() > 0.95, res.reason
+    e = (res.xy - truth.dot_xy[vis])[res.ok]
+    rms = np.sqrt(np.mean(e ** 2))               # per coordinate
+    floor = np.sqrt(np.mean(res.centre_sigma_px[res.ok] ** 2))
+    # at the noise floor: the error is what the fit's own covariance predicts ...
+    assert rms < 1.4 * floor + 1e-3, (rms, floor)
+    # ... which is the Cramer-Rao level of the ellipse report (~0.006-0.01 px for 3-6 px dots;
+    # the strong lens's corners squeeze the dots to ~2 px radially, hence the 0.02)
+    assert rms < 0.02
+    # no systematic shift (mean over dots well below the per-dot noise)
+    assert np.all(np.abs(e.mean(0)) < 4 * floor / np.sqrt(len(e)) + 5e-4)
+    print(f"rms {rms:.4f} floor {floor:.4f} mean {e.mean(0)} scale {np.median(res.scale[res.ok]):.4f}")
+    assert abs(np.median(res.scale[res.ok]) - 1) < 0.01
+
+
+def test_noise_free_is_exact(tag):
+    camera = builtin_camera("strong")
+    rt = pose_at(camera, tag, (0.15 * camera.size[0], 0.2 * camera.size[1]), 50.0)
+    cam, img, truth = render_crop(camera, tag, rt, LOOK.replace(noise_sigma=0.0, dtype="float32"), seed=1)
+    vis = truth.dot_visible
+    res = refine_dots(img * 255.0, cam, rt, tag.dot_xyz[vis], tag.dot_radius[vis])
+    e = np.linalg.norm(res.xy - truth.dot_xy[vis], axis=1)[res.ok]
+    assert res.ok.all(), res.reason
+    # a residual systematic error of ~2e-3 px remains in the strong lens's corners (the local
+    # affine map over the PSF footprint, the quadrature across the PSF): 1/5 of the noise floor
+    assert np.sqrt(np.mean(e ** 2)) < 3e-3 and e.max() < 0.012
+
+
+def test_wrong_pose_and_camera_converge(tag):
+    """The loop's early iterations: pose and model a few tenths of a pixel off."""
+    camera = builtin_camera("strong")
+    rt = pose_at(camera, tag, (0.2 * camera.size[0], 0.25 * camera.size[1]), 35.0)
+    cam, img, truth = render_crop(camera, tag, rt, LOOK, seed=3)
+    vis = truth.dot_visible
+    rng = np.random.default_rng(11)
+    rt_bad = rt + np.r_[rng.normal(0, 3e-4, 3), rng.normal(0, 0.15, 3)]
+    K = cam.K.copy()
+    K[0, 0] += 0.4
+    K[1, 2] -= 0.3
+    cam_bad = Camera(K=K, dist=cam.dist + np.r_[0.002, -0.001, 0, 0, 0], size=cam.size)
+    shift = np.linalg.norm(cam_bad.project_board(rt_bad, tag.dot_xyz[vis]) - truth.dot_xy[vis], axis=1)
+    assert 0.1 < np.median(shift) < 1.5  # the prediction really is off
+    res = refine_dots(img, cam_bad, rt_bad, tag.dot_xyz[vis], tag.dot_radius[vis])
+    assert res.ok.mean() > 0.95, res.reason
+    e = (res.xy - truth.dot_xy[vis])[res.ok]
+    assert np.sqrt(np.mean(e ** 2)) < 0.015
+
+
+def test_grid_psf_small_bias(tag):
+    """The renderer's default PSF on the pixel grid aliases small dots: a little above the floor."""
+    camera = builtin_camera("mild")
+    rt = pose_at(camera, tag, (0.5 * camera.size[0], 0.5 * camera.size[1]), 20.0)
+    cam, img, truth = render_crop(camera, tag, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), seed=5)
+    vis = truth.dot_visible
+    res = refine_dots(img, cam, rt, tag.dot_xyz[vis], tag.dot_radius[vis])
+    e = (res.xy - truth.dot_xy[vis])[res.ok]
+    assert res.ok.mean() > 0.95
+    assert np.sqrt(np.mean(e ** 2)) < 0.015
+
+
+def test_board_plane_map_jacobian():
+    camera = builtin_camera("strong")
+    rt = np.r_[0.3, -0.2, 0.1, -40.0, 20.0, 500.0]
+    q = np.array([[30.0, 40.0], [640.0, 480.0], [1200.0, 900.0]])
+    p, J = board_plane_map(camera, rt, q)
+    assert np.allclose(camera.project_board(rt, np.c_[p, np.zeros(3)]), q, atol=1e-8)
+    h = 1e-4
+    for j in range(2):
+        dq = np.zeros(2)
+        dq[j] = h
+        fd = (board_plane_map(camera, rt, q + dq)[0] - board_plane_map(camera, rt, q - dq)[0]) / (2 * h)
+        assert np.allclose(fd, J[:, :, j], rtol=1e-5, atol=1e-9)
+
+
+def test_falsy_and_errors(tag):
+    camera = builtin_camera("mild")
+    rt = pose_at(camera, tag, (640, 480), 0.0)
+    img = np.full((960, 1280), 200, np.uint8)
+    far = np.array([[900.0, 0.0, 0.0]])  # in front of the camera, outside the image
+    res = refine_dots(img, camera, rt, far, [2.0])
+    assert isinstance(res, RefinedDots) and not res and "leaves the image" in res.reason
+    assert np.all(np.isnan(res.xy))
+    # a blank image: no contrast, nothing refined, with a reason
+    res = refine_dots(img, camera, rt, tag.dot_xyz[:20], tag.dot_radius[:20])
+    assert not res and res.reason
+    with pytest.raises(ValueError):
+        refine_dots(img, camera, rt[:5], tag.dot_xyz, tag.dot_radius)
+    with pytest.raises(ValueError):
+        refine_dots(img, camera, rt, tag.dot_xyz[:, :2], tag.dot_radius)
+    with pytest.raises(ValueError):
+        refine_dots(img, camera, rt, tag.dot_xyz, -tag.dot_radius)
+    with pytest.raises(TypeError):
+        refine_dots(img, "camera", rt, tag.dot_xyz, tag.dot_radius)
+    with pytest.raises(ValueError):
+        RefineParams(scale_range=(1.1, 1.3))
