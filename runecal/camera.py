@@ -158,6 +158,10 @@ def r_from_R(R: np.ndarray) -> np.ndarray:
     precision near zero); near pi, where ``w`` vanishes, OpenCV's formula is used.
     """
     R = np.asarray(R, dtype=float)
+    # Nearest rotation first (as cv2.Rodrigues does): callers pass approximate rotations, e.g.
+    # from a homography decomposition.
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     s = 0.5 * float(np.linalg.norm(w))
     c = 0.5 * (float(np.trace(R)) - 1.0)

@@ -123,6 +123,9 @@ def test_r_from_R_is_exact_for_tiny_and_large_angles():
         r2 = r_from_R(R_from_r(r))
         # relative precision on the angle, not an absolute one that hides tiny rotations
         assert np.linalg.norm(r2 - r) <= 1e-9 * max(angle, 1e-3), angle
+    # an approximate rotation (e.g. from a homography) maps to its nearest rotation, as in OpenCV
+    R = R_from_r([0.3, -0.2, 0.1]) + rng.normal(scale=1e-3, size=(3, 3))
+    assert np.allclose(r_from_R(R), cv2.Rodrigues(R)[0].ravel(), atol=1e-9)
 
 
 def test_compose_and_invert_rt():
