@@ -49,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
     write_target(out / "target.json", target)
     cam = builtin_camera("strong")
     rng = np.random.default_rng(args.seed)
-    poses = sample_poses(cam, target, args.views, rng)
+    # A careful session: the board fills a good part of the frame (300-560 mm: its smallest dots
+    # stay >= ~1.5 px across), tilted up to 45 deg, and it is moved into every corner.
+    poses = sample_poses(cam, target, args.views, rng, distance=(300.0, 560.0), tilt_deg=(5.0, 45.0))
     look = Look(blur_sigma_px=0.6, noise_sigma=2.0)
     write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=False,
                   meta={"command": "runecal demo", "seed": args.seed})

@@ -335,7 +335,8 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
             # kept (the local distortion is affine to ~1e-3 px over a dot; its scaling of
             # the blur is absorbed by the fitted edge sigma)
             Cn, _, _, res, _ = fit_edge_model(grp, q_u, val, n, cu, au, an, dots.polarity,
-                                              pixel=pix, iterations=params.model_iterations)
+                                              pixel=pix, iterations=params.model_iterations,
+                                              tol_px=params.model_tol_px)
         else:
             qh = np.concatenate([q_u, np.ones((len(q_u), 1))], 1)
             Cq = np.einsum("sij,sj->si", Cu[grp], qh)

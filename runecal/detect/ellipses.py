@@ -6,7 +6,9 @@ to illumination gradients and, unlike a local mean, not pulled towards the paper
 dense), contours of the dark (or light) regions, an ellipse from each contour's area moments,
 and filters on size, axis ratio and contour fit residual. A second pass at a deeper level
 (25 % of the range above the ink) separates packed dots that touch at the mid-level under
-steep tilt; its blobs not inside a first-pass ellipse are added.
+steep tilt; it runs only inside the mid-level blobs that were rejected, and its blobs not
+inside a first-pass ellipse are added. The local max/min are computed once per image and
+shared by both levels and polarities.
 
 Stage 2 (:func:`refine_ellipses`): for every candidate, the pixels of a band around its ellipse
 give tangent lines (position + gradient direction) to which a dual conic is fitted
@@ -17,8 +19,9 @@ blurred filled ellipse (:func:`fit_edge_model`: Gauss-Newton on centre, shape, p
 gradient, step and edge sigma, Huber-weighted), in which the neighbouring candidates' blurred
 edges are part of the model instead of leaking into the fit.
 
-Everything is vectorised over candidates and pixels (one flat array of samples); the only Python
-loop is over contours, for their moments.
+Everything is vectorised over candidates and pixels (one flat array of samples, or an
+``(N, m)`` padded one in the edge model; contour moments by Green's theorem over all contours at
+once); the only Python loops are over Gauss-Newton iterations and the rejected blobs' masks.
 
 Pixel coordinates follow docs/conventions.md: ``(u, v)`` with (0, 0) the centre of the top-left
 pixel; images are indexed ``img[v, u]``. Symbols: ``N`` candidates, ``S`` edge samples.
@@ -109,7 +112,11 @@ class EllipseParams:
     model_iterations : int, default 4
         Gauss-Newton iterations of the edge model. Isolated and moderately tilted dots
         converge in 2 from the dual-conic start; thin (b < 2 px), crowded dots at 60 deg
-        need 4-5 (measured in reports/ellipses.md).
+        need 4-5 (measured in reports/ellipses.md). A maximum: see ``model_tol_px``.
+    model_tol_px : float, pixels, default 1e-3
+        A dot leaves the Gauss-Newton loop once a robust step moved its centre by less than
+        this (the steps after it are ~5x smaller again: ~2e-4 px RMS from the converged fit,
+        against a ~6e-3 px noise floor). 0 runs all ``model_iterations`` for every dot.
     """
 
     min_axis_px: float = 1.5
@@ -130,6 +137,7 @@ class EllipseParams:
     max_image_pixels: int = 100_000_000
     model_fit: bool = True
     model_iterations: int = 4
+    model_tol_px: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.polarity not in _POLARITIES:
@@ -146,6 +154,8 @@ class EllipseParams:
             raise ValueError(f"band_px must be >= 1, got {self.band_px}")
         if int(self.model_iterations) < 1:
             raise ValueError(f"model_iterations must be >= 1, got {self.model_iterations}")
+        if not self.model_tol_px >= 0:
+            raise ValueError(f"model_tol_px must be >= 0, got {self.model_tol_px}")
         if int(self.refine_iterations) < 1:
             raise ValueError(f"refine_iterations must be >= 1, got {self.refine_iterations}")
         if not 0 < self.max_gradient_angle_deg <= 90:
@@ -1045,9 +1055,10 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
         upd = okh & pd
         th[act[upd]] = th_new[upd]
         ok[act[~okh]] = False
-        # a dot whose robust step was tiny has converged; one that could not step is stuck
-        # (its next step would be the same)
-        done = ~upd | ((sn < tol_px) if it >= max(_ROBUST_FROM, _FREEZE_FROM) else False)
+        # a dot whose robust step was tiny has converged; one whose normal equations failed
+        # is dropped (a rejected, non-definite step is retried: the weights and the
+        # neighbours change)
+        done = ~okh | (upd & (sn < tol_px) if it >= max(_ROBUST_FROM, _FREEZE_FROM) else False)
         act = act[~done]
     if len(act):
         # dots that were still moving when the iterations ran out: evaluate them again at
@@ -1185,7 +1196,8 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
             cn, ax, an = ellipse_from_conic(C[idx])
             Cm, con, _, res, ne = fit_edge_model(grp, xy, val, len(idx), cn, ax, an,
                                                  ellipses.polarity[idx], pixel=pix,
-                                                 iterations=params.model_iterations)
+                                                 iterations=params.model_iterations,
+                                                 tol_px=params.model_tol_px)
             cm, am, _ = ellipse_from_conic(Cm)
             good = np.all(np.isfinite(cm), 1) & np.all(np.isfinite(am), 1)
             C[idx[good]] = Cm[good]

@@ -398,8 +398,13 @@ def test_fit_edge_model_recovers_an_exact_model():
         val.append(v[keep])
     Cf, con, sig, res, nu = fit_edge_model(np.concatenate(groups), np.concatenate(xy),
                                            np.concatenate(val), n, c + 0.3, ax + 0.3, an + 0.05,
-                                           np.ones(n, int), iterations=8)
+                                           np.ones(n, int), iterations=8, tol_px=0.0)
     cf, af, _ = ellipse_from_conic(Cf)
     assert np.abs(cf - c).max() < 1e-6 and np.abs(af - ax).max() < 1e-6
     assert np.allclose(con, 150, atol=1e-4) and np.allclose(sig, 0.7, atol=1e-6)
     assert np.all(res < 1e-6)
+    # with the default early exit (a dot stops once its robust centre step is < 1e-3 px) the
+    # centre is still within 1e-4 px, far below the ~6e-3 px noise floor of real images
+    Cd = fit_edge_model(np.concatenate(groups), np.concatenate(xy), np.concatenate(val), n,
+                        c + 0.3, ax + 0.3, an + 0.05, np.ones(n, int), iterations=8)[0]
+    assert np.abs(ellipse_from_conic(Cd)[0] - c).max() < 1e-4
