@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -26,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R  # noqa: E402
+import runecal.detect.pipeline as _pipeline  # noqa: E402
 from runecal.detect import DetectParams, detect_image  # noqa: E402
 from runecal.render import Look, render_scene, render_view  # noqa: E402
 from runecal.targets.layout import rune_board, rune_tag  # noqa: E402
@@ -45,8 +47,22 @@ def pose(target, distance, tilt_deg, axis_deg, roll_deg, center=None, offset=(0.
     return np.concatenate([r_from_R(R), tv])
 
 
+#: Every tag detected in the rendered single-tag runs: (right, wrong) ids.
+TALLY = {"right": 0, "wrong": 0}
+
+
 def correct(det, fam, tid):
+    """Whether the tag was found; every detection is also tallied as a right or wrong id."""
+    for d in det.tags:
+        TALLY["right" if (d.family, d.id) == (fam, tid) else "wrong"] += 1
     return any(d.family == fam and d.id == tid for d in det.tags)
+
+
+def detect(img, target, **kw):
+    """``detect_image`` timed in CPU seconds (the machine is shared: wall time is not ours)."""
+    t = time.process_time()
+    det = detect_image(img, target, **kw)
+    return det, (time.process_time() - t) * 1e3
 
 
 def bench_time(rng, n, out):
@@ -146,7 +162,7 @@ def bench_clutter(rng, n, out):
                             int(rng.uniform(0, 60)), -1, cv2.LINE_AA)
             det = detect_image(img, tg, camera=CAM)
             ok += correct(det, "rune129", tg.tags[0].id)
-            times.append(det.timings_ms["total"])
+            times.append(det.timings_ms["total"])  # CPU ms (see main)
         rows[str(n_false)] = {"recall": ok / n, "median_ms": float(np.median(times))}
     out["clutter"] = rows
 
@@ -193,12 +209,15 @@ def bench_photos(out):
 
 
 def bench_wrong_ids(rng, n, out):
-    """Stages 3-5 on exact conics (+ centre noise and clutter): count wrong ids."""
+    """Stages 3-5 on exact conics of a whole 12-tag board (+ centre noise, dropped dots,
+    clutter): every detection is checked dot by dot against the truth (image dot ``i < K``
+    is board dot ``i``), so one trial checks up to 12 ids."""
     from runecal.detect.rings import RingParams, dot_planes, find_rings
     from runecal.detect.tags import TagVerifier
     cam = Camera(K=CAM.K, dist=[], size=CAM.size)
     boards = {f: rune_board(f, sheet="A3", grid=(4, 3)) for f in ("rune129", "rune43")}
-    wrong = right = missed = 0
+    wrong = right = missed = misassigned = 0
+    n_dots_checked = 0
 
     class E:
         pass
@@ -206,126 +225,176 @@ def bench_wrong_ids(rng, n, out):
     for i in range(n):
         fam = "rune129" if i % 2 == 0 else "rune43"
         board = boards[fam]
-        ti = int(rng.integers(len(board.tags)))
-        sel = np.flatnonzero(board.dot_tag == ti)
-        tag = board.tags[ti]
-        rt = pose(board, rng.uniform(350, 600), rng.uniform(0, 60), rng.uniform(0, 180), rng.uniform(0, 360), tag.center)
+        rt = pose(board, rng.uniform(450, 700), rng.uniform(0, 60), rng.uniform(0, 180), rng.uniform(-30, 30))
         R, t = R_from_r(rt[:3]), rt[3:]
-        Cs = []
-        for p, r in zip(board.dot_xyz[sel], board.dot_radius[sel]):
-            H = cam.K @ np.column_stack([R[:, 0], R[:, 1], R @ p + t])
-            Hi = np.linalg.inv(H)
-            # centre noise: shift the conic by ~0.05 px
-            T = np.array([[1, 0, rng.normal(0, 0.05)], [0, 1, rng.normal(0, 0.05)], [0, 0, 1]])
-            Ti = np.linalg.inv(T)
-            Cs.append(Ti.T @ Hi.T @ np.diag([1, 1, -r * r]) @ Hi @ Ti)
-        drop = rng.random(len(Cs)) < rng.uniform(0, 0.3)  # missing dots
-        Cs = [C for C, d in zip(Cs, drop) if not d]
-        for _ in range(60):  # clutter
-            u, v, a = rng.uniform(0, 1024), rng.uniform(0, 768), rng.uniform(2, 9)
-            Cs.append(np.array([[1, 0, -u], [0, 1, -v], [-u, -v, u * u + v * v - a * a]]))
-        C = np.array(Cs)
+        K = len(board.dot_xyz)
+        # exact pixel conics of every board dot (pinhole), centre noise ~0.05 px
+        P = board.dot_xyz @ R.T + t
+        Hs = cam.K @ np.stack([np.broadcast_to(R[:, 0], P.shape), np.broadcast_to(R[:, 1], P.shape), P], -1)
+        Hi = np.linalg.inv(Hs)
+        D = np.zeros((K, 3, 3))
+        D[:, 0, 0] = D[:, 1, 1] = 1.0
+        D[:, 2, 2] = -board.dot_radius ** 2
+        C = np.swapaxes(Hi, 1, 2) @ D @ Hi
+        T = np.tile(np.eye(3), (K, 1, 1))
+        T[:, :2, 2] = rng.normal(0, 0.05, (K, 2))
+        Ti = np.linalg.inv(T)
+        C = np.swapaxes(Ti, 1, 2) @ C @ Ti
+        keep = np.flatnonzero(rng.random(K) >= rng.uniform(0, 0.3))  # missing dots
+        Cs = [C[keep]]
+        u, v, a = rng.uniform(0, 1024, 60), rng.uniform(0, 768, 60), rng.uniform(2, 9, 60)  # clutter
+        Z = np.zeros((60, 3, 3))
+        Z[:, 0, 0] = Z[:, 1, 1] = 1.0
+        Z[:, 0, 2] = Z[:, 2, 0] = -u
+        Z[:, 1, 2] = Z[:, 2, 1] = -v
+        Z[:, 2, 2] = u * u + v * v - a * a
+        C = np.concatenate(Cs + [Z])
+        truth = np.concatenate([keep, np.full(60, -1)])  # board dot of each image dot
         planes = dot_planes(C, cam)
         e = E()
         e.conic, e.center, e.residual = C, np.zeros((len(C), 2)), np.zeros(len(C))
         ii = (lambda x, H, tt, r: np.ones(len(x), bool))
         ver = TagVerifier(board, planes, e, cam, ii)
-        found = find_rings(planes, [fam], ver, ii, RingParams())
+        found = find_rings(planes, [fam], ver, ii, RingParams(), max_tags={fam: len(board.tags)})
+        got = set()
         for d in found:
-            if d.tag_index == ti:
+            true_dot = truth[d.dot_index_image]
+            tags_true = board.dot_tag[true_dot[true_dot >= 0]]
+            major = np.bincount(tags_true).argmax() if len(tags_true) else -1
+            if major == d.tag_index:
                 right += 1
+                got.add(d.tag_index)
             else:
                 wrong += 1
-        missed += not any(d.tag_index == ti for d in found)
-    out["wrong_ids"] = {"trials": n, "correct": right, "wrong": wrong, "missed": missed}
+            misassigned += int((true_dot != d.dot_index).sum())
+            n_dots_checked += len(d)
+        # a tag counts as missed only if enough of it was left to detect (>= 60% of its dots)
+        for ti in range(len(board.tags)):
+            if ti not in got and np.isin(np.flatnonzero(board.dot_tag == ti), keep).mean() >= 0.6:
+                missed += 1
+    out["wrong_ids"] = {"trials": n, "correct": right, "wrong": wrong, "missed": missed,
+                        "dots_checked": n_dots_checked, "dots_misassigned": misassigned,
+                        "rendered_runs": dict(TALLY)}
 
 
 def report(out, path_md):
     o = out
+    la0, la1 = o.get("load_average_start"), o.get("load_average")
+    load = (f"1-min load average {la0[0]:.1f} at the start and {la1[0]:.1f} at the end"
+            if la0 and la1 else "load unknown")
     L = []
     L.append("# Detection benchmark\n")
-    L.append(f"runecal {o['runecal']}, seed {o['seed']}, {o['machine']}, single thread. Regenerate with:\n")
+    L.append(f"runecal {o['runecal']}, seed {o['seed']}, {o['machine']}, {o['n']} images per rate "
+             f"(every rate has >= 20 trials unless stated), {o['elapsed_s'] / 60:.1f} min. Regenerate with:\n")
     L.append(f"    {o['command']}\n")
+    L.append(f"**Machine load caveat.** This run shared a 2-core machine with other engineers' jobs ({load}). "
+             "Times are CPU time of the detector process (`time.process_time`, `cv2.setNumThreads(1)`), "
+             "which other jobs inflate far less than wall time, but cache and frequency contention still "
+             "inflate them, perhaps 1.5-2x; compare stages within this run, and rerun on a quiet machine "
+             "for absolute figures.\n")
     L.append("Camera: built-in `small` (1024x768, f = 1100 px, k1 = -0.08); renderer `runecal.render` "
              "(Look defaults: blur 0.6 px, noise 2 grey levels) unless stated. Detector: `DetectParams()` defaults.\n")
     t = o["time"]
-    L.append("## Time per image (median, ms)\n")
-    L.append("| case | total | ellipses (1-2) | planes | rings (3) | tags (5) | pose | centers (6) | target | original / paper |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|")
-    for name, key, tgt, ref in (("one RUNE-129", "one_rune129_ms", "<= 10", "360-380 (C++), paper 15-180"),
-                                ("ten RUNE-129", "ten_rune129_ms", "<= 40", "paper 15-180 (varies)")):
-        s = t[key]
-        L.append(f"| {name} | {s.get('total', 0):.1f} | {s.get('ellipses', 0):.1f} | {s.get('planes', 0):.1f} | "
-                 f"{s.get('rings', 0):.1f} | {s.get('tags', 0):.1f} | {s.get('pose', 0):.1f} | "
-                 f"{s.get('centers', 0):.1f} | {tgt} | {ref} |")
-    L.append(f"\nTen-tag board recall (tags > 90% visible): {t['ten_tags_recall'][0]}/{t['ten_tags_recall'][1]}.\n")
+    L.append("## Time per image (median CPU ms)\n")
+    L.append("| case | total | ellipses (1-2) | planes | rings (3) | tags (5) | pose | centers (6) | stages 3-5 + pose + planes | target | original / paper |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, key, tgt, ref in (("one RUNE-129", "one_rune129_ms", "total <= 10; 3-5+pose+planes <= 4",
+                                 "original C++ 360-380; paper 15 (RUNE-43, 1 tag) to 180 (RUNE-129, 10 tags), Core2 2 GHz"),
+                                ("ten RUNE-129", "ten_rune129_ms", "total <= 40; 3-5+pose+planes <= 15",
+                                 "paper ~180 (RUNE-129, 10 tags, Fig. 12)")):
+        x = t[key]
+        mine = sum(x.get(k, 0) for k in ("planes", "rings", "tags", "pose"))
+        L.append(f"| {name} | {x.get('total', 0):.1f} | {x.get('ellipses', 0):.1f} | {x.get('planes', 0):.1f} | "
+                 f"{x.get('rings', 0):.1f} | {x.get('tags', 0):.1f} | {x.get('pose', 0):.1f} | "
+                 f"{x.get('centers', 0):.1f} | {mine:.1f} | {tgt} | {ref} |")
+    L.append(f"\nTen-tag board recall (tags > 90% visible): {t['ten_tags_recall'][0]}/{t['ten_tags_recall'][1]}. "
+             "Stages 1-2 (`ellipses.py`, `conics.py`) and 6 (`centers.py`) are another engineer's speed pass.\n")
     L.append("## Dot-centre error vs the true projected centre (blur 0.6 px, noise 2)\n")
     L.append("| tilt (deg) | RMS bias-corrected `xy` (px) | RMS ellipse centre (px) | max `xy` (px) | dots | target | anchors |")
     L.append("|---|---|---|---|---|---|---|")
     for k, r in o["centres"].items():
         L.append(f"| {k} | {r['rms_corrected_px']:.4f} | {r['rms_ellipse_px']:.4f} | {r['max_corrected_px']:.3f} | "
                  f"{r['n_dots']} | <= 0.015 | original ellipse centres 0.06-0.10 mean; OpenCV chessboard 0.04, circle grid 0.064 |")
-    L.append("\n## Occlusion (fraction of one tag's dots hidden; recognition rate)\n")
-    L.append("| family | 0 | 0.1 | 0.2 | 0.5 | 0.7 | target | paper |")
-    L.append("|---|---|---|---|---|---|---|---|")
-    for fam, tgt, ref in (("rune129", "100% to 0.5, >= 90% at 0.7", "100/100/100/100/67"),
-                          ("rune43", ">= 95% at 0.1, >= 80% at 0.2", "100/69/40/0/0")):
+    L.append("\n## Occlusion (paper Table 2 protocol: fraction of one tag's dots hidden by a wedge occluder; recognition rate)\n")
+    L.append(f"| family | 0 | 0.1 | 0.2 | 0.5 | 0.7 | trials per cell | target | paper (Table 2) |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for fam, tgt, ref in (("rune129", "100% to 0.5, >= 90% at 0.7", "100 / 100 / 100 / 100 / 67"),
+                          ("rune43", ">= 95% at 0.1, >= 80% at 0.2", "100 / 69 / 40 / 0 / 0")):
         vals = " | ".join(f"{100 * o['occlusion'][f'{fam}@{f:.1f}']:.0f}%" for f in (0.0, 0.1, 0.2, 0.5, 0.7))
-        L.append(f"| {fam} | {vals} | {tgt} | {ref} |")
+        L.append(f"| {fam} | {vals} | {o['n']} | {tgt} | {ref} |")
     L.append("\n## Size (outer-ring minor axis, px; RUNE-129 recognition)\n")
     L.append("| minor axis px | " + " | ".join(o["size"]) + " | target | paper |")
     L.append("|---" * (len(o["size"]) + 3) + "|")
     L.append("| recognised | " + " | ".join(f"{100 * v:.0f}%" for v in o["size"].values())
              + " | 100% down to 100 px | 100% down to ~130 px |")
     L.append("\n## Clutter (false ellipses drawn over a textured scene; paper Fig. 12)\n")
-    L.append("| false ellipses | recall | median total ms |")
-    L.append("|---|---|---|")
+    L.append("| false ellipses | recall | median total CPU ms | paper (Fig. 12) |")
+    L.append("|---|---|---|---|")
     for k, r in o["clutter"].items():
-        L.append(f"| {k} | {100 * r['recall']:.0f}% | {r['median_ms']:.1f} |")
+        L.append(f"| {k} | {100 * r['recall']:.0f}% | {r['median_ms']:.1f} | time grows with false ellipses; recognition kept |")
     L.append("\n## Uncalibrated (no camera): focal estimate, median |f/f_true - 1|\n")
-    L.append("| tilt (deg) | vote (sec. 2.2) | views with a vote | refined from homography | recall |")
-    L.append("|---|---|---|---|---|")
+    L.append("| tilt (deg) | vote (sec. 2.2) | views with a vote | refined from homography | recall | paper |")
+    L.append("|---|---|---|---|---|---|")
     for k, r in o["focal"].items():
         v = "-" if r["vote_median_rel_err"] is None else f"{100 * r['vote_median_rel_err']:.1f}%"
         rf = "-" if r["refined_median_rel_err"] is None else f"{100 * r['refined_median_rel_err']:.2f}%"
-        L.append(f"| {k} | {v} | {r['vote_n']} | {rf} | {100 * r['recall']:.0f}% |")
-    L.append("\nThe paper reports the vote as \"a raw estimation ... good enough\" (Fig. 5), without numbers.\n")
+        L.append(f"| {k} | {v} | {r['vote_n']} | {rf} | {100 * r['recall']:.0f}% | \"a raw estimation ... good enough\" (Fig. 5), no numbers |")
     p = o["photos"]
     w = o["wrong_ids"]
-    L.append("## False positives\n")
-    L.append(f"- scikit-image bundled photos: {p['detections']} tags in {p['images']} images x "
-             f"{p['targets_per_image']} targets (target 0).")
-    L.append(f"- Wrong ids: {w['wrong']} in {w['trials']} synthetic trials ({w['correct']} correct detections, "
-             f"{w['missed']} missed; stages 3-5 on exact conics with 0-30% dots dropped, 0.05 px centre noise, "
-             f"60 clutter circles, one tag of a 12-tag board visible; target 0 over >= 10,000).\n")
+    rr = w["rendered_runs"]
+    total = w["correct"] + w["wrong"] + rr["right"] + rr["wrong"]
+    L.append("\n## False positives and wrong ids\n")
+    L.append("| check | ours | target | paper / anchor |")
+    L.append("|---|---|---|---|")
+    L.append(f"| tags found in scikit-image's bundled photos | {p['detections']} in {p['images']} images x "
+             f"{p['targets_per_image']} targets | 0 | paper: no false positives reported; AprilTag 3 reports per-family rates |")
+    L.append(f"| wrong ids, all synthetic detections | {w['wrong'] + rr['wrong']} in {total} | 0 in >= 10,000 | "
+             f"paper: \"no completely wrong calibrations due to mis-detections\" (sec. 3.5) |")
+    L.append(f"| - dedicated run: whole 12-tag boards, stages 3-5 on exact conics | {w['wrong']} wrong in "
+             f"{w['correct'] + w['wrong']} detections ({w['trials']} boards; {w['missed']} tags with >= 60% of their "
+             f"dots present missed) | 0 | - |")
+    L.append(f"| - dots assigned to the wrong board dot in that run | {w['dots_misassigned']} of {w['dots_checked']} | 0 | - |")
+    L.append(f"| - every tag detected in the rendered occlusion / size / clutter / focal runs | {rr['wrong']} wrong in "
+             f"{rr['right'] + rr['wrong']} | 0 | - |")
+    L.append("\nDedicated run: each trial projects a whole A3 board of 12 tags (alternately RUNE-129 and RUNE-43) at "
+             "450-700 mm, 0-60 deg tilt, as exact pixel conics with 0.05 px centre noise, 0-30% of the dots dropped "
+             "at random (for RUNE-43 these are errors, not erasures: beyond 6 the tag is rightly missed) and 60 "
+             "clutter circles; every detection is checked dot by dot against the truth.\n")
     Path(path_md).write_text("\n".join(L) + "\n")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--n", type=int, default=16, help="images per table cell")
-    ap.add_argument("--n-ids", type=int, default=2000, help="wrong-id trials")
+    ap.add_argument("--n", type=int, default=20, help="images per table cell (>= 20 for rates)")
+    ap.add_argument("--n-ids", type=int, default=1000,
+                    help="wrong-id trials (whole 12-tag boards: ~11 detections each)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(ROOT / "reports" / "detection"))
     a = ap.parse_args(argv)
     n = 3 if a.quick else a.n
-    n_ids = 200 if a.quick else a.n_ids
+    n_ids = 30 if a.quick else a.n_ids
     rng = np.random.default_rng(a.seed)
+    import cv2
+
+    cv2.setNumThreads(1)
+    _pipeline._clock = time.process_time  # stage times in CPU ms: the machine is shared
     out = {"runecal": __version__, "seed": a.seed, "n": n, "n_ids": n_ids,
            "machine": f"{platform.machine()} {platform.python_version()}",
            "command": "cd /work/main && .venv/bin/python scripts/bench_detect.py " + " ".join(argv or sys.argv[1:]),
-           "params": DetectParams().to_dict()}
+           "params": DetectParams().to_dict(),
+           "load_average_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
     t0 = time.perf_counter()
     for name, fn in (("time", lambda: bench_time(rng, n, out)), ("centres", lambda: bench_centres(rng, n, out)),
                      ("occlusion", lambda: bench_occlusion(rng, n, out)), ("size", lambda: bench_size(rng, n, out)),
-                     ("clutter", lambda: bench_clutter(rng, max(3, n // 2), out)),
-                     ("focal", lambda: bench_focal(rng, max(3, n // 2), out)), ("photos", lambda: bench_photos(out)),
+                     ("clutter", lambda: bench_clutter(rng, n, out)),
+                     ("focal", lambda: bench_focal(rng, n, out)), ("photos", lambda: bench_photos(out)),
                      ("wrong_ids", lambda: bench_wrong_ids(rng, n_ids, out))):
         t = time.perf_counter()
         fn()
         print(f"{name}: {time.perf_counter() - t:.1f} s", file=sys.stderr)
     out["elapsed_s"] = time.perf_counter() - t0
+    out["load_average"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out + ".json").write_text(json.dumps(out, indent=1, default=float) + "\n")
     report(out, a.out + ".md")

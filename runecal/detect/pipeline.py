@@ -29,6 +29,11 @@ from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
 __all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "list_images",
            "IMAGE_EXTENSIONS"]
 
+#: Clock of ``ImageDetections.timings_ms`` (wall time). Benchmarks on a shared machine set it
+#: to ``time.process_time`` (CPU time of the process; single-threaded OpenCV) for stage times
+#: that other jobs do not inflate.
+_clock = time.perf_counter
+
 #: File extensions taken from a folder (case-insensitive).
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm", ".webp")
 
@@ -208,7 +213,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     ValueError
         For a target that is not a RUNE target, a non-positive focal, or a non-array image.
     """
-    t_all = time.perf_counter()
+    t_all = _clock()
     if getattr(target, "kind", None) != "rune" or not target.tags:
         raise ValueError("target must be a RUNE target with at least one tag")
     if focal is not None and not (np.isfinite(focal) and focal > 0):
@@ -217,7 +222,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     timings: dict[str, float] = {}
 
     def done(**kw):
-        timings["total"] = (time.perf_counter() - t_all) * 1e3
+        timings["total"] = (_clock() - t_all) * 1e3
         return ImageDetections(path=path, size=size, timings_ms=timings, **kw)
 
     if size[0] == 0 or size[1] == 0:
@@ -225,12 +230,12 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     if camera is not None and tuple(camera.size) != size:
         return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
                            f"{camera.size[0]}x{camera.size[1]}", skipped=True)
-    t = time.perf_counter()
+    t = _clock()
     try:
         ell = find_ellipses(image, params.ellipses)
     except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
         return done(reason=str(e), skipped=True)
-    timings["ellipses"] = (time.perf_counter() - t) * 1e3
+    timings["ellipses"] = (_clock() - t) * 1e3
     if not ell:
         return done(reason=ell.reason or "no dot candidates", n_ellipses=0)
 
@@ -241,36 +246,36 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     elif focal is not None:
         cam, source = _pinhole(float(focal), size), "focal"
     else:
-        t = time.perf_counter()
+        t = _clock()
         fest = estimate_focal(ell.conic, size, params.focal)
-        timings["focal"] = (time.perf_counter() - t) * 1e3
+        timings["focal"] = (_clock() - t) * 1e3
         f0 = fest.focal if fest else params.focal.fallback * max(size)
         cam, source = _pinhole(f0, size), "estimated"
         rparams = replace(rparams, normal_tol_deg=max(rparams.normal_tol_deg,
                                                       params.uncalibrated_normal_tol_deg),
                           sector_tol=max(rparams.sector_tol, 0.35))
 
-    t = time.perf_counter()
+    t = _clock()
     planes = dot_planes(ell.conic, cam)
     planes_cam = cam
-    timings["planes"] = (time.perf_counter() - t) * 1e3
+    timings["planes"] = (_clock() - t) * 1e3
     in_image = _in_image_fn(cam)
     verifier = TagVerifier(target, planes, ell, cam, in_image, params.tags, gray=image)
     t_verify = [0.0]
 
     def verify(cand):
-        t0 = time.perf_counter()
+        t0 = _clock()
         try:
             return verifier(cand)
         finally:
-            t_verify[0] += time.perf_counter() - t0
+            t_verify[0] += _clock() - t0
 
     families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
-    t = time.perf_counter()
+    t = _clock()
     stats: dict = {}
     n_tags = {f: sum(tg.family == f for tg in target.tags) for f in families}
     tags = find_rings(planes, families, verify, in_image, rparams, stats=stats, max_tags=n_tags)
-    timings["rings"] = (time.perf_counter() - t - t_verify[0]) * 1e3
+    timings["rings"] = (_clock() - t - t_verify[0]) * 1e3
     timings["tags"] = t_verify[0] * 1e3
     if not tags:
         reason = "no tag found"
@@ -281,7 +286,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
                     rejections=dict(verifier.rejections))
 
     # pose (board and per tag), focal refinement when uncalibrated
-    t = time.perf_counter()
+    t = _clock()
     if source == "estimated" and params.refine_focal:
         f_ref = focal_from_homographies([d.homography for d in tags], cam.K[:2, 2])
         if np.isfinite(f_ref) and 0.2 * max(size) < f_ref < 20 * max(size):
@@ -303,10 +308,10 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         rt_tag = pose_from_points(target.dot_xyz[d.dot_index], x_all[d.dot_index_image])
         new_tags.append(replace(d, rt_cam_tag=rt_tag))
     tags = new_tags
-    timings["pose"] = (time.perf_counter() - t) * 1e3
+    timings["pose"] = (_clock() - t) * 1e3
 
     # stage 6: bias-corrected projected centres
-    t = time.perf_counter()
+    t = _clock()
     kind = "ellipse"
     if params.correct_centres and rt_board is not None:
         from .centers import correct_centers
@@ -324,7 +329,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
             rt2 = pose_from_points(target.dot_xyz[idx_tgt], cam.unproject(xy_all))
             if rt2 is not None:
                 rt_board = rt2
-    timings["centers"] = (time.perf_counter() - t) * 1e3
+    timings["centers"] = (_clock() - t) * 1e3
     order = np.argsort(idx_tgt, kind="stable")
     board = BoardObservation(point_index=idx_tgt[order],
                              xy=np.concatenate([d.xy for d in tags])[order],

@@ -520,7 +520,8 @@ class _Reader:
         return hit.sum(1), slot_dot.reshape(nh, self.L, SECTORS)
 
     def refine(self, H: np.ndarray, slot_dot: np.ndarray, used: np.ndarray, iterations: int = 2):
-        """Refit ``H`` to the dots of a first reading and reread with ``refine_tol``.
+        """Refit ``H`` to the dots of a first reading and reread with ``refine_tol``, until the
+        reading no longer changes (at most ``iterations`` times).
 
         Returns ``(H, slot_dot, slot_state)`` or None when too few dots support the grid.
         """
@@ -534,7 +535,10 @@ class _Reader:
             if H2 is None:
                 return None
             H = H2
-            slot_dot, state = self.read(H, p.refine_tol, used, border=(it == iterations - 1))
+            prev = slot_dot
+            slot_dot, state = self.read(H, p.refine_tol, used)
+            if np.array_equal(slot_dot, prev):  # converged: a refit would give the same H
+                break
         if state is None or (slot_dot >= 0).sum() < p.min_dots:
             return None
         return H, slot_dot, state

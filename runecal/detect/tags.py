@@ -114,6 +114,8 @@ class TagParams:
             raise ValueError(f"min_dots must be >= 4, got {self.min_dots}")
         if self.max_spurious < 0:
             raise ValueError(f"max_spurious must be >= 0, got {self.max_spurious}")
+        if self.match_min_known is not None and self.match_min_known < 1:
+            raise ValueError(f"match_min_known must be >= 1 or None, got {self.match_min_known}")
 
 
 @dataclass(frozen=True)
@@ -458,27 +460,30 @@ class TagVerifier:
         Hb = cand.H @ np.linalg.inv(A)
         Hb = Hb / Hb[2, 2]
         # re-associate every tag dot, drop outliers, refit
-        for _ in range(1):
-            img, res = self._associate(Hb, xy_b, rad_b)
-            ok = img >= 0
-            if ok.sum() < max(6, p.min_dots // 2):
-                return self._reject("too few dots after association")
-            r = res[ok]
-            sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
-            keep = ok.copy()
-            keep[ok] = r <= np.median(r) + p.outlier_k * sigma
+        img, res = self._associate(Hb, xy_b, rad_b)
+        ok = img >= 0
+        if ok.sum() < max(6, p.min_dots // 2):
+            return self._reject("too few dots after association")
+        r = res[ok]
+        sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
+        keep = ok.copy()
+        keep[ok] = r <= np.median(r) + p.outlier_k * sigma
+        # the reading's grid was fitted to exactly these dots: when association adds and drops
+        # nothing, a refit would return the same homography (same points, same image-space
+        # least squares), so the association stands
+        if not (np.array_equal(img, np.where(m, seed, -1)) and keep.sum() == ok.sum()):
             H2 = fit_homography(xy_b[keep], self.planes.x0[img[keep]])
             if H2 is None:
                 return self._reject("degenerate fit")
             Hb = H2
-        img, res = self._associate(Hb, xy_b, rad_b)
-        ok = img >= 0
-        if ok.any():  # the same robust cut on the final association
-            r = res[ok]
-            sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
-            bad = np.flatnonzero(ok)[r > np.median(r) + p.outlier_k * sigma]
-            ok[bad] = False
-            img[bad] = -1
+            img, res = self._associate(Hb, xy_b, rad_b)
+            ok = img >= 0
+            if ok.any():  # the same robust cut on the final association
+                r = res[ok]
+                sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
+                bad = np.flatnonzero(ok)[r > np.median(r) + p.outlier_k * sigma]
+                ok[bad] = False
+                img[bad] = -1
         n = int(ok.sum())
         # expected visible dots: inside the image by the fitted homography
         xn = apply_h(Hb, xy_b)
