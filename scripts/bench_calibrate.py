@@ -363,9 +363,18 @@ def main(argv=None) -> int:
                                                                                      "crb": 7, "loop": "100.."},
            "rendered": A, "cramer_rao": B, "loop_synthetic": C}
     out = Path(args.out)
+    md = markdown(rep)
+    old_json = out.with_suffix(".json")
+    if old_json.is_file():  # part D is regenerated separately (--loop-gain): keep it
+        import json
+
+        D = json.loads(old_json.read_text()).get("loop_gain_rendered")
+        if D:
+            rep["loop_gain_rendered"] = D
+            md = splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n")
     write_json(out.with_suffix(".json"), rep)
-    write_text(out.with_suffix(".md"), markdown(rep))
-    print(markdown(rep))
+    write_text(out.with_suffix(".md"), md)
+    print(md)
     return 0
 
 
@@ -378,7 +387,7 @@ def markdown(rep) -> str:
          "rotation fit (as mrcal's projection_diff). RMS per point is OpenCV's definition (per coordinate = "
          "per point / sqrt 2).", "",
          "## A. Rendered sessions: RUNE-129 vs OpenCV chessboard, same poses, sheet and look", "",
-         "| camera | views | RUNE views used | RUNE dots | RUNE RMS/pt px | RUNE proj. err px | Zhang-only proj. err px | "
+         "| camera | views | RUNE views used | RUNE dots | RUNE RMS/pt px | RUNE proj. err px | first solve (loop pass 0) proj. err px | "
          "chessboard views | chess RMS/pt px | chess proj. err px | ratio RUNE/chess | RUNE time s (detect+cal) |",
          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for a in rep["rendered"]:
