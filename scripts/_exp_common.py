@@ -346,7 +346,8 @@ def rune_detect_cached(view: ViewRecord, target: Target, camera: Camera | None =
     from runecal.detect import detect_image
 
     tag = "cam" + _camera_key(camera) if camera is not None else "nocam"
-    f = Path(view.path).with_suffix(f".rune_{_target_key(target)}_{tag}.npz")
+    code = code_hash(("detect", "coding", "camera.py"))
+    f = Path(view.path).with_suffix(f".rune_{_key(_target_key(target), tag, code)}.npz")
     if f.is_file():
         z = np.load(f, allow_pickle=False)
         return {"found": bool(z["found"]), "point_index": z["idx"], "xy": z["xy"], "xy_ellipse": z["xye"],
@@ -378,7 +379,7 @@ def chess_detect_cached(view: ViewRecord, pattern: tuple[int, int], method: str)
     """
     from runecal.chessboard import ChessboardParams, detect_chessboard
 
-    f = Path(view.path).with_suffix(f".chess_{pattern[0]}x{pattern[1]}_{method}.npz")
+    f = Path(view.path).with_suffix(f".chess_{pattern[0]}x{pattern[1]}_{method}_{code_hash(('chessboard',))}.npz")
     if f.is_file():
         z = np.load(f)
         return {"found": bool(z["found"]), "corners": z["c"], "corner_rms_px": float(z["e"]),
@@ -397,18 +398,27 @@ def chess_detect_cached(view: ViewRecord, pattern: tuple[int, int], method: str)
     return out
 
 
-_CODE_HASH: list = []
+_CODE_HASH: dict = {}
 
 
-def code_hash() -> str:
-    """Hash of every ``runecal/**/*.py`` file: cached results are reused only with the same code."""
-    if not _CODE_HASH:
+def code_hash(parts: Sequence[str] = ()) -> str:
+    """Hash of the ``runecal`` sources (all, or the sub-packages / modules named in ``parts``).
+
+    Cached results are reused only with the same code: calibrations are keyed on the whole
+    package, detections on the detector's sub-packages. Computed once per process.
+    """
+    parts = tuple(parts)
+    if parts not in _CODE_HASH:
         h = hashlib.sha1()
-        for f in sorted((ROOT / "runecal").rglob("*.py")):
-            h.update(str(f.relative_to(ROOT)).encode())
-            h.update(f.read_bytes())
-        _CODE_HASH.append(h.hexdigest()[:16])
-    return _CODE_HASH[0]
+        base = ROOT / "runecal"
+        files = sorted(base.rglob("*.py")) if not parts else sorted(
+            f for p in parts for f in ((base / p).rglob("*.py") if (base / p).is_dir() else [base / p]))
+        for f in files:
+            if f.is_file():
+                h.update(str(f.relative_to(ROOT)).encode())
+                h.update(f.read_bytes())
+        _CODE_HASH[parts] = h.hexdigest()[:16]
+    return _CODE_HASH[parts]
 
 
 def cached_result(folder: str | Path, key_parts, fn: Callable[[], dict]) -> dict:
@@ -475,17 +485,23 @@ def git_revision() -> str:
         return "unknown"
 
 
-def report_header(title: str, command: str, seed: int, elapsed_s: float, extra: Sequence[str] = ()) -> list[str]:
-    """Markdown lines every report starts with: title, command, seed, versions, time."""
+def report_header(title: str, command: str, seed: int, elapsed_s: float, extra: Sequence[str] = (),
+                  code: str | None = None) -> list[str]:
+    """Markdown lines every report starts with: title, command, seed, versions, time.
+
+    ``code``: the :func:`code_hash` the numbers came from (default: the current code).
+    """
     import cv2
 
     from runecal import __version__
 
     lines = [f"# {title}", "",
              f"Regenerate: `cd /work/main && {command}` ({elapsed_s:.0f} s on this machine, 2 shared cores; "
-             f"rendered images and detections cached under `{SCRATCH}`, so a re-run is faster).", "",
+             f"rendered images, detections and calibrations cached under `{SCRATCH}`, so a re-run is faster; "
+             "detections and calibrations are keyed on a hash of the runecal code they depend on, renders on "
+             "their inputs only: delete the folder to re-render after a renderer change).", "",
              f"runecal {__version__} (git {git_revision()}), OpenCV {cv2.__version__}, numpy {np.__version__}, "
-             f"Python {platform.python_version()}, runecal source hash {code_hash()} (other engineers are changing "
+             f"Python {platform.python_version()}, runecal source hash {code or code_hash()} (other engineers are changing "
              f"runecal/ while these run: the hash names the code the numbers came from). Master seed {seed} (every random draw is "
              f"`numpy.random.default_rng` seeded from it; see the JSON for the derived seeds).", ""]
     lines += list(extra)

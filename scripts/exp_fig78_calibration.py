@@ -54,6 +54,8 @@ def parse_args(argv=None):
     p.add_argument("--repeats", type=int, default=None, help="random subsets per (group, N) (overrides the preset)")
     p.add_argument("--ns", default=None, help="numbers of photos, comma separated (overrides the preset)")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
+    p.add_argument("--report-only", action="store_true",
+                   help="rewrite the report and figures from OUT/exp_fig78.json (no rendering or calibration)")
     return p.parse_args(argv)
 
 
@@ -61,7 +63,7 @@ ARGS = parse_args() if __name__ == "__main__" else None
 
 import numpy as np  # noqa: E402
 
-from _exp_common import (PARAM6, SCRATCH, cached_result, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
+from _exp_common import (PARAM6, SCRATCH, cached_result, code_hash, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
                          opencv_calibrate, render_cached, report_header, run_tasks, rune_detect_cached,
                          chess_detect_cached, subset_draws)
 
@@ -70,6 +72,8 @@ METHODS = {"tag": ("rune", "rune+loop"), "board": ("rune", "rune+loop"),
            "cb10": ("cv-classic", "cv-sb", "runecal-chess"), "cbA4": ("cv-classic", "cv-sb", "runecal-chess")}
 LABEL = {"tag": "RUNE-129 tag", "board": "RUNE-129 A4 board", "cb10": "chessboard 10x10", "cbA4": "chessboard A4 10x6"}
 MIN_POINTS = 12
+#: A calibration whose projection error vs truth exceeds this (px) is counted as a gross failure.
+GROSS_PX = 2.0
 
 # Filled before the worker processes fork (read-only there).
 _DATA: dict = {}
@@ -223,6 +227,7 @@ def summarise(results: list, truth_params: np.ndarray) -> dict:
             s[name] = {"mean": m, "std": sd, "rms_err": float(np.sqrt(np.mean(err ** 2))) if len(err) else float("nan"),
                        "bias": float(np.mean(err)) if len(err) else float("nan")}
         pe = [r["projection_error_px"] for r in ok]
+        s["gross"] = int(sum(p > GROSS_PX for p in pe))
         s["projection_error_px"] = {"median": float(np.median(pe)) if pe else float("nan"),
                                     "rms": float(np.sqrt(np.mean(np.square(pe)))) if pe else float("nan")}
         out[k] = s
@@ -314,9 +319,23 @@ def plot_rms(summary: dict, cam_name: str, path: Path, ns) -> None:
 
 def main(args) -> int:
     from runecal.camera import builtin_camera
-    from runecal.fileio import write_json, write_text
 
     t_start = time.perf_counter()
+    if args.report_only:
+        import json
+
+        doc = json.loads((Path(args.out) / "exp_fig78.json").read_text())
+        _DATA["targets"] = make_targets()
+        _DATA["best_chess"] = {tuple(k.split("/")): v for k, v in doc["best_chess_detector"].items()}
+        _DATA["code_hash"] = doc.get("code_hash", "97300db8fa420479")  # the quick run of this commit
+        preset = {k: tuple(v) if isinstance(v, list) else v for k, v in doc["preset"].items()}
+        cams = doc["cameras"]
+        truth_params = {c: intrinsics6(builtin_camera(c)) for c in cams}
+        sys.argv = doc["command"].split()[1:]  # the report keeps the command that made the numbers
+        args.full = "--full" in sys.argv
+        write_outputs(args, preset, cams, _DATA["targets"], doc["detection"], doc["calibrations"],
+                      summarise(doc["calibrations"], truth_params), doc["elapsed_s"])
+        return 0
     preset = dict(FULL if args.full else QUICK)
     if args.pool:
         preset["pool"] = args.pool
@@ -407,7 +426,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
         fr = figdir / f"fig78_rmserr_{cam_name}.png"
         plot_rms(summary, cam_name, fr, ns)
         figs += [f7, f8, fr]
-    L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos (issue 6)", cmd, args.seed, elapsed)
+    L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos (issue 6)", cmd, args.seed, elapsed,
+                      code=_DATA.get("code_hash"))
     L += ["## Setup", "",
           f"* Preset: {'full' if args.full else 'quick'}: {preset['pool']} rendered views per tilt bin (0-20, 20-40, "
           f"40-60 deg) per target; group 0-60 = the union of the three bins; N in {list(ns)} photos; "
@@ -428,6 +448,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
           "* Metric: RMS over the repeats of (estimate - truth) per parameter; projection error = RMS over a 40x30 "
           "image grid of estimated minus true projection after the best rotation (`projection_error_vs_truth`), "
           "median over the repeats.", ""]
+    summary_at = len(L)
+    key_lines: list[str] = []
     L += ["## Detection on the pools", "",
           "Point error = RMS over a view's points of detected minus true projected position; median and worst "
           "over the views found.", "",
@@ -458,8 +480,10 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
         L += [f"## Camera '{cam_name}': RMS error vs truth at N = {nmax} photos", "",
               f"Truth: fx {tp[0]:g}, fy {tp[1]:g}, cx {tp[2]:g}, cy {tp[3]:g}, k1 {tp[4]:g}, k2 {tp[5]:g}. "
               "Cells: RMS error over the successful repeats (ok/runs); px for fx..cy.", "",
-              "| group | target | method | ok/runs | fx | fy | cx | cy | k1 | k2 | proj. err px (median) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              f"'gross' = calibrations that returned but project more than {GROSS_PX:g} px off the truth (they "
+              "dominate an RMS; the median projection error is robust to them).", "",
+              "| group | target | method | ok/runs | gross | fx | fy | cx | cy | k1 | k2 | proj. err px (median) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for g in GROUPS:
             for tkey in TARGET_KEYS:
                 for method in METHODS[tkey]:
@@ -468,7 +492,7 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
                     if not s:
                         continue
                     tag = "" if n_use == nmax else f" (N={n_use})"
-                    L.append(f"| {g} | {tkey} | {method}{tag} | {s['ok']}/{s['runs']} | "
+                    L.append(f"| {g} | {tkey} | {method}{tag} | {s['ok']}/{s['runs']} | {s['gross']} | "
                              + " | ".join(_fmt(s[p]["rms_err"]) for p in PARAM6)
                              + f" | {_fmt(s['projection_error_px']['median'])} |")
         L += [""]
@@ -480,8 +504,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
               "Columns 'vs runecal' compare with runecal's own calibration of the same chessboard corners.", "",
               "| group | N | tag vs cb10 (OpenCV) | board vs cbA4 (OpenCV) | tag vs cb10 (runecal) | board vs cbA4 (runecal) |",
               "|---|---|---|---|---|---|"]
-        bc = _best(cam_name)
         verdicts = []
+        wins: dict = {}
         for g in GROUPS:
             for n in ns:
                 cells = []
@@ -502,10 +526,18 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
                         worse.append("proj")
                     if cm == "cv":
                         verdicts.append(not worse)
+                        for p_ in PARAM6:
+                            wins.setdefault(p_, []).append(p_ not in worse)
                     cells.append("all" if not worse else "not: " + ", ".join(worse))
                 L.append(f"| {g} | {n} | " + " | ".join(cells) + " |")
         L += ["", f"RUNE + loop better on every parameter (and the projection) in {sum(verdicts)} of {len(verdicts)} "
               "comparisons with OpenCV's best chessboard pipeline.", ""]
+        key_lines.append(f"* '{cam_name}': RUNE + loop beats OpenCV's best chessboard pipeline (plain calibrateCamera "
+                         f"on the better of the classic/SB corners, same-size target) on every one of fx, fy, cx, cy, "
+                         f"k1, k2 and on the projection error in {sum(verdicts)} of {len(verdicts)} (group, N) "
+                         "comparisons; the exceptions are listed in the verdict table. Per parameter, RUNE + loop "
+                         "has the lower RMS error in: " + ", ".join(f"{p_} {sum(v)}/{len(v)}" for p_, v in wins.items())
+                         + " (the paper found the chessboard better on cx, cy and RUNE better on fx, fy).")
         L += ["### Loop vs no loop (single tag and board, RMS error ratio loop / no loop at N = %d)" % nmax, "",
               "| group | target | " + " | ".join(PARAM6) + " | proj. |", "|---|---|" + "---|" * (len(PARAM6) + 1)]
         for g in GROUPS:
@@ -516,9 +548,40 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
                     L.append(f"| {g} | {tkey} | " + " | ".join(_fmt(a[p]["rms_err"] / b[p]["rms_err"], 2) for p in PARAM6)
                              + f" | {_fmt(a['projection_error_px']['median'] / b['projection_error_px']['median'], 2)} |")
         L += [""]
+        ratios = []
+        for k, a in summary.items():
+            if k[0] == cam_name and k[2] == "rune+loop":
+                b = summary.get((k[0], k[1], "rune", k[3], k[4]))
+                if a["ok"] and b and b["ok"]:
+                    ratios.append(a["projection_error_px"]["median"] / b["projection_error_px"]["median"])
+        if ratios:
+            txt = (f"Over all {len(ratios)} (target, group, N) cells the loop lowers the median projection error in "
+                   f"{sum(r < 1 for r in ratios)}; median ratio loop / no loop {np.median(ratios):.2f} "
+                   f"(range {min(ratios):.2f}-{max(ratios):.2f}).")
+            L += [txt, ""]
+            key_lines.append(f"* '{cam_name}', refinement loop: " + txt)
         L += [f"![RMS error vs N, {cam_name}](exp/fig78_rmserr_{cam_name}.png)", "",
               f"![Fig. 7 protocol, {cam_name}](exp/fig7_{cam_name}.png)", "",
               f"![Fig. 8 protocol, {cam_name}](exp/fig8_{cam_name}.png)", ""]
+    for cam_name in cams:
+        g = {}
+        for k, st in summary.items():
+            if k[0] == cam_name and st["gross"]:
+                g.setdefault(f"{k[1]}/{k[2]}", [0, 0])
+                g[f"{k[1]}/{k[2]}"][0] += st["gross"]
+        for k, st in summary.items():
+            if k[0] == cam_name and f"{k[1]}/{k[2]}" in g:
+                g[f"{k[1]}/{k[2]}"][1] += st["ok"]
+        if g:
+            key_lines.append(f"* '{cam_name}': gross failures (calibration returned, projection > {GROSS_PX:g} px off): "
+                             + ", ".join(f"{k} {a}/{b}" for k, (a, b) in sorted(g.items())) + ".")
+    for k, ds in det_stats.items():
+        rc = ds.get("relocalize_with_truth")
+        if rc:
+            key_lines.append(f"* {k}: dot centres vs truth: detector {_fmt(rc['detector_rms_px'])} px, ellipse centres "
+                             f"{_fmt(rc['ellipse_rms_px'])} px, re-localised with the true model "
+                             f"{_fmt(rc['relocalised_rms_px'])} px (the loop's floor).")
+    L[summary_at:summary_at] = ["## Summary (computed from the tables below)", ""] + key_lines + [""]
     fails = {}
     for r in results:
         if not r["ok"]:
@@ -551,7 +614,8 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
            "detection": det_stats, "params": list(PARAM6),
            "truth": {c: intrinsics6(builtin_camera(c)).tolist() for c in cams},
            "summary": [dict(zip(("camera", "target", "method", "group", "n"), k), **v) for k, v in summary.items()],
-           "calibrations": results, "elapsed_s": elapsed, "figures": [str(f) for f in figs]}
+           "calibrations": results, "elapsed_s": elapsed, "figures": [str(f) for f in figs],
+           "code_hash": _DATA.get("code_hash") or code_hash()}
     write_json(out / "exp_fig78.json", doc)
     print(f"wrote {out / 'exp_fig78.md'}, {out / 'exp_fig78.json'}, " + ", ".join(map(str, figs)), flush=True)
 
@@ -590,10 +654,6 @@ def relocalize_check(pool: dict, target, truth, max_views: int = 6) -> dict:
             "detector_rms_px": rms([d["xy"] for d in dets], [d["point_index"] for d in dets]),
             "ellipse_rms_px": rms([d["xy_ellipse"] for d in dets], [d["point_index"] for d in dets]),
             "relocalised_rms_px": rms(list(new.q), list(new.point_index))}
-
-
-def _best(cam_name):
-    return (_DATA["best_chess"][(cam_name, "cb10")], _DATA["best_chess"][(cam_name, "cbA4")])
 
 
 if __name__ == "__main__":

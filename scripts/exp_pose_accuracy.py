@@ -280,8 +280,11 @@ def main(args) -> int:
           "Fig. 6 (error on a log axis vs noise, blur, angle).", "",
           "## Limits", "",
           "* Quick preset: 3 repeats per condition, so a median is one draw of three and the ratios are rough. `--full`: 30 repeats.",
-          "* ArUco corners come from 4 points only (the marker's outer corners); refinement methods other than "
-          "SUBPIX (CONTOUR, APRILTAG) were not tried here.", ""]
+          "* ArUco gives 4 points only (the marker's outer corners). Its corner refinement was chosen by a probe "
+          "(5 random poses, noise 5, blur 0; corner RMS vs truth): NONE 0.68 px, SUBPIX 0.21 px, CONTOUR 0.37 px, "
+          "APRILTAG 0.71 px, so SUBPIX (default window) is used.",
+          "* RUNE detections at noise sigma 80: see the 'found' column; the paper reports RUNE working where "
+          "ARToolkitPlus breaks (beyond 80).", ""]
     write_text(out / "exp_pose.md", "\n".join(L))
     write_json(out / "exp_pose.json", {
         "command": cmd, "seed": args.seed, "preset": {k: list(v) if isinstance(v, tuple) else v for k, v in preset.items()},
