@@ -465,6 +465,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                                                  f"residual {e[j]:.3f} px > max({params.k_sigma:g} x sigma, "
                                                  f"{params.min_outlier_px:g} px) = "
                                                  f"{max(params.k_sigma * st.sigma_hat, params.min_outlier_px):.3f} px"))
+    _check_plausible(cam_cv, size, rms, len(act))
     q_in = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
     sig_for_warn = dict(sigma, fx_value=cam_cv.fx) if sigma else None
     warns = session_warnings(q_in, st.rt[act], size, params.model, params, sig_for_warn)
@@ -494,6 +495,30 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
         history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,
         params=params)
+
+
+def _check_plausible(cam: Camera, size, rms_per_coordinate_px: float, n_views: int) -> None:
+    """Refuse a solution no physical camera can have (a solve that fell into a degenerate basin).
+
+    With too few views or too little of the image covered (e.g. one small tag in 3-4 views under
+    strong distortion) the least squares can converge to, say, fx = 3 px with a tiny residual.
+    Returning that as a calibration would be worse than failing: a focal length below 5 % of the
+    image size (a field of view over ~170 deg for a pinhole), an aspect ratio fx/fy outside 1/3..3,
+    or a principal point outside the image is refused with the reason.
+    """
+    w, h = size
+    reasons = []
+    if not (np.isfinite(cam.fx) and np.isfinite(cam.fy)) or min(cam.fx, cam.fy) < 0.05 * max(w, h):
+        reasons.append(f"fx = {cam.fx:.3g} px, fy = {cam.fy:.3g} px for a {w}x{h} image")
+    elif not 1 / 3 < cam.fx / cam.fy < 3:
+        reasons.append(f"aspect ratio fx/fy = {cam.fx / cam.fy:.3g}")
+    if not (-0.5 <= cam.cx <= w - 0.5 and -0.5 <= cam.cy <= h - 0.5):
+        reasons.append(f"principal point ({cam.cx:.1f}, {cam.cy:.1f}) outside the image")
+    if reasons:
+        raise CalibrationError(
+            "the solve converged to an implausible camera (" + "; ".join(reasons) + f"; {n_views} views, RMS "
+            f"{rms_per_coordinate_px:.3g} px per coordinate): the session does not constrain the model; add views "
+            "at varied tilts covering the image, or give --focal")
 
 
 def _splined_solve(obs: Observations, points: np.ndarray, st: _State, params: CalibrationParams,

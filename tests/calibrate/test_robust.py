@@ -98,3 +98,19 @@ def test_weak_sessions_are_warned_about(grid):
     # a good session has no warning
     good = synthetic_observations(cam, P, sample_views(cam, (297.0, 210.0), 20, rng), 0.1, rng)
     assert calibrate(good, P).warnings == ()
+
+
+def test_implausible_solution_is_refused_with_a_reason():
+    """A degenerate basin (fx of a few pixels) must not come back as a calibration."""
+    from runecal.calibrate.solve import _check_plausible
+    from runecal.camera import builtin_camera
+    from runecal.errors import CalibrationError
+
+    cam = builtin_camera("strong")
+    _check_plausible(cam, cam.size, 0.01, 10)  # a real camera passes
+    bad = cam.replace(K=np.array([[3.2, 0, 640.0], [0, 3.1, 480.0], [0, 0, 1]]))
+    with pytest.raises(CalibrationError, match="implausible camera.*fx = 3.2 px"):
+        _check_plausible(bad, cam.size, 0.01, 4)
+    off = cam.replace(K=np.array([[900.0, 0, 2000.0], [0, 900.0, 480.0], [0, 0, 1]]))
+    with pytest.raises(CalibrationError, match="principal point"):
+        _check_plausible(off, cam.size, 0.01, 4)
