@@ -74,6 +74,12 @@ def pose(target, distance, tilt_deg, axis_deg, roll_deg, center, offset=(0.0, 0.
     return np.concatenate([r_from_R(R), tv])
 
 
+def refined(E, params):
+    """The dots stage 2 fitted (``residual <= max_residual_px``), dropping the stage-1
+    fallbacks that ``EllipseParams.keep_unrefined`` returns."""
+    return E.subset(E.residual <= params.max_residual_px) if E else E
+
+
 def crlb_center(conic_px, contrast, blur_px, noise_sigma):
     """Cramer-Rao bound of a dot's centre from its blurred edge, per-point RMS, pixels.
 
@@ -135,7 +141,9 @@ def run_accuracy(args, params, tg, look):
                 vis = tr.dot_visible
                 truth = tr.dot_xy[vis]
                 clean = effects.sensor(lin, replace(look, noise_sigma=0.0, dtype="float32"), rng)
-                E0 = find_ellipses(clean, params)
+                # the refined dots only (EllipseParams.keep_unrefined: a caller that needs
+                # sub-pixel centres keeps residual <= max_residual_px)
+                E0 = refined(find_ellipses(clean, params), params)
                 j0, f0 = match(E0, truth)
                 xy0 = np.full_like(truth, np.nan)
                 if f0.any():
@@ -145,7 +153,7 @@ def run_accuracy(args, params, tg, look):
                                    look.noise_sigma)
                 for draw in range(args.noise_draws):
                     img = effects.sensor(lin, look, rng)
-                    E = find_ellipses(img, params)
+                    E = refined(find_ellipses(img, params), params)
                     j, f = match(E, truth)
                     Em = E.subset(j[f]) if f.any() else None
                     xy = correct_centers(Em, cam, rt) if f.any() else np.zeros((0, 2))

@@ -207,8 +207,10 @@ def _find_near(gray: np.ndarray, q: np.ndarray, reach: np.ndarray, params: Ellip
     # the dual conic only gives the start and the band of the edge-model fit that follows (which
     # applies max_residual_px itself), and it is ~2x noisier on crowded, thin dots: twice the
     # residual is allowed here so that it does not drop dots the edge model keeps
-    quick = replace(params, model_fit=False, max_residual_px=2 * params.max_residual_px) \
-        if params.model_fit else params
+    # (stage-2 failures are not kept here: the dots relocalize can use are the fitted ones)
+    quick = replace(params, model_fit=False, max_residual_px=2 * params.max_residual_px,
+                    keep_unrefined=False) \
+        if params.model_fit else replace(params, keep_unrefined=False)
     if len(q) == 0:
         return Ellipses.empty("no finite prediction")
     margin = int(params.block_size_px) // 2 + params.band_px + 4

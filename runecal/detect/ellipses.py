@@ -58,10 +58,12 @@ class EllipseParams:
 
     Attributes
     ----------
-    min_axis_px : float, pixels, default 1.5
+    min_axis_px : float, pixels, default 1.0
         Smallest semi-minor axis kept (the inner RUNE-129 dots at 60 deg tilt and ~550 mm
-        have b ~ 1.7 px). Below ~1.5 px a dot has too few edge pixels for a stable fit;
-        raise it (2-3) to cut small clutter when the tags are large in the image.
+        have b ~ 1.7 px; board views at 700 mm and 60 deg have many at 1.0-1.5 px). Below
+        ~1.5 px the stage-2 fit is often not reliable; such dots come back with their
+        stage-1 ellipse and a large ``residual`` (see ``keep_unrefined``). Raise it (2-3) to
+        cut small clutter when the tags are large in the image.
     max_axis_px : float, pixels, default 150.0
         Largest semi-major axis kept. Raise it for dots larger than that (close-ups, big prints)
         together with ``block_size_px``.
@@ -117,9 +119,21 @@ class EllipseParams:
         A dot leaves the Gauss-Newton loop once a robust step moved its centre by less than
         this (the steps after it are ~5x smaller again: ~2e-4 px RMS from the converged fit,
         against a ~6e-3 px noise floor). 0 runs all ``model_iterations`` for every dot.
+    keep_unrefined : bool, default True
+        :func:`find_ellipses` only. A stage-1 candidate whose stage-2 fit fails its filters
+        (``max_residual_px``, size, ``max_center_shift_px``, or no fit at all: typically a
+        dot with b < 2 px in a crowded, steeply tilted tag) is returned anyway, with its
+        stage-1 (contour-moment) ellipse, ~0.1-0.3 px accurate, and ``residual`` set to
+        ``max(its failed stage-2 residual, 2 * max_residual_px)``. Against clutter, such a
+        dot needs a stage-1 edge contrast of at least ``3 * min_contrast`` and a fifth of
+        the median contrast of the refined dots of the image (none without refined dots;
+        measured: true fallbacks 37-165 grey levels, noise/texture blobs <= 31 on 196
+        levels of dot contrast, reports/ellipses.md). The ring search needs these dots to read the code. **A caller that needs
+        sub-pixel centres keeps ``residual <= max_residual_px``** (exactly the set returned
+        with ``keep_unrefined=False``). Turn it off where clutter matters more than recall.
     """
 
-    min_axis_px: float = 1.5
+    min_axis_px: float = 1.0
     max_axis_px: float = 150.0
     min_axis_ratio: float = 0.15
     max_contour_residual_px: float = 1.0
@@ -138,6 +152,7 @@ class EllipseParams:
     model_fit: bool = True
     model_iterations: int = 4
     model_tol_px: float = 1e-3
+    keep_unrefined: bool = True
 
     def __post_init__(self) -> None:
         if self.polarity not in _POLARITIES:
@@ -1262,7 +1277,44 @@ def find_ellipses(image, params: EllipseParams = EllipseParams()) -> Ellipses:
                             n_edge=cand.n_edge, polarity=cand.polarity)
         res = cand.subset(cand.contrast >= params.min_contrast)
         return res if res else Ellipses.empty("no candidate with min_contrast")
-    return refine_ellipses(gray, cand, params)
+    if not params.keep_unrefined:
+        return refine_ellipses(gray, cand, params)
+    out, ok = refine_ellipses_aligned(gray, cand, params)
+    keep = ok.copy()
+    fb = np.flatnonzero(~ok)
+    residual, contrast = out.residual.copy(), out.contrast.copy()
+    if len(fb):
+        # candidates stage 2 could not fit: their stage-1 ellipse, with a residual that fails
+        # max_residual_px (see EllipseParams.keep_unrefined) and the band-gradient contrast of
+        # the stage-1 edge (min_contrast still applies)
+        sub = cand.subset(fb)
+        smp = _band_samples(gray, sub.conic, params.band_px)
+        if smp is not None:
+            grp, _, grad, _, normal = smp
+            g = (grad * normal).sum(1) * sub.polarity[grp]
+            con = np.bincount(grp, g, len(sub)) / _perimeter(sub.axes)
+            floor = 2.0 * params.max_residual_px
+            r2 = out.residual[fb]
+            with np.errstate(invalid="ignore"):
+                residual[fb] = np.where(np.isfinite(r2), np.maximum(r2, floor), floor)
+            contrast[fb] = con
+            # clutter (noise, texture) reaches min_contrast too: an unrefined dot must show a
+            # real edge, 3 min_contrast and a fifth of the refined dots' median step
+            ref = out.contrast[ok]
+            need = max(3.0 * params.min_contrast, 0.2 * float(np.median(ref))) \
+                if len(ref) else np.inf
+            keep[fb] = con >= need
+    use = ok[:, None]
+    res = Ellipses(center=np.where(use, out.center, cand.center),
+                   axes=np.where(use, out.axes, cand.axes),
+                   angle=np.where(ok, out.angle, cand.angle),
+                   conic=np.where(ok[:, None, None], out.conic, cand.conic),
+                   residual=residual, contrast=contrast,
+                   n_edge=np.where(ok, out.n_edge, cand.n_edge),
+                   polarity=cand.polarity).subset(keep)
+    if not res:
+        return Ellipses.empty(f"no candidate survived refinement ({len(cand)} tried)")
+    return res
 
 
 def _param_doc() -> dict:

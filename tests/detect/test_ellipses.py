@@ -308,6 +308,9 @@ def test_rune129_tag_every_dot_found_at_the_noise_floor(tag129, camera, tilt_deg
     q = truth.dot_xy[truth.dot_visible]
     assert len(q) == len(tag129.dot_xyz)
     E = find_ellipses(img)
+    # accuracy is that of the refined dots (the stage-1 fallbacks fail max_residual_px, see
+    # EllipseParams.keep_unrefined)
+    E = E.subset(E.residual <= EllipseParams().max_residual_px)
     d, j = cKDTree(E.center).query(q)
     found = d < 1.0
     # bench: 0 misses in 632 dots per tilt up to 45 deg, 1 in 632 at 60 deg
@@ -408,3 +411,32 @@ def test_fit_edge_model_recovers_an_exact_model():
     Cd = fit_edge_model(np.concatenate(groups), np.concatenate(xy), np.concatenate(val), n,
                         c + 0.3, ax + 0.3, an + 0.05, np.ones(n, int), iterations=8)[0]
     assert np.abs(ellipse_from_conic(Cd)[0] - c).max() < 1e-4
+
+
+def test_small_dots_stage2_cannot_fit_are_kept_with_a_failing_residual(tag129, camera):
+    """A RUNE-129 tag at 900 mm and 60 deg (b ~ 1.1-1.6 px): the dots that
+    stage 2 cannot fit come back with their stage-1 ellipse (keep_unrefined) and a residual
+    of at least 2 max_residual_px; filtering on ``residual <= max_residual_px`` gives exactly
+    the keep_unrefined=False result. Measured: 91 % of the dots within 1 px (66 % refined
+    only; 38 % with the former min_axis_px=1.5 and no fallback)."""
+    from dataclasses import replace
+
+    from runecal.render import Look, render_view
+
+    rng = np.random.default_rng(11)
+    rt = _tag_pose(tag129, 900.0, 60.0, 30.0, 10.0)
+    img, truth = render_view(tag129, camera, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng)
+    q = truth.dot_xy[truth.dot_visible]
+    P = EllipseParams()
+    E = find_ellipses(img, P)
+    Er = find_ellipses(img, replace(P, keep_unrefined=False))
+    good = E.residual <= P.max_residual_px
+    assert np.array_equal(E.subset(good).center, Er.center)
+    assert np.array_equal(E.subset(good).residual, Er.residual)
+    assert np.all(E.residual[~good] >= 2 * P.max_residual_px)
+    d_all = cKDTree(E.center).query(q)[0]
+    d_ref = cKDTree(Er.center).query(q)[0]
+    assert np.sum(~good) > 0 and np.mean(d_all < 1.0) > np.mean(d_ref < 1.0)
+    assert np.mean(d_all < 1.0) >= 0.85, np.mean(d_all < 1.0)
+    # the kept stage-1 centres are sub-pixel, just not refined
+    assert np.percentile(d_all[d_all < 1.0], 90) < 0.4
