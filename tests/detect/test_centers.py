@@ -7,7 +7,6 @@ alone moves a centre by ~0.003 px, so an RMS tolerance of 0.02 px is ~2x the mea
 and fail it.
 """
 
-import cv2
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -17,41 +16,10 @@ from runecal.detect.centers import circle_center_image, correct_centers, relocal
 from runecal.detect.conics import conic_from_ellipse, ellipse_from_conic, project_circle_conic
 from runecal.detect.ellipses import Ellipses, find_ellipses
 
+from .dot_images import render_dots
+
 PINHOLE = Camera(K=np.array([[1100.0, 0, 319.5], [0, 1100.0, 239.5], [0, 0, 1]]),
                  dist=np.zeros(5), size=(640, 480))
-
-
-def render_dots(camera, rt, centers, radius, rng, blur=0.6, noise=2.0, paper=200.0, ink=40.0,
-                ss=6, shading=None):
-    """Area-sampled board circles seen by ``camera``; returns a uint8 image."""
-    w, h = camera.size
-    R = R_from_r(rt[:3])
-    t = np.asarray(rt[3:], float)
-    cover = np.zeros((h, w))
-    off = (np.arange(ss) + 0.5) / ss - 0.5
-    th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
-    for c in np.asarray(centers, float):
-        q = camera.project_board(rt, c + radius * np.stack([np.cos(th), np.sin(th), 0 * th], -1))
-        u0, v0 = np.maximum(np.floor(q.min(0)).astype(int) - 2, 0)
-        u1, v1 = np.minimum(np.ceil(q.max(0)).astype(int) + 2, [w - 1, h - 1])
-        uu, vv = np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1))
-        shp = uu.shape + (ss, ss)
-        su = np.broadcast_to(uu[..., None, None] + off[None, None, None, :], shp).ravel()
-        sv = np.broadcast_to(vv[..., None, None] + off[None, None, :, None], shp).ravel()
-        d = np.concatenate([camera.unproject(np.stack([su, sv], -1)), np.ones((su.size, 1))], 1)
-        pb = ((R[:, 2] @ t) / (d @ R[:, 2]))[:, None] * d - t
-        pb = pb @ R
-        ins = ((pb[:, :2] - c[:2]) ** 2).sum(1) < radius ** 2
-        patch = cover[v0:v1 + 1, u0:u1 + 1]
-        np.maximum(patch, ins.reshape(shp[:2] + (ss * ss,)).mean(-1), out=patch)
-    img = paper - (paper - ink) * cover
-    if shading is not None:
-        img = img * shading
-    if blur > 0:
-        img = cv2.GaussianBlur(img, (0, 0), blur)
-    if noise > 0:
-        img = img + rng.normal(0, noise, img.shape)
-    return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
 def grid(nx=7, ny=5, step=12.0, z=0.0):
