@@ -79,6 +79,9 @@ class DetectParams:
 class BoardObservation:
     """The detected dots of one target, as calibration points.
 
+    Only dots whose sub-pixel fit succeeded (residual <= ``EllipseParams.max_residual_px``);
+    the tags' own dot lists also hold the stage-1 fallbacks used to read the code.
+
     Attributes
     ----------
     point_index : (P,) int
@@ -330,7 +333,12 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
             if rt2 is not None:
                 rt_board = rt2
     timings["centers"] = (_clock() - t) * 1e3
-    order = np.argsort(idx_tgt, kind="stable")
+    # Calibration points: only dots whose sub-pixel fit succeeded. Stage 1-only fallbacks
+    # (EllipseParams.keep_unrefined; residual > max_residual_px, ~0.1-0.3 px accurate) helped read
+    # the code and stay in the tags' dot lists with their residual, but are no calibration points.
+    fitted = np.concatenate([np.asarray(d.residual) for d in tags]) <= params.ellipses.max_residual_px
+    keep = np.flatnonzero(fitted)
+    order = keep[np.argsort(idx_tgt[keep], kind="stable")]
     board = BoardObservation(point_index=idx_tgt[order],
                              xy=np.concatenate([d.xy for d in tags])[order],
                              xy_ellipse=np.concatenate([d.xy_ellipse for d in tags])[order])

@@ -192,3 +192,30 @@ def test_sixteen_bit_and_colour_images(camera, tag129, rng):
 def test_huge_blank_image_is_handled(tag129):
     det = detect_image(np.full((6000, 8000), 255, np.uint8), tag129)
     assert not det and det.reason
+
+
+def test_board_observation_holds_only_sub_pixel_fitted_dots():
+    """Stage-1 fallback ellipses may help decode a tag but never become calibration points."""
+    from runecal.camera import builtin_camera
+    from runecal.detect import DetectParams, detect_image
+    from runecal.render import Look, render_view
+    from runecal.targets import rune_board
+
+    target = rune_board("rune129", sheet="A4")
+    cam = builtin_camera("strong")
+    # far and tilted: many inner dots are ~1-1.5 px across their minor axis
+    rt = np.array([0.7, 0.2, 0.1, -150.0, -100.0, 650.0])
+    img, truth = render_view(target, cam, rt, Look(), np.random.default_rng(3))
+    params = DetectParams()
+    det = detect_image(img, target, camera=cam, params=params)
+    assert det, det.reason
+    res = np.concatenate([np.asarray(d.residual) for d in det.tags])
+    n_fallback = int((res > params.ellipses.max_residual_px).sum())
+    assert len(det.board) == sum(len(d) for d in det.tags) - n_fallback
+    assert n_fallback > 10  # the scene does exercise the fallback path
+    err = np.linalg.norm(det.board.xy - truth.dot_xy[det.board.point_index], axis=1)
+    idx = np.concatenate([d.dot_index for d in det.tags])
+    err_all = np.linalg.norm(np.concatenate([d.xy for d in det.tags]) - truth.dot_xy[idx], axis=1)
+    rms, rms_all = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(err_all ** 2))
+    # fitted dots only: clearly better than with the fallbacks (0.1-0.3 px off), and sub-pixel
+    assert rms < 0.75 * rms_all and rms < 0.05, (rms, rms_all)
