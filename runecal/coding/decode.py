@@ -257,18 +257,22 @@ def _l_mul(a: list[int], b: list[int], nu: int, Z, nmax: int | None = None) -> l
 
 def _l_sub(a: list[int], b: list[int], nu: int, Z) -> list[int]:
     """``a - b`` (log domain); ``-y = y + nu/2`` since ``-1 = gamma^(nu/2)`` for odd p."""
-    half = nu // 2
     out = list(a) + [-1] * (len(b) - len(a))
+    _l_accumulate(out, b, nu // 2, nu, Z)
+    return _l_trim(out)
+
+
+def _l_accumulate(out: list[int], b: list[int], lb: int, nu: int, Z) -> None:
+    """``out += gamma^lb b`` in place (log domain, Zech logarithms; ``len(out) >= len(b)``)."""
     for k, y in enumerate(b):
         if y >= 0:
-            t = y + half
+            t = y + lb
             z = out[k]
             if z < 0:
                 out[k] = t % nu
             else:
                 zz = Z[(t - z) % nu]
                 out[k] = -1 if zz < 0 else (z + zz) % nu
-    return _l_trim(out)
 
 
 def _l_divmod(a: list[int], b: list[int], nu: int, Z) -> tuple[list[int], list[int]]:
@@ -411,15 +415,7 @@ def _l_axpby(F, a: list[int], la: int, b: list[int], lb: int) -> list[int]:
     out = [(x + la) % nu if (x >= 0 and la >= 0) else -1 for x in a]
     out += [-1] * (len(b) - len(out))
     if lb >= 0:
-        for k, y in enumerate(b):
-            if y >= 0:
-                t = y + lb
-                z = out[k]
-                if z < 0:
-                    out[k] = t % nu
-                else:
-                    zz = Z[(t - z) % nu]
-                    out[k] = -1 if zz < 0 else (z + zz) % nu
+        _l_accumulate(out, b, lb, nu, Z)
     return _l_trim(out)
 
 
