@@ -267,17 +267,7 @@ def _robust_solve(obs: Observations, points: np.ndarray, st: _State, params: Cal
             raise CalibrationError(f"only {len(act)} usable views remain (need >= 3): "
                                    + "; ".join(f"{obs.names[v]}: {st.view_reason[v]}" for v in range(V)
                                                if st.view_reason[v])[:400])
-        remap = {v: i for i, v in enumerate(act)}
-        view = np.concatenate([np.full(int(st.inlier[v].sum()), remap[v]) for v in act])
-        pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
-        q = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
-        w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
-        sol = solve_mrcal(st.lensmodel, st.intr, st.rt[act], points, view, pidx, q, w, obs.image_size,
-                          regularization=regularization)
-        st.intr = sol.intrinsics
-        st.rt[act] = sol.rt_cam_board
-        st.solution = sol
-        st.residuals = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, st.view_active)
+        _solve_inliers(obs, points, st, act, regularization)
         inl, view_ok, sigma, reasons = classify_observations(
             st.residuals, list(obs.weight), st.view_active, st.inlier, params.k_sigma, params.view_k_sigma,
             params.max_view_outlier_fraction, params.min_points_per_view, params.min_sigma_px,
@@ -301,18 +291,22 @@ def _robust_solve(obs: Observations, points: np.ndarray, st: _State, params: Cal
             break
     else:
         # the last classification changed something: re-solve once on it
-        act = [v for v in range(V) if st.view_active[v]]
-        remap = {v: i for i, v in enumerate(act)}
-        view = np.concatenate([np.full(int(st.inlier[v].sum()), remap[v]) for v in act])
-        pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
-        q = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
-        w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
-        sol = solve_mrcal(st.lensmodel, st.intr, st.rt[act], points, view, pidx, q, w, obs.image_size,
-                          regularization=regularization)
-        st.intr, st.solution = sol.intrinsics, sol
-        st.rt[act] = sol.rt_cam_board
-        st.residuals = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, st.view_active)
+        _solve_inliers(obs, points, st, [v for v in range(V) if st.view_active[v]], regularization)
     return st
+
+
+def _solve_inliers(obs: Observations, points, st: _State, act: list[int], regularization) -> None:
+    """Solve (mrcal) on the inlier dots of the active views ``act``; update ``st`` in place."""
+    remap = {v: i for i, v in enumerate(act)}
+    view = np.concatenate([np.full(int(st.inlier[v].sum()), remap[v]) for v in act])
+    pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
+    q = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
+    w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
+    sol = solve_mrcal(st.lensmodel, st.intr, st.rt[act], points, view, pidx, q, w, obs.image_size,
+                      regularization=regularization)
+    st.intr, st.solution = sol.intrinsics, sol
+    st.rt[act] = sol.rt_cam_board
+    st.residuals = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, st.view_active)
 
 
 def _rms(st: _State) -> tuple[float, int]:
