@@ -358,6 +358,72 @@ def apply_h(H: np.ndarray, p: np.ndarray) -> np.ndarray:
         return ph[:, :2] / ph[:, 2:3]
 
 
+def match_slots(planes: "DotPlanes", tree, good: np.ndarray, used: np.ndarray, H: np.ndarray, x: np.ndarray,
+                t_ref: np.ndarray, r_ref: np.ndarray, tol: float, size_tol: float | None):
+    """One-to-one association of predicted slots with detected dots (ring reading and tag check).
+
+    Each prediction takes its nearest candidate dot in the image; the dot's centre is mapped back
+    through ``H^-1`` to the reference (tag or board) plane, where distance and size are measured
+    in dot radii. A dot answers at most one slot: the closest.
+
+    Parameters
+    ----------
+    planes : DotPlanes
+        Its ``x0`` (normalized dot centres) and ``size`` (normalized dot radii).
+    tree : scipy.spatial.cKDTree
+        Over ``planes.x0[good]``.
+    good : (G,) int
+        Dot indices the tree holds.
+    used : (N,) bool
+        Dots already claimed (never matched again).
+    H : (3, 3) float
+        Reference plane -> normalized image.
+    x : (M, 2) float
+        Predicted normalized image positions of the slots (finite).
+    t_ref : (M, 2) float
+        The slots in reference coordinates.
+    r_ref : (M,) float
+        Their dot radii in reference units.
+    tol : float
+        Largest distance, in dot radii.
+    size_tol : float or None
+        Largest relative radius error; None skips the size test.
+
+    Returns
+    -------
+    slot : (K,) int
+        Indices into ``x`` of the matched slots.
+    dot : (K,) int
+        Their dots.
+    d : (K,) float
+        Distances in dot radii.
+    """
+    empty = np.zeros(0, int)
+    _, nn = tree.query(x, k=1)
+    cand = good[nn]
+    try:
+        Hi = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return empty, empty, np.zeros(0)
+    xc = planes.x0[cand]
+    wh = xc @ Hi[2, :2] + Hi[2, 2]
+    with np.errstate(all="ignore"):
+        tc = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
+        d = np.linalg.norm(tc - t_ref, axis=1) / r_ref
+        if size_tol is None:
+            size_ok = True
+        else:
+            # rectified radius: normalized size x sqrt(|det| of the Jacobian of H^-1), which is
+            # det(H^-1) / w^3 for a homography (first order over the dot)
+            rad = planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
+            size_ok = np.abs(rad / r_ref - 1.0) < size_tol
+    hit = np.flatnonzero((d < tol) & size_ok & ~used[cand])
+    hit = hit[np.argsort(d[hit], kind="stable")]
+    _, first = np.unique(cand[hit], return_index=True)
+    win = hit[first]
+    return win, cand[win], d[win]
+
+
 # ------------------------------------------------------------------------------------------
 # Candidates
 # ------------------------------------------------------------------------------------------
@@ -450,32 +516,9 @@ class _Reader:
         if self.tree is None or not inside.any():
             return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
         idx_in = np.flatnonzero(inside)
-        _, nn = self.tree.query(x[idx_in], k=1)
-        cand = self.good[nn]
-        # back to tag-reference coordinates to measure distance and size in dot radii
-        try:
-            Hi = np.linalg.inv(H)
-        except np.linalg.LinAlgError:
-            return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
-        xc = self.planes.x0[cand]
-        wh = xc @ Hi[2, :2] + Hi[2, 2]
-        with np.errstate(all="ignore"):
-            tc = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
-            d = np.linalg.norm(tc - self.t_flat[idx_in], axis=1) / self.dot_r_flat[idx_in]
-            if light:
-                size_ok = True
-            else:
-                # rectified radius: normalized size x sqrt(|det| of the Jacobian of H^-1), which
-                # is det(H^-1) / w^3 for a homography (first order over the dot)
-                rad = self.planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
-                size_ok = np.abs(rad / self.dot_r_flat[idx_in] - 1.0) < self.params.size_tol
-        hit = (d < tol) & size_ok & ~used[cand]
-        # a dot answers at most one slot: keep the closest
-        h_idx = np.flatnonzero(hit)
-        h_idx = h_idx[np.argsort(d[h_idx], kind="stable")]
-        _, first = np.unique(cand[h_idx], return_index=True)
-        win = h_idx[first]
-        slot_dot[idx_in[win]] = cand[win]
+        win, dots, _ = match_slots(self.planes, self.tree, self.good, used, H, x[idx_in], self.t_flat[idx_in],
+                                   self.dot_r_flat[idx_in], tol, None if light else self.params.size_tol)
+        slot_dot[idx_in[win]] = dots
         state[idx_in[win]] = 1
         return slot_dot.reshape(self.L, SECTORS), state.reshape(self.L, SECTORS)
 

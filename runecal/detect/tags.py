@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..targets.model import FAMILIES, RING_TO_DOT
-from .rings import SECTORS, RingCandidate, apply_h, fit_homography
+from .rings import SECTORS, RingCandidate, apply_h, fit_homography, match_slots
 
 __all__ = ["TagParams", "TagDetection", "TagVerifier"]
 
@@ -410,28 +410,10 @@ class TagVerifier:
         if not fin.any():
             return out, res
         idx = np.flatnonzero(fin)
-        _, nn = self.tree.query(x[idx], k=1)
-        cand = self.good[nn]
-        try:
-            Hi = np.linalg.inv(Hb)
-        except np.linalg.LinAlgError:
-            return out, res
-        xc = self.planes.x0[cand]
-        wh = xc @ Hi[2, :2] + Hi[2, 2]
-        with np.errstate(all="ignore"):
-            back = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
-            d = np.linalg.norm(back - xy_b[idx], axis=1) / rad_b[idx]
-            # radius on the board: normalized size x sqrt(|det J|) of H^-1 (= det(H^-1) / w^3)
-            rad = self.planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
-            size_ok = np.abs(rad / rad_b[idx] - 1) < p.size_tol
-        ok = (d < p.assoc_tol) & size_ok & ~self.used[cand]
-        # one image dot per board dot: the closest board dot wins (vectorised)
-        h = np.flatnonzero(ok)
-        h = h[np.argsort(d[h], kind="stable")]
-        _, first = np.unique(cand[h], return_index=True)
-        win = h[first]
-        out[idx[win]] = cand[win]
-        res[idx[win]] = d[win]
+        win, dots, d = match_slots(self.planes, self.tree, self.good, self.used, Hb, x[idx], xy_b[idx], rad_b[idx],
+                                   p.assoc_tol, p.size_tol)
+        out[idx[win]] = dots
+        res[idx[win]] = d
         return out, res
 
     def _verify(self, cand: RingCandidate, dec, ti: int):
