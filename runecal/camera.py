@@ -95,7 +95,7 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
 
 
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20,
-                         tol: float = 1e-14) -> np.ndarray:
+                         tol: float = 1e-14, x0: np.ndarray | None = None) -> np.ndarray:
     """Invert :func:`distort_normalized` exactly (Newton's method).
 
     Starts from ``xy_d`` itself and runs damped Newton steps on ``distort(xy) - xy_d``; converges
@@ -108,6 +108,10 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
     dist : (D,) float
         OpenCV distortion coefficients.
 
+    x0 : (N, 2) float, optional
+        Starting point (default ``xy_d``): a close guess (e.g. from a neighbour's exact inverse
+        and the local Jacobian) saves most iterations; the result is the same.
+
     Returns
     -------
     xy : (N, 2) float
@@ -117,7 +121,11 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
     dist = np.asarray(dist, float).ravel()
     if not np.any(dist):
         return xy_d.copy()
-    xy = xy_d.copy()
+    if x0 is None:
+        xy = xy_d.copy()
+    else:
+        xy = np.array(np.broadcast_to(np.asarray(x0, float), xy_d.shape))
+        xy = np.where(np.isfinite(xy), xy, xy_d)
     for _ in range(iterations):
         f, J = distort_normalized(xy, dist, jacobian=True)
         r = f - xy_d
@@ -320,9 +328,10 @@ class Camera:
         """Project board-frame points seen with pose ``rt_cam_board`` (board -> camera)."""
         return self.project(transform_points(rt_cam_board, p_board))
 
-    def unproject(self, q: np.ndarray) -> np.ndarray:
-        """Pixels -> undistorted normalized coordinates (N, 2) (exact inverse of project)."""
-        return undistort_normalized(self.pixel_to_normalized(q), self.dist)
+    def unproject(self, q: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """Pixels -> undistorted normalized coordinates (N, 2) (exact inverse of project);
+        ``x0`` an optional starting guess (see :func:`undistort_normalized`)."""
+        return undistort_normalized(self.pixel_to_normalized(q), self.dist, x0=x0)
 
     def undistort_pixels(self, q: np.ndarray) -> np.ndarray:
         """Pixels -> pixels of the same K without distortion."""

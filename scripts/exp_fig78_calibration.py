@@ -17,8 +17,9 @@ Targets (one pool of rendered views per tilt bin per target, all fully in frame,
 * ``cbA4``  a 10x6 inner-corner chessboard of 25 mm squares filling the same A4 sheet.
 
 Views are rendered for tilt bins 0-20, 20-40 and 40-60 deg; the 0-60 group is the union of the
-three bins. Each view is detected once (RUNE: ``runecal.detect.detect_image`` without a camera,
-as ``runecal calibrate`` does; chessboards: OpenCV's classic detector + cornerSubPix and
+three bins. Each view is detected as ``runecal calibrate`` detects a photo set (RUNE: two passes,
+``runecal.detect.detect_image`` without a camera, then again with the camera of a loop-free
+calibration from the whole pool's first-pass dots, see ``second_pass``; chessboards: OpenCV's classic detector + cornerSubPix and
 ``findChessboardCornersSB`` + ``CALIB_CB_ACCURACY`` through ``runecal.chessboard``), then every
 (group, N, repeat) draws N usable views and calibrates with:
 
@@ -103,7 +104,17 @@ def _calib_task(t):
     """One calibration: (camera, target key, method, group, N, repeat, view indices into the pool)."""
     cam_name, tkey, method, group, n, rep, views = t
     pool = _DATA["pools"][(cam_name, tkey)]
-    key = (t[:6], [pool["views"][v].path for v in views], _DATA["best_chess"].get((cam_name, tkey)))
+    dets = [pool["det"][v].get("rune") for v in views]
+    det_key = None
+    if dets and dets[0] is not None:  # the calibration depends on which detection pass is used
+        import hashlib
+
+        h = hashlib.sha1()
+        for d in dets:
+            h.update(np.ascontiguousarray(d["point_index"]).tobytes())
+            h.update(np.ascontiguousarray(d["xy"]).tobytes())
+        det_key = h.hexdigest()[:16]
+    key = (t[:6], [pool["views"][v].path for v in views], _DATA["best_chess"].get((cam_name, tkey)), det_key)
     return cached_result(SCRATCH / "fig78" / "calib", key, lambda: _calibrate(t))
 
 
@@ -178,6 +189,43 @@ def build_pools(cam_name: str, targets: dict, pool_n: int, seed: int, jobs: int)
         pools[(cam_name, tkey)] = {"views": [r[0] for _, r in sel], "det": [r[1] for _, r in sel],
                                    "bin": np.array([t[2] for t, _ in sel])}
     return pools
+
+
+def _redetect_task(t):
+    cam_name, tkey, v, camera = t
+    pool = _DATA["pools"][(cam_name, tkey)]
+    return rune_detect_cached(pool["views"][v], _DATA["targets"][tkey], camera=camera)
+
+
+def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dict:
+    """``runecal calibrate``'s second detection pass on a RUNE pool (in place).
+
+    As ``runecal.calibrate.pipeline.detect_two_pass`` does for a photo set: a calibration
+    without the loop from the whole pool's camera-less detections, then every view detected
+    again with that camera; the second detection replaces the first unless it has fewer tags or
+    under 90 % of its dots. Returns what happened.
+    """
+    from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+    from runecal.camera import builtin_camera
+
+    pool = pools[(cam_name, tkey)]
+    ok = usable(pool, tkey, "rune")
+    idx = np.flatnonzero(ok)
+    dets = [pool["det"][v]["rune"] for v in idx]
+    truth = builtin_camera(cam_name)
+    obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], truth.size)
+    rough = calibrate(obs, target.points, CalibrationParams(max_iterations=0)).camera
+    again = run_tasks(_redetect_task, [(cam_name, tkey, v, rough) for v in range(len(pool["views"]))], jobs,
+                      progress=f"{cam_name}/{tkey}: second pass")
+    replaced = 0
+    for v, d2 in enumerate(again):
+        d1 = pool["det"][v]["rune"]
+        n1, n2 = len(d1["point_index"]), len(d2["point_index"])
+        if d2["found"] and d2["n_tags"] >= d1["n_tags"] and n2 >= 0.9 * n1:
+            pool["det"][v] = {"rune": d2, "rune_pass1": d1}
+            replaced += 1
+    return {"rough_projection_error_px": float(projection_error_vs_truth(rough, truth)[0]),
+            "views_first_pass_usable": int(ok.sum()), "views_replaced": replaced}
 
 
 def usable(pool: dict, tkey: str, det_name: str) -> np.ndarray:
@@ -353,8 +401,15 @@ def main(args) -> int:
         print(f"[{cam_name}] rendering and detecting {len(TARGET_KEYS)} x {len(BINS)} x {preset['pool']} views", flush=True)
         pools = build_pools(cam_name, targets, preset["pool"], args.seed, args.jobs)
         _DATA["pools"].update(pools)
+        two_pass = {}
+        for tkey in TARGET_KEYS:
+            if targets[tkey].kind == "rune":
+                two_pass[tkey] = second_pass(_DATA["pools"], cam_name, tkey, targets[tkey], args.jobs)
+                print(f"  {tkey} second detection pass: {two_pass[tkey]}", flush=True)
         for tkey in TARGET_KEYS:
             ds = detection_stats(pools[(cam_name, tkey)], targets[tkey])
+            if tkey in two_pass:
+                ds["two_pass"] = two_pass[tkey]
             det_stats[f"{cam_name}/{tkey}"] = ds
             if targets[tkey].kind == "chessboard":
                 e = {m: ds[m]["median_point_rms_px"] if ds[m]["median_point_rms_px"] is not None else np.inf for m in ds}
@@ -437,8 +492,10 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
           "read noise 2 grey levels, 8 bit, area sampling 4x4).",
           "* Targets: " + "; ".join(f"`{k}` = {LABEL[k]} ({targets[k].name}, {len(targets[k].points)} points, sheet "
                                      f"{targets[k].sheet_size[0]:g} x {targets[k].sheet_size[1]:g} mm)" for k in TARGET_KEYS) + ".",
-          "* Detection once per view: RUNE by `runecal.detect.detect_image` without a camera (focal estimated, as "
-          "`runecal calibrate`); a RUNE view is usable with >= 12 dots. Chessboards by `runecal.chessboard."
+          "* Detection once per view for chessboards; RUNE in `runecal calibrate`'s two passes: "
+          "`runecal.detect.detect_image` without a camera (focal estimated), a loop-free calibration from the "
+          "whole pool's first-pass dots, every view detected again with that camera (kept unless it has fewer "
+          "tags or under 90 % of the first pass's dots); a RUNE view is usable with >= 12 dots. Chessboards by `runecal.chessboard."
           "detect_chessboard` with `method='classic'` (findChessboardCorners + cornerSubPix) and `method='sb'` "
           "(findChessboardCornersSB + CALIB_CB_ACCURACY); a chessboard view is usable only when the whole board is "
           "found. 'OpenCV's best' = the detector with the smaller median corner error vs truth on the pool.",

@@ -137,3 +137,18 @@ def test_compose_and_invert_rt():
     p = rng.normal(size=(7, 3))
     assert np.allclose(transform_points(compose_rt(a, b), p), transform_points(a, transform_points(b, p)))
     assert np.allclose(transform_points(compose_rt(invert_rt(a), a), p), p, atol=1e-9)
+
+
+def test_undistort_from_a_guess_is_the_same_inverse():
+    from runecal.camera import distort_normalized, undistort_normalized
+
+    cam = builtin_camera("strong")
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-0.6, 0.6, (500, 2))
+    xd = distort_normalized(x, cam.dist)
+    plain = undistort_normalized(xd, cam.dist)
+    guess = undistort_normalized(xd, cam.dist, x0=x + rng.normal(0, 1e-3, x.shape))
+    assert np.max(np.abs(plain - x)) < 1e-12 and np.max(np.abs(guess - x)) < 1e-12
+    bad = x.copy()
+    bad[:10] = np.nan  # a non-finite guess falls back to the distorted point
+    assert np.max(np.abs(undistort_normalized(xd, cam.dist, x0=bad) - x)) < 1e-12

@@ -16,7 +16,7 @@ from ..errors import CalibrationError, InputFileError
 from .observations import Observations, observations_from_detections
 from .solve import CalibrationParams, CalibrationResult, calibrate
 
-__all__ = ["observations_from_image_detections", "calibrate_detections", "calibrate_inputs"]
+__all__ = ["observations_from_image_detections", "detect_two_pass", "calibrate_detections", "calibrate_inputs"]
 
 
 def observations_from_image_detections(dets: Sequence, target) -> tuple[Observations, list[str], list[str]]:
@@ -54,6 +54,64 @@ def observations_from_image_detections(dets: Sequence, target) -> tuple[Observat
     return obs, names, notes
 
 
+def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
+                    jobs: int = 1, progress: bool = True) -> tuple[list, list[str]]:
+    """Detect without a camera, calibrate roughly, detect again with that camera.
+
+    Without a camera the detector guesses the focal length and ignores the lens distortion;
+    under strong distortion that guess is poor (the vote is biased by the compressed dots near
+    the border) and small, foreshortened tags are hard to read. Pass 1 therefore runs with a
+    cheap search (``RingParams.max_failures = 2``; pass 2 uses 4); the views it finds give a calibration
+    without the re-localisation loop (robust: the few dots pass 1 mis-labels under strong
+    distortion are rejected there); pass 2 re-detects every image with that camera and the
+    full search (stages 1-2 are reused). A pass-2 result replaces pass 1's unless it has fewer
+    tags or under 90 % of its dots: with the lens modelled its readings cover whole rings and
+    its dot labels are right where pass 1, fitting homographies to distorted rings, can take a
+    neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
+    2.5 px; reports/exp_fig78.md).
+
+    Returns
+    -------
+    detections : list of ImageDetections
+    notes : list of str
+    """
+    from dataclasses import replace
+
+    from ..detect.pipeline import DetectParams, detect_paths, redetect_paths
+
+    dp = DetectParams()
+    fast = replace(dp, rings=replace(dp.rings, max_failures=2))
+    dets = detect_paths(files, target, camera=None, focal=focal, params=fast, jobs=jobs, progress=progress)
+    notes: list[str] = []
+    todo = [i for i, d in enumerate(dets) if not d.skipped and d.ellipses is not None and len(d.ellipses)]
+    if not todo:
+        return dets, notes
+    try:
+        obs, _, _ = observations_from_image_detections(dets, target)
+        rough = calibrate(obs, target.points, replace(params, max_iterations=0))
+    except (CalibrationError, ValueError) as e:
+        notes.append(f"second detection pass skipped: no first calibration ({e})")
+        return dets, notes
+    cam = rough.camera
+    # with the lens modelled good tags read at the first attempts; 4 bounds the unreadable ones
+    # (30 strong-lens views: same dots as no bound, 1.6x faster)
+    again = redetect_paths([dets[i] for i in todo], target, cam, replace(dp, rings=replace(dp.rings, max_failures=4)),
+                           jobs=jobs)
+    n_more = n_kept = 0
+    for i, d in zip(todo, again):
+        old = dets[i].board
+        n_old = 0 if old is None else len(old)
+        n_new = 0 if d.board is None else len(d.board)
+        if n_new == 0 or len(d.tags) < len(dets[i].tags) or n_new < 0.9 * n_old:
+            n_kept += 1
+            continue
+        n_more += n_new > n_old
+        dets[i] = d
+    notes.append(f"second detection pass (with the first-pass camera) in {len(todo)} images: "
+                 f"more dots in {n_more}, first pass kept in {n_kept}")
+    return dets, notes
+
+
 def calibrate_detections(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
                          jobs: int = 1) -> tuple[CalibrationResult, list[str]]:
     """Calibrate, with the image re-localisation loop when the images are readable."""
@@ -72,8 +130,12 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
 def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model: str = "opencv5",
                      iterations: int = 5, focal: float | None = None, jobs: int = 1, k_sigma: float = 4.0,
                      report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
-                     argv: list[str] | None = None, truth=None) -> dict:
+                     argv: list[str] | None = None, truth=None, two_pass: bool = True) -> dict:
     """The ``runecal calibrate`` pipeline.
+
+    With ``two_pass`` (default) and images as input, detection runs twice (see
+    :func:`detect_two_pass`): once without a camera, then again with the camera calibrated from
+    the first pass in the images where tags are missing.
 
     Returns
     -------
@@ -109,7 +171,11 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         files = list_images(list(inputs))
         if not files:
             raise InputFileError("no images found in " + ", ".join(map(str, inputs)))
-        dets = detect_paths(files, target, camera=None, focal=focal, jobs=jobs, progress=progress)
+        if two_pass:
+            dets, n1 = detect_two_pass(files, target, params, focal=focal, jobs=jobs, progress=progress)
+            notes += n1
+        else:
+            dets = detect_paths(files, target, camera=None, focal=focal, jobs=jobs, progress=progress)
         obs, paths, n2 = observations_from_image_detections(dets, target)
         notes += n2
     t_det = time.perf_counter() - t0

@@ -26,6 +26,23 @@ from .observations import Observations
 __all__ = ["image_relocalizer"]
 
 
+def _refine_task(args):
+    """Worker-process step of the ``model`` hook: read one image and refine its dots (None for a
+    view without a pose or dots)."""
+    import cv2
+
+    from ..detect.refine import refine_dots
+    from ..errors import InputFileError
+
+    path, camera, rt, xyz, radius, rp = args
+    if not np.all(np.isfinite(rt)) or len(xyz) == 0:
+        return None
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InputFileError(f"cannot read image {path}")
+    return refine_dots(img, camera, rt, xyz, radius, rp)
+
+
 def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], target, initial: Observations,
                       jobs: int = 1, params=None, method: str = "model",
                       weighted: bool = False) -> Callable[[Camera, np.ndarray], Observations]:
@@ -40,7 +57,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
     initial : Observations
         The dots each view saw in the first detection (the loop re-localises those).
     jobs : int
-        Threads (the image work releases the GIL in OpenCV/numpy).
+        Worker processes for ``model`` with image paths (the fit is GIL-bound numpy), threads
+        otherwise.
     params : runecal.detect.refine.RefineParams (``model``) or
         runecal.detect.ellipses.EllipseParams (``conic``), optional
     method : {'model', 'conic'}
@@ -86,10 +104,15 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         def one(args):
             v, camera, rt = args
             idx = initial.point_index[v]
-            w0 = initial.weight[v]
             if not np.all(np.isfinite(rt)) or len(idx) == 0:
+                return finish(v, None)
+            return finish(v, refine_dots(load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp))
+
+        def finish(v, r):
+            idx = initial.point_index[v]
+            w0 = initial.weight[v]
+            if r is None:
                 return initial.q[v], np.ones(len(idx), bool), w0
-            r = refine_dots(load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp)
             ok = r.ok & np.all(np.isfinite(r.xy), axis=1)
             w = w0
             if weighted and ok.any():
@@ -114,9 +137,22 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             ok &= np.all(np.isfinite(xy), axis=1)
             return np.where(ok[:, None], xy, initial.q[v]), ok, initial.weight[v]
 
+    use_procs = method == "model" and not callable(images) and jobs > 1
+
     def hook(camera: Camera, rt_cam_board: np.ndarray) -> Observations:
         tasks = [(v, camera, rt_cam_board[v]) for v in range(initial.n_views)]
-        if jobs > 1:
+        if use_procs:
+            # worker processes: the model fit is many small numpy operations (GIL-bound)
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            ptasks = [(str(images[v]), camera, rt, target.dot_xyz[initial.point_index[v]],
+                       target.dot_radius[initial.point_index[v]], rp) for v, camera, rt in tasks]
+            with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+                refined = list(ex.map(_refine_task, ptasks))
+            out = [finish(v, r) for (v, _, _), r in zip(tasks, refined)]
+        elif jobs > 1:
             from concurrent.futures import ThreadPoolExecutor
 
             with ThreadPoolExecutor(max_workers=int(jobs)) as ex:

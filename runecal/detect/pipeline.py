@@ -21,12 +21,13 @@ from typing import Sequence
 import numpy as np
 
 from ..camera import Camera, distort_normalized
-from .ellipses import EllipseParams, find_ellipses
+from .ellipses import EllipseParams, Ellipses, find_ellipses
 from .focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies
 from .rings import RingParams, dot_planes, find_rings
 from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
 
 __all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "list_images",
+           "redetect_paths",
            "IMAGE_EXTENSIONS"]
 
 #: Clock of ``ImageDetections.timings_ms`` (wall time). Benchmarks on a shared machine set it
@@ -134,6 +135,9 @@ class ImageDetections:
         Why nothing was found or the image was skipped ('' when tags were found).
     skipped : bool
         True when the image could not be processed at all (unreadable, bad size, ...).
+    ellipses : Ellipses or None
+        The image's dot candidates (stages 1-2); pass them back to :func:`detect_image` to
+        detect again with another camera without refitting them (:func:`redetect_paths`).
     """
 
     path: str
@@ -150,6 +154,7 @@ class ImageDetections:
     centre_kind: str = "ellipse"
     reason: str = ""
     skipped: bool = False
+    ellipses: Ellipses | None = field(default=None, repr=False, compare=False)
 
     def __bool__(self) -> bool:
         return len(self.tags) > 0
@@ -188,7 +193,8 @@ def _image_shape(image) -> tuple[int, int]:
 
 
 def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal: float | None = None,
-                 params: DetectParams = DetectParams(), path: str = "") -> ImageDetections:
+                 params: DetectParams = DetectParams(), path: str = "",
+                 ellipses: Ellipses | None = None) -> ImageDetections:
     """Detect the tags of ``target`` in one image.
 
     Parameters
@@ -205,6 +211,9 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     params : DetectParams
     path : str
         Recorded in the result.
+    ellipses : Ellipses, optional
+        Stages 1-2 already run on this image (``ImageDetections.ellipses`` of an earlier
+        detection with the same ``params.ellipses``): skipped, only stages 3-6 run.
 
     Returns
     -------
@@ -234,13 +243,18 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
                            f"{camera.size[0]}x{camera.size[1]}", skipped=True)
     t = _clock()
-    try:
-        ell = find_ellipses(image, params.ellipses)
-    except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
-        return done(reason=str(e), skipped=True)
+    if ellipses is not None:
+        if not isinstance(ellipses, Ellipses):
+            raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+        ell = ellipses
+    else:
+        try:
+            ell = find_ellipses(image, params.ellipses)
+        except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
+            return done(reason=str(e), skipped=True)
     timings["ellipses"] = (_clock() - t) * 1e3
     if not ell:
-        return done(reason=ell.reason or "no dot candidates", n_ellipses=0)
+        return done(reason=ell.reason or "no dot candidates", n_ellipses=0, ellipses=ell)
 
     fest = None
     rparams = params.rings
@@ -273,11 +287,19 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         finally:
             t_verify[0] += _clock() - t0
 
+    def complete(found):
+        t0 = _clock()
+        try:
+            return verifier.complete(found)
+        finally:
+            t_verify[0] += _clock() - t0
+
     families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
     t = _clock()
     stats: dict = {}
     n_tags = {f: sum(tg.family == f for tg in target.tags) for f in families}
-    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats, max_tags=n_tags)
+    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats, max_tags=n_tags,
+                      complete=complete if len(target.tags) > 1 else None)
     timings["rings"] = (_clock() - t - t_verify[0]) * 1e3
     timings["tags"] = t_verify[0] * 1e3
     if not tags:
@@ -286,7 +308,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
             top = max(verifier.rejections, key=verifier.rejections.get)
             reason += f" ({stats.get('verified', 0)} readings verified; most common rejection: {top})"
         return done(reason=reason, n_ellipses=len(ell), camera_source=source, camera=cam, focal=fest,
-                    rejections=dict(verifier.rejections))
+                    rejections=dict(verifier.rejections), ellipses=ell)
 
     # pose (board and per tag), focal refinement when uncalibrated
     t = _clock()
@@ -344,7 +366,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
                              xy_ellipse=np.concatenate([d.xy_ellipse for d in tags])[order])
     return done(tags=tuple(sorted(tags, key=lambda d: (d.tag_index, d.id))), board=board,
                 rt_cam_board=rt_board, camera_source=source, camera=cam, focal=fest,
-                n_ellipses=len(ell), rejections=dict(verifier.rejections), centre_kind=kind)
+                n_ellipses=len(ell), rejections=dict(verifier.rejections), centre_kind=kind, ellipses=ell)
 
 
 # ------------------------------------------------------------------------------------------
@@ -386,13 +408,13 @@ def read_image(path: str) -> np.ndarray | None:
     return img
 
 
-def _detect_one(path: str, target, camera, focal, params) -> ImageDetections:
+def _detect_one(path: str, target, camera, focal, params, ellipses=None) -> ImageDetections:
     img = read_image(path)
     if img is None:
         return ImageDetections(path=path, size=(0, 0), reason="unreadable or empty image file",
                                skipped=True)
     try:
-        return detect_image(img, target, camera=camera, focal=focal, params=params, path=path)
+        return detect_image(img, target, camera=camera, focal=focal, params=params, path=path, ellipses=ellipses)
     except ValueError as e:
         h, w = img.shape[:2] if hasattr(img, "shape") else (0, 0)
         return ImageDetections(path=path, size=(int(w), int(h)), reason=f"bad image: {e}", skipped=True)
@@ -400,6 +422,38 @@ def _detect_one(path: str, target, camera, focal, params) -> ImageDetections:
 
 def _worker(args):
     return _detect_one(*args)
+
+
+def _reworker(args):
+    path, target, camera, params, ellipses = args
+    return _detect_one(path, target, camera, None, params, ellipses)
+
+
+def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
+                   params: DetectParams = DetectParams(), jobs: int = 1) -> list[ImageDetections]:
+    """Detect again, with ``camera``, in the images of earlier detections (their ``path``).
+
+    Stages 1-2 are not rerun where a detection holds its ``ellipses`` (same
+    ``params.ellipses`` assumed); the images are read again for stage 5's grey-level tests.
+    Results in input order; entries without a path are returned unchanged.
+    """
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    todo = [i for i, d in enumerate(dets) if d.path and not d.skipped]
+    args = [(dets[i].path, target, camera, params, dets[i].ellipses) for i in todo]
+    out = list(dets)
+    if int(jobs) == 1 or len(args) < 2:
+        res = [_reworker(a) for a in args]
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+            res = list(ex.map(_reworker, args))
+    for i, r in zip(todo, res):
+        out[i] = r
+    return out
 
 
 def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | None = None,

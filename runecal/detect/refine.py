@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera, R_from_r, distort_normalized
+from ..camera import Camera, R_from_r, distort_normalized, transform_points
 
 __all__ = ["RefineParams", "RefinedDots", "refine_dots", "board_plane_map"]
 
@@ -174,7 +174,7 @@ class RefinedDots:
         return len(self.ok)
 
 
-def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray):
+def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray, x0: np.ndarray | None = None):
     """Board-plane points of pixels and the Jacobian of the map (exact inverse distortion).
 
     Parameters
@@ -184,6 +184,8 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray):
         Board -> camera pose (Rodrigues rad, mm).
     q : (..., 2) float, pixels
         Pixel positions ``(u, v)``.
+    x0 : (..., 2) float, optional
+        Guess of their undistorted normalized coordinates (speeds up the exact inverse).
 
     Returns
     -------
@@ -194,7 +196,7 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray):
         ``J[..., i, j] = d p_i / d q_j``.
     """
     q = np.asarray(q, float)
-    xy = camera.unproject(q)  # undistorted normalized
+    xy = camera.unproject(q, x0=x0)  # undistorted normalized
     _, Jd = distort_normalized(xy, camera.dist, jacobian=True)  # d xy_d / d xy
     R = R_from_r(np.asarray(rt_cam_board, float)[:3])
     H = np.column_stack([R[:, 0], R[:, 1], np.asarray(rt_cam_board, float)[3:6]])
@@ -211,10 +213,22 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray):
     Jh[..., 0, 1] = (Hi[0, 1] - X * Hi[2, 1]) * iw
     Jh[..., 1, 0] = (Hi[1, 0] - Y * Hi[2, 0]) * iw
     Jh[..., 1, 1] = (Hi[1, 1] - Y * Hi[2, 1]) * iw
-    Kinv = np.linalg.inv(camera.K[:2, :2])
-    with np.errstate(invalid="ignore"):
-        Jq = np.linalg.solve(Jd, np.broadcast_to(Kinv, Jd.shape))  # d xy / d q
+    Jq = _inv2(Jd) @ np.linalg.inv(camera.K[:2, :2])  # d xy / d q
     return np.stack([X, Y], -1), Jh @ Jq
+
+
+def _inv2(A: np.ndarray) -> np.ndarray:
+    """Inverses of (..., 2, 2) matrices in closed form (NaN where singular)."""
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    det = a * d - b * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        idet = np.where(det != 0, 1.0 / np.where(det != 0, det, 1.0), np.nan)
+    out = np.empty(A.shape)
+    out[..., 0, 0] = d * idet
+    out[..., 0, 1] = -b * idet
+    out[..., 1, 0] = -c * idet
+    out[..., 1, 1] = a * idet
+    return out
 
 
 def _gray(image) -> np.ndarray:
@@ -247,7 +261,66 @@ def _distance(px, py, J, cx, cy, rho):
     return D / G, D, r_safe, nx, ny, G, mx, my
 
 
+_CHORD_LIB = []  # [] not looked for yet; [None] unavailable; [fn] loaded
+
+
+def _chord_lib():
+    """The compiled ``_chord_ink`` (``runecal/detect/_chordink.c``) or None.
+
+    None when it is not built (no C compiler at install time) or ``RUNECAL_NATIVE=0``.
+    """
+    import os
+
+    if os.environ.get("RUNECAL_NATIVE", "").strip() == "0":
+        return None
+    if not _CHORD_LIB:
+        fn = None
+        try:
+            import ctypes
+            import importlib.util
+
+            spec = importlib.util.find_spec("runecal.detect._chordink")
+            if spec is not None and spec.origin and os.path.isfile(spec.origin):
+                dp = ctypes.POINTER(ctypes.c_double)
+                fn = ctypes.CDLL(spec.origin).runecal_chord_ink
+                fn.argtypes = [ctypes.c_int64] + [dp] * 10 + [ctypes.c_int64, dp, dp, ctypes.c_int] + [dp] * 5
+                fn.restype = ctypes.c_int
+        except Exception:  # noqa: BLE001 - any failure means "use numpy"
+            fn = None
+        _CHORD_LIB.append(fn)
+    return _CHORD_LIB[0]
+
+
 def _chord_ink(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):
+    """:func:`_chord_ink_numpy`, by the compiled kernel when it is built (same results up to
+    rounding; ``tests/detect/test_refine.py`` compares them)."""
+    fn = _chord_lib()
+    if fn is None:
+        return _chord_ink_numpy(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv)
+    import ctypes
+
+    J = np.asarray(J, float)
+    arrs = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), J[..., 0, 0], J[..., 0, 1],
+                               J[..., 1, 0], J[..., 1, 1], np.asarray(cx, float), np.asarray(cy, float),
+                               np.asarray(rr, float), np.asarray(sg, float))
+    shape = arrs[0].shape
+    flat = [np.ascontiguousarray(a, float).ravel() for a in arrs]
+    n = flat[0].size
+    gy = np.ascontiguousarray(gh_y, float)
+    gw = np.ascontiguousarray(gh_w, float)
+    outs = [np.empty(n) for _ in range(5 if deriv else 1)]
+    dp = ctypes.POINTER(ctypes.c_double)
+
+    def ptr(a):
+        return a.ctypes.data_as(dp)
+
+    o = [ptr(a) for a in outs] + [None] * (5 - len(outs))
+    fn(n, *[ptr(a) for a in flat], len(gy), ptr(gy), ptr(gw), int(bool(deriv)), *o)
+    res = [a.reshape(shape) for a in outs]
+    return tuple(res) if deriv else res[0]
+
+
+def _chord_ink_numpy(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):
     """Blurred ink fraction of a dot at pixels, and its derivatives (the forward model).
 
     The isotropic Gaussian PSF (sigma ``sg`` px) at pixel ``q`` is split into a part along the
@@ -391,7 +464,10 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     q0 = camera.project_board(rt, P3)
     fin = np.all(np.isfinite(q0), 1)
     q0s = np.where(fin[:, None], q0, 0.0)
-    p0, J0 = board_plane_map(camera, rt, q0s)
+    pc = transform_points(rt, P3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = pc[:, :2] / pc[:, 2:3]  # the centres' undistorted normalized coordinates, exactly
+    p0, J0 = board_plane_map(camera, rt, q0s, x0=xc)
     fin &= np.all(np.isfinite(p0), 1) & np.all(np.isfinite(J0), axis=(1, 2))
     J0 = np.where(fin[:, None, None], J0, np.eye(2))
     A0 = np.linalg.inv(J0)  # pixels per mm at the centre
@@ -421,7 +497,13 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     in_box = (np.abs(du)[None] <= half[idx, None]) & (np.abs(dv)[None] <= half[idx, None])
     # board points and Jacobians of the box pixels (once per patch)
     qb = np.stack([U[in_box], V[in_box]], -1).astype(float)
-    pb, Jb = board_plane_map(camera, rt, qb)
+    # start the exact inverse distortion of the box pixels from their centre's, moved by the
+    # local inverse Jacobian (Newton then needs ~2 iterations instead of ~8)
+    bid = np.nonzero(in_box)[0]
+    _, Jd0 = distort_normalized(xc[idx], camera.dist, jacobian=True)
+    Jq0 = _inv2(Jd0) @ np.linalg.inv(camera.K[:2, :2])
+    x0b = xc[idx][bid] + np.einsum("nij,nj->ni", Jq0[bid], qb - q0s[idx][bid])
+    pb, Jb = board_plane_map(camera, rt, qb, x0=x0b)
     okb = np.all(np.isfinite(pb), 1) & np.all(np.isfinite(Jb), axis=(1, 2))
     cid = np.nonzero(in_box)[0]
     dpred = _distance(pb[:, 0], pb[:, 1], Jb, c[idx][cid, 0], c[idx][cid, 1], rho[idx][cid])[0]
@@ -461,8 +543,11 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     d0 = _distance(PX, PY, JJ, cxi, cyi, rhoi)[0]
     out_m = (d0 > 1.5) & vb
     in_m = (d0 < -1.0) & vb
-    paper = np.array([np.median(VAL[i][out_m[i]]) if out_m[i].any() else VAL[i][vb[i]].max() for i in range(n)])
-    ink = np.array([VAL[i][in_m[i]].min() if in_m[i].any() else VAL[i][vb[i]].min() for i in range(n)])
+    has_o, has_i = out_m.any(1), in_m.any(1)
+    with np.errstate(invalid="ignore"):
+        paper = np.where(has_o, np.nanmedian(np.where(out_m, VAL, np.nan), axis=1) if has_o.any() else 0.0,
+                         np.where(vb, VAL, -np.inf).max(1))
+        ink = np.where(has_i, np.where(in_m, VAL, np.inf).min(1), np.where(vb, VAL, np.inf).min(1))
     th = np.zeros((n, _NP))
     th[:, 2] = 1.0
     th[:, 3] = params.sigma0_px
@@ -483,7 +568,6 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
         pr_i, pr_c, pr_j = (np.concatenate(z) for z in (li, lc, lj))
     gh_y, gh_w = np.polynomial.hermite_e.hermegauss(params.tangent_nodes)
     gh_w = gh_w / gh_w.sum()
-    W = VALID.copy()
     lam = 1e-4
     eye = np.eye(_NP)
     active = np.ones(n, bool)
@@ -491,58 +575,73 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     fail_local = np.zeros(n, bool)
     R = np.zeros((n, m))
     cov_px = np.full((n, 2, 2), np.nan)
+    cxy = c[idx]
+    rho_i = rho[idx]
     for it in range(params.iterations):
-        ox, oy, s, sg, Pl, A = (th[:, j:j + 1] for j in range(_NP))
+        # only the dots still moving are evaluated (a frozen dot keeps its last residuals and
+        # covariance; as a neighbour it contributes with its final parameters)
+        rows = np.flatnonzero(active)
+        if len(rows) == 0:
+            break
+        tr = th[rows]
+        ox, oy, s, sg, Pl, A = (tr[:, j:j + 1] for j in range(_NP))
         sg = np.maximum(sg, 0.05)
-        f, dfo_x, dfo_y, dfr, dfs = _chord_ink(PX, PY, JJ, cxi + ox, cyi + oy, s * rhoi, sg, gh_y, gh_w, True)
+        PXr, PYr, JJr, VALr, VALIDr = PX[rows], PY[rows], JJ[rows], VAL[rows], VALID[rows]
+        f, dfo_x, dfo_y, dfr, dfs = _chord_ink(PXr, PYr, JJr, cxi[rows] + ox, cyi[rows] + oy, s * rhoi[rows], sg,
+                                               gh_y, gh_w, True)
         model = Pl - A * f
         if len(pr_i):
-            t = th[pr_j]
-            fj = _chord_ink(PX[pr_i, pr_c], PY[pr_i, pr_c], JJ[pr_i, pr_c], c[idx][pr_j, 0] + t[:, 0],
-                            c[idx][pr_j, 1] + t[:, 1], t[:, 2] * rho[idx][pr_j], np.maximum(t[:, 3], 0.05),
-                            gh_y, gh_w, False)
-            model -= np.bincount(pr_i * m + pr_c, t[:, 5] * fj, n * m).reshape(n, m)
-        res = VAL - model
+            pos = np.full(n, -1)
+            pos[rows] = np.arange(len(rows))
+            sel = pos[pr_i] >= 0
+            if sel.any():
+                qi, qc, qj = pr_i[sel], pr_c[sel], pr_j[sel]
+                t = th[qj]
+                fj = _chord_ink(PX[qi, qc], PY[qi, qc], JJ[qi, qc], cxy[qj, 0] + t[:, 0],
+                                cxy[qj, 1] + t[:, 1], t[:, 2] * rho_i[qj], np.maximum(t[:, 3], 0.05),
+                                gh_y, gh_w, False)
+                model -= np.bincount(pos[qi] * m + qc, t[:, 5] * fj, len(rows) * m).reshape(len(rows), m)
+        res = VALr - model
         if it >= 1:
             ar = np.abs(res)
-            scale_r = 1.25 * (ar * VALID).sum(1) / np.maximum(counts, 1)
+            scale_r = 1.25 * (ar * VALIDr).sum(1) / np.maximum(counts[rows], 1)
             kh = params.huber_k * np.maximum(scale_r, 0.25)[:, None]
-            W = np.minimum(kh / np.maximum(ar, 1e-12), 1.0) * VALID
-        R = np.where(active[:, None], res, R)
-        if not active.any():
-            break
-        Jm = np.empty((n, _NP, m))
+            Wr = np.minimum(kh / np.maximum(ar, 1e-12), 1.0) * VALIDr
+        else:
+            Wr = VALIDr
+        R[rows] = res
+        Jm = np.empty((len(rows), _NP, m))
         Jm[:, 0] = -A * dfo_x
         Jm[:, 1] = -A * dfo_y
-        Jm[:, 2] = -A * dfr * rhoi
+        Jm[:, 2] = -A * dfr * rhoi[rows]
         Jm[:, 3] = -A * dfs
         Jm[:, 4] = 1.0
         Jm[:, 5] = -f
-        Jw = Jm * W[:, None, :]
+        Jw = Jm * Wr[:, None, :]
         Hs = Jw @ np.swapaxes(Jm, 1, 2)
         gs = (Jw * res[:, None, :]).sum(2)
         dg = np.einsum("nii->ni", Hs)
         Hs = Hs + lam * dg[:, :, None] * eye + 1e-12 * eye * np.maximum(dg.max(1), 1e-300)[:, None, None]
-        good = np.all(np.isfinite(Hs), axis=(1, 2)) & np.all(np.isfinite(gs), 1) & (dg[:, 0] > 0) & okfit
+        good = np.all(np.isfinite(Hs), axis=(1, 2)) & np.all(np.isfinite(gs), 1) & (dg[:, 0] > 0) & okfit[rows]
         Hs[~good] = eye
         gs[~good] = 0.0
         step = np.linalg.solve(Hs, gs[..., None])[..., 0]
         # centre covariance (pixels^2 per unit noise variance) from this evaluation's Hessian
         Ci = np.linalg.inv(Hs)[:, :2, :2]
-        cov_px = np.where(active[:, None, None], A0[idx] @ Ci @ np.swapaxes(A0[idx], 1, 2), cov_px)
-        spx = np.einsum("nij,nj->ni", A0[idx], step[:, :2])
+        A0r = A0[idx][rows]
+        cov_px[rows] = A0r @ Ci @ np.swapaxes(A0r, 1, 2)
+        spx = np.einsum("nij,nj->ni", A0r, step[:, :2])
         sn = np.hypot(spx[:, 0], spx[:, 1])
         big = sn > 1.0
         step[big] *= (1.0 / sn[big])[:, None]
         step[:, 2] = np.clip(step[:, 2], -0.1, 0.1)
-        step[:, 3] = np.clip(step[:, 3], -0.5 * th[:, 3], 0.5 * th[:, 3])
-        step[~active] = 0.0
-        fail_local |= active & ~good
-        th += step
+        step[:, 3] = np.clip(step[:, 3], -0.5 * tr[:, 3], 0.5 * tr[:, 3])
+        fail_local[rows] |= ~good
+        th[rows] += step
         if it >= 1:
-            active &= ~(sn < params.tol_px) & good
+            active[rows] = ~(sn < params.tol_px) & good
         else:
-            active &= good
+            active[rows] = good
     # -- outputs and checks --------------------------------------------------------------------
     off = th[:, :2]
     xy = camera.project_board(rt, np.column_stack([c[idx] + off, np.zeros(n)]))

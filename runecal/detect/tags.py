@@ -86,6 +86,18 @@ class TagParams:
         Fewest read (non-erased) symbols for a target match. None: 16 for RUNE-43 (16 bits) and
         8 for RUNE-129 (8 x log2 7 = 22 bits; a tag 70% hidden shows ~12 sectors).
     match_margin : int, default 6, symbols
+    board_guided : bool, default True
+        On a multi-tag board, once a tag is decoded the board layout predicts where every other
+        tag lies: each missing tag is then looked for at its predicted place (starting from the
+        homography of the nearest decoded tag, associated at ``guide_tol``, refitted, associated
+        again at ``assoc_tol``) and accepted by the same geometric checks as a decoded tag
+        (enough of the expected dots, fit residual, few dots in the codeword's empty slots),
+        without a ring search or decoding. This finds tags that cannot be decoded on their own
+        (cut by the image border, tiny or heavily foreshortened) and saves the search for them.
+        Such detections have ``guided = True``.
+    guide_tol : float, default 1.2, dot radii
+        Association tolerance of the prediction from a neighbouring tag (its homography carries
+        no lens distortion when the camera is only guessed).
     """
 
     assoc_tol: float = 0.5
@@ -103,9 +115,11 @@ class TagParams:
     match_max_errors: int = 1
     match_min_known: int | None = None
     match_margin: int = 6
+    board_guided: bool = True
+    guide_tol: float = 1.2
 
     def __post_init__(self) -> None:
-        for name in ("assoc_tol", "size_tol", "outlier_k", "sigma_floor", "max_rms"):
+        for name in ("assoc_tol", "size_tol", "outlier_k", "sigma_floor", "max_rms", "guide_tol"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if not 0 <= self.min_fraction <= 1:
@@ -167,6 +181,10 @@ class TagDetection:
         or focal-length estimate used.
     centre_kind : str
         ``"ellipse"`` (xy = ellipse centres) or ``"projected"`` (bias-corrected).
+    guided : bool
+        Found from the board layout and a decoded neighbour (``TagParams.board_guided``), not
+        decoded on its own: ``rotation`` is then 0 (board orientation), ``errors`` the dots in
+        empty slots, ``erasures`` the sectors with no dot found, ``margin`` 0.
     """
 
     family: str
@@ -192,6 +210,7 @@ class TagDetection:
     n_spurious: int
     rt_cam_tag: np.ndarray | None = None
     centre_kind: str = "ellipse"
+    guided: bool = False
 
     def __len__(self) -> int:
         return len(self.dot_index)
@@ -394,7 +413,7 @@ class TagVerifier:
                                margin=int(best[1][0] - e) if len(best) > 1 else int(known.sum()))
 
     # -- verification ---------------------------------------------------------------------
-    def _associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray):
+    def _associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray, tol: float | None = None):
         """Nearest unused image dot to each board point under homography ``Hb`` (board -> norm).
 
         Returns (image dot index or -1 (M,), board residual in dot radii (M,)).
@@ -411,7 +430,7 @@ class TagVerifier:
             return out, res
         idx = np.flatnonzero(fin)
         win, dots, d = match_slots(self.planes, self.tree, self.good, self.used, Hb, x[idx], xy_b[idx], rad_b[idx],
-                                   p.assoc_tol, p.size_tol)
+                                   p.assoc_tol if tol is None else tol, p.size_tol)
         out[idx[win]] = dots
         res[idx[win]] = d
         return out, res
@@ -441,6 +460,22 @@ class TagVerifier:
                       [-tag.radius * s_, tag.radius * c_, tag.center[1]], [0.0, 0.0, 1.0]])
         Hb = cand.H @ np.linalg.inv(A)
         Hb = Hb / Hb[2, 2]
+        return self._finish(cand.family, Hb, ti, dec, seed=np.where(m, seed, -1))
+
+    def _finish(self, family: str, Hb: np.ndarray, ti: int, dec, seed: np.ndarray | None = None,
+                guided: bool = False):
+        """Re-associate every dot of tag ``ti`` under ``Hb`` (board -> normalized), drop
+        outliers, refit, and apply the acceptance checks; ``seed`` (D,) is the reading's dot of
+        each tag dot (-1 none), None when there was no reading."""
+        p = self.params
+        tg = self.target
+        tag = tg.tags[ti]
+        sel = np.flatnonzero(tg.dot_tag == ti)
+        lay = tg.dot_layer[sel]
+        sec = tg.dot_sector[sel]
+        xy_b = tg.dot_xyz[sel, :2]
+        rad_b = tg.dot_radius[sel]
+        rot = int(dec.rotation)
         # re-associate every tag dot, drop outliers, refit
         img, res = self._associate(Hb, xy_b, rad_b)
         ok = img >= 0
@@ -453,7 +488,7 @@ class TagVerifier:
         # the reading's grid was fitted to exactly these dots: when association adds and drops
         # nothing, a refit would return the same homography (same points, same image-space
         # least squares), so the association stands
-        if not (np.array_equal(img, np.where(m, seed, -1)) and keep.sum() == ok.sum()):
+        if not (seed is not None and np.array_equal(img, seed) and keep.sum() == ok.sum()):
             H2 = fit_homography(xy_b[keep], self.planes.x0[img[keep]])
             if H2 is None:
                 return self._reject("degenerate fit")
@@ -477,7 +512,7 @@ class TagVerifier:
             Hr = Hb @ np.array([[tag.radius, 0, tag.center[0]], [0, tag.radius, tag.center[1]], [0, 0, 1]])
             vis[fin] = self.in_image(xn[fin], Hr, t_ref[fin], rad_b[fin] / tag.radius)
         if p.infer_occlusion and self._gray_src is not None:
-            vis &= ~self._hidden(Hb, xy_b, tag, ti, cand.family, ok, vis)
+            vis &= ~self._hidden(Hb, xy_b, tag, ti, family, ok, vis)
         n_exp = int(vis.sum())
         if n < p.min_dots:
             return self._reject("too few dots")
@@ -488,7 +523,7 @@ class TagVerifier:
         if rms > p.max_rms:
             return self._reject("fit residual too large")
         # spurious dots in slots the codeword leaves empty
-        n_spur = self._spurious(Hb, tag, ti, cand.family)
+        n_spur = self._spurious(Hb, tag, ti, family)
         if n_spur > p.max_spurious * n:
             return self._reject("dots in empty slots")
         img_ok = img[ok]
@@ -502,13 +537,83 @@ class TagVerifier:
         pred = apply_h(Hpx, xy_b[ok])
         rms_px = float(np.sqrt(np.mean(np.sum((und - pred) ** 2, axis=1))))
         xy_e = np.asarray(ell.center, float)[img_ok]
+        if guided:
+            errors, erasures = n_spur, int(SECTORS - len(np.unique(sec[ok])))
+        else:
+            errors, erasures = int(dec.errors), int(dec.erasures)
         return TagDetection(
-            family=cand.family, id=int(dec.id), original_id=int(dec.original_id), rotation=rot,
-            errors=int(dec.errors), erasures=int(dec.erasures), margin=int(dec.margin), tag_index=ti,
+            family=family, id=int(dec.id), original_id=int(dec.original_id), rotation=rot,
+            errors=errors, erasures=erasures, margin=int(dec.margin), tag_index=ti,
             dot_layer=lay[ok].astype(int), dot_sector=sec[ok].astype(int), dot_index=sel[ok].astype(int),
             dot_index_image=img_ok.astype(int), xy=xy_e.copy(), xy_ellipse=xy_e,
             conic=np.asarray(ell.conic, float)[img_ok], residual=np.asarray(ell.residual, float)[img_ok],
-            fit_residual=resid, homography=Hpx, rms_px=rms_px, n_expected=n_exp, n_spurious=n_spur)
+            fit_residual=resid, homography=Hpx, rms_px=rms_px, n_expected=n_exp, n_spurious=n_spur,
+            guided=guided)
+
+    # -- board-guided completion ------------------------------------------------------------
+    def complete(self, found: list) -> list:
+        """Tags of the board not in ``found``, looked for where the decoded ones predict them.
+
+        See ``TagParams.board_guided``. Each missing tag is tried once per guide (the nearest
+        decoded tag on the board); new detections also guide, nearest first.
+
+        Returns
+        -------
+        list of TagDetection
+            The new detections (``guided = True``), in the order found.
+        """
+        from types import SimpleNamespace
+
+        p = self.params
+        tg = self.target
+        if not p.board_guided or len(tg.tags) < 2 or not found:
+            return []
+        if not hasattr(self, "_guide_tried"):
+            self._guide_tried: set = set()
+        have = {d.tag_index for d in found}
+        guides = list(found)
+        centres = np.array([t.center for t in tg.tags], float)
+        Kinv = np.linalg.inv(self.camera.K)
+        new = []
+        progress = True
+        while progress:
+            progress = False
+            missing = [i for i in range(len(tg.tags)) if i not in have and tg.tags[i].family in self.fams]
+            if not missing:
+                break
+            gidx = np.array([d.tag_index for d in guides])
+            # the closest (missing tag, guide) pair on the board first
+            dist = np.linalg.norm(centres[missing][:, None] - centres[gidx][None], axis=2)
+            for flat in np.argsort(dist, axis=None, kind="stable"):
+                mi, gi = np.unravel_index(flat, dist.shape)
+                ti, g = missing[mi], guides[gi]
+                if ti in have or (ti, g.tag_index) in self._guide_tried:
+                    continue
+                self._guide_tried.add((ti, g.tag_index))
+                tag = tg.tags[ti]
+                Hb = Kinv @ g.homography
+                Hb = Hb / Hb[2, 2]
+                sel = np.flatnonzero(tg.dot_tag == ti)
+                xy_b = tg.dot_xyz[sel, :2]
+                img, _ = self._associate(Hb, xy_b, tg.dot_radius[sel], tol=p.guide_tol)
+                ok = img >= 0
+                if ok.sum() < max(p.min_dots, 6):
+                    self._reject("guided: too few dots near the prediction")
+                    continue
+                H2 = fit_homography(xy_b[ok], self.planes.x0[img[ok]])
+                if H2 is None:
+                    continue
+                fam = self.fams[tag.family]
+                dec = SimpleNamespace(id=int(tag.id), original_id=int(fam.original_id(int(tag.id))),
+                                      rotation=0, errors=0, erasures=0, margin=0)
+                det = self._finish(tag.family, H2, ti, dec, guided=True)
+                if det:
+                    new.append(det)
+                    guides.append(det)
+                    have.add(ti)
+                    progress = True
+                    break  # new guide: recompute the nearest pairs
+        return new
 
     def _hidden(self, Hb, xy_b, tag, ti, family, ok, vis) -> np.ndarray:
         """Missing tag dots whose image is neither ink nor paper (under an occluder)."""

@@ -69,3 +69,19 @@ def test_hook_arguments(session):
         image_relocalizer(["a.png"], tag, obs)
     with pytest.raises(TypeError):
         image_relocalizer(lambda v: imgs[v], tag, obs, params=object())
+
+
+def test_hook_in_worker_processes_equals_serial(session, tmp_path):
+    import cv2
+
+    tag, cam, imgs, truths, rts, obs = session
+    paths = []
+    for v, im in enumerate(imgs):
+        p = tmp_path / f"v{v}.png"
+        cv2.imwrite(str(p), im)
+        paths.append(str(p))
+    serial = image_relocalizer(paths, tag, obs, jobs=1)(cam, rts)
+    procs = image_relocalizer(paths, tag, obs, jobs=2)(cam, rts)
+    for v in range(obs.n_views):
+        assert np.array_equal(serial.point_index[v], procs.point_index[v])
+        assert np.array_equal(serial.q[v], procs.q[v])

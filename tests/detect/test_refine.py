@@ -156,3 +156,45 @@ def test_falsy_and_errors(tag):
         refine_dots(img, "camera", rt, tag.dot_xyz, tag.dot_radius)
     with pytest.raises(ValueError):
         RefineParams(scale_range=(1.1, 1.3))
+
+
+def test_compiled_chord_ink_matches_numpy(monkeypatch):
+    from runecal.detect import refine as R
+
+    if R._chord_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    rng = np.random.default_rng(2)
+    n, m = 40, 60
+    px, py = rng.normal(0, 2.0, (n, m)), rng.normal(0, 2.0, (n, m))
+    J = np.eye(2) * rng.uniform(0.3, 1.2, (n, m, 1, 1)) + rng.normal(0, 0.1, (n, m, 2, 2))
+    cx, cy = rng.normal(0, 0.2, (n, 1)), rng.normal(0, 0.2, (n, 1))
+    rr, sg = rng.uniform(0.8, 2.5, (n, 1)), rng.uniform(0.3, 1.5, (n, 1))
+    gy, gw = np.polynomial.hermite_e.hermegauss(5)
+    gw = gw / gw.sum()
+    ref = R._chord_ink_numpy(px, py, J, cx, cy, rr, sg, gy, gw, True)
+    got = R._chord_ink(px, py, J, cx, cy, rr, sg, gy, gw, True)
+    assert 0.05 < ref[0].mean() < 0.95  # both inside and outside the dots
+    # Phi by A&S 7.1.26 (|error| <= 1.5e-7); the derivatives use the exact Gaussian
+    assert np.max(np.abs(got[0] - ref[0])) < 2e-7
+    for a, b in zip(got[1:], ref[1:]):
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-12)
+    f_only = R._chord_ink(px, py, J, cx, cy, rr, sg, gy, gw, False)
+    assert np.array_equal(f_only, got[0])
+    monkeypatch.setenv("RUNECAL_NATIVE", "0")
+    assert R._chord_lib() is None
+
+
+def test_refine_dots_same_with_and_without_compiled_kernel(tag, monkeypatch):
+    from runecal.detect import refine as R
+
+    if R._chord_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    camera = builtin_camera("strong")
+    rt = pose_at(camera, tag, (300, 250), 35.0)
+    img, _ = render_view(tag, camera, rt, Look(), np.random.default_rng(4))
+    a = refine_dots(img, camera, rt, tag.dot_xyz, tag.dot_radius)
+    monkeypatch.setenv("RUNECAL_NATIVE", "0")
+    b = refine_dots(img, camera, rt, tag.dot_xyz, tag.dot_radius)
+    assert a.ok.sum() > 0.9 * len(a.ok) and np.array_equal(a.ok, b.ok)
+    # 1.5e-7 of the step in the model moves centres by ~1e-6 px at most
+    assert np.nanmax(np.abs(a.xy - b.xy)) < 1e-5
