@@ -16,7 +16,9 @@ B. Cramer-Rao check (no images): the same poses, centre noise = the noise measur
 C. Iteration gain on synthetic ellipse-centre observations (no images, several seeds, strong
    distortion, large dots): Zhang-only vs loop.
 D. (``--loop-gain``, run on its own and spliced into the report) loop gain on rendered
-   sessions with the refine_dots re-localisation: Zhang-only / first solve / after the loop.
+   sessions with the refine_dots re-localisation: Zhang-only / ellipse centres without the loop
+   (the conventional baseline) / first solve (detector's bias-corrected centres) / after the loop.
+   Each run replaces its own rows (camera, psf, seed, views) of the section and keeps the others.
 
     .venv/bin/python scripts/bench_calibrate.py --loop-gain [--loop-cameras strong,mild]
         [--loop-seeds 0,1,2] [--loop-views 15] [--loop-psf grid,continuous]
@@ -172,12 +174,35 @@ def part_c(n_seeds):
     return rows
 
 
+def pp_sigma(sigma) -> float:
+    """1-sigma of the principal-point distance: sqrt(sigma_cx^2 + sigma_cy^2) (RMS of |pp - truth|)."""
+    try:
+        return float(np.hypot(sigma["cx"], sigma["cy"]))
+    except (KeyError, TypeError):
+        return float("nan")
+
+
+def projection_sigma(result, n_samples: int = 40, seed: int = 0) -> float:
+    """Projection error expected from noise alone: RMS over intrinsics drawn from the result's
+    covariance of projection_error_vs_truth(sample, estimate) (same 40x30 grid and rotation fit)."""
+    cov = getattr(result, "covariance", None)
+    if cov is None or not np.all(np.isfinite(cov)):
+        return float("nan")
+    x0 = intrinsics_vector(result.camera)
+    xs = np.random.default_rng(seed).multivariate_normal(x0, cov, size=n_samples, method="eigh")
+    e = [projection_error_vs_truth(camera_from_intrinsics(x, result.camera.size), result.camera)[0] for x in xs]
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
 def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid"):
-    """Loop gain on rendered sessions: Zhang-only / first solve / after the refine_dots loop.
+    """Loop gain on rendered sessions: Zhang-only / ellipse centres / first solve / after the loop.
 
     Each session: ``n_views`` poses from ``sample_poses``, the A4 RUNE-129 board, blur 0.6 px,
     noise 2 grey levels (``Look.psf`` as given); detection by the real detector; calibrate with
-    ``image_relocalizer(method='model')`` (runecal.detect.refine.refine_dots). Errors vs truth:
+    ``image_relocalizer(method='model')`` (runecal.detect.refine.refine_dots). Baselines on the
+    same detections: Zhang's closed form; the fitted ellipse centres (``q_ellipse``) through the
+    same Zhang + mrcal refinement + robust stage, no loop (the conventional circle-grid pipeline);
+    the detector's bias-corrected centres (``q``), no loop (pass 0 of the loop). Errors vs truth:
     projection error (40x30 grid, rotation fit) and principal-point distance.
     """
     import cv2
@@ -212,6 +237,12 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid"):
             c0 = time.process_time()
             r0 = calibrate(obs, rune.points, CalibrationParams(max_iterations=0))
             c_first = time.process_time() - c0
+            # conventional baseline: the fitted ellipse centres (no perspective-bias correction, no
+            # re-localisation), same Zhang + mrcal refinement + robust stage
+            obs_e = obs.with_q(obs.q_ellipse, keep=[np.all(np.isfinite(a), axis=1) for a in obs.q_ellipse])
+            c0 = time.process_time()
+            re_ = calibrate(obs_e, rune.points, CalibrationParams(max_iterations=0))
+            c_ellipse = time.process_time() - c0
             hook = image_relocalizer(lambda v: imgs[order[v]], rune, obs, jobs=jobs)
             c0 = time.process_time()
             r = calibrate(obs, rune.points, CalibrationParams(max_iterations=5), relocalize=hook)
@@ -227,96 +258,347 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid"):
             row = {"camera": name, "seed": seed, "views": n_views, "views_detected": obs.n_views,
                    "dots": int(sum(len(a) for a in obs.q)), "psf": psf,
                    "zhang_only": {"projection_error_px": projection_error_vs_truth(zcam, cam)[0], "pp_error_px": pp(zcam)},
+                   "ellipse_no_loop": {"projection_error_px": projection_error_vs_truth(re_.camera, cam)[0],
+                                       "pp_error_px": pp(re_.camera), "rms_per_point_px": re_.rms_per_point_px,
+                                       "dots_used": re_.n_inliers, "param_errors": param_errors(re_.camera, cam),
+                                       "sigma": re_.sigma, "pp_sigma_px": pp_sigma(re_.sigma),
+                                       "projection_sigma_px": projection_sigma(re_)},
                    "first_solve": {"projection_error_px": projection_error_vs_truth(r0.camera, cam)[0],
                                    "pp_error_px": pp(r0.camera), "rms_per_point_px": r0.rms_per_point_px,
-                                   "param_errors": param_errors(r0.camera, cam)},
+                                   "dots_used": r0.n_inliers, "param_errors": param_errors(r0.camera, cam),
+                                   "sigma": r0.sigma, "pp_sigma_px": pp_sigma(r0.sigma),
+                                   "projection_sigma_px": projection_sigma(r0)},
                    "loop": {"projection_error_px": projection_error_vs_truth(r.camera, cam)[0],
                             "pp_error_px": pp(r.camera), "rms_per_point_px": r.rms_per_point_px,
                             "iterations": len(r.history) - 1, "converged": r.converged, "dots_used": r.n_inliers,
                             "per_pass_error_px": [projection_error_vs_truth(h.camera, cam)[0] for h in r.history],
-                            "param_errors": param_errors(r.camera, cam), "sigma": r.sigma},
+                            "param_errors": param_errors(r.camera, cam), "sigma": r.sigma,
+                            "pp_sigma_px": pp_sigma(r.sigma), "projection_sigma_px": projection_sigma(r)},
                    "cpu_s": {"render": c_render, "detect": c_detect, "first_solve": c_first,
-                             "calibrate_with_loop": c_loop}}
-            print(f"loop gain {name} seed {seed}: first {row['first_solve']['projection_error_px']:.4f} -> loop "
-                  f"{row['loop']['projection_error_px']:.4f} px; pp {row['first_solve']['pp_error_px']:.4f} -> "
-                  f"{row['loop']['pp_error_px']:.4f} px", file=sys.stderr)
+                             "ellipse_no_loop": c_ellipse, "calibrate_with_loop": c_loop}}
+            e, f, lp = row["ellipse_no_loop"], row["first_solve"], row["loop"]
+            print(f"loop gain {name} {psf} seed {seed}: proj ellipse {e['projection_error_px']:.4f} / first "
+                  f"{f['projection_error_px']:.4f} -> loop {lp['projection_error_px']:.4f} px; pp ellipse "
+                  f"{e['pp_error_px']:.4f} / first {f['pp_error_px']:.4f} -> loop {lp['pp_error_px']:.4f} px "
+                  f"(1-sigma {lp['pp_sigma_px']:.4f})", file=sys.stderr)
             rows.append(row)
     return rows
 
 
 LOOP_GAIN_TITLE = "## D. Loop gain on rendered sessions (refine_dots re-localisation)"
+LOOP_GAIN_KEY = ("camera", "psf", "seed", "views")
+
+
+def _ratio(a, b) -> float:
+    return float(a) / float(b) if b else float("inf")
+
+
+def _f4(x) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.4f}"
+
+
+def _fx(x) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.2f}x"
+
+
+def _gains(rows, base, metric):
+    """Ratios base/loop of ``metric`` over ``rows`` (None where the baseline was not run)."""
+    return [(_ratio(r[base][metric], r["loop"][metric]) if base in r else None) for r in rows]
+
+
+def _gain_list(rows, base, metric) -> str:
+    g = _gains(rows, base, metric)
+    ok = [x for x in g if x is not None]
+    return (", ".join(_fx(x) for x in g) + f" (>= 3x on {sum(x >= 3 for x in ok)} of {len(ok)})") if ok else "n/a"
+
+
+def _session_labels(rows) -> str:
+    return ", ".join(f"{r['psf']} {r['seed']}" for r in rows)
+
+
+def loop_gain_summary(D) -> list[str]:
+    """Numbers-bearing bullets of section D, computed from its rows (no hand-copied numbers)."""
+    rows = D["rows"]
+    out = []
+    z = [_ratio(r["zhang_only"]["projection_error_px"], r["loop"]["projection_error_px"]) for r in rows]
+    if z:
+        out.append(f"Zhang's closed form (no distortion) -> loop: >= {min(z):.0f}x on every session; trivial "
+                   "(the closed form has no distortion term), so it says nothing about the loop.")
+    for cam in dict.fromkeys(r["camera"] for r in rows):
+        rs = [r for r in rows if r["camera"] == cam]
+        s = [r["loop"].get("pp_sigma_px", pp_sigma(r["loop"].get("sigma"))) for r in rs]
+        sp = [r["loop"].get("projection_sigma_px", float("nan")) for r in rs]
+
+        def units(key, metric, sig):
+            return ", ".join("n/a" if key not in r or not np.isfinite(x) else f"{r[key][metric] / x:.1f}"
+                             for r, x in zip(rs, sig))
+        out.append(
+            f"**{cam}** (sessions {_session_labels(rs)}). Ellipse centres -> loop: projection "
+            f"{_gain_list(rs, 'ellipse_no_loop', 'projection_error_px')}; principal point "
+            f"{_gain_list(rs, 'ellipse_no_loop', 'pp_error_px')}. First solve -> loop: projection "
+            f"{_gain_list(rs, 'first_solve', 'projection_error_px')}; principal point "
+            f"{_gain_list(rs, 'first_solve', 'pp_error_px')}.")
+        out.append(
+            f"**{cam}**, errors in units of the loop's 1σ. Projection: ellipse centres "
+            f"{units('ellipse_no_loop', 'projection_error_px', sp)}; first solve "
+            f"{units('first_solve', 'projection_error_px', sp)}; loop {units('loop', 'projection_error_px', sp)}. "
+            f"Principal point: ellipse centres {units('ellipse_no_loop', 'pp_error_px', s)}; first solve "
+            f"{units('first_solve', 'pp_error_px', s)}; loop {units('loop', 'pp_error_px', s)}.")
+        be = [r for r in rs if "ellipse_no_loop" in r and "projection_sigma_px" in r["ellipse_no_loop"]]
+        if be:
+            own = [r["ellipse_no_loop"]["projection_error_px"] / r["ellipse_no_loop"]["projection_sigma_px"]
+                   for r in be]
+            nr = [r["ellipse_no_loop"]["projection_sigma_px"] / r["loop"]["projection_sigma_px"] for r in be]
+            biased = [f"{r['psf']} {r['seed']}" for r, x in zip(be, own) if x >= 3]
+            rms_e = [r["ellipse_no_loop"]["rms_per_point_px"] for r in be]
+            rms_l = [r["loop"]["rms_per_point_px"] for r in be]
+            out.append(
+                f"**{cam}**, what the loop removes. Ellipse-centre projection error in units of its own 1σ: "
+                + ", ".join(f"{x:.1f}" for x in own)
+                + f" (a bias above the noise, >= 3σ, on {len(biased)} of {len(be)}"
+                + (f": {', '.join(biased)}" if biased else "") + "). Gain expected from the lower noise alone "
+                "(ellipse-centre 1σ / loop 1σ, projection): " + ", ".join(f"{x:.2f}x" for x in nr)
+                + f". Residual RMS per point: ellipse centres {min(rms_e):.4f}-{max(rms_e):.4f} px, loop "
+                f"{min(rms_l):.4f}-{max(rms_l):.4f} px.")
+    return out
+
+
+def loop_gain_aggregate(rows) -> list[str]:
+    """RMS over the seeds of each (camera, psf, views) group: baselines, loop and the gains."""
+    out = []
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["camera"], r["psf"], r["views"]), []).append(r)
+    for (cam, psf, views), rs in groups.items():
+        if len(rs) < 2:
+            continue
+
+        def rms(key, metric):
+            v = [r[key][metric] for r in rs if key in r and r[key] is not None]
+            return float(np.sqrt(np.mean(np.square(v)))) if v else float("nan")
+
+        lp, lc = rms("loop", "projection_error_px"), rms("loop", "pp_error_px")
+        parts = []
+        for key, label in (("first_solve", "first solve"), ("ellipse_no_loop", "ellipse centres")):
+            bp, bc = rms(key, "projection_error_px"), rms(key, "pp_error_px")
+            parts.append(f"{label} {bp:.4f} / {bc:.4f} px -> loop {lp:.4f} / {lc:.4f} px "
+                         f"(gain {_fx(_ratio(bp, lp))} / {_fx(_ratio(bc, lc))})")
+        out.append(f"**{cam}, {psf}, {views} views**, RMS over {len(rs)} seeds (projection / principal point): "
+                   + "; ".join(parts) + ".")
+    return out
+
+
+def iteration_gain_bullet(rep) -> str:
+    """The 'Iteration gain' line of the targets section, from parts A and D of ``rep``."""
+    D = rep.get("loop_gain_rendered") or {}
+    rows = [r for r in D.get("rows", []) if r["camera"] == "strong"]
+    txt = "- Iteration gain >= 3x (projection and principal-point error) with strong distortion: "
+    if not rows:
+        return txt + "see A (iterations) and C."
+    gp = [x for x in _gains(rows, "ellipse_no_loop", "projection_error_px") if x is not None]
+    gc = [x for x in _gains(rows, "ellipse_no_loop", "pp_error_px") if x is not None]
+    fp = _gains(rows, "first_solve", "projection_error_px")
+    fc = _gains(rows, "first_solve", "pp_error_px")
+
+    def verdict(g):
+        if not g:
+            return "not measured"
+        k = sum(x >= 3 for x in g)
+        return (f"met on all {len(g)} strong sessions (min {min(g):.2f}x)" if k == len(g)
+                else f"NOT met: >= 3x on only {k} of {len(g)} strong sessions (ratios "
+                     + ", ".join(f"{x:.2f}x" for x in g) + ")")
+
+    txt += (f"against Zhang's closed form it is trivially met (>= "
+            f"{min(_ratio(r['zhang_only']['projection_error_px'], r['loop']['projection_error_px']) for r in rows):.0f}x). "
+            "Against the conventional pipeline without the loop (fitted ellipse centres, same refinement and "
+            f"robust stage; D): projection error {verdict(gp)}; principal-point error {verdict(gc)}. Against the "
+            f"detector's already bias-corrected centres (pass 0 of the loop): projection {verdict(fp)}, "
+            f"principal point {verdict(fc)}. ")
+    s = np.array([r["loop"].get("pp_sigma_px", pp_sigma(r["loop"].get("sigma"))) for r in rows])
+    sp = np.array([r["loop"].get("projection_sigma_px", float("nan")) for r in rows])
+    be = [r for r in rows if "ellipse_no_loop" in r]
+    ze = np.array([r["ellipse_no_loop"]["pp_error_px"] for r in be]) / np.array(
+        [r["loop"].get("pp_sigma_px", pp_sigma(r["loop"].get("sigma"))) for r in be])
+    zl = np.array([r["loop"]["pp_error_px"] for r in rows]) / s
+    txt += (f"Noise: the loop's principal-point 1σ is {s.min():.3f}-{s.max():.3f} px; the ellipse-centre "
+            f"baseline's principal-point error is {ze.min():.1f}-{ze.max():.1f}σ ({int((ze >= 3).sum())} of {len(ze)} "
+            f"sessions >= 3σ) and the loop's {zl.min():.1f}-{zl.max():.1f}σ"
+            + (", so the principal-point ratios measure noise more than the loop: with these views a 3x "
+               "principal-point gain can neither be shown nor ruled out." if not np.any(ze >= 3) else
+               f"; only the {int((ze >= 3).sum())} session(s) with a baseline >= 3σ say something about the "
+               "principal point."))
+    if np.all(np.isfinite(sp)):
+        zp = np.array([r["loop"]["projection_error_px"] for r in rows]) / sp
+        txt += (f" The loop's projection error is {zp.min():.1f}-{zp.max():.1f}x its own 1σ "
+                f"({sp.min():.4f}-{sp.max():.4f} px).")
+    A = [a for a in rep.get("rendered", []) if a.get("camera") == "strong"]
+    if A:
+        a = A[0]["rune"]
+        txt += (f" A (strong, {A[0]['views']} views, pass 0 -> loop): projection "
+                f"{_ratio(a['zhang_only_projection_error_px'], a['projection_error_px']):.1f}x, principal point "
+                f"{a['zhang_only_pp_error_px']:.3f} -> {a['pp_error_px']:.3f} px (1σ {pp_sigma(a.get('sigma')):.3f} px).")
+    return txt
 
 
 def loop_gain_markdown(D) -> list[str]:
+    runs = D.get("runs") or [{"command": D["command"], "elapsed_s": D["elapsed_s"]}]
+    regen = " and ".join(f"`{u['command']}` ({u['elapsed_s']:.0f} s wall)" for u in runs)
     L = [LOOP_GAIN_TITLE, "",
-         f"Regenerate this section only: `{D['command']}` ({D['elapsed_s']:.0f} s wall on this loaded machine). "
+         f"Regenerate this section only: {regen}, on this loaded 2-core machine; each run replaces its own rows "
+         "(camera, psf, seed, views) and keeps the others. "
          "Rendered A4 RUNE-129 sessions (sample_poses), blur 0.6 px, noise 2 grey levels, the real detector; "
-         "opencv5. *Zhang-only*: Zhang's closed form (no distortion); *first solve*: Zhang + mrcal refinement + "
-         "robust stage on the detector's bias-corrected centres (iteration 0 of the loop); *loop*: "
-         "re-localisation with `runecal.detect.refine.refine_dots` (blurred-disc model fitted in the distorted "
-         "image through the current camera and pose) and re-calibration until the model moves < 0.005 px. "
-         "Errors vs truth: projection error px (40x30 grid, rotation fit) / principal-point distance px.", "",
-         "| camera | psf | seed | views | dots | Zhang-only proj / pp | first solve proj / pp | loop proj / pp | "
-         "gain proj (first/loop) | gain pp | passes | per-pass proj. err | loop CPU s |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "opencv5. Four estimates from the same detections: "
+         "*Zhang-only*: Zhang's closed form (no distortion); "
+         "*ellipse centres*: the fitted ellipse centres (`Observations.q_ellipse`, no perspective-bias "
+         "correction, no re-localisation) through Zhang + mrcal refinement + robust stage, i.e. the "
+         "conventional circle-target pipeline (as OpenCV's circle grid) that the paper's section 3.2 discusses; "
+         "*first solve*: the same solve on the detector's centres `q`, which the detector has already "
+         "bias-corrected with its uncalibrated pinhole guess (a first, distortion-free pass of the loop; pass 0 "
+         "below); *loop*: re-localisation with `runecal.detect.refine.refine_dots` (blurred-disc model fitted "
+         "in the distorted image through the current camera and pose) and re-calibration until the model moves "
+         "< 0.005 px. Errors vs truth: projection error px (40x30 grid, rotation fit) / principal-point "
+         "distance px. *loop 1σ*: the error the loop's result is expected to have from noise alone, from its "
+         "intrinsics covariance (scaled by the residual noise; part B shows it matches the spread over seeds): "
+         "projection = RMS over 40 intrinsics drawn from the covariance of their projection error against the "
+         "estimate (same grid and rotation fit), principal point = sqrt(σcx² + σcy²). An error below ~2σ is "
+         "indistinguishable from noise, and a gain whose baseline error is below ~3σ cannot reach 3x except by "
+         "chance.", "",
+         "| camera | psf | seed | views | dots | Zhang-only proj / pp | ellipse centres proj / pp | "
+         "first solve proj / pp | loop proj / pp | loop 1σ proj / pp | gain ellipse/loop proj / pp | "
+         "gain first/loop proj / pp | passes | per-pass proj. err | loop CPU s |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in D["rows"]:
         z, f, lp = r["zhang_only"], r["first_solve"], r["loop"]
+        e = r.get("ellipse_no_loop")
+        es = "n/a" if e is None else f"{e['projection_error_px']:.4f} / {e['pp_error_px']:.4f}"
+        eg = ("n/a" if e is None else
+              f"{_fx(_ratio(e['projection_error_px'], lp['projection_error_px']))} / "
+              f"{_fx(_ratio(e['pp_error_px'], lp['pp_error_px']))}")
         L.append(f"| {r['camera']} | {r['psf']} | {r['seed']} | {r['views_detected']}/{r['views']} | {r['dots']} | "
-                 f"{z['projection_error_px']:.2f} / {z['pp_error_px']:.2f} | "
+                 f"{z['projection_error_px']:.2f} / {z['pp_error_px']:.2f} | {es} | "
                  f"{f['projection_error_px']:.4f} / {f['pp_error_px']:.4f} | "
                  f"{lp['projection_error_px']:.4f} / {lp['pp_error_px']:.4f} | "
-                 f"{f['projection_error_px'] / lp['projection_error_px']:.2f}x | "
-                 f"{f['pp_error_px'] / lp['pp_error_px']:.2f}x | {lp['iterations']} | "
-                 + ", ".join(f"{e:.4f}" for e in lp["per_pass_error_px"])
+                 f"{_f4(lp.get('projection_sigma_px'))} / {lp.get('pp_sigma_px', pp_sigma(lp.get('sigma'))):.4f} | {eg} | "
+                 f"{_fx(_ratio(f['projection_error_px'], lp['projection_error_px']))} / "
+                 f"{_fx(_ratio(f['pp_error_px'], lp['pp_error_px']))} | {lp['iterations']} | "
+                 + ", ".join(f"{x:.4f}" for x in lp["per_pass_error_px"])
                  + f" | {r['cpu_s']['calibrate_with_loop']:.1f} |")
-    L += [""] + [f"- {s}" for s in D.get("notes", [])]
+    L += [""] + [f"- {s}" for s in loop_gain_aggregate(D["rows"])] + [f"- {s}" for s in loop_gain_summary(D)] \
+        + [f"- {s}" for s in D.get("notes", [])]
+    gits = [u["git"] for u in runs if u.get("git")]
+    if gits:
+        heads = sorted({g["head"][:10] for g in gits})
+        files = sorted({f for g in gits for f in g["uncommitted_runecal_files"]})
+        L.append(f"- Code: HEAD {', '.join(heads)}" + (f" plus uncommitted changes to {', '.join(files)} (working "
+                                                        "tree at the start of each run; `runs[].git` in the JSON)"
+                                                        if files else "") + ".")
     return L
+
+
+def merge_loop_gain(old: dict | None, rows: list, command: str, elapsed_s: float, git: dict | None = None) -> dict:
+    """Section D's data with ``rows`` replacing the old rows of the same (camera, psf, seed, views)."""
+    old = old or {}
+    old_rows = [dict(r, command=r.get("command", old.get("command", ""))) for r in old.get("rows", [])]
+    merged = {tuple(r[k] for k in LOOP_GAIN_KEY): r for r in old_rows}
+    for r in rows:
+        merged[tuple(r[k] for k in LOOP_GAIN_KEY)] = dict(r, command=command)
+    runs = {u["command"]: u for u in (old.get("runs") or ([{"command": old["command"], "elapsed_s": old["elapsed_s"]}]
+                                                          if "command" in old else []))}
+    runs[command] = {"command": command, "elapsed_s": elapsed_s, **({"git": git} if git else {})}
+    used = {r["command"] for r in merged.values()}
+    return {"runs": [u for c, u in runs.items() if c in used], "rows": list(merged.values()), "notes": LOOP_GAIN_NOTES}
+
+
+def _git_state() -> dict:
+    """HEAD and the uncommitted runecal/ files at the start of a run (read-only git calls)."""
+    import subprocess
+
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True, timeout=30).stdout
+        except (OSError, subprocess.SubprocessError):
+            return ""
+    dirty = [ln[3:] for ln in git("status", "--porcelain", "--", "runecal").splitlines() if len(ln) > 3]
+    return {"head": git("rev-parse", "HEAD").strip(), "uncommitted_runecal_files": dirty}
 
 
 def main_loop_gain(args) -> int:
     t0 = time.perf_counter()
+    git_state = _git_state()
     cams = args.loop_cameras.split(",")
     seeds = [int(s) for s in args.loop_seeds.split(",")]
     rows = []
     for psf in args.loop_psf.split(","):
         rows += part_loop_gain(cams, seeds, args.loop_views, args.workdir, args.jobs, psf=psf)
-    cmd = ("cd /work/main && .venv/bin/python scripts/bench_calibrate.py --loop-gain "
+    cmd = ("cd /work/main && nice -n 5 .venv/bin/python scripts/bench_calibrate.py --loop-gain "
            f"--loop-cameras {args.loop_cameras} --loop-seeds {args.loop_seeds} --loop-views {args.loop_views} "
            f"--loop-psf {args.loop_psf} -j {args.jobs}")
-    D = {"command": cmd, "elapsed_s": time.perf_counter() - t0, "rows": rows, "notes": LOOP_GAIN_NOTES}
     out = Path(args.out)
+    # re-read just before writing (a long run; the rest of the report may have changed meanwhile)
     rep = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    D = merge_loop_gain(rep.get("loop_gain_rendered"), rows, cmd, time.perf_counter() - t0, git_state)
     rep["loop_gain_rendered"] = D
-    write_json(out.with_suffix(".json"), rep)
+    write_json(out.with_suffix(".json"), rep)  # atomic: temporary file + os.replace (runecal.fileio)
     md_path = out.with_suffix(".md")
     md = md_path.read_text() if md_path.is_file() else ""
-    write_text(md_path, splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n"))
+    write_text(md_path, splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n", rep))
     print("\n".join(loop_gain_markdown(D)))
     return 0
 
 
-def splice_loop_gain(md: str, section: str) -> str:
-    """Replace section D of an existing report (or insert it before the targets section)."""
+def splice_loop_gain(md: str, section: str, rep: dict | None = None) -> str:
+    """Replace section D of an existing report (or insert it before the targets section).
+
+    With ``rep`` (the JSON report holding ``loop_gain_rendered``) the 'Iteration gain' line of the
+    targets section is regenerated too; everything else is kept byte for byte.
+    """
     if LOOP_GAIN_TITLE in md:
         a = md.index(LOOP_GAIN_TITLE)
         b = md.find("\n## ", a + 1)
-        return md[:a] + section + ("" if b < 0 else "\n" + md[b + 1:])
-    k = md.find("## Targets of issue 4")
-    return md + "\n" + section if k < 0 else md[:k] + section + "\n" + md[k:]
+        md = md[:a] + section + ("" if b < 0 else "\n" + md[b + 1:])
+    else:
+        k = md.find("## Targets of issue 4")
+        md = md + "\n" + section if k < 0 else md[:k] + section + "\n" + md[k:]
+    t = md.find("## Targets of issue 4")
+    if rep is not None and t >= 0:
+        a = md.find("\n- Iteration gain", t)
+        if a >= 0:
+            b = md.find("\n", a + 1)
+            md = md[:a + 1] + iteration_gain_bullet(rep) + ("" if b < 0 else md[b:])
+    return md
 
 
 LOOP_GAIN_NOTES = [
-    "Before (runecal.detect.centers.relocalize as the hook, part A above): the loop made rendered sessions "
-    "worse, 0.0046 -> 0.0073 px (mild) and 0.0114 -> 0.0138 px (strong).",
-    "Against Zhang's closed form (no distortion) every session gains > 500x; that comparison is trivial. "
-    "The meaningful one is first solve -> loop: the projection error drops 2-3x on the strong lens; the "
-    "principal-point error is at the level of its own 1-sigma (~0.02 px, `sigma` in the JSON) before and "
-    "after, so its ratio is noise, not a gain (>= 3x on it is not reached and cannot be shown with 15 views).",
+    "Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point error with "
+    "strong distortion), with the conventional pipeline (ellipse centres, same solve, no loop) as the "
+    "baseline: NOT met on every strong session, neither for the projection error nor for the principal "
+    "point (counts in the bullets above and in the targets section). The loop lowers the projection error "
+    "on every session against both baselines, and leaves it at the loop's own noise level; the ratio is "
+    "what is short of 3x.",
+    "Why the ratio is short on the strong lens: there the ellipse-centre baseline's error is within ~2 of "
+    "its own 1σ, i.e. the perspective/distortion bias of the ellipse centres (paper, section 3.2) is below "
+    "the noise of 15 views of these small dots, and the loop can then gain little more than the ratio of "
+    "the two noise levels (< 3x) except by chance. What the loop buys on these sessions is mostly a better "
+    "localiser (refine_dots fits a blurred-disc model to all the dot's pixels: residual RMS about halved), "
+    "not the removal of a bias. On the mild lens the ellipse-centre bias does stand above the noise on "
+    "most sessions, and the loop removes it. The detector's own pinhole bias correction (first solve) has "
+    "the same residual RMS and 1σ as the ellipse centres and is better on some sessions, worse on others.",
+    "The principal point: every baseline principal-point error in the strong rows is within ~3σ of zero "
+    "and the loop's within 1σ, so those ratios (including the ones >= 3x and the ones < 1x) are noise; "
+    "a 3x principal-point gain can neither be shown nor ruled out with 15 views. Showing it needs a "
+    "baseline bias of several σ: more views (σ falls as 1/sqrt(views)), larger dots in the image, or many "
+    "seeds.",
+    "Part C is the same comparison on synthetic observations with larger dots (6 mm at 20 mm spacing, "
+    "0.02 px noise): its 'Zhang-only' column is in fact pass 0 = the full refinement on ellipse centres; "
+    "there the bias is well above the noise and the loop gains 7.8-15.9x on 3 of 5 seeds, 2.5x and 2.8x on "
+    "the other two.",
+    "History: before refine_dots (runecal.detect.centers.relocalize as the hook) the loop made rendered "
+    "sessions worse, 0.0046 -> 0.0073 px (mild) and 0.0114 -> 0.0138 px (strong).",
     "refine_dots alone (tests/detect/test_refine.py, psf='continuous', exact pose): per-coordinate error = "
     "its own predicted sigma (0.0044-0.014 px; the larger values are the strong lens's corners, where dots "
     "are squeezed to ~2 px); noise-free residual error <= 0.0023 px RMS in the strong corners, 1e-4 px "
-    "elsewhere. With psf='grid' (the default renderer, used here) pixel-grid aliasing adds ~0.004-0.01 px "
-    "on small dots, which limits the loop on these sessions.",
+    "elsewhere. With psf='grid' (the default renderer) pixel-grid aliasing adds ~0.004-0.01 px "
+    "on small dots, which limits the loop on those sessions.",
     "What remains: dots smaller than ~1.5 px or closer than ~1 px to a neighbour (extreme corners of "
     "strong-lens views) are biased (0.05-0.15 px) and only caught by the robust stage; weighting by "
     "RefinedDots.centre_sigma_px (image_relocalizer(weighted=True)) is implemented but not benchmarked; "
@@ -371,7 +653,7 @@ def main(argv=None) -> int:
         D = json.loads(old_json.read_text()).get("loop_gain_rendered")
         if D:
             rep["loop_gain_rendered"] = D
-            md = splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n")
+            md = splice_loop_gain(md, "\n".join(loop_gain_markdown(D)) + "\n", rep)
     write_json(out.with_suffix(".json"), rep)
     write_text(out.with_suffix(".md"), md)
     print(md)
@@ -423,7 +705,7 @@ def markdown(rep) -> str:
                  f"{c['zhang_only_error_px'] / c['loop_error_px']:.1f}x | {c['zhang_only_pp_px']:.3f} | {c['loop_pp_px']:.3f} |")
     L += ["", "## Targets of issue 4", "",
           "- Accuracy <= 0.5x chessboard: see the ratio column of A.",
-          "- Iteration gain >= 3x with strong distortion: see A (iterations) and C.",
+          iteration_gain_bullet(rep),
           "- Spread within 1.25x of the CRB: see B.",
           "- 30 images end to end <= 15 s: see the time column of A (strong, 30 views)."]
     return "\n".join(L) + "\n"

@@ -409,7 +409,7 @@ def main(args) -> int:
         for tkey in TARGET_KEYS:
             ds = detection_stats(pools[(cam_name, tkey)], targets[tkey])
             if tkey in two_pass:
-                ds["two_pass"] = two_pass[tkey]
+                ds["rune"]["two_pass"] = two_pass[tkey]
             det_stats[f"{cam_name}/{tkey}"] = ds
             if targets[tkey].kind == "chessboard":
                 e = {m: ds[m]["median_point_rms_px"] if ds[m]["median_point_rms_px"] is not None else np.inf for m in ds}
@@ -519,8 +519,13 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
             L.append(f"| {k} | {m} | {s['views']} | {s['usable']} | {s['mean_points_per_view']:.1f} | "
                      f"{_fmt(s['median_point_rms_px'])} | {_fmt(s['max_point_rms_px'])} | {s['views_over_0.2px']} | "
                      f"{s['median_time_s']:.2f} |")
-    L += ["", "The point error of RUNE is that of the detector's bias-corrected centres (focal estimated from the "
-          "image); the loop re-localises them with the current model.", "",
+    tp = [(k, ds["rune"]["two_pass"]) for k, ds in det_stats.items() if "two_pass" in ds.get("rune", {})]
+    L += ["", "The point error of RUNE is that of the detector's bias-corrected centres after the second detection "
+          "pass (with the camera of a loop-free calibration from the pool's first-pass dots); the loop re-localises "
+          "them with the current model. Second pass: "
+          + "; ".join(f"{k}: first-pass camera {v['rough_projection_error_px']:.3f} px from the truth, "
+                      f"{v['views_replaced']} of {v['views_first_pass_usable']} first-pass-usable views replaced"
+                      for k, v in tp) + ".", "",
           "**The loop's floor**: the dots of the first 6 usable views re-localised by `image_relocalizer` with the "
           "*true* camera and poses (what the loop would do with a perfect model), RMS vs the true projected centres:", "",
           "| camera / target | views | dots (re-localised) | detector centres px | ellipse centres px | re-localised px |",

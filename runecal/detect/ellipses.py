@@ -927,6 +927,21 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     n_used : (n,) int
         Samples with non-zero weight.
     """
+    from . import _native
+
+    if _native.available():  # the compiled kernel of the same algorithm (runecal/detect/_edgefit.c)
+        out = _native.fit_edge_model_native(group, xy, value, n, center, axes, angle, polarity,
+                                            pixel=pixel, iterations=iterations, sigma0=sigma0,
+                                            tol_px=tol_px)
+        if out is not None:
+            return out
+    return _fit_edge_model_numpy(group, xy, value, n, center, axes, angle, polarity, pixel=pixel,
+                                 iterations=iterations, sigma0=sigma0, tol_px=tol_px)
+
+
+def _fit_edge_model_numpy(group, xy, value, n, center, axes, angle, polarity, pixel=None,
+                          iterations: int = 3, sigma0: float = 0.8, tol_px: float = 1e-3):
+    """numpy implementation of :func:`fit_edge_model` (the reference of the compiled kernel)."""
     from scipy.special import ndtr
 
     group = np.asarray(group, np.intp)
