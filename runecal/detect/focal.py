@@ -156,12 +156,13 @@ def estimate_focal(conic_px: np.ndarray, size, params: FocalParams = FocalParams
     fs = scale * np.geomspace(params.f_min, params.f_max, params.n_focal)
     N, F = len(C), len(fs)
     # eq. (1): Q = K^T C K with K = [[f, 0, cx], [0, f, cy], [0, 0, 1]], all f at once
-    Kf = np.zeros((F, 3, 3))
-    Kf[:, 0, 0] = fs
-    Kf[:, 1, 1] = fs
-    Kf[:, :2, 2] = pp
-    Kf[:, 2, 2] = 1
-    Q = np.einsum("fji,njk,fkl->fnil", Kf, C, Kf).reshape(-1, 3, 3)
+    # K^T C K in closed form: (C K) has columns f c0, f c1, cx c0 + cy c1 + c2, and K^T acts on
+    # the rows the same way (C symmetric)
+    f_ = fs[:, None, None]
+    c0, c1, c2 = C[None, :, :, 0], C[None, :, :, 1], C[None, :, :, 2]  # (1, N, 3) columns
+    CK = np.stack([f_ * c0, f_ * c1, np.broadcast_to(pp[0] * c0 + pp[1] * c1 + c2, (F, N, 3))], -1)  # (F, N, 3, 3)
+    r0, r1, r2 = CK[:, :, 0, :], CK[:, :, 1, :], CK[:, :, 2, :]
+    Q = np.stack([f_ * r0, f_ * r1, pp[0] * r0 + pp[1] * r1 + r2], -2).reshape(-1, 3, 3)
     Q /= np.linalg.norm(Q.reshape(-1, 9), axis=1)[:, None, None]
     m, ok = plane_normals(Q)  # (F*N, 2, 3)
     m = m.reshape(F, N, 2, 3)

@@ -557,13 +557,24 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     pr_i = pr_c = pr_j = np.zeros(0, int)
     if NB.shape[1]:
         li, lc, lj = [], [], []
+        PU, PV = np.zeros((n, m)), np.zeros((n, m))
+        PU[cid, col], PV[cid, col] = pix_u, pix_v
+        qi, ai = q0s[idx], a_px[idx]
         for col_j in range(NB.shape[1]):
             jj = NB[:, col_j]
             has = jj >= 0
             js = np.where(has, jj, 0)
-            dj = _distance(PX, PY, JJ, c[idx][js, 0:1], c[idx][js, 1:2], rho[idx][js, None])[0]
-            hit = vb & has[:, None] & (dj < params.margin_px)
-            ii, cc = np.nonzero(hit)
+            # pixels that can be within margin_px of dot j's outline: a conservative disc around
+            # its predicted centre (semi-major axis + margin, 20 % + 1 px of slack) first, the
+            # exact distance only there
+            reach = (1.2 * ai[js] + params.margin_px + 1.0)[:, None]
+            near = vb & has[:, None] & (np.hypot(PU - qi[js, 0:1], PV - qi[js, 1:2]) < reach)
+            ii, cc = np.nonzero(near)
+            if len(ii):
+                jn = js[ii]
+                dj = _distance(PX[ii, cc], PY[ii, cc], JJ[ii, cc], c[idx][jn, 0], c[idx][jn, 1], rho[idx][jn])[0]
+                hit = dj < params.margin_px
+                ii, cc = ii[hit], cc[hit]
             li.append(ii), lc.append(cc), lj.append(js[ii])
         pr_i, pr_c, pr_j = (np.concatenate(z) for z in (li, lc, lj))
     gh_y, gh_w = np.polynomial.hermite_e.hermegauss(params.tangent_nodes)
