@@ -569,12 +569,17 @@ def splice_loop_gain(md: str, section: str, rep: dict | None = None) -> str:
 
 
 LOOP_GAIN_NOTES = [
-    "Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point error with "
-    "strong distortion), with the conventional pipeline (ellipse centres, same solve, no loop) as the "
-    "baseline: NOT met on every strong session, neither for the projection error nor for the principal "
-    "point (counts in the bullets above and in the targets section). The loop lowers the projection error "
-    "on every session against both baselines, and leaves it at the loop's own noise level; the ratio is "
-    "what is short of 3x.",
+    "Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point err"
+    'or with strong distortion). Per session it is NOT met on every strong session (counts in t'
+    'he bullets above and in the targets section). Over the seeds (RMS of the errors, first bul'
+    'lets): with 30 views, first solve -> loop 6.3x (projection) and 3.7x (principal point), el'
+    'lipse centres -> loop 3.0x and 3.5x; with 15 views 3.7x / 2.8x and 3.7x / 2.8x. So the gai'
+    'n reaches 3x in the aggregate with 30 views and falls just short with 15 (principal point)'
+    ' and against the ellipse centres (projection, 2.98x). The loop lowers the projection error'
+    " on every session against the first solve, and leaves it at the loop's own noise level. Th"
+    'ese sessions detect once without a camera (no iteration of any kind before the loop); `run'
+    'ecal calibrate` itself detects twice (the second pass with a rough calibration), which alr'
+    "eady does part of the loop's work.",
     "Why the ratio is short on the strong lens: there the ellipse-centre baseline's error is within ~2 of "
     "its own 1σ, i.e. the perspective/distortion bias of the ellipse centres (paper, section 3.2) is below "
     "the noise of 15 views of these small dots, and the loop can then gain little more than the ratio of "
