@@ -94,6 +94,34 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
     return out, J
 
 
+_UNDISTORT_LIB: list = []  # [] not looked for yet; [None] unavailable; [fn] loaded
+
+
+def _undistort_lib():
+    """The compiled Newton inverse (``runecal_undistort`` in ``runecal/detect/_chordink.c``, built
+    with the detector's kernels) or None (not built, or ``RUNECAL_NATIVE=0``)."""
+    import os
+
+    if os.environ.get("RUNECAL_NATIVE", "").strip() == "0":
+        return None
+    if not _UNDISTORT_LIB:
+        fn = None
+        try:
+            import ctypes
+            import importlib.util
+
+            spec = importlib.util.find_spec("runecal.detect._chordink")
+            if spec is not None and spec.origin and os.path.isfile(spec.origin):
+                dp = ctypes.POINTER(ctypes.c_double)
+                fn = ctypes.CDLL(spec.origin).runecal_undistort
+                fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp]
+                fn.restype = ctypes.c_int
+        except Exception:  # noqa: BLE001 - any failure means "use numpy"
+            fn = None
+        _UNDISTORT_LIB.append(fn)
+    return _UNDISTORT_LIB[0]
+
+
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20,
                          tol: float = 1e-14, x0: np.ndarray | None = None) -> np.ndarray:
     """Invert :func:`distort_normalized` exactly (Newton's method).
@@ -121,6 +149,28 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
     dist = np.asarray(dist, float).ravel()
     if not np.any(dist):
         return xy_d.copy()
+    fn = _undistort_lib()
+    if fn is not None and x0 is not None and xy_d.shape[-1:] == (2,) and len(dist) <= 12:
+        # the same Newton iteration, per point, compiled (tests/test_camera.py compares them);
+        # only from a guess: from the distorted points the vectorised numpy loop was faster here
+        # (52 vs 97 ms for 60k points, strong lens; 31 vs 8.6 ms from a 1e-3 guess)
+        import ctypes
+
+        dp = ctypes.POINTER(ctypes.c_double)
+        flat = np.ascontiguousarray(xy_d.reshape(-1, 2))
+        guess = None if x0 is None else np.ascontiguousarray(
+            np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
+        d12 = np.ascontiguousarray(_full_dist(dist))
+        out = np.empty_like(flat)
+        fn(len(flat), flat.ctypes.data_as(dp), None if guess is None else guess.ctypes.data_as(dp),
+           d12.ctypes.data_as(dp), int(iterations), float(tol), out.ctypes.data_as(dp))
+        return out.reshape(xy_d.shape)
+    return _undistort_numpy(xy_d, dist, iterations, tol, x0)
+
+
+def _undistort_numpy(xy_d: np.ndarray, dist: np.ndarray, iterations: int, tol: float,
+                     x0: np.ndarray | None) -> np.ndarray:
+    """numpy implementation of :func:`undistort_normalized` (the reference)."""
     if x0 is None:
         xy = xy_d.copy()
     else:

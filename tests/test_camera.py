@@ -152,3 +152,25 @@ def test_undistort_from_a_guess_is_the_same_inverse():
     bad = x.copy()
     bad[:10] = np.nan  # a non-finite guess falls back to the distorted point
     assert np.max(np.abs(undistort_normalized(xd, cam.dist, x0=bad) - x)) < 1e-12
+
+
+def test_compiled_undistort_matches_numpy():
+    from runecal import camera as C
+
+    if C._undistort_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    rng = np.random.default_rng(9)
+    for name in ("mild", "strong"):
+        cam = builtin_camera(name)
+        x = np.concatenate([rng.uniform(-0.7, 0.7, (2000, 2)), rng.uniform(-5, 5, (50, 2))])  # some far outside
+        xd = C.distort_normalized(x, cam.dist)
+        ref = C._undistort_numpy(xd, np.asarray(cam.dist, float), 20, 1e-14, None)
+        got = C.undistort_normalized(xd, cam.dist, x0=xd)  # the compiled path needs a guess
+        assert np.array_equal(np.isnan(ref), np.isnan(got))
+        fin = np.isfinite(ref)
+        assert fin.mean() > 0.9
+        assert np.max(np.abs(got[fin] - ref[fin])) < 1e-12
+        # from a guess (any shape): the same inverse inside the field (far outside it the
+        # distortion folds over and another root may be the nearest)
+        g = C.undistort_normalized(xd[:2000].reshape(50, 40, 2), cam.dist, x0=x[:2000].reshape(50, 40, 2))
+        assert g.shape == (50, 40, 2) and np.max(np.abs(g.reshape(-1, 2) - ref[:2000])) < 1e-12
