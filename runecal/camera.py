@@ -94,32 +94,16 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
     return out, J
 
 
-_UNDISTORT_LIB: list = []  # [] not looked for yet; [None] unavailable; [fn] loaded
-
-
 def _undistort_lib():
     """The compiled Newton inverse (``runecal_undistort`` in ``runecal/detect/_chordink.c``, built
     with the detector's kernels) or None (not built, or ``RUNECAL_NATIVE=0``)."""
-    import os
+    import ctypes
 
-    if os.environ.get("RUNECAL_NATIVE", "").strip() == "0":
-        return None
-    if not _UNDISTORT_LIB:
-        fn = None
-        try:
-            import ctypes
-            import importlib.util
+    from .kernels import symbol
 
-            spec = importlib.util.find_spec("runecal.detect._chordink")
-            if spec is not None and spec.origin and os.path.isfile(spec.origin):
-                dp = ctypes.POINTER(ctypes.c_double)
-                fn = ctypes.CDLL(spec.origin).runecal_undistort
-                fn.argtypes = [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp]
-                fn.restype = ctypes.c_int
-        except Exception:  # noqa: BLE001 - any failure means "use numpy"
-            fn = None
-        _UNDISTORT_LIB.append(fn)
-    return _UNDISTORT_LIB[0]
+    dp = ctypes.POINTER(ctypes.c_double)
+    return symbol("runecal.detect._chordink", "runecal_undistort",
+                  [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp])
 
 
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20,

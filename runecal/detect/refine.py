@@ -261,34 +261,18 @@ def _distance(px, py, J, cx, cy, rho):
     return D / G, D, r_safe, nx, ny, G, mx, my
 
 
-_CHORD_LIB = []  # [] not looked for yet; [None] unavailable; [fn] loaded
-
-
 def _chord_lib():
     """The compiled ``_chord_ink`` (``runecal/detect/_chordink.c``) or None.
 
     None when it is not built (no C compiler at install time) or ``RUNECAL_NATIVE=0``.
     """
-    import os
+    import ctypes
 
-    if os.environ.get("RUNECAL_NATIVE", "").strip() == "0":
-        return None
-    if not _CHORD_LIB:
-        fn = None
-        try:
-            import ctypes
-            import importlib.util
+    from ..kernels import symbol
 
-            spec = importlib.util.find_spec("runecal.detect._chordink")
-            if spec is not None and spec.origin and os.path.isfile(spec.origin):
-                dp = ctypes.POINTER(ctypes.c_double)
-                fn = ctypes.CDLL(spec.origin).runecal_chord_ink
-                fn.argtypes = [ctypes.c_int64] + [dp] * 10 + [ctypes.c_int64, dp, dp, ctypes.c_int] + [dp] * 5
-                fn.restype = ctypes.c_int
-        except Exception:  # noqa: BLE001 - any failure means "use numpy"
-            fn = None
-        _CHORD_LIB.append(fn)
-    return _CHORD_LIB[0]
+    dp = ctypes.POINTER(ctypes.c_double)
+    return symbol("runecal.detect._chordink", "runecal_chord_ink",
+                  [ctypes.c_int64] + [dp] * 10 + [ctypes.c_int64, dp, dp, ctypes.c_int] + [dp] * 5)
 
 
 def _chord_ink(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):
