@@ -142,12 +142,11 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
 
         dp = ctypes.POINTER(ctypes.c_double)
         flat = np.ascontiguousarray(xy_d.reshape(-1, 2))
-        guess = None if x0 is None else np.ascontiguousarray(
-            np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
+        guess = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
         d12 = np.ascontiguousarray(_full_dist(dist))
         out = np.empty_like(flat)
-        fn(len(flat), flat.ctypes.data_as(dp), None if guess is None else guess.ctypes.data_as(dp),
-           d12.ctypes.data_as(dp), int(iterations), float(tol), out.ctypes.data_as(dp))
+        fn(len(flat), flat.ctypes.data_as(dp), guess.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(iterations),
+           float(tol), out.ctypes.data_as(dp))
         return out.reshape(xy_d.shape)
     return _undistort_numpy(xy_d, dist, iterations, tol, x0)
 

@@ -206,6 +206,7 @@ def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dic
     under 90 % of its dots. Returns what happened.
     """
     from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+    from runecal.calibrate.pipeline import second_pass_better
     from runecal.camera import builtin_camera
 
     pool = pools[(cam_name, tkey)]
@@ -221,7 +222,7 @@ def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dic
     for v, d2 in enumerate(again):
         d1 = pool["det"][v]["rune"]
         n1, n2 = len(d1["point_index"]), len(d2["point_index"])
-        if d2["found"] and d2["n_tags"] >= d1["n_tags"] and n2 >= 0.9 * n1:
+        if d2["found"] and second_pass_better(d1["n_tags"], n1, d2["n_tags"], n2):
             pool["det"][v] = {"rune": d2, "rune_pass1": d1}
             replaced += 1
     return {"rough_projection_error_px": float(projection_error_vs_truth(rough, truth)[0]),

@@ -16,7 +16,8 @@ from ..errors import CalibrationError, InputFileError
 from .observations import Observations, observations_from_detections
 from .solve import CalibrationParams, CalibrationResult, calibrate
 
-__all__ = ["observations_from_image_detections", "detect_two_pass", "calibrate_detections", "calibrate_inputs"]
+__all__ = ["observations_from_image_detections", "detect_two_pass", "second_pass_better", "calibrate_detections",
+           "calibrate_inputs"]
 
 
 def observations_from_image_detections(dets: Sequence, target) -> tuple[Observations, list[str], list[str]]:
@@ -52,6 +53,12 @@ def observations_from_image_detections(dets: Sequence, target) -> tuple[Observat
     obs = Observations(point_index=tuple(pi), q=tuple(qs), image_size=sizes.pop(), names=tuple(names),
                        q_ellipse=tuple(qe))
     return obs, names, notes
+
+
+def second_pass_better(n_tags_1: int, n_dots_1: int, n_tags_2: int, n_dots_2: int) -> bool:
+    """Whether a second-pass detection (with the rough camera) replaces the first: it must have
+    dots, no fewer tags, and at least 90 % of the first pass's dots (see :func:`detect_two_pass`)."""
+    return n_dots_2 > 0 and n_tags_2 >= n_tags_1 and n_dots_2 >= 0.9 * n_dots_1
 
 
 def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
@@ -102,7 +109,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         old = dets[i].board
         n_old = 0 if old is None else len(old)
         n_new = 0 if d.board is None else len(d.board)
-        if n_new == 0 or len(d.tags) < len(dets[i].tags) or n_new < 0.9 * n_old:
+        if not second_pass_better(len(dets[i].tags), n_old, len(d.tags), n_new):
             n_kept += 1
             continue
         n_more += n_new > n_old
@@ -134,8 +141,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     """The ``runecal calibrate`` pipeline.
 
     With ``two_pass`` (default) and images as input, detection runs twice (see
-    :func:`detect_two_pass`): once without a camera, then again with the camera calibrated from
-    the first pass in the images where tags are missing.
+    :func:`detect_two_pass`): once without a camera, then again, in every image, with the camera
+    calibrated from the first pass.
 
     Returns
     -------

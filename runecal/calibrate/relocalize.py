@@ -26,21 +26,31 @@ from .observations import Observations
 __all__ = ["image_relocalizer"]
 
 
-def _refine_task(args):
-    """Worker-process step of the ``model`` hook: read one image and refine its dots (None for a
-    view without a pose or dots)."""
+def _read_gray(path: str) -> np.ndarray:
     import cv2
 
-    from ..detect.refine import refine_dots
-    from ..errors import InputFileError
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        from ..errors import InputFileError
 
-    path, camera, rt, xyz, radius, rp = args
+        raise InputFileError(f"cannot read image {path}")
+    return img
+
+
+def _refine_view(image: Callable[[], np.ndarray], camera, rt, xyz, radius, rp):
+    """The ``model`` step of one view: its dots refined in ``image()`` (None, without reading it,
+    for a view without a pose or dots)."""
+    from ..detect.refine import refine_dots
+
     if not np.all(np.isfinite(rt)) or len(xyz) == 0:
         return None
-    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InputFileError(f"cannot read image {path}")
-    return refine_dots(img, camera, rt, xyz, radius, rp)
+    return refine_dots(image(), camera, rt, xyz, radius, rp)
+
+
+def _refine_task(args):
+    """Worker-process form of :func:`_refine_view` (the image read from its path there)."""
+    path, camera, rt, xyz, radius, rp = args
+    return _refine_view(lambda: _read_gray(path), camera, rt, xyz, radius, rp)
 
 
 def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], target, initial: Observations,
@@ -84,18 +94,11 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         if callable(images):
             return images(i)
         if i not in cache:
-            import cv2
-
-            img = cv2.imread(str(images[i]), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                from ..errors import InputFileError
-
-                raise InputFileError(f"cannot read image {images[i]}")
-            cache[i] = img
+            cache[i] = _read_gray(images[i])
         return cache[i]
 
     if method == "model":
-        from ..detect.refine import RefineParams, refine_dots
+        from ..detect.refine import RefineParams
 
         rp = RefineParams() if params is None else params
         if not isinstance(rp, RefineParams):
@@ -104,9 +107,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         def one(args):
             v, camera, rt = args
             idx = initial.point_index[v]
-            if not np.all(np.isfinite(rt)) or len(idx) == 0:
-                return finish(v, None)
-            return finish(v, refine_dots(load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp))
+            return finish(v, _refine_view(lambda: load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp))
 
         def finish(v, r):
             idx = initial.point_index[v]

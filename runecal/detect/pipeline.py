@@ -280,19 +280,17 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     verifier = TagVerifier(target, planes, ell, cam, in_image, params.tags, gray=image)
     t_verify = [0.0]
 
-    def verify(cand):
-        t0 = _clock()
-        try:
-            return verifier(cand)
-        finally:
-            t_verify[0] += _clock() - t0
+    def timed(fn):
+        """``fn`` with its time added to stage 5's (``tags``) instead of the ring search's."""
+        def call(arg):
+            t0 = _clock()
+            try:
+                return fn(arg)
+            finally:
+                t_verify[0] += _clock() - t0
+        return call
 
-    def complete(found):
-        t0 = _clock()
-        try:
-            return verifier.complete(found)
-        finally:
-            t_verify[0] += _clock() - t0
+    verify, complete = timed(verifier), timed(verifier.complete)
 
     families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
     t = _clock()
@@ -424,9 +422,18 @@ def _worker(args):
     return _detect_one(*args)
 
 
-def _reworker(args):
-    path, target, camera, params, ellipses = args
-    return _detect_one(path, target, camera, None, params, ellipses)
+def _map_detect(tasks: list, jobs: int):
+    """``_detect_one(*t)`` for each task, in order, in ``jobs`` forked worker processes when
+    ``jobs > 1`` (results yielded as they come, for a progress bar)."""
+    if int(jobs) == 1 or len(tasks) < 2:
+        yield from (_worker(t) for t in tasks)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+        yield from ex.map(_worker, tasks)
 
 
 def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
@@ -440,18 +447,9 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     todo = [i for i, d in enumerate(dets) if d.path and not d.skipped]
-    args = [(dets[i].path, target, camera, params, dets[i].ellipses) for i in todo]
     out = list(dets)
-    if int(jobs) == 1 or len(args) < 2:
-        res = [_reworker(a) for a in args]
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-            res = list(ex.map(_reworker, args))
-    for i, r in zip(todo, res):
+    tasks = [(dets[i].path, target, camera, None, params, dets[i].ellipses) for i in todo]
+    for i, r in zip(todo, list(_map_detect(tasks, jobs))):
         out[i] = r
     return out
 
@@ -487,21 +485,10 @@ def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | No
         bar = tqdm(total=len(files), unit="img", desc="detect", leave=False)
     results: list[ImageDetections] = []
     try:
-        if int(jobs) == 1 or len(files) < 2:
-            for f in files:
-                results.append(_detect_one(f, target, camera, focal, params))
-                if bar is not None:
-                    bar.update(1)
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-            with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-                for r in ex.map(_worker, [(f, target, camera, focal, params) for f in files]):
-                    results.append(r)
-                    if bar is not None:
-                        bar.update(1)
+        for r in _map_detect([(f, target, camera, focal, params) for f in files], jobs):
+            results.append(r)
+            if bar is not None:
+                bar.update(1)
     finally:
         if bar is not None:
             bar.close()

@@ -483,13 +483,12 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     qb = np.stack([U[in_box], V[in_box]], -1).astype(float)
     # start the exact inverse distortion of the box pixels from their centre's, moved by the
     # local inverse Jacobian (Newton then needs ~2 iterations instead of ~8)
-    bid = np.nonzero(in_box)[0]
+    cid = np.nonzero(in_box)[0]  # the dot (row of idx) of each box pixel
     _, Jd0 = distort_normalized(xc[idx], camera.dist, jacobian=True)
     Jq0 = _inv2(Jd0) @ np.linalg.inv(camera.K[:2, :2])
-    x0b = xc[idx][bid] + np.einsum("nij,nj->ni", Jq0[bid], qb - q0s[idx][bid])
+    x0b = xc[idx][cid] + np.einsum("nij,nj->ni", Jq0[cid], qb - q0s[idx][cid])
     pb, Jb = board_plane_map(camera, rt, qb, x0=x0b)
     okb = np.all(np.isfinite(pb), 1) & np.all(np.isfinite(Jb), axis=(1, 2))
-    cid = np.nonzero(in_box)[0]
     dpred = _distance(pb[:, 0], pb[:, 1], Jb, c[idx][cid, 0], c[idx][cid, 1], rho[idx][cid])[0]
     keep = okb & (dpred < params.margin_px)
     cid, pb, Jb = cid[keep], pb[keep], Jb[keep]

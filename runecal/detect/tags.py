@@ -269,6 +269,7 @@ class TagVerifier:
         self.tree = cKDTree(planes.x0[good]) if len(good) else None
         self.used = np.zeros(len(planes), bool)
         self.rejections: dict[str, int] = {}
+        self._guide_tried: set = set()  # (missing tag, guide tag) pairs complete() has tried
         self._gray_src = gray
         self._gray = None
 
@@ -568,8 +569,6 @@ class TagVerifier:
         tg = self.target
         if not p.board_guided or len(tg.tags) < 2 or not found:
             return []
-        if not hasattr(self, "_guide_tried"):
-            self._guide_tried: set = set()
         have = {d.tag_index for d in found}
         guides = list(found)
         centres = np.array([t.center for t in tg.tags], float)
