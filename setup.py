@@ -2,7 +2,10 @@
 
 ``runecal.detect._edgefit`` is the C kernel of ``runecal.detect.ellipses.fit_edge_model``
 (loaded through ctypes by ``runecal/detect/_native.py``); ``runecal.detect._chordink`` the
-kernel of ``runecal.detect.refine._chord_ink`` (loaded by ``refine._chord_lib``). They are
+kernel of ``runecal.detect.refine._chord_ink`` (loaded by ``refine._chord_lib``).
+``runecal.detect._bandfit`` is the kernel of the stage-2 dual-conic pass of
+``runecal.detect.ellipses`` (band pixels, Scharr gradients, dual-conic fit; loaded by
+``runecal/detect/_bandnative.py``). They are
 optional: without a C compiler the build skips them and the numpy implementations are used. No ``-march=native`` and no
 ``-ffast-math``: results must not depend on the build machine beyond rounding and the NaN
 tests need IEEE semantics. ``-ffp-contract=off`` keeps ``a * b + c`` two roundings, as numpy
@@ -21,6 +24,14 @@ setup(
         Extension(
             "runecal.detect._edgefit",
             ["runecal/detect/_edgefit.c"],
+            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno",
+                                "-fno-trapping-math"],
+            libraries=["m"] if os.name == "posix" else [],
+            optional=True,
+        ),
+        Extension(
+            "runecal.detect._bandfit",
+            ["runecal/detect/_bandfit.c"],
             extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno",
                                 "-fno-trapping-math"],
             libraries=["m"] if os.name == "posix" else [],

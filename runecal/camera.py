@@ -68,7 +68,36 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
         ``J[n, i, j] = d xy_d[n, i] / d xy[n, j]``.
     """
     xy = np.asarray(xy, dtype=float)
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = _full_dist(np.asarray(dist, float).ravel())
+    d12 = _full_dist(np.asarray(dist, float).ravel())
+    fn = _distort_lib() if xy.shape[-1:] == (2,) else None
+    if fn is not None:
+        # compiled, the same formulas in the same order (tests/test_camera.py: equal to numpy);
+        # ~10x less call overhead on the detector's 100-1000-point calls
+        import ctypes
+
+        dp = ctypes.POINTER(ctypes.c_double)
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
+        out = np.empty_like(flat)
+        J = np.empty((len(flat), 2, 2)) if jacobian else None
+        fn(len(flat), flat.ctypes.data_as(dp), d12.ctypes.data_as(dp), out.ctypes.data_as(dp),
+           J.ctypes.data_as(dp) if jacobian else None)
+        out = out.reshape(xy.shape)
+        return (out, J.reshape(xy.shape[:-1] + (2, 2))) if jacobian else out
+    return _distort_numpy(xy, d12, jacobian)
+
+
+def _distort_lib():
+    import ctypes
+
+    from .kernels import symbol
+
+    dp = ctypes.POINTER(ctypes.c_double)
+    return symbol("runecal.detect._chordink", "runecal_distort", [ctypes.c_int64, dp, dp, dp, dp])
+
+
+def _distort_numpy(xy: np.ndarray, d12: np.ndarray, jacobian: bool):
+    """numpy implementation of :func:`distort_normalized` (the reference; ``d12`` padded)."""
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d12
     x = xy[..., 0]
     y = xy[..., 1]
     r2 = x * x + y * y
@@ -134,15 +163,17 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
     if not np.any(dist):
         return xy_d.copy()
     fn = _undistort_lib()
-    if fn is not None and x0 is not None and xy_d.shape[-1:] == (2,) and len(dist) <= 12:
-        # the same Newton iteration, per point, compiled (tests/test_camera.py compares them);
-        # only from a guess: from the distorted points the vectorised numpy loop was faster here
-        # (52 vs 97 ms for 60k points, strong lens; 31 vs 8.6 ms from a 1e-3 guess)
+    if fn is not None and xy_d.shape[-1:] == (2,) and len(dist) <= 12:
+        # the same Newton iteration, per point, compiled (tests/test_camera.py compares them):
+        # from the distorted points 12-16x faster than the numpy loop for 130 points (its call
+        # overhead), 4-5x for 60k (0.04 vs 0.5-0.7 ms, 6.8-9.6 vs 28-44 ms, small and strong
+        # lenses); results equal to 7e-16
         import ctypes
 
         dp = ctypes.POINTER(ctypes.c_double)
         flat = np.ascontiguousarray(xy_d.reshape(-1, 2))
-        guess = np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
+        guess = flat if x0 is None else \
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
         d12 = np.ascontiguousarray(_full_dist(dist))
         out = np.empty_like(flat)
         fn(len(flat), flat.ctypes.data_as(dp), guess.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(iterations),

@@ -40,7 +40,8 @@ from runecal.targets.model import Target  # noqa: E402
 
 __all__ = ["SCRATCH", "PARAM6", "aruco_target", "blank_card", "normal_angle_deg", "match_grid_order",
            "subset_draws", "intrinsics6", "param_errors6", "opencv_calibrate", "observations_from_lists",
-           "render_cached", "ViewRecord", "code_hash", "cached_result", "rune_detect_cached", "chess_detect_cached", "run_tasks",
+           "render_cached", "ViewRecord", "code_hash", "cached_result", "rune_detect_cached", "rune_usable",
+           "rough_camera", "second_pass_replaces", "chess_detect_cached", "run_tasks",
            "command_line", "git_revision", "report_header", "mean_std", "robust_summary"]
 
 #: Scratch folder for rendered images and detections (outside the repository).
@@ -366,6 +367,38 @@ def rune_detect_cached(view: ViewRecord, target: Target, camera: Camera | None =
              reason=out["reason"], n_tags=out["n_tags"], t=dt)
     os.replace(tmp, f)
     return out
+
+
+def rune_usable(det: dict, min_points: int = 12) -> bool:
+    """Whether a :func:`rune_detect_cached` result can enter a calibration (found, >= ``min_points`` dots)."""
+    return bool(det["found"]) and len(det["point_index"]) >= min_points
+
+
+def rough_camera(dets: Sequence[dict], points: np.ndarray, size: tuple[int, int]) -> Camera:
+    """``runecal calibrate``'s first-pass camera: a loop-free calibration from first-pass detections.
+
+    ``dets``: usable :func:`rune_detect_cached` results (see :func:`rune_usable`). Raises what
+    ``runecal.calibrate.calibrate`` raises (``CalibrationError``, ``ValueError``) when they cannot
+    be calibrated.
+    """
+    from runecal.calibrate import CalibrationParams, calibrate
+
+    obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], size)
+    return calibrate(obs, points, CalibrationParams(max_iterations=0)).camera
+
+
+def second_pass_replaces(first: Sequence[dict], second: Sequence[dict]) -> list[bool]:
+    """Per view, whether the second-pass detection replaces the first (``runecal calibrate``'s rule).
+
+    ``runecal.calibrate.pipeline.second_pass_better``: the second detection must have dots, no
+    fewer tags and at least 90 % of the first one's dots.
+    """
+    from runecal.calibrate.pipeline import second_pass_better
+
+    if len(first) != len(second):
+        raise ValueError(f"first and second pass differ in length: {len(first)} vs {len(second)}")
+    return [bool(d2["found"]) and second_pass_better(d1["n_tags"], len(d1["point_index"]), d2["n_tags"],
+                                                     len(d2["point_index"])) for d1, d2 in zip(first, second)]
 
 
 def chess_detect_cached(view: ViewRecord, pattern: tuple[int, int], method: str) -> dict:

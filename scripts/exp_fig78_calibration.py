@@ -65,8 +65,8 @@ ARGS = parse_args() if __name__ == "__main__" else None
 import numpy as np  # noqa: E402
 
 from _exp_common import (PARAM6, SCRATCH, cached_result, code_hash, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
-                         opencv_calibrate, render_cached, report_header, run_tasks, rune_detect_cached,
-                         chess_detect_cached, subset_draws)
+                         opencv_calibrate, render_cached, report_header, rough_camera, run_tasks, rune_detect_cached,
+                         rune_usable, second_pass_replaces, chess_detect_cached, subset_draws)
 
 TARGET_KEYS = ("tag", "board", "cb10", "cbA4")
 METHODS = {"tag": ("rune", "rune+loop"), "board": ("rune", "rune+loop"),
@@ -205,24 +205,19 @@ def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dic
     again with that camera; the second detection replaces the first unless it has fewer tags or
     under 90 % of its dots. Returns what happened.
     """
-    from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
-    from runecal.calibrate.pipeline import second_pass_better
+    from runecal.calibrate import projection_error_vs_truth
     from runecal.camera import builtin_camera
 
     pool = pools[(cam_name, tkey)]
     ok = usable(pool, tkey, "rune")
-    idx = np.flatnonzero(ok)
-    dets = [pool["det"][v]["rune"] for v in idx]
     truth = builtin_camera(cam_name)
-    obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], truth.size)
-    rough = calibrate(obs, target.points, CalibrationParams(max_iterations=0)).camera
+    rough = rough_camera([pool["det"][v]["rune"] for v in np.flatnonzero(ok)], target.points, truth.size)
     again = run_tasks(_redetect_task, [(cam_name, tkey, v, rough) for v in range(len(pool["views"]))], jobs,
                       progress=f"{cam_name}/{tkey}: second pass")
+    first = [d["rune"] for d in pool["det"]]
     replaced = 0
-    for v, d2 in enumerate(again):
-        d1 = pool["det"][v]["rune"]
-        n1, n2 = len(d1["point_index"]), len(d2["point_index"])
-        if d2["found"] and second_pass_better(d1["n_tags"], n1, d2["n_tags"], n2):
+    for v, (d1, d2, better) in enumerate(zip(first, again, second_pass_replaces(first, again))):
+        if better:
             pool["det"][v] = {"rune": d2, "rune_pass1": d1}
             replaced += 1
     return {"rough_projection_error_px": float(projection_error_vs_truth(rough, truth)[0]),
@@ -231,11 +226,8 @@ def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dic
 
 def usable(pool: dict, tkey: str, det_name: str) -> np.ndarray:
     """Pool indices whose detection can enter a calibration."""
-    ok = []
-    for d in pool["det"]:
-        x = d[det_name]
-        ok.append(x["found"] and (len(x["point_index"]) >= MIN_POINTS if det_name == "rune" else True))
-    return np.array(ok, bool)
+    return np.array([rune_usable(d[det_name], MIN_POINTS) if det_name == "rune" else bool(d[det_name]["found"])
+                     for d in pool["det"]], bool)
 
 
 def detection_stats(pool: dict, target) -> dict:

@@ -1,13 +1,14 @@
 """Robustness the chessboard cannot match -> reports/exp_robustness.md/.json and reports/exp/robust_*.png.
 
-    .venv/bin/python scripts/exp_robustness.py [--full] [-j 2] [--seed 11] [--out reports]
+    .venv/bin/python scripts/exp_robustness.py [--full] [-j 2] [--camera mild] [--seed 11] [--out reports]
 
 Calibration sessions in which the target is partly out of frame or partly occluded, with a
 RUNE-129 A4 board and an A4 chessboard (10x6 inner corners, 25 mm squares) on the *same*
 poses (both are A4 sheets, so one ``rt_cam_board`` places either). For every session: how many
 views each method can use and the accuracy of the calibration from them.
 
-View pools (camera 'mild', tilt 0-60 deg, runecal's default Look), per seed:
+View pools (a built-in camera, ``--camera``: 'mild' by default, or 'strong'; tilt 0-60 deg,
+runecal's default Look), per seed:
 
 * ``clean``  fully in frame (``sample_poses(..., out_of_frame_fraction=0)``);
 * ``oof``    partly out of frame (``out_of_frame_fraction=1``: 50-90 % of the RUNE dots inside);
@@ -19,10 +20,17 @@ View pools (camera 'mild', tilt 0-60 deg, runecal's default Look), per seed:
 Sessions: ``clean``; ``oof-50`` / ``card-50`` (half the views clean, half affected);
 ``oof-100`` / ``card-100`` / ``thumb-100`` (every view affected).
 
+RUNE views are detected as ``runecal calibrate`` detects a photo set (see ``second_pass``):
+without a camera, then, per seed, again with the camera of a loop-free calibration from all
+that seed's usable first-pass detections (the four pools); chessboards once.
+
 Methods: ``rune`` (runecal calibrate, no loop), ``rune+loop`` (image re-localisation loop),
 ``cv-classic`` / ``cv-sb`` (plain ``cv2.calibrateCamera`` on the views where OpenCV's classic /
 SB detector finds the whole board), ``runecal-chess`` (runecal calibrate on the better
 detector's corners). All opencv5.
+
+Outputs for a camera other than 'mild' carry its name: ``exp_robustness_strong.md/.json``,
+``exp/robust_sessions_strong.png``.
 """
 
 from __future__ import annotations
@@ -37,6 +45,16 @@ FULL = dict(pool=24, seeds=4)
 SESSIONS = {"clean": (("clean", 1.0),), "oof-50": (("clean", 0.5), ("oof", 0.5)), "oof-100": (("oof", 1.0),),
             "card-50": (("clean", 0.5), ("card", 0.5)), "card-100": (("card", 1.0),), "thumb-100": (("thumb", 1.0),)}
 POOLS = ("clean", "oof", "card", "thumb")
+#: The camera whose outputs keep the plain names (reports/exp_robustness.md, exp/robust_sessions.png).
+DEFAULT_CAMERA = "mild"
+
+
+def output_paths(out: str | Path, camera: str) -> dict[str, Path]:
+    """Report, JSON and figure paths under ``out``; a camera other than the default adds ``_<camera>``."""
+    sfx = "" if camera == DEFAULT_CAMERA else f"_{camera}"
+    out = Path(out)
+    return {"md": out / f"exp_robustness{sfx}.md", "json": out / f"exp_robustness{sfx}.json",
+            "fig": out / "exp" / f"robust_sessions{sfx}.png"}
 
 
 def parse_args(argv=None):
@@ -45,6 +63,8 @@ def parse_args(argv=None):
     p.add_argument("-j", "--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=int, default=11, help="master seed (default 11)")
     p.add_argument("--pool", type=int, default=None, help="views per pool (overrides the preset)")
+    p.add_argument("--camera", default=DEFAULT_CAMERA,
+                   help=f"built-in camera of runecal.camera.builtin_camera, e.g. mild or strong (default {DEFAULT_CAMERA})")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
     return p.parse_args(argv)
 
@@ -54,13 +74,20 @@ ARGS = parse_args() if __name__ == "__main__" else None
 import numpy as np  # noqa: E402
 
 from _exp_common import (PARAM6, SCRATCH, blank_card, cached_result, chess_detect_cached, command_line, intrinsics6,  # noqa: E402
-                         observations_from_lists, opencv_calibrate, render_cached, report_header, run_tasks,
-                         rune_detect_cached)
+                         observations_from_lists, opencv_calibrate, render_cached, report_header, rough_camera,
+                         run_tasks, rune_detect_cached, rune_usable, second_pass_replaces)
 
 METHODS = ("rune", "rune+loop", "cv-classic", "cv-sb", "runecal-chess")
-CAMERA = "mild"
 MIN_POINTS = 12
+# Filled before the worker processes fork (read-only there): targets, views, best_chess, rough.
 _DATA: dict = {}
+
+
+def camera_description(cam) -> str:
+    """One line from the camera object: size, K and the opencv5 distortion."""
+    d = ", ".join(f"{k} = {v:g}" for k, v in zip(("k1", "k2", "p1", "p2", "k3"), np.asarray(cam.dist, float).ravel()))
+    return (f"{cam.size[0]}x{cam.size[1]}, fx = {cam.fx:g}, fy = {cam.fy:g}, cx = {cam.cx:g}, cy = {cam.cy:g} px, "
+            f"{d}")
 
 
 def make_targets() -> dict:
@@ -94,11 +121,11 @@ def card_placement(sheet: tuple[float, float], rng: np.random.Generator) -> tupl
 
 
 def _render_task(t):
-    pool, i, rt, seed = t
+    cam_name, pool, i, rt, seed = t
     from runecal.camera import builtin_camera
     from runecal.render import Look, compose_rt
 
-    cam = builtin_camera(CAMERA)
+    cam = builtin_camera(cam_name)
     tg = _DATA["targets"]
     look = Look(occlude_fraction=0.3) if pool == "thumb" else Look()
     extra, info = [], {}
@@ -120,7 +147,7 @@ def _render_task(t):
         extra = [(card, compose_rt(rt, rt_bc))]
     out = {}
     for k, target in tg.items():
-        v = render_cached(SCRATCH / "robust" / pool / k, [(target, rt)] + extra, cam, look,
+        v = render_cached(SCRATCH / "robust" / cam_name / pool / k, [(target, rt)] + extra, cam, look,
                           (seed, 1, POOLS.index(pool), i, 0 if k == "rune" else 1))
         if k == "rune":
             out[k] = (v, {"rune": rune_detect_cached(v, target)})
@@ -130,27 +157,83 @@ def _render_task(t):
     return out
 
 
+def _redetect_task(t):
+    seed, pool, i = t
+    v = _DATA["views"][(seed, pool, i)]["rune"][0]
+    return rune_detect_cached(v, _DATA["targets"]["rune"], camera=_DATA["rough"][seed])
+
+
+def second_pass(cam_name: str, seeds, jobs: int) -> dict:
+    """``runecal calibrate``'s second RUNE detection pass on every seed's views (in ``_DATA``, in place).
+
+    As ``runecal.calibrate.pipeline.detect_two_pass`` does for a photo set, per seed: a
+    calibration without the loop from all usable first-pass detections of the seed (the four
+    pools), then every RUNE view of the seed detected again with that camera; the second
+    detection replaces the first unless it has fewer tags or under 90 % of its dots (the first
+    is kept as ``rune_pass1``). A seed whose first pass cannot be calibrated keeps its first
+    pass. Returns, per seed, what happened.
+    """
+    from runecal.calibrate import projection_error_vs_truth
+    from runecal.camera import builtin_camera
+    from runecal.errors import RunecalError
+
+    truth = builtin_camera(cam_name)
+    views = _DATA["views"]
+    _DATA["rough"] = {}
+    info = {}
+    for seed in seeds:
+        keys = [k for k in views if k[0] == seed]
+        first = [views[k]["rune"][1]["rune"] for k in keys]
+        ok = [d for d in first if rune_usable(d, MIN_POINTS)]
+        info[seed] = {"views": len(keys), "views_first_pass_usable": len(ok), "views_replaced": 0,
+                      "replaced_per_pool": {p: 0 for p in POOLS}, "rough_projection_error_px": float("nan"),
+                      "rough_params": None, "reason": ""}
+        try:
+            rough = rough_camera(ok, _DATA["targets"]["rune"].points, truth.size)
+        except (RunecalError, ValueError, np.linalg.LinAlgError) as e:
+            info[seed]["reason"] = f"first pass not calibrated ({type(e).__name__}: {e}); first pass kept"
+            continue
+        _DATA["rough"][seed] = rough
+        info[seed].update(rough_projection_error_px=float(projection_error_vs_truth(rough, truth)[0]),
+                          rough_params=intrinsics6(rough).tolist())
+    todo = [k for k in views if k[0] in _DATA["rough"]]
+    again = run_tasks(_redetect_task, todo, jobs, progress="second pass")
+    first = [views[k]["rune"][1]["rune"] for k in todo]
+    for k, d1, d2, better in zip(todo, first, again, second_pass_replaces(first, again)):
+        if better:
+            views[k]["rune"][1].update(rune=d2, rune_pass1=d1)
+            info[k[0]]["views_replaced"] += 1
+            info[k[0]]["replaced_per_pool"][k[1]] += 1
+    for seed in seeds:
+        info[seed]["views_usable"] = sum(rune_usable(views[k]["rune"][1]["rune"], MIN_POINTS)
+                                         for k in views if k[0] == seed)
+    return info
+
+
 def _calib_task(t):
-    seed, session, method, views = t  # views: list of (pool, index)
-    key = ("v2", seed, session, method, [_DATA["views"][(seed, p, i)]["rune"][0].path for p, i in views], _DATA["best_chess"])
-    return cached_result(SCRATCH / "robust" / "calib", key, lambda: _calibrate(t))
+    cam_name, seed, session, method, views = t  # views: list of (pool, index)
+    rough = _DATA["rough"].get(seed)
+    # the second pass's camera and which views it replaced name the RUNE dots a calibration uses
+    passes = [2 if "rune_pass1" in _DATA["views"][(seed, p, i)]["rune"][1] else 1 for p, i in views]
+    key = ("v3", cam_name, seed, session, method, [_DATA["views"][(seed, p, i)]["rune"][0].path for p, i in views],
+           _DATA["best_chess"], None if rough is None else intrinsics6(rough).round(9).tolist(), passes)
+    return cached_result(SCRATCH / "robust" / cam_name / "calib", key, lambda: _calibrate(t))
 
 
 def _calibrate(t):
-    seed, session, method, views = t
+    cam_name, seed, session, method, views = t
     from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
     from runecal.camera import builtin_camera
     from runecal.errors import RunecalError
 
-    truth = builtin_camera(CAMERA)
+    truth = builtin_camera(cam_name)
     tg = _DATA["targets"]
     recs = [_DATA["views"][(seed, p, i)] for p, i in views]
     out = {"seed": seed, "session": session, "method": method, "views_total": len(views), "ok": False, "reason": ""}
     t0 = time.perf_counter()
     try:
         if method in ("rune", "rune+loop"):
-            use = [(v, d["rune"]) for v, d in (r["rune"] for r in recs)
-                   if d["rune"]["found"] and len(d["rune"]["point_index"]) >= MIN_POINTS]
+            use = [(v, d["rune"]) for v, d in (r["rune"] for r in recs) if rune_usable(d["rune"], MIN_POINTS)]
             out["views_detected"] = len(use)
             out["points"] = int(sum(len(d["point_index"]) for _, d in use))
             if len(use) < 3:
@@ -201,7 +284,7 @@ def _f(x, p=3):
     return f"{x:.{p}g}" if abs(x) < 1e-2 else f"{x:.{p}f}"
 
 
-def plot(rows: dict, path: Path) -> None:
+def plot(rows: dict, path: Path, cam_name: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -228,7 +311,8 @@ def plot(rows: dict, path: Path) -> None:
     h, lab = axes[0].get_legend_handles_labels()
     fig.legend(h, lab, loc="lower center", ncol=len(METHODS), fontsize=8)
     axes[1].set_title("x = no calibration possible", fontsize=8)
-    fig.suptitle("Partly out of frame / occluded sessions: RUNE-129 A4 board vs A4 chessboard (same poses)", fontsize=10)
+    fig.suptitle(f"Partly out of frame / occluded sessions, camera '{cam_name}': RUNE-129 A4 board vs A4 chessboard "
+                 "(same poses)", fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=70)
@@ -241,37 +325,49 @@ def main(args) -> int:
     from runecal.render import sample_poses
 
     t_start = time.perf_counter()
+    cam_name = args.camera
+    try:
+        cam = builtin_camera(cam_name)
+    except ValueError as e:
+        print(f"{Path(__file__).name}: error: --camera: {e}", file=sys.stderr)
+        return 2
     preset = dict(FULL if args.full else QUICK)
     if args.pool:
         preset["pool"] = args.pool
     P = preset["pool"]
-    cam = builtin_camera(CAMERA)
+    seeds = [args.seed + s for s in range(preset["seeds"])]
     tg = make_targets()
     _DATA["targets"] = tg
     tasks = []
-    for s in range(preset["seeds"]):
-        seed = args.seed + s
+    for seed in seeds:
         clean = sample_poses(cam, tg["rune"], P, np.random.default_rng([seed, 0, 0]), tilt_deg=(0, 60),
                              out_of_frame_fraction=0.0)
         oof = sample_poses(cam, tg["rune"], P, np.random.default_rng([seed, 0, 1]), tilt_deg=(0, 60),
                            out_of_frame_fraction=1.0)
         for pool, poses in (("clean", clean), ("oof", oof), ("card", clean), ("thumb", clean)):
-            tasks += [(pool, i, poses[i], seed) for i in range(P)]
-    print(f"rendering and detecting {len(tasks)} poses x 2 targets", flush=True)
+            tasks += [(cam_name, pool, i, poses[i], seed) for i in range(P)]
+    print(f"[{cam_name}] rendering and detecting {len(tasks)} poses x 2 targets", flush=True)
     res = run_tasks(_render_task, tasks, args.jobs, progress="render + detect")
-    _DATA["views"] = {(t[3], t[0], t[1]): r for t, r in zip(tasks, res)}
+    _DATA["views"] = {(t[4], t[1], t[2]): r for t, r in zip(tasks, res)}  # (seed, pool, i); res's dicts, shared
+    first_found = {pool: sum(rune_usable(r["rune"][1]["rune"], MIN_POINTS) for t, r in zip(tasks, res) if t[1] == pool)
+                   for pool in POOLS}
+    two_pass = second_pass(cam_name, seeds, args.jobs)
+    for seed, tp in two_pass.items():
+        print(f"  seed {seed} second detection pass: {tp}", flush=True)
     # which chessboard detector is OpenCV's best here (corner error vs truth on the clean pool)
-    err = {m: np.nanmedian([r["chess"][1][m]["corner_rms_px"] for t, r in zip(tasks, res) if t[0] == "clean"] or [np.nan])
+    err = {m: np.nanmedian([r["chess"][1][m]["corner_rms_px"] for t, r in zip(tasks, res) if t[1] == "clean"] or [np.nan])
            for m in ("classic", "sb")}
     _DATA["best_chess"] = min(err, key=lambda m: err[m] if np.isfinite(err[m]) else np.inf)
     # per-pool detection statistics
     pool_stats = {}
     for pool in POOLS:
-        rs = [r for t, r in zip(tasks, res) if t[0] == pool]
+        rs = [r for t, r in zip(tasks, res) if t[1] == pool]
         vis = [float(np.mean(r["rune"][0].point_visible)) for r in rs]
         pool_stats[pool] = {
             "views": len(rs), "rune_visible_dot_fraction_mean": float(np.mean(vis)),
-            "rune_found": sum(r["rune"][1]["rune"]["found"] and len(r["rune"][1]["rune"]["point_index"]) >= MIN_POINTS for r in rs),
+            "rune_found": sum(rune_usable(r["rune"][1]["rune"], MIN_POINTS) for r in rs),
+            "rune_found_pass1": first_found[pool],
+            "rune_replaced_pass2": sum("rune_pass1" in r["rune"][1] for r in rs),
             "rune_dots_mean": float(np.mean([len(r["rune"][1]["rune"]["point_index"]) for r in rs])),
             "rune_dots_visible_mean": float(np.mean([r["rune"][0].point_visible.sum() for r in rs])),
             "chess_corners_visible_mean": float(np.mean([r["chess"][0].point_visible.sum() for r in rs])),
@@ -280,8 +376,7 @@ def main(args) -> int:
             "card": [r["info"] for r in rs] if pool == "card" else None}
         print(f"  {pool}: {pool_stats[pool]}", flush=True)
     ctasks = []
-    for s in range(preset["seeds"]):
-        seed = args.seed + s
+    for seed in seeds:
         for session, parts in SESSIONS.items():
             views = []
             for pool, frac in parts:
@@ -290,9 +385,9 @@ def main(args) -> int:
                 idx = range(n) if pool == "clean" or len(parts) == 1 else range(P - n, P)
                 views += [(pool, i) for i in idx]
             for m in METHODS:
-                ctasks.append((seed, session, m, views))
+                ctasks.append((cam_name, seed, session, m, views))
     print(f"calibrating {len(ctasks)} sessions", flush=True)
-    order = sorted(range(len(ctasks)), key=lambda i: ctasks[i][2] != "rune+loop")
+    order = sorted(range(len(ctasks)), key=lambda i: ctasks[i][3] != "rune+loop")
     cr = run_tasks(_calib_task, [ctasks[i] for i in order], args.jobs, progress="calibrate")
     results = [None] * len(ctasks)
     for i, r in zip(order, cr):
@@ -311,12 +406,13 @@ def main(args) -> int:
                 "projection_error_median": float(np.median([r["projection_error_px"] for r in ok])) if ok else float("nan"),
                 "rms_err": dict(zip(PARAM6, np.sqrt(np.mean(E ** 2, axis=0)).tolist())) if ok else {p: float("nan") for p in PARAM6},
                 "reasons": sorted({r["reason"] for r in rs if not r["ok"]})}
-    out = Path(args.out)
-    fig = out / "exp" / "robust_sessions.png"
-    plot(rows, fig)
+    paths = output_paths(args.out, cam_name)
+    fig = paths["fig"]
+    plot(rows, fig, cam_name)
     elapsed = time.perf_counter() - t_start
     cmd = command_line(__file__, sys.argv[1:])
-    L = report_header("Robustness: partly out-of-frame and occluded calibration sessions (issue 6)", cmd, args.seed, elapsed)
+    L = report_header(f"Robustness: partly out-of-frame and occluded calibration sessions, camera '{cam_name}' (issue 6)",
+                      cmd, args.seed, elapsed)
     key = ["## Summary (computed from the tables below)", "",
            "| session | RUNE views usable | RUNE proj. err px (no loop / loop) | chessboard views usable (OpenCV) | "
            "OpenCV best proj. err px | runecal on chessboard px |", "|---|---|---|---|---|---|"]
@@ -332,7 +428,7 @@ def main(args) -> int:
                    f"{_f(rc['projection_error_median']) if rc['ok'] else 'no calibration'} |")
     L += key + [""]
     L += ["## Setup", "",
-          f"* Camera `builtin_camera('{CAMERA}')` (1280x960, f = 1000 px, k1 = -0.10). Targets on the same A4 sheet and "
+          f"* Camera `builtin_camera('{cam_name}')` ({camera_description(cam)}). Targets on the same A4 sheet and "
           f"the same poses: {tg['rune'].name} ({len(tg['rune'].points)} dots) and {tg['chess'].name} "
           f"({len(tg['chess'].points)} corners). Tilt 0-60 deg, runecal's default Look.",
           f"* {P} poses per pool, {preset['seeds']} seed(s) (seeds {args.seed}..{args.seed + preset['seeds'] - 1}); "
@@ -342,7 +438,12 @@ def main(args) -> int:
           "corners).",
           "* Sessions: clean = all clean views; X-50 = the first half of the clean views + the second half of the X "
           "views; X-100 = all X views.",
-          "* A RUNE view is usable with >= 12 decoded dots; a chessboard view only when OpenCV finds the whole board "
+          "* Detection once per view for chessboards; RUNE in `runecal calibrate`'s two passes: "
+          "`runecal.detect.detect_image` without a camera (focal estimated), per seed a loop-free calibration from "
+          "all of the seed's usable first-pass dots (the four pools), every RUNE view of the seed detected again "
+          "with that camera (kept unless it has fewer tags or under 90 % of the first pass's dots; "
+          "`second_pass_better`). The tables below use the final detections.",
+          f"* A RUNE view is usable with >= {MIN_POINTS} decoded dots; a chessboard view only when OpenCV finds the whole board "
           "(its detectors return all corners or none). A calibration needs >= 3 usable views.",
           f"* OpenCV's best chessboard detector on the clean pool: `{_DATA['best_chess']}` (median corner error "
           + ", ".join(f"{m} {_f(e)} px" for m, e in err.items()) + "); `runecal-chess` uses it.", "",
@@ -352,6 +453,20 @@ def main(args) -> int:
     for pool, s in pool_stats.items():
         L.append(f"| {pool} | {s['views']} | {s['rune_dots_visible_mean']:.0f} | {s['rune_found']} | {s['rune_dots_mean']:.0f} | "
                  f"{s['chess_corners_visible_mean']:.0f} | {s['classic_found']} | {s['sb_found']} |")
+    L += ["", "RUNE views found after the second pass; found in the first pass: "
+          + ", ".join(f"{p} {s['rune_found_pass1']}" for p, s in pool_stats.items())
+          + "; views whose second-pass detection replaced the first: "
+          + ", ".join(f"{p} {s['rune_replaced_pass2']}" for p, s in pool_stats.items()) + ".", "",
+          "## Second RUNE detection pass", "",
+          "Per seed: the first-pass camera (loop-free calibration from the seed's usable first-pass views, all four "
+          "pools) against the truth (`projection_error_vs_truth`: RMS over a 40x30 grid after the rotation fit), and "
+          "how many views the second pass (with that camera) replaced.", "",
+          "| seed | RUNE views | usable in pass 1 | first-pass camera proj. err px | views replaced | usable after pass 2 |",
+          "|---|---|---|---|---|---|"]
+    for seed, tp in two_pass.items():
+        pe = _f(tp["rough_projection_error_px"]) if not tp["reason"] else f"- ({tp['reason']})"
+        L.append(f"| {seed} | {tp['views']} | {tp['views_first_pass_usable']} | {pe} | {tp['views_replaced']} | "
+                 f"{tp['views_usable']} |")
     L += ["", "## Sessions: usable views and accuracy", "",
           "Views: usable / in the session (mean over seeds). Errors: RMS over seeds of estimate - truth (px for "
           "fx..cy); projection error = RMS over a 40x30 grid after the rotation fit, median over seeds.", "",
@@ -364,7 +479,7 @@ def main(args) -> int:
             L.append(f"| {session} | {m} | {r['views_detected_mean']:.1f} / {r['views_total_mean']:.0f} | {r['points_mean']:.0f} | "
                      f"{r['ok']}/{r['runs']}{why} | {_f(r['projection_error_median'])} | "
                      + " | ".join(_f(r["rms_err"][p]) for p in PARAM6) + " |")
-    L += ["", "![sessions](exp/robust_sessions.png)", "",
+    L += ["", f"![sessions](exp/{fig.name})", "",
           "## Reading", "",
           "* The chessboard's views count only when the whole board is inside and unoccluded; RUNE keeps every tag "
           "it decodes, and the dots of partly visible tags (RUNE-129 decodes with up to ~2/3 of a tag's dots missing, "
@@ -379,13 +494,15 @@ def main(args) -> int:
           "* The card is white paper in front of the sheet (lifted along the normal until runecal's painter, which orders "
           "sheets by the depth of their centres, draws it last; the lift is in the JSON); "
           "a real hand or clamp is darker and textured.", ""]
-    write_text(out / "exp_robustness.md", "\n".join(L))
-    write_json(out / "exp_robustness.json", {
-        "command": cmd, "seed": args.seed, "preset": preset, "camera": CAMERA, "sessions": {k: list(v) for k, v in SESSIONS.items()},
+    write_text(paths["md"], "\n".join(L))
+    write_json(paths["json"], {
+        "command": cmd, "seed": args.seed, "preset": preset, "camera": cam_name, "camera_model": cam.to_dict(),
+        "sessions": {k: list(v) for k, v in SESSIONS.items()},
         "best_chess_detector": _DATA["best_chess"], "chess_corner_error_px": err, "pools": pool_stats,
+        "second_pass": [dict(seed=k, **v) for k, v in two_pass.items()],
         "rows": [dict(session=k[0], method=k[1], **v) for k, v in rows.items()], "calibrations": results,
         "elapsed_s": elapsed, "figure": str(fig)})
-    print(f"wrote {out / 'exp_robustness.md'}", flush=True)
+    print(f"wrote {paths['md']}", flush=True)
     return 0
 
 

@@ -165,7 +165,7 @@ def test_compiled_undistort_matches_numpy():
         x = np.concatenate([rng.uniform(-0.7, 0.7, (2000, 2)), rng.uniform(-5, 5, (50, 2))])  # some far outside
         xd = C.distort_normalized(x, cam.dist)
         ref = C._undistort_numpy(xd, np.asarray(cam.dist, float), 20, 1e-14, None)
-        got = C.undistort_normalized(xd, cam.dist, x0=xd)  # the compiled path needs a guess
+        got = C.undistort_normalized(xd, cam.dist)  # compiled, from the distorted points
         assert np.array_equal(np.isnan(ref), np.isnan(got))
         fin = np.isfinite(ref)
         assert fin.mean() > 0.9
@@ -174,3 +174,22 @@ def test_compiled_undistort_matches_numpy():
         # distortion folds over and another root may be the nearest)
         g = C.undistort_normalized(xd[:2000].reshape(50, 40, 2), cam.dist, x0=x[:2000].reshape(50, 40, 2))
         assert g.shape == (50, 40, 2) and np.max(np.abs(g.reshape(-1, 2) - ref[:2000])) < 1e-12
+
+
+def test_compiled_distort_matches_numpy():
+    from runecal import camera as C
+
+    if C._distort_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    rng = np.random.default_rng(12)
+    for name in ("mild", "strong"):
+        dist = np.asarray(builtin_camera(name).dist, float)
+        for d in (dist, rng.normal(0, 0.05, 12)):  # also tangential, rational and prism terms
+            x = rng.uniform(-0.8, 0.8, (3, 500, 2))
+            x[0, :3] = np.nan
+            got, J = C.distort_normalized(x, d, jacobian=True)
+            ref, Jr = C._distort_numpy(x, C._full_dist(d), True)
+            # the same formulas in the same order, no FMA contraction: bit-identical
+            assert got.shape == x.shape and J.shape == (3, 500, 2, 2)
+            assert np.array_equal(got, ref, equal_nan=True) and np.array_equal(J, Jr, equal_nan=True)
+            assert np.array_equal(C.distort_normalized(x, d), ref, equal_nan=True)

@@ -11,6 +11,7 @@
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 /* Phi(z) with |error| <= 1.5e-7 (A&S 7.1.26); *e receives exp(-z^2 / 2). */
 static inline double ndtr_e(double z, double *e)
@@ -105,9 +106,48 @@ static inline void distort1(const double *d, double x, double y, double *xd, dou
     J[3] = rad + y * drad * 2 * y + p1 * 6 * y + 2 * p2 * x + (s3 + 2 * s4 * r2) * 2 * y;
 }
 
-/* Exact inverse of distort1 by damped Newton (runecal.camera.undistort_normalized: same steps,
- * the 0.5 step clamp, the 1e-9 final check; each point stops on its own once its step is below
- * tol instead of when every point's is). xd, x0 (may be NULL), out: n x 2; dist: 12. */
+/* runecal.camera.distort_normalized of n points (xy, out: n x 2; dist: 12); J (n x 4, row-major
+ * 2x2 per point) may be NULL. Same formulas and order of operations: equal to numpy's result. */
+int runecal_distort(int64_t n, const double *xy, const double *dist, double *out, double *J)
+{
+    double Jl[4];
+    for (int64_t i = 0; i < n; i++) {
+        distort1(dist, xy[2 * i], xy[2 * i + 1], &out[2 * i], &out[2 * i + 1], J ? &J[4 * i] : Jl);
+    }
+    return 0;
+}
+
+/* Exact inverse of distort1 at one point by damped Newton from (x, y) (runecal.camera.
+ * undistort_normalized: same steps, the 0.5 step clamp, the 1e-9 final check; the point stops
+ * once its step is below tol). Returns 0 and NaNs where it fails. */
+static inline int undistort1(const double *dist, double ux, double uy, double x, double y,
+                             int64_t iterations, double tol, double *ox, double *oy)
+{
+    double fx, fy, J[4];
+    int bad = 0;
+    for (int64_t it = 0; it < iterations; it++) {
+        distort1(dist, x, y, &fx, &fy, J);
+        double rx = fx - ux, ry = fy - uy;
+        double det = J[0] * J[3] - J[1] * J[2];
+        if (!(fabs(det) >= 1e-12)) { bad = 1; break; }
+        double dx = (J[3] * rx - J[1] * ry) / det;
+        double dy = (-J[2] * rx + J[0] * ry) / det;
+        double nn = sqrt(dx * dx + dy * dy);
+        if (nn > 0.5) { dx *= 0.5 / nn; dy *= 0.5 / nn; }
+        x -= dx;
+        y -= dy;
+        if (fabs(dx) < tol && fabs(dy) < tol)
+            break;
+    }
+    distort1(dist, x, y, &fx, &fy, J);
+    double e = sqrt((fx - ux) * (fx - ux) + (fy - uy) * (fy - uy));
+    if (bad || !(e < 1e-9)) { *ox = NAN; *oy = NAN; return 0; }
+    *ox = x;
+    *oy = y;
+    return 1;
+}
+
+/* xd, x0 (may be NULL), out: n x 2; dist: 12. */
 int runecal_undistort(int64_t n, const double *xd, const double *x0, const double *dist, int64_t iterations,
                       double tol, double *out)
 {
@@ -115,27 +155,390 @@ int runecal_undistort(int64_t n, const double *xd, const double *x0, const doubl
         double ux = xd[2 * i], uy = xd[2 * i + 1];
         double x = ux, y = uy;
         if (x0 && isfinite(x0[2 * i]) && isfinite(x0[2 * i + 1])) { x = x0[2 * i]; y = x0[2 * i + 1]; }
-        double fx, fy, J[4];
-        int bad = 0;
-        for (int64_t it = 0; it < iterations; it++) {
-            distort1(dist, x, y, &fx, &fy, J);
-            double rx = fx - ux, ry = fy - uy;
-            double det = J[0] * J[3] - J[1] * J[2];
-            if (!(fabs(det) >= 1e-12)) { bad = 1; break; }
-            double dx = (J[3] * rx - J[1] * ry) / det;
-            double dy = (-J[2] * rx + J[0] * ry) / det;
-            double nn = sqrt(dx * dx + dy * dy);
-            if (nn > 0.5) { dx *= 0.5 / nn; dy *= 0.5 / nn; }
-            x -= dx;
-            y -= dy;
-            if (fabs(dx) < tol && fabs(dy) < tol)
-                break;
+        undistort1(dist, ux, uy, x, y, iterations, tol, &out[2 * i], &out[2 * i + 1]);
+    }
+    return 0;
+}
+
+/* Solve A x = b (n <= 6) by Gaussian elimination with partial pivoting (A, b overwritten).
+ * Returns 0 for an exactly singular pivot. */
+static int solve_small(int n, double *A, double *b)
+{
+    for (int k = 0; k < n; k++) {
+        int piv = k;
+        double best = fabs(A[k * n + k]);
+        for (int i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > best) { best = fabs(A[i * n + k]); piv = i; }
+        if (!(best > 0)) return 0;
+        if (piv != k) {
+            for (int j = 0; j < n; j++) { double t = A[k * n + j]; A[k * n + j] = A[piv * n + j]; A[piv * n + j] = t; }
+            double t = b[k]; b[k] = b[piv]; b[piv] = t;
         }
-        distort1(dist, x, y, &fx, &fy, J);
-        double e = sqrt((fx - ux) * (fx - ux) + (fy - uy) * (fy - uy));
-        if (bad || !(e < 1e-9)) { x = NAN; y = NAN; }
-        out[2 * i] = x;
-        out[2 * i + 1] = y;
+        for (int i = k + 1; i < n; i++) {
+            double f = A[i * n + k] / A[k * n + k];
+            for (int j = k; j < n; j++) A[i * n + j] -= f * A[k * n + j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (int k = n - 1; k >= 0; k--) {
+        double acc = b[k];
+        for (int j = k + 1; j < n; j++) acc -= A[k * n + j] * b[j];
+        b[k] = acc / A[k * n + k];
+    }
+    return 1;
+}
+
+/* runecal.detect.conics.fit_conic_points of one set of m points (q: m x 2, m <= 64): the conic
+ * (C: 3x3 row-major, normalised as normalize_conic) of the smallest eigenvector of the
+ * Hartley-normalised moment scatter, by inverse iteration. Returns 0 on failure (NaN C). */
+static int fit_conic1(int m, const double *q, double C[9])
+{
+    double mu = 0, mv = 0;
+    for (int k = 0; k < m; k++) { mu += q[2 * k]; mv += q[2 * k + 1]; }
+    mu /= m;
+    mv /= m;
+    double ss = 0;
+    for (int k = 0; k < m; k++) {
+        double du = q[2 * k] - mu, dv = q[2 * k + 1] - mv;
+        ss += du * du + dv * dv;
+    }
+    double rms = sqrt(ss / m);
+    double s = sqrt(2.0) / (rms > 1e-12 ? rms : 1e-12);
+    /* moments S[a][b] = sum x^a y^b, a + b <= 4 */
+    double S[5][5] = {{0}};
+    for (int k = 0; k < m; k++) {
+        double x = (q[2 * k] - mu) * s, y = (q[2 * k + 1] - mv) * s;
+        double px[5] = {1, x, x * x, x * x * x, x * x * x * x};
+        double py[5] = {1, y, y * y, y * y * y, y * y * y * y};
+        for (int a = 0; a <= 4; a++)
+            for (int b = 0; a + b <= 4; b++)
+                S[a][b] += px[a] * py[b];
+    }
+    static const int ea[6] = {2, 1, 0, 1, 0, 0}, eb[6] = {0, 1, 2, 0, 1, 0};
+    double M[36];
+    double tr = 0;
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 6; j++)
+            M[i * 6 + j] = S[ea[i] + ea[j]][eb[i] + eb[j]];
+    for (int i = 0; i < 6; i++) tr += M[i * 7];
+    for (int i = 0; i < 6; i++) M[i * 7] += 1e-13 * tr;
+    double p[6] = {1, 0, 1, 0, 0, -1};
+    for (int it = 0; it < 8; it++) {
+        double A[36], b[6];
+        for (int i = 0; i < 36; i++) A[i] = M[i];
+        for (int i = 0; i < 6; i++) b[i] = p[i];
+        if (!solve_small(6, A, b)) break;
+        double nn = 0;
+        for (int i = 0; i < 6; i++) nn += b[i] * b[i];
+        nn = sqrt(nn);
+        double step = 0;
+        for (int i = 0; i < 6; i++) {
+            double v = b[i] / nn;
+            double d = fabs(v - p[i]);
+            if (d > step || isnan(d)) step = d;
+            p[i] = v;
+        }
+        if (!(step > 1e-13)) break;
+    }
+    /* C = T^T Cn T with T = [[s, 0, -s mu], [0, s, -s mv], [0, 0, 1]] */
+    double a = p[0], bb = p[1] / 2, c = p[2], d = p[3] / 2, e = p[4] / 2, f = p[5];
+    double tu = -s * mu, tv = -s * mv;
+    double C00 = s * s * a, C01 = s * s * bb, C11 = s * s * c;
+    double C02 = s * (a * tu + bb * tv + d), C12 = s * (bb * tu + c * tv + e);
+    double C22 = tu * (a * tu + bb * tv + d) + tv * (bb * tu + c * tv + e) + (d * tu + e * tv + f);
+    double n2 = C00 * C00 + C11 * C11 + C22 * C22 + 2 * (C01 * C01 + C02 * C02 + C12 * C12);
+    double nrm = sqrt(n2);
+    double sg = (C00 + C11) < 0 ? -1.0 : 1.0;
+    if (!(nrm > 0) || !isfinite(nrm)) {
+        for (int i = 0; i < 9; i++) C[i] = NAN;
+        return 0;
+    }
+    double g = sg / nrm;
+    C[0] = C00 * g; C[1] = C01 * g; C[2] = C02 * g;
+    C[3] = C01 * g; C[4] = C11 * g; C[5] = C12 * g;
+    C[6] = C02 * g; C[7] = C12 * g; C[8] = C22 * g;
+    return 1;
+}
+
+/* runecal.detect.centers.correct_centers for n dots: the ellipse (centre, semi-axes, angle)
+ * of each dot in distorted pixels is sampled at ns points (ns <= 64), the samples undistorted
+ * exactly (Newton from the first-order guess at the dot's centre), a conic fitted to them, the
+ * pole of the vanishing line l_v = K^-T n_cam taken and mapped back through the lens.
+ * K: 3x3 row-major (upper triangular), dist: 12, ncam: 3; out: n x 2 distorted pixels, NaN
+ * where a step failed. Conics (n x 9, undistorted pixels) are also written when conic_out. */
+int runecal_circle_centres(int64_t n, const double *center, const double *axes, const double *angle,
+                           const double *K, const double *dist, const double *ncam, int64_t ns,
+                           int64_t iterations, double tol, double *out, double *conic_out)
+{
+    if (ns < 5 || ns > 64) return -1;
+    double K00 = K[0], K01 = K[1], K02 = K[2], K11 = K[4], K12 = K[5];
+    /* l_v = K^-T n: K^T is lower triangular, forward substitution */
+    double l0 = ncam[0] / K00;
+    double l1 = (ncam[1] - K01 * l0) / K11;
+    double l2 = ncam[2] - K02 * l0 - K12 * l1;
+    double qs[128], cos_t[64], sin_t[64];
+    for (int k = 0; k < ns; k++) {
+        double t = k * (2 * M_PI / ns);
+        cos_t[k] = cos(t);
+        sin_t[k] = sin(t);
+    }
+    for (int64_t i = 0; i < n; i++) {
+        double *o = &out[2 * i];
+        o[0] = o[1] = NAN;
+        if (conic_out) for (int k = 0; k < 9; k++) conic_out[9 * i + k] = NAN;
+        double cu = center[2 * i], cv = center[2 * i + 1], A = axes[2 * i], B = axes[2 * i + 1];
+        double th = angle[i];
+        if (!(isfinite(cu) && isfinite(cv) && isfinite(A) && isfinite(B) && isfinite(th))) continue;
+        /* centre: distorted normalised, exact inverse, Jacobian there */
+        double cyn = (cv - K12) / K11, cxn = (cu - K02 - K01 * cyn) / K00;
+        double xc, yc, fx, fy, J[4];
+        undistort1(dist, cxn, cyn, cxn, cyn, iterations, tol, &xc, &yc);
+        distort1(dist, isfinite(xc) ? xc : cxn, isfinite(yc) ? yc : cyn, &fx, &fy, J);
+        double det = J[0] * J[3] - J[1] * J[2];
+        double ct = cos(th), st = sin(th);
+        int ok = 1;
+        for (int k = 0; k < ns && ok; k++) {
+            double x = A * cos_t[k], y = B * sin_t[k];
+            double qu = cu + ct * x - st * y, qv = cv + st * x + ct * y;
+            double yn = (qv - K12) / K11, xn = (qu - K02 - K01 * yn) / K00;
+            double du = xn - cxn, dv = yn - cyn;
+            double gx = xc + (J[3] * du - J[1] * dv) / det;
+            double gy = yc + (J[0] * dv - J[2] * du) / det;
+            if (!(isfinite(gx) && isfinite(gy))) { gx = xn; gy = yn; }
+            double ux, uy;
+            ok = undistort1(dist, xn, yn, gx, gy, iterations, tol, &ux, &uy);
+            qs[2 * k] = K00 * ux + K01 * uy + K02;
+            qs[2 * k + 1] = K11 * uy + K12;
+        }
+        if (!ok) continue;
+        double C[9];
+        if (!fit_conic1((int)ns, qs, C)) continue;
+        if (conic_out) for (int k = 0; k < 9; k++) conic_out[9 * i + k] = C[k];
+        /* pole of l_v: C x = l_v */
+        double Am[9], b[3] = {l0, l1, l2};
+        for (int k = 0; k < 9; k++) Am[k] = C[k];
+        if (!solve_small(3, Am, b)) continue;
+        if (!(fabs(b[2]) > 1e-300)) continue;
+        double pu = b[0] / b[2], pv = b[1] / b[2];
+        /* undistorted pixel -> ray -> distorted pixel */
+        double ry = (pv - K12) / K11, rx = (pu - K02 - K01 * ry) / K00;
+        double dx, dy, Jd[4];
+        distort1(dist, rx, ry, &dx, &dy, Jd);
+        o[0] = K00 * dx + K01 * dy + K02;
+        o[1] = K11 * dy + K12;
+    }
+    return 0;
+}
+
+/* ---- nearest dot and slot association (runecal.detect.rings.match_slots) ----------------
+ * DotIdx (runecal.detect.rings.DotIndex, a ctypes Structure of the same layout): n dots
+ * (x0 n x 2 normalized centres, size n), the ng usable ones (good: their ids, pts: their
+ * centres) in a uniform grid of nx x ny cells of size h from (gx, gy): order lists the
+ * points cell by cell, start (nx * ny + 1) the offsets. */
+typedef struct {
+    int64_t n, ng, nx, ny;
+    double gx, gy, h;
+    const double *x0, *size, *pts;
+    const int64_t *good, *order, *start;
+} DotIdx;
+
+/* index (into pts) of the nearest point to (qx, qy), -1 for a non-finite query: rings of
+ * cells around the query's (clamped) cell until no unvisited cell can be closer. */
+static int64_t grid_nn(const DotIdx *g, double qx, double qy)
+{
+    if (!(isfinite(qx) && isfinite(qy)) || g->ng <= 0) return -1;
+    double fx = floor((qx - g->gx) / g->h), fy = floor((qy - g->gy) / g->h);
+    int64_t ci = fx < 0 ? 0 : (fx > g->nx - 1 ? g->nx - 1 : (int64_t)fx);
+    int64_t cj = fy < 0 ? 0 : (fy > g->ny - 1 ? g->ny - 1 : (int64_t)fy);
+    double best = INFINITY;
+    int64_t bi = -1;
+    int64_t rmax = g->nx > g->ny ? g->nx : g->ny;
+    for (int64_t R = 0; R <= rmax; R++) {
+        /* every point of ring R (or beyond) is more than (R - 1) h away */
+        if (R >= 1 && bi >= 0) {
+            double lim = (double)(R - 1) * g->h;
+            if (best <= lim * lim) break;
+        }
+        int64_t j0 = cj - R, j1 = cj + R, i0 = ci - R, i1 = ci + R;
+        for (int64_t j = j0; j <= j1; j++) {
+            if (j < 0 || j >= g->ny) continue;
+            int64_t step = (j == j0 || j == j1 || R == 0) ? 1 : i1 - i0;  /* inner rows: both ends */
+            for (int64_t i = i0; i <= i1; i += step) {
+                if (i < 0 || i >= g->nx) continue;
+                int64_t c = j * g->nx + i;
+                for (int64_t k = g->start[c]; k < g->start[c + 1]; k++) {
+                    int64_t p = g->order[k];
+                    double dx = g->pts[2 * p] - qx, dy = g->pts[2 * p + 1] - qy;
+                    double d2 = dx * dx + dy * dy;
+                    if (d2 < best || (d2 == best && p < bi)) { best = d2; bi = p; }
+                }
+            }
+        }
+    }
+    return bi;
+}
+
+int runecal_grid_nn(const DotIdx *g, int64_t m, const double *q, int64_t *out)
+{
+    for (int64_t s = 0; s < m; s++) out[s] = grid_nn(g, q[2 * s], q[2 * s + 1]);
+    return 0;
+}
+
+/* match_slots: each prediction x (m x 2, normalized) takes its nearest usable dot; the dot's
+ * centre goes back through H^-1 (H: 3x3, reference plane -> normalized) and is accepted within
+ * tol dot radii of t_ref (m x 2) in r_ref (m) units, if not used, and with the rectified size
+ * test when size_tol >= 0; a dot answers only its closest slot (ties: the first slot). Writes
+ * out_slot, out_dot, out_d (<= m, ordered by dot id); returns their count, -1 out of memory,
+ * -2 for a singular H. */
+int64_t runecal_match_slots(const DotIdx *g, int64_t m, const double *x, const double *t_ref,
+                            const double *r_ref, const uint8_t *used, const double *H, double tol,
+                            double size_tol, int64_t *out_slot, int64_t *out_dot, double *out_d)
+{
+    /* H^-1 by the adjugate; det(H^-1) = 1 / det(H) */
+    double A0 = H[4] * H[8] - H[5] * H[7], A1 = H[2] * H[7] - H[1] * H[8], A2 = H[1] * H[5] - H[2] * H[4];
+    double A3 = H[5] * H[6] - H[3] * H[8], A4 = H[0] * H[8] - H[2] * H[6], A5 = H[2] * H[3] - H[0] * H[5];
+    double A6 = H[3] * H[7] - H[4] * H[6], A7 = H[1] * H[6] - H[0] * H[7], A8 = H[0] * H[4] - H[1] * H[3];
+    double det = H[0] * A0 + H[1] * A3 + H[2] * A6;
+    if (!(det != 0) || !isfinite(det)) return -2;
+    double Hi[9] = {A0 / det, A1 / det, A2 / det, A3 / det, A4 / det, A5 / det, A6 / det, A7 / det, A8 / det};
+    double det_hi = 1.0 / det;
+    int64_t n = g->n;
+    int64_t *best_slot = malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
+    double *best_d = malloc(sizeof(double) * (size_t)(n > 0 ? n : 1));
+    int64_t *touched = malloc(sizeof(int64_t) * (size_t)(m > 0 ? m : 1));
+    if (!best_slot || !best_d || !touched) { free(best_slot); free(best_d); free(touched); return -1; }
+    int64_t nt = 0;
+    for (int64_t c = 0; c < n; c++) best_slot[c] = -1;
+    for (int64_t s = 0; s < m; s++) {
+        int64_t p = grid_nn(g, x[2 * s], x[2 * s + 1]);
+        if (p < 0) continue;
+        int64_t c = g->good[p];
+        double u = g->x0[2 * c], v = g->x0[2 * c + 1];
+        double wh = u * Hi[6] + v * Hi[7] + Hi[8];
+        double tu = (u * Hi[0] + v * Hi[1] + Hi[2]) / wh;
+        double tv = (u * Hi[3] + v * Hi[4] + Hi[5]) / wh;
+        double du = tu - t_ref[2 * s], dv = tv - t_ref[2 * s + 1];
+        double d = sqrt(du * du + dv * dv) / r_ref[s];
+        if (!(d < tol) || used[c]) continue;
+        if (size_tol >= 0) {
+            double rad = g->size[c] * sqrt(fabs(det_hi / (wh * wh * wh)));
+            if (!(fabs(rad / r_ref[s] - 1.0) < size_tol)) continue;
+        }
+        if (best_slot[c] < 0) { touched[nt++] = c; best_slot[c] = s; best_d[c] = d; }
+        else if (d < best_d[c]) { best_slot[c] = s; best_d[c] = d; }
+    }
+    /* ordered by dot id (insertion sort: nt is a few hundred at most) */
+    for (int64_t a = 1; a < nt; a++) {
+        int64_t v = touched[a], b = a - 1;
+        while (b >= 0 && touched[b] > v) { touched[b + 1] = touched[b]; b--; }
+        touched[b + 1] = v;
+    }
+    for (int64_t k = 0; k < nt; k++) {
+        int64_t c = touched[k];
+        out_slot[k] = best_slot[c];
+        out_dot[k] = c;
+        out_d[k] = best_d[c];
+    }
+    free(best_slot); free(best_d); free(touched);
+    return nt;
+}
+
+/* ---- plane normals of circle cones (runecal.detect.rings.plane_normals, eq. (2)) ---------- */
+
+/* Eigen-decomposition of a symmetric 3x3 matrix by cyclic Jacobi rotations: eigenvalues w
+ * ascending, eigenvectors in the columns of V (row-major). Returns 0 for non-finite input. */
+static int eig3(const double *Ain, double w[3], double V[9])
+{
+    double a[9];
+    double scale = 0;
+    for (int k = 0; k < 9; k++) {
+        if (!isfinite(Ain[k])) return 0;
+        a[k] = Ain[k];
+        if (fabs(a[k]) > scale) scale = fabs(a[k]);
+    }
+    for (int k = 0; k < 9; k++) V[k] = (k % 4 == 0) ? 1.0 : 0.0;
+    if (scale == 0) { w[0] = w[1] = w[2] = 0; return 1; }
+    for (int sweep = 0; sweep < 60; sweep++) {
+        double off = fabs(a[1]) + fabs(a[2]) + fabs(a[5]);
+        if (off <= 1e-300 || off < 1e-17 * scale) break;
+        static const int P[3] = {0, 0, 1}, Qi[3] = {1, 2, 2};
+        for (int r = 0; r < 3; r++) {
+            int p = P[r], q = Qi[r];
+            double apq = a[3 * p + q];
+            if (apq == 0) continue;
+            double theta = (a[3 * q + q] - a[3 * p + p]) / (2 * apq);
+            double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1));
+            double c = 1 / sqrt(t * t + 1), sn = t * c;
+            /* A <- J^T A J, V <- V J with J the rotation in the (p, q) plane */
+            for (int k = 0; k < 3; k++) {  /* columns p, q */
+                double akp = a[3 * k + p], akq = a[3 * k + q];
+                a[3 * k + p] = c * akp - sn * akq;
+                a[3 * k + q] = sn * akp + c * akq;
+            }
+            for (int k = 0; k < 3; k++) {  /* rows p, q */
+                double apk = a[3 * p + k], aqk = a[3 * q + k];
+                a[3 * p + k] = c * apk - sn * aqk;
+                a[3 * q + k] = sn * apk + c * aqk;
+            }
+            a[3 * p + q] = a[3 * q + p] = 0;
+            for (int k = 0; k < 3; k++) {
+                double vkp = V[3 * k + p], vkq = V[3 * k + q];
+                V[3 * k + p] = c * vkp - sn * vkq;
+                V[3 * k + q] = sn * vkp + c * vkq;
+            }
+        }
+    }
+    double d[3] = {a[0], a[4], a[8]};
+    int idx[3] = {0, 1, 2};
+    for (int i = 0; i < 2; i++)
+        for (int j = i + 1; j < 3; j++)
+            if (d[idx[j]] < d[idx[i]]) { int t = idx[i]; idx[i] = idx[j]; idx[j] = t; }
+    double Vs[9];
+    for (int j = 0; j < 3; j++) {
+        w[j] = d[idx[j]];
+        for (int k = 0; k < 3; k++) Vs[3 * k + j] = V[3 * k + idx[j]];
+    }
+    for (int k = 0; k < 9; k++) V[k] = Vs[k];
+    return 1;
+}
+
+/* Q: n x 9 (normalized conics), m: n x 6 (two unit normals, m_z >= 0), ok: n. */
+int runecal_plane_normals(int64_t n, const double *Q, double *m, uint8_t *ok)
+{
+    for (int64_t i = 0; i < n; i++) {
+        double w[3], V[9];
+        double *mi = &m[6 * i];
+        ok[i] = 0;
+        for (int k = 0; k < 6; k++) mi[k] = NAN;
+        if (!eig3(&Q[9 * i], w, V)) continue;
+        /* signature (+, +, -): flip when two eigenvalues are negative */
+        double l3, l2, l1, v1[3], v3[3];
+        if (w[1] < 0) {
+            l3 = -w[2]; l2 = -w[1]; l1 = -w[0];
+            for (int k = 0; k < 3; k++) { v1[k] = V[3 * k + 0]; v3[k] = V[3 * k + 2]; }
+        } else {
+            l3 = w[0]; l2 = w[1]; l1 = w[2];
+            for (int k = 0; k < 3; k++) { v1[k] = V[3 * k + 2]; v3[k] = V[3 * k + 0]; }
+        }
+        int good = (l3 < 0) && (l2 > 0) && isfinite(l1);
+        double den = good ? l1 - l3 : 1.0;
+        double hh = (l1 - l2) / den, gg = (l2 - l3) / den;
+        hh = hh < 0 ? 0 : (hh > 1 ? 1 : hh);
+        gg = gg < 0 ? 0 : (gg > 1 ? 1 : gg);
+        double h = sqrt(hh), g = sqrt(gg);
+        int fin = 1;
+        for (int s = 0; s < 2; s++) {
+            double sg = s == 0 ? 1.0 : -1.0, v[3], nn = 0;
+            for (int k = 0; k < 3; k++) v[k] = sg * h * v1[k] + g * v3[k];
+            if (v[2] < 0) for (int k = 0; k < 3; k++) v[k] = -v[k];
+            for (int k = 0; k < 3; k++) nn += v[k] * v[k];
+            nn = sqrt(nn);
+            for (int k = 0; k < 3; k++) {
+                mi[3 * s + k] = v[k] / nn;
+                if (!isfinite(mi[3 * s + k])) fin = 0;
+            }
+        }
+        ok[i] = (uint8_t)(good && fin);
     }
     return 0;
 }

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import Camera, R_from_r, distort_normalized
+from ..camera import Camera, R_from_r, distort_normalized, undistort_normalized
 from .conics import ellipse_from_conic, fit_conic_points, sample_ellipse
 from .ellipses import (EllipseParams, Ellipses, _band_samples, _gray_native, _perimeter,
                        _refine_core, find_ellipses, fit_edge_model)
@@ -124,7 +124,20 @@ def undistort_conics(conic: np.ndarray, camera: Camera, n_samples: int = 16) -> 
         return conic.copy()
     center, axes, angle = ellipse_from_conic(conic)
     q = sample_ellipse(center, axes, angle, n_samples)
-    qu = camera.undistort_pixels(q.reshape(-1, 2)).reshape(q.shape)
+    # exact inverse of every sample, started from the first-order guess at the dot's centre
+    # (x_c + J^-1 (q_d - q_dc) in normalised coordinates, J the distortion's Jacobian at the
+    # centre's exact inverse x_c): the same result in two or three Newton steps instead of ~6
+    qn = camera.pixel_to_normalized(q.reshape(-1, 2)).reshape(q.shape)
+    cn = camera.pixel_to_normalized(center)
+    xc = undistort_normalized(cn, camera.dist)
+    _, J = distort_normalized(np.where(np.isfinite(xc), xc, cn), camera.dist, jacobian=True)
+    det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+    du, dv = qn[..., 0] - cn[:, :1], qn[..., 1] - cn[:, 1:]
+    with np.errstate(all="ignore"):
+        guess = np.stack([xc[:, :1] + (J[:, 1:2, 1] * du - J[:, 0:1, 1] * dv) / det[:, None],
+                          xc[:, 1:] + (J[:, 0:1, 0] * dv - J[:, 1:2, 0] * du) / det[:, None]], -1)
+    xu = undistort_normalized(qn.reshape(-1, 2), camera.dist, x0=guess.reshape(-1, 2))
+    qu = camera.normalized_to_pixel(xu).reshape(q.shape)
     bad = ~np.all(np.isfinite(qu), axis=(1, 2))
     qu[bad] = sample_ellipse(np.zeros((1, 2)), np.ones((1, 2)), np.zeros(1), n_samples)[0]
     out = fit_conic_points(qu)
@@ -169,11 +182,49 @@ def correct_centers(ellipses: Ellipses, camera: Camera, pose) -> np.ndarray:
     R = _rotation(pose)
     if len(ellipses) == 0:
         return np.zeros((0, 2))
+    if not np.any(camera.dist):
+        return circle_center_image(ellipses.conic, camera.K, R[:, 2])
+    fn = _centres_lib()
+    if fn is not None and len(camera.dist) <= 12 and abs(camera.K[1, 0]) + abs(camera.K[2, 0]) \
+            + abs(camera.K[2, 1]) == 0 and camera.K[2, 2] == 1:
+        # the same chain per dot, compiled (tests/detect/test_centers.py compares them)
+        return _correct_centers_native(fn, ellipses.conic, camera, R[:, 2])
     Cu = undistort_conics(ellipses.conic, camera)
     qu = circle_center_image(Cu, camera.K, R[:, 2])
-    if not np.any(camera.dist):
-        return qu
     return _project_undistorted(camera, qu)
+
+
+def _centres_lib():
+    import ctypes
+
+    from ..kernels import symbol
+
+    dp, i64 = ctypes.POINTER(ctypes.c_double), ctypes.c_int64
+    return symbol("runecal.detect._chordink", "runecal_circle_centres",
+                  [i64, dp, dp, dp, dp, dp, dp, i64, i64, ctypes.c_double, dp, dp])
+
+
+def _correct_centers_native(fn, conic: np.ndarray, camera: Camera, n_cam: np.ndarray,
+                            n_samples: int = 16, with_conics: bool = False):
+    """:func:`correct_centers` by the compiled kernel (``runecal_circle_centres`` in
+    ``_chordink.c``): per dot the same steps as :func:`undistort_conics`,
+    :func:`circle_center_image` and :func:`_project_undistorted`. Returns ``xy (N, 2)`` and, with
+    ``with_conics``, the undistorted conics ``(N, 3, 3)`` too."""
+    import ctypes
+
+    from ..camera import _full_dist
+
+    dp = ctypes.POINTER(ctypes.c_double)
+    center, axes, angle = (np.ascontiguousarray(a, float) for a in ellipse_from_conic(conic))
+    K = np.ascontiguousarray(camera.K, float)
+    d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
+    n = np.ascontiguousarray(n_cam, float)
+    out = np.empty((len(center), 2))
+    Cu = np.empty((len(center), 3, 3)) if with_conics else None
+    fn(len(center), center.ctypes.data_as(dp), axes.ctypes.data_as(dp), angle.ctypes.data_as(dp),
+       K.ctypes.data_as(dp), d12.ctypes.data_as(dp), n.ctypes.data_as(dp), int(n_samples), 20, 1e-14,
+       out.ctypes.data_as(dp), Cu.ctypes.data_as(dp) if with_conics else None)
+    return (out, Cu) if with_conics else out
 
 
 def _undistort_samples(camera: Camera, xy: np.ndarray, grad: np.ndarray):

@@ -23,6 +23,14 @@ Everything is vectorised over candidates and pixels (one flat array of samples, 
 ``(N, m)`` padded one in the edge model; contour moments by Green's theorem over all contours at
 once); the only Python loops are over Gauss-Newton iterations and the rejected blobs' masks.
 
+Compiled kernels: when built (``setup.py``; ``RUNECAL_NATIVE=0`` disables them), the edge model
+runs in ``runecal/detect/_edgefit.c`` and the rest of stage 2 in ``runecal/detect/_bandfit.c``
+(``_bandnative``): one call does a whole dual-conic pass (band pixels, Scharr gradients,
+gradient test, contrast, dual-conic fit, residual) for all candidates, one the band pixels of
+the edge model; the same kernel computes stage 1's contour moments and contour residuals. The
+numpy code here is their reference and runs without them: the same samples, results equal up to
+floating-point rounding (stage 1's exactly).
+
 Pixel coordinates follow docs/conventions.md: ``(u, v)`` with (0, 0) the centre of the top-left
 pixel; images are indexed ``img[v, u]``. Symbols: ``N`` candidates, ``S`` edge samples.
 
@@ -40,6 +48,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from . import _bandnative, _native
 from .conics import (conic_from_ellipse, conic_point_distance, ellipse_from_conic,
                      fit_dual_conics, normalize_conic)
 
@@ -461,7 +470,9 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
     v1 = min(int((boxes[:, 1] + boxes[:, 3]).max()) + 1, h)
     mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
     for i in rejected:  # one by one: filled together, nested contours would cancel out
-        cv2.drawContours(mask, contours, int(i), 255, -1, offset=(-u0, -v0))
+        # (a one-contour list: drawContours converts the whole list it is given at every
+        # call, quadratic in the number of contours of a noisy image)
+        cv2.drawContours(mask, (contours[i],), 0, 255, -1, offset=(-u0, -v0))
     t = _level_image(rng, params, sign, _SPLIT_LEVEL, (u0, v0, u1, v1))
     g = gray[v0:v1, u0:u1]
     b2 = cv2.compare(g if rng.u8 else g.astype(np.float32), t,
@@ -515,6 +526,21 @@ def _contour_moments(pts: np.ndarray, grp: np.ndarray, n: int):
     return tuple(v * sgn for v in (m00, m10, m01, m20, m11, m02))
 
 
+def _contour_residual_numpy(P, n_k, cu, cv_, M00, M01, M11):
+    """RMS Sampson distance of each contour's pixels ``P`` (float, the ``n_k[k]`` of contour k
+    in turn) to its centred ellipse ``q^T M q = 1``, ``|d|`` capped at 1e6 (see
+    :func:`_candidates_from`)."""
+    grp = np.repeat(np.arange(len(n_k)), n_k)
+    with np.errstate(all="ignore"):
+        x = P[:, 0] - cu[grp]
+        y = P[:, 1] - cv_[grp]
+        mx = M00[grp] * x + M01[grp] * y
+        my = M01[grp] * x + M11[grp] * y
+        d = (x * mx + y * my - 1.0) / np.maximum(2 * np.sqrt(mx * mx + my * my), 1e-300)
+        d = np.where(np.isfinite(d), np.minimum(np.abs(d), 1e6), 1e6)
+        return np.sqrt(np.bincount(grp, d * d, len(n_k)) / n_k)
+
+
 def _candidates_at(gray: np.ndarray, params: EllipseParams, sign: int, level: float,
                    grow: float) -> Ellipses:
     """Stage 1 for one polarity and one threshold level over the whole image."""
@@ -550,9 +576,16 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
     if len(keep) == 0:
         return Ellipses.empty("no contour of a plausible dot size"), rejected()
     n_k = lens[keep]
-    grp = np.repeat(np.arange(len(keep)), n_k)
-    P = np.concatenate([contours[i].reshape(-1, 2) for i in keep]).astype(float)
-    m00, m10, m01, m20, m11, m02 = _contour_moments(P, grp, len(keep))
+    Pi = np.concatenate([contours[i].reshape(-1, 2) for i in keep])
+    # the compiled moments and residuals (runecal/detect/_bandfit.c) when available, else
+    # numpy: the same sums in the same order, identical results
+    mom = _bandnative.contour_moments(n_k, Pi) if Pi.dtype == np.int32 else None
+    if mom is not None:
+        m00, m10, m01, m20, m11, m02 = mom.T
+    else:
+        P = Pi.astype(float)
+        m00, m10, m01, m20, m11, m02 = _contour_moments(P, np.repeat(np.arange(len(keep)), n_k),
+                                                        len(keep))
     good = m00 > 0
     m00s = np.where(good, m00, 1.0)
     cu, cv_ = m10 / m00s, m01 / m00s
@@ -585,13 +618,10 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
         M00 = c * c / ai ** 2 + s_ * s_ / bi ** 2
         M01 = c * s_ * (1 / ai ** 2 - 1 / bi ** 2)
         M11 = s_ * s_ / ai ** 2 + c * c / bi ** 2
-        x = P[:, 0] - cu[grp]
-        y = P[:, 1] - cv_[grp]
-        mx = M00[grp] * x + M01[grp] * y
-        my = M01[grp] * x + M11[grp] * y
-        d = (x * mx + y * my - 1.0) / np.maximum(2 * np.sqrt(mx * mx + my * my), 1e-300)
-        d = np.where(np.isfinite(d), np.minimum(np.abs(d), 1e6), 1e6)
-        res = np.sqrt(np.bincount(grp, d * d, len(keep)) / n_k)
+    res = _bandnative.contour_residual(n_k, Pi, cu, cv_, M00, M01, M11) \
+        if mom is not None else None
+    if res is None:
+        res = _contour_residual_numpy(P, n_k, cu, cv_, M00, M01, M11)
     sel = np.flatnonzero(good & (res <= params.max_contour_residual_px))
     accepted[keep[sel]] = True
     if len(sel) == 0:
@@ -644,7 +674,24 @@ def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index
     the pixel) and, with ``return_index``, the flat pixel index ``(S,) int``; or None when no
     conic is usable. Samples are in conic order, then row-major within the conic's box.
     ``grad`` is None when ``gradient`` is False.
+
+    Runs the compiled enumerator (``runecal/detect/_bandfit.c``) when it is available, else
+    :func:`_band_samples_numpy`, the reference (same samples; values equal up to rounding).
     """
+    out = _bandnative.band_samples(gray, conic, band, gradient=gradient)
+    if out is None:
+        return _band_samples_numpy(gray, conic, band, return_index, gradient)
+    smp = out[0]
+    if smp is None:
+        return None
+    res = (smp["group"], smp["xy"], smp["grad"] if gradient else None, smp["dist"],
+           smp["normal"])
+    return res + (smp["index"],) if return_index else res
+
+
+def _band_samples_numpy(gray: np.ndarray, conic: np.ndarray, band: float,
+                        return_index: bool = False, gradient: bool = True):
+    """numpy implementation of :func:`_band_samples` (the reference of the compiled kernel)."""
     h, w = gray.shape
     center, axes, angle = ellipse_from_conic(conic)
     n = len(conic)
@@ -722,7 +769,11 @@ def _band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index
 
 def _refine_core(group, xy, grad, normal, n, center, axes, polarity, params, perimeter):
     """One dual-conic pass over prepared samples (any pixel frame). Returns
-    ``conic (n,3,3), residual (n,), contrast (n,), n_edge (n,)``."""
+    ``conic (n,3,3), residual (n,), contrast (n,), n_edge (n,)``.
+
+    This (after :func:`_band_samples_numpy`) is the reference of the compiled pass
+    ``runecal_bandfit_refine`` (``runecal/detect/_bandfit.c``) that
+    :func:`refine_ellipses_aligned` runs when it is available."""
     pol = polarity.astype(float)[group]
     gu, gv = grad[:, 0], grad[:, 1]
     gmag = np.sqrt(gu * gu + gv * gv)
@@ -927,8 +978,6 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     n_used : (n,) int
         Samples with non-zero weight.
     """
-    from . import _native
-
     if _native.available():  # the compiled kernel of the same algorithm (runecal/detect/_edgefit.c)
         out = _native.fit_edge_model_native(group, xy, value, n, center, axes, angle, polarity,
                                             pixel=pixel, iterations=iterations, sigma0=sigma0,
@@ -1174,6 +1223,18 @@ def refine_ellipses(image, ellipses: Ellipses, params: EllipseParams = EllipsePa
     return res
 
 
+def _ellipse_of(conic, normalize: bool = True):
+    """``normalize_conic(conic)`` and ``ellipse_from_conic`` of it (centre, axes, angle), as
+    :meth:`Ellipses.from_conics` derives them (without ``normalize``: None and
+    ``ellipse_from_conic(conic)``), by the compiled kernel when available (the same
+    operations: equal but for the last bit of some angles), else by numpy."""
+    out = _bandnative.ellipses(conic, normalize)
+    if out is None:
+        Cn = normalize_conic(conic) if normalize else None
+        out = (Cn,) + ellipse_from_conic(Cn if normalize else conic)
+    return out
+
+
 def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = EllipseParams()):
     """:func:`refine_ellipses` keeping one row per input.
 
@@ -1199,18 +1260,29 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
     contrast = np.full(n, np.nan)
     n_edge = np.zeros(n, int)
     alive = np.all(np.isfinite(C), axis=(1, 2))
+    cos_max = np.cos(np.radians(params.max_gradient_angle_deg))
     for _ in range(int(params.refine_iterations)):
         idx = np.flatnonzero(alive)
         if len(idx) == 0:
             break
-        smp = _band_samples(gray, C[idx], params.band_px)
-        if smp is None:
-            alive[:] = False
-            break
-        grp, xy, grad, _, normal = smp
-        Cn, res, con, ne = _refine_core(grp, xy, grad, normal, len(idx), center[idx], axes[idx],
-                                        ellipses.polarity[idx], params, _perimeter(axes[idx]))
-        cn, ax, _ = ellipse_from_conic(Cn)
+        # the compiled pass (runecal/detect/_bandfit.c) of the numpy code below, if available
+        nat = _bandnative.refine_pass(gray, C[idx], center[idx], axes[idx],
+                                      ellipses.polarity[idx], params.band_px, cos_max)
+        if nat is not None:
+            if nat[0] == 0:
+                alive[:] = False
+                break
+            _, Cn, res, con, ne, cn, ax = nat
+        else:
+            smp = _band_samples_numpy(gray, C[idx], params.band_px)
+            if smp is None:
+                alive[:] = False
+                break
+            grp, xy, grad, _, normal = smp
+            Cn, res, con, ne = _refine_core(grp, xy, grad, normal, len(idx), center[idx],
+                                            axes[idx], ellipses.polarity[idx], params,
+                                            _perimeter(axes[idx]))
+            cn, ax, _ = ellipse_from_conic(Cn)
         good = np.all(np.isfinite(cn), 1) & np.all(np.isfinite(ax), 1)
         C[idx[good]] = Cn[good]
         center[idx[good]], axes[idx[good]] = cn[good], ax[good]
@@ -1218,23 +1290,33 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
         alive[idx[~good]] = False
     if params.model_fit:
         idx = np.flatnonzero(alive)
-        smp = _band_samples(gray, C[idx], params.band_px, return_index=True,
-                             gradient=False) if len(idx) else None
+        nat = _bandnative.band_samples(gray, C[idx], params.band_px, value=True,
+                                       gradient=False, ellipse=True,
+                                       geometry=False) if len(idx) else None
+        if nat is not None:
+            smp, (cn, ax, an) = nat
+            if smp is not None:
+                grp, xy, pix, val = smp["group"], smp["xy"], smp["index"], smp["value"]
+        else:
+            smp = _band_samples_numpy(gray, C[idx], params.band_px, return_index=True,
+                                      gradient=False) if len(idx) else None
+            if smp is not None:
+                grp, xy, _, _, _, pix = smp
+                val = gray.ravel()[pix].astype(float)
+                cn, ax, an = ellipse_from_conic(C[idx])
         if smp is not None:
-            grp, xy, _, _, _, pix = smp
-            val = gray.ravel()[pix].astype(float)
-            cn, ax, an = ellipse_from_conic(C[idx])
             Cm, con, _, res, ne = fit_edge_model(grp, xy, val, len(idx), cn, ax, an,
                                                  ellipses.polarity[idx], pixel=pix,
                                                  iterations=params.model_iterations,
                                                  tol_px=params.model_tol_px)
-            cm, am, _ = ellipse_from_conic(Cm)
+            cm, am = _ellipse_of(Cm, normalize=False)[1:3]
             good = np.all(np.isfinite(cm), 1) & np.all(np.isfinite(am), 1)
             C[idx[good]] = Cm[good]
             residual[idx], contrast[idx], n_edge[idx] = res, con, ne
             alive[idx[~good]] = False
-    out = Ellipses.from_conics(np.where(alive[:, None, None], C, np.nan), residual, contrast,
-                               n_edge, ellipses.polarity)
+    Cn, cn, ax, an = _ellipse_of(np.where(alive[:, None, None], C, np.nan))
+    out = Ellipses(center=cn, axes=ax, angle=an, conic=Cn, residual=residual,
+                   contrast=contrast, n_edge=n_edge, polarity=ellipses.polarity)
     a, b = out.axes[:, 0], out.axes[:, 1]
     shift = np.linalg.norm(out.center - center0, axis=1)
     with np.errstate(invalid="ignore"):

@@ -190,8 +190,13 @@ def estimate_focal(conic_px: np.ndarray, size, params: FocalParams = FocalParams
     sel = b == bin_id
     d_sel, f_sel = d[sel], f[sel]
     # per dot: median focal index among its votes in the bin; then the median over dots
-    per_dot = [np.median(fs[f_sel[d_sel == k]]) for k in np.unique(d_sel)]
-    per_dot = np.asarray(per_dot)
+    # (grouped: sort by dot, then focal; the median of each run, as np.median takes it)
+    vals = fs[f_sel]
+    order = np.lexsort((vals, d_sel))
+    ds, vs = d_sel[order], vals[order]
+    starts = np.flatnonzero(np.r_[True, ds[1:] != ds[:-1]])
+    cnt = np.diff(np.r_[starts, len(ds)])
+    per_dot = 0.5 * (vs[starts + (cnt - 1) // 2] + vs[starts + cnt // 2])
     focal = float(np.median(per_dot))
     q1, q3 = np.percentile(per_dot, [25, 75])
     normal = mflat[sel].mean(0)

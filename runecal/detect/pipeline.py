@@ -328,7 +328,10 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     rt_board = pose_from_points(target.dot_xyz[idx_tgt], x_all[idx_img])
     new_tags = []
     for d in tags:
-        rt_tag = pose_from_points(target.dot_xyz[d.dot_index], x_all[d.dot_index_image])
+        if len(tags) == 1:  # the same points
+            rt_tag = None if rt_board is None else rt_board.copy()
+        else:
+            rt_tag = pose_from_points(target.dot_xyz[d.dot_index], x_all[d.dot_index_image])
         new_tags.append(replace(d, rt_cam_tag=rt_tag))
     tags = new_tags
     timings["pose"] = (_clock() - t) * 1e3
@@ -349,7 +352,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
                 k0 += n
             tags = out
             # re-estimate the pose from the corrected centres (ellipse centres are biased)
-            rt2 = pose_from_points(target.dot_xyz[idx_tgt], cam.unproject(xy_all))
+            rt2 = pose_from_points(target.dot_xyz[idx_tgt], cam.unproject(xy_all), rt0=rt_board)
             if rt2 is not None:
                 rt_board = rt2
     timings["centers"] = (_clock() - t) * 1e3

@@ -31,6 +31,7 @@ References
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable
@@ -42,6 +43,7 @@ from ..targets.model import FAMILIES, RING_TO_DOT
 __all__ = [
     "RingParams",
     "DotPlanes",
+    "DotIndex",
     "RingCandidate",
     "layer_radii",
     "normalized_conics",
@@ -230,6 +232,30 @@ def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         False where the conic is not a real ellipse (signature not ``(+, +, -)``).
     """
     Q = np.asarray(Q, float)
+    fn = _normals_lib()
+    if fn is not None and Q.ndim == 3 and Q.shape[1:] == (3, 3):
+        # the same per conic, compiled (3x3 Jacobi eigen-decomposition instead of LAPACK's;
+        # tests/detect/test_rings.py compares them); the two normals may come in either order
+        Qc = np.ascontiguousarray(Q)
+        m = np.empty((len(Q), 2, 3))
+        ok = np.empty(len(Q), np.bool_)
+        fn(len(Q), Qc.ctypes.data, m.ctypes.data, ok.ctypes.data)
+        return m, ok
+    return _plane_normals_numpy(Q)
+
+
+def _normals_lib():
+    from ..kernels import symbol
+
+    vp = ctypes.c_void_p
+    return symbol("runecal.detect._chordink", "runecal_plane_normals", [ctypes.c_int64, vp, vp, vp])
+
+
+def _plane_normals_numpy(Q: np.ndarray):
+    """numpy implementation of :func:`plane_normals` (the reference)."""
+    fin = np.all(np.isfinite(Q), axis=(1, 2))
+    if not fin.all():  # LAPACK raises on NaN: those conics are no ellipses (ok False)
+        Q = np.where(fin[:, None, None], Q, np.eye(3))
     with np.errstate(all="ignore"):
         lam, V = np.linalg.eigh(Q)  # ascending
     # make the signature (+, +, -): flip when two eigenvalues are negative
@@ -238,7 +264,7 @@ def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     V = np.where(flip[:, None, None], V[:, :, ::-1], V)
     # now lam ascending: l3 = lam[:,0] < 0 < l2 = lam[:,1] <= l1 = lam[:,2]
     l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
-    ok = (l3 < 0) & (l2 > 0) & np.isfinite(l1)
+    ok = (l3 < 0) & (l2 > 0) & np.isfinite(l1) & fin
     den = np.where(ok, l1 - l3, 1.0)
     h = np.sqrt(np.clip((l1 - l2) / den, 0, 1))
     g = np.sqrt(np.clip((l2 - l3) / den, 0, 1))
@@ -278,6 +304,16 @@ class DotPlanes:
 
     def __len__(self) -> int:
         return len(self.x0)
+
+    def index(self) -> "DotIndex | None":
+        """The :class:`DotIndex` of the usable dots (built once, shared by the ring reader and
+        the tag verifier); None when no dot is usable."""
+        cached = self.__dict__.get("_index", False)
+        if cached is False:
+            good = np.flatnonzero(self.ok)
+            cached = DotIndex(self, good) if len(good) else None
+            object.__setattr__(self, "_index", cached)  # a cache, not a field
+        return cached
 
 
 def dot_planes(conic_px: np.ndarray, camera) -> DotPlanes:
@@ -368,6 +404,90 @@ def apply_h(H: np.ndarray, p: np.ndarray) -> np.ndarray:
         return ph[:, :2] / ph[:, 2:3]
 
 
+class _DotIdx(ctypes.Structure):
+    """Layout of ``DotIdx`` in ``_chordink.c``."""
+
+    _fields_ = [("n", ctypes.c_int64), ("ng", ctypes.c_int64), ("nx", ctypes.c_int64),
+                ("ny", ctypes.c_int64), ("gx", ctypes.c_double), ("gy", ctypes.c_double),
+                ("h", ctypes.c_double), ("x0", ctypes.c_void_p), ("size", ctypes.c_void_p),
+                ("pts", ctypes.c_void_p), ("good", ctypes.c_void_p), ("order", ctypes.c_void_p),
+                ("start", ctypes.c_void_p)]
+
+
+def _match_lib():
+    from ..kernels import symbol
+
+    i64, vp, f64 = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
+    ix = ctypes.POINTER(_DotIdx)
+    nn = symbol("runecal.detect._chordink", "runecal_grid_nn", [ix, i64, vp, vp])
+    ms = symbol("runecal.detect._chordink", "runecal_match_slots",
+                [ix, i64, vp, vp, vp, vp, vp, f64, f64, vp, vp, vp], restype=ctypes.c_int64)
+    return (nn, ms) if nn is not None and ms is not None else None
+
+
+class DotIndex:
+    """Nearest-dot queries over the usable dots ``planes.x0[good]`` (the tree of
+    :func:`match_slots`).
+
+    With the compiled kernels (``_chordink.c``) a uniform grid of about one dot per cell, whose
+    queries visit rings of cells until no closer cell is left, and :func:`match_slots` runs
+    compiled as a whole; otherwise a ``scipy.spatial.cKDTree`` and numpy. Both find the nearest
+    dot (tests/detect/test_rings.py compares them).
+    """
+
+    def __init__(self, planes: "DotPlanes", good: np.ndarray):
+        self.good = np.ascontiguousarray(good, np.int64)
+        self.pts = np.ascontiguousarray(planes.x0[good], float)
+        self.lib = _match_lib() if len(good) else None
+        if self.lib is None:
+            from scipy.spatial import cKDTree
+
+            self.tree = cKDTree(self.pts)
+            return
+        lo = self.pts.min(0)
+        span = np.maximum(self.pts.max(0) - lo, 1e-12)
+        h = max(float(np.sqrt(span[0] * span[1] / len(good))), float(span.max()) / 4096, 1e-12)
+        nx, ny = (int(v) for v in np.floor(span / h).astype(int) + 1)
+        cell = np.minimum(((self.pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx \
+            + np.minimum(((self.pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1)
+        self.order = np.ascontiguousarray(np.argsort(cell, kind="stable"), np.int64)
+        self.start = np.ascontiguousarray(np.searchsorted(cell[self.order], np.arange(nx * ny + 1)),
+                                          np.int64)
+        self.x0 = np.ascontiguousarray(planes.x0, float)
+        self.size = np.ascontiguousarray(planes.size, float)
+        self.ix = _DotIdx(len(self.x0), len(self.good), nx, ny, float(lo[0]), float(lo[1]), h,
+                          self.x0.ctypes.data, self.size.ctypes.data, self.pts.ctypes.data,
+                          self.good.ctypes.data, self.order.ctypes.data, self.start.ctypes.data)
+
+    def query(self, x: np.ndarray, k: int = 1):
+        """``(None, nn)``: index into ``good`` of each point's nearest dot (cKDTree's
+        ``query`` with the compiled grid, which returns no distances)."""
+        if self.lib is None:
+            return self.tree.query(x, k=k)
+        q = np.ascontiguousarray(x, float)
+        out = np.empty(q.shape[:-1], np.int64)
+        self.lib[0](ctypes.byref(self.ix), out.size, q.ctypes.data, out.ctypes.data)
+        return None, np.maximum(out, 0)
+
+    def match(self, used, H, x, t_ref, r_ref, tol, size_tol):
+        """:func:`match_slots`, compiled."""
+        x = np.ascontiguousarray(x, float)
+        m = len(x)
+        slot, dot, d = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m)
+        cnt = self.lib[1](ctypes.byref(self.ix), m, x.ctypes.data,
+                          np.ascontiguousarray(t_ref, float).ctypes.data,
+                          np.ascontiguousarray(r_ref, float).ctypes.data,
+                          np.ascontiguousarray(used, np.bool_).ctypes.data,
+                          np.ascontiguousarray(H, float).ctypes.data, float(tol),
+                          -1.0 if size_tol is None else float(size_tol), slot.ctypes.data,
+                          dot.ctypes.data, d.ctypes.data)
+        if cnt == -1:
+            raise MemoryError("runecal_match_slots: out of memory")
+        if cnt < 0:  # singular H
+            return slot[:0], dot[:0], d[:0]
+        return slot[:cnt], dot[:cnt], d[:cnt]
+
+
 def match_slots(planes: "DotPlanes", tree, good: np.ndarray, used: np.ndarray, H: np.ndarray, x: np.ndarray,
                 t_ref: np.ndarray, r_ref: np.ndarray, tol: float, size_tol: float | None):
     """One-to-one association of predicted slots with detected dots (ring reading and tag check).
@@ -380,8 +500,9 @@ def match_slots(planes: "DotPlanes", tree, good: np.ndarray, used: np.ndarray, H
     ----------
     planes : DotPlanes
         Its ``x0`` (normalized dot centres) and ``size`` (normalized dot radii).
-    tree : scipy.spatial.cKDTree
-        Over ``planes.x0[good]``.
+    tree : DotIndex or scipy.spatial.cKDTree
+        Over ``planes.x0[good]`` (a :class:`DotIndex` with the compiled kernels runs this
+        function compiled).
     good : (G,) int
         Dot indices the tree holds.
     used : (N,) bool
@@ -409,12 +530,14 @@ def match_slots(planes: "DotPlanes", tree, good: np.ndarray, used: np.ndarray, H
         Distances in dot radii.
     """
     empty = np.zeros(0, int)
-    _, nn = tree.query(x, k=1)
-    cand = good[nn]
+    if isinstance(tree, DotIndex) and tree.lib is not None:
+        return tree.match(used, H, x, t_ref, r_ref, tol, size_tol)
     try:
         Hi = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return empty, empty, np.zeros(0)
+    _, nn = tree.query(x, k=1)
+    cand = good[nn]
     xc = planes.x0[cand]
     wh = xc @ Hi[2, :2] + Hi[2, 2]
     with np.errstate(all="ignore"):
@@ -489,8 +612,6 @@ class _Reader:
     """Reads slot grids against the detected dots (one per image and family)."""
 
     def __init__(self, planes: DotPlanes, family: str, params: RingParams, in_image: Callable):
-        from scipy.spatial import cKDTree
-
         self.planes = planes
         self.family = family
         self.params = params
@@ -500,9 +621,8 @@ class _Reader:
         self.t_flat = self.t.reshape(-1, 2)
         self.dot_r = (layer_radii(family) / params.kappa_inv)  # (L,) tag-reference dot radii
         self.dot_r_flat = np.repeat(self.dot_r, SECTORS)
-        good = np.flatnonzero(planes.ok)
-        self.good = good
-        self.tree = cKDTree(planes.x0[good]) if len(good) else None
+        self.tree = planes.index()
+        self.good = self.tree.good if self.tree is not None else np.zeros(0, np.int64)
 
     def read(self, H: np.ndarray, tol: float, used: np.ndarray, light: bool = False,
              border: bool = True):
@@ -597,79 +717,101 @@ class _Reader:
         return H, slot_dot, state
 
 
-def _candidate_pairs(planes: DotPlanes, params: RingParams, used: np.ndarray):
+class _CandidatePairs:
     """Pairs of dots that may lie on one ring, best first, with their averaged rotations.
 
-    Returns
-    -------
-    pairs : (P, 2) int
-    R : (P, 3, 3) float
-        Averaged rotation (rectified -> camera) of each pair.
-    c : (P, 2, 2) float
-        Rectified centres of the two dots.
-    r : (P, 2) float
-        Rectified radii of the two dots.
-    """
-    from scipy.spatial import cKDTree
+    The cheap tests (image neighbours, size ratio, compatible plane normals) run on every pair
+    at construction and fix the order (best first: close pairs, adjacent slots, in units of dot
+    size); the rectification of the two conics and the chord tests run lazily, in chunks, as
+    :meth:`__iter__` reaches them. The search usually stops after a few pairs (one decoded tag
+    of a board guides the rest), so most pairs are never rectified. The pairs yielded, and
+    their order, are those of rectifying every pair first.
 
-    good = np.flatnonzero(planes.ok & ~used)
-    empty = (np.zeros((0, 2), int), np.zeros((0, 3, 3)), np.zeros((0, 2, 2)), np.zeros((0, 2)))
-    if len(good) < 2:
-        return empty
-    x = planes.x0[good]
-    sz = planes.size[good]
-    k = min(params.neighbours + 1, len(good))
-    tree = cKDTree(x)
-    # scale-free neighbourhood: the nearest neighbours in the image
-    dist, nn = tree.query(x, k=k)
-    i = np.repeat(np.arange(len(good)), k - 1)
-    j = nn[:, 1:].ravel()
-    dd = dist[:, 1:].ravel()
-    keep = np.isfinite(dd) & (j < len(good)) & (i < j)
-    # dots of one ring are at most a ring diameter apart (loose in the image: 2.5 x)
-    keep &= dd < 2.5 * params.kappa_inv * np.maximum(sz[i], sz[np.minimum(j, len(good) - 1)])
-    i, j, dd = i[keep], j[keep], dd[keep]
-    # dedupe symmetric pairs found from both ends
-    key = i * len(good) + j
-    key, first = np.unique(key, return_index=True)
-    i, j, dd = i[first], j[first], dd[first]
-    if not len(i):
-        return empty
-    ratio = sz[i] / sz[j]
-    keep = (ratio < 1.6) & (ratio > 1 / 1.6)
-    i, j, dd = i[keep], j[keep], dd[keep]
-    gi, gj = good[i], good[j]
-    # compatible normals: best of the 2 x 2 combinations (paper: inner product threshold)
-    mi = planes.normals[gi]  # (P,2,3)
-    mj = planes.normals[gj]
-    dots = np.einsum("pac,pbc->pab", mi, mj).reshape(-1, 4)
-    best = np.argmax(dots, axis=1)
-    cos_best = dots[np.arange(len(best)), best]
-    keep = cos_best > math.cos(math.radians(params.normal_tol_deg))
-    gi, gj, dd, best = gi[keep], gj[keep], dd[keep], best[keep]
-    if not len(gi):
-        return empty
-    a, b = best // 2, best % 2
-    m = planes.normals[gi, a] + planes.normals[gj, b]  # rotation average (axis mean)
-    m /= np.linalg.norm(m, axis=1, keepdims=True)
-    R = rotation_with_axis(m)
-    P = len(gi)
-    c, r = rectify_conics(np.concatenate([planes.Q[gi], planes.Q[gj]]), np.concatenate([R, R]))
-    c = np.stack([c[:P], c[P:]], axis=1)
-    r = np.stack([r[:P], r[P:]], axis=1)
-    with np.errstate(all="ignore"):
-        rr = r[:, 0] / r[:, 1]
-        chord = np.linalg.norm(c[:, 0] - c[:, 1], axis=1)
-        rho = params.kappa_inv * r.mean(1)
-        # angle subtended by the chord on the ring: a whole number of sectors
-        n_sec = 2 * np.arcsin(np.clip(chord / (2 * rho), 0, 1)) * SECTORS / (2 * np.pi)
-    keep = (np.isfinite(rr) & (rr < params.radius_ratio) & (rr > 1 / params.radius_ratio)
-            & (chord < 2 * rho) & (n_sec > 0.5)
-            & (np.abs(n_sec - np.round(n_sec)) < params.sector_tol))
-    # best first: close pairs (adjacent slots) in units of dot size
-    score = (dd / np.sqrt(sz[np.searchsorted(good, gi)] * sz[np.searchsorted(good, gj)]))
-    order = np.flatnonzero(keep)[np.argsort(score[keep], kind="stable")]
-    return np.stack([gi[order], gj[order]], axis=1), R[order], c[order], r[order]
+    Iterating yields ``(k, w, R (3, 3), c (2, 2), r (2,))``: the two dots, the averaged rotation
+    (rectified -> camera), the rectified centres and radii of the two dots.
+    """
+
+    _CHUNK = 16
+
+    def __init__(self, planes: DotPlanes, params: RingParams, used: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.planes, self.params = planes, params
+        self.n_tested = 0  # pairs rectified so far
+        self.gi = self.gj = np.zeros(0, int)
+        good = np.flatnonzero(planes.ok & ~used)
+        if len(good) < 2:
+            return
+        x = planes.x0[good]
+        sz = planes.size[good]
+        k = min(params.neighbours + 1, len(good))
+        tree = cKDTree(x)
+        # scale-free neighbourhood: the nearest neighbours in the image
+        dist, nn = tree.query(x, k=k)
+        i = np.repeat(np.arange(len(good)), k - 1)
+        j = nn[:, 1:].ravel()
+        dd = dist[:, 1:].ravel()
+        keep = np.isfinite(dd) & (j < len(good)) & (i < j)
+        # dots of one ring are at most a ring diameter apart (loose in the image: 2.5 x)
+        keep &= dd < 2.5 * params.kappa_inv * np.maximum(sz[i], sz[np.minimum(j, len(good) - 1)])
+        i, j, dd = i[keep], j[keep], dd[keep]
+        # dedupe symmetric pairs found from both ends
+        key = i * len(good) + j
+        key, first = np.unique(key, return_index=True)
+        i, j, dd = i[first], j[first], dd[first]
+        if not len(i):
+            return
+        ratio = sz[i] / sz[j]
+        keep = (ratio < 1.6) & (ratio > 1 / 1.6)
+        i, j, dd = i[keep], j[keep], dd[keep]
+        gi, gj = good[i], good[j]
+        # compatible normals: best of the 2 x 2 combinations (paper: inner product threshold)
+        ni, nj = planes.normals[gi], planes.normals[gj]
+        dots = np.empty((len(gi), 4))
+        for a in range(2):  # the four inner products m_i,a . m_j,b, column by column (no einsum)
+            for b in range(2):
+                dots[:, 2 * a + b] = (ni[:, a, 0] * nj[:, b, 0] + ni[:, a, 1] * nj[:, b, 1]
+                                      + ni[:, a, 2] * nj[:, b, 2])
+        best = np.argmax(dots, axis=1)
+        keep = dots[np.arange(len(best)), best] > math.cos(math.radians(params.normal_tol_deg))
+        i, j, gi, gj, dd, best = i[keep], j[keep], gi[keep], gj[keep], dd[keep], best[keep]
+        # best first: close pairs (adjacent slots) in units of dot size
+        order = np.argsort(dd / np.sqrt(sz[i] * sz[j]), kind="stable")
+        self.gi, self.gj, self.best = gi[order], gj[order], best[order]
+
+    def __len__(self) -> int:
+        """Pairs that passed the cheap tests (an upper bound of those yielded)."""
+        return len(self.gi)
+
+    def _chunk(self, lo: int, hi: int):
+        planes, params = self.planes, self.params
+        gi, gj, best = self.gi[lo:hi], self.gj[lo:hi], self.best[lo:hi]
+        self.n_tested += len(gi)
+        a, b = best // 2, best % 2
+        m = planes.normals[gi, a] + planes.normals[gj, b]  # rotation average (axis mean)
+        m /= np.linalg.norm(m, axis=1, keepdims=True)
+        R = rotation_with_axis(m)
+        P = len(gi)
+        c, r = rectify_conics(np.concatenate([planes.Q[gi], planes.Q[gj]]), np.concatenate([R, R]))
+        c = np.stack([c[:P], c[P:]], axis=1)
+        r = np.stack([r[:P], r[P:]], axis=1)
+        with np.errstate(all="ignore"):
+            rr = r[:, 0] / r[:, 1]
+            chord = np.linalg.norm(c[:, 0] - c[:, 1], axis=1)
+            rho = params.kappa_inv * r.mean(1)
+            # angle subtended by the chord on the ring: a whole number of sectors
+            n_sec = 2 * np.arcsin(np.clip(chord / (2 * rho), 0, 1)) * SECTORS / (2 * np.pi)
+        keep = (np.isfinite(rr) & (rr < params.radius_ratio) & (rr > 1 / params.radius_ratio)
+                & (chord < 2 * rho) & (n_sec > 0.5)
+                & (np.abs(n_sec - np.round(n_sec)) < params.sector_tol))
+        return [(int(gi[q]), int(gj[q]), R[q], c[q], r[q]) for q in np.flatnonzero(keep)]
+
+    def __iter__(self):
+        lo, step = 0, self._CHUNK
+        while lo < len(self.gi):
+            hi = min(lo + step, len(self.gi))
+            yield from self._chunk(lo, hi)
+            lo, step = hi, 2 * step  # a long search: larger chunks
 
 
 def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_inv: float):
@@ -726,7 +868,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
     used : (N,) bool, optional
         Dots already taken (updated in place).
     stats : dict, optional
-        Filled with counters ``pairs``, ``readings``, ``verified``.
+        Filled with counters ``pairs`` (pairs rectified), ``readings``, ``verified``.
     max_tags : dict str -> int, optional
         Most tags of each family that can be present (the target's count): the search of a
         family stops once that many are accepted. It also stops when fewer than
@@ -762,23 +904,21 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
     n_free_all = int((planes.ok & ~used).sum())
     for family in families:
         reader = _Reader(planes, family, params, in_image)
-        pairs, R, c, r = _candidate_pairs(planes, params, used)
-        st["pairs"] += len(pairs)
+        pairs = _CandidatePairs(planes, params, used)
         seen: set = set()
         budget = params.max_hypotheses
         want = None if max_tags is None else max_tags.get(family)
-        for p in range(len(pairs)):
+        for k, w, R_p, c_p, r_p in pairs:
             # stop once every tag of the family is found or too few dots are left for one
             if budget <= 0 or n_free_all < params.min_dots or (want is not None and found.get(family, 0) >= want):
                 break
-            k, w = pairs[p]
             if used[k] or used[w]:
                 continue
             if max_fail and failed[k] >= max_fail and failed[w] >= max_fail:
                 st["skipped_pairs"] += 1
                 continue
             # first reading of every hypothesis of the pair at once; refine the best ones
-            Hs = _hypotheses(R[p], c[p], r[p], family, params.kappa_inv)
+            Hs = _hypotheses(R_p, c_p, r_p, family, params.kappa_inv)
             budget -= len(Hs)
             st["readings"] += len(Hs)
             counts, sds = reader.read_light_many(Hs, params.read_tol, used)
@@ -805,6 +945,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
                             accept(more)
                     break
                 failed[list(key)] += 1
+        st["pairs"] += pairs.n_tested
     if stats is not None:
         stats.update(st)
     return results

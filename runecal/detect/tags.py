@@ -245,8 +245,6 @@ class TagVerifier:
 
     def __init__(self, target, planes, ellipses, camera, in_image, params: TagParams = TagParams(),
                  gray=None):
-        from scipy.spatial import cKDTree
-
         from ..coding import get_family
 
         self.target = target
@@ -264,12 +262,12 @@ class TagVerifier:
             self.tables[fam] = np.array(
                 [int(f.symbol_from_layers(np.array([(b >> l) & 1 for l in range(L)], bool)))
                  for b in range(2 ** L)], int)
-        good = np.flatnonzero(planes.ok)
-        self.good = good
-        self.tree = cKDTree(planes.x0[good]) if len(good) else None
+        self.tree = planes.index()
+        self.good = self.tree.good if self.tree is not None else np.zeros(0, np.int64)
         self.used = np.zeros(len(planes), bool)
         self.rejections: dict[str, int] = {}
         self._guide_tried: set = set()  # (missing tag, guide tag) pairs complete() has tried
+        self._empty_cache: dict = {}  # tag index -> its empty slots (_empty_slots)
         self._gray_src = gray
         self._gray = None
 
@@ -605,7 +603,9 @@ class TagVerifier:
                 fam = self.fams[tag.family]
                 dec = SimpleNamespace(id=int(tag.id), original_id=int(fam.original_id(int(tag.id))),
                                       rotation=0, errors=0, erasures=0, margin=0)
-                det = self._finish(tag.family, H2, ti, dec, guided=True)
+                # seed: H2 was fitted to exactly these dots, so an unchanged association in
+                # _finish needs no second refit
+                det = self._finish(tag.family, H2, ti, dec, seed=np.where(ok, img, -1), guided=True)
                 if det:
                     new.append(det)
                     guides.append(det)
@@ -650,7 +650,13 @@ class TagVerifier:
         return hidden
 
     def _empty_slots(self, tag, ti: int, family: str):
-        """Board positions (M, 2) mm and dot radii (M,) of the slots the codeword leaves empty."""
+        """Board positions (M, 2) mm and dot radii (M,) of the slots the codeword leaves empty
+        (computed once per tag)."""
+        if ti not in self._empty_cache:
+            self._empty_cache[ti] = self._empty_slots_of(tag, ti, family)
+        return self._empty_cache[ti]
+
+    def _empty_slots_of(self, tag, ti: int, family: str):
         from .rings import layer_radii
 
         tg = self.target
@@ -673,10 +679,12 @@ class TagVerifier:
         return int((img >= 0).sum())
 
 
-def pose_from_points(xyz: np.ndarray, x_norm: np.ndarray) -> np.ndarray | None:
+def pose_from_points(xyz: np.ndarray, x_norm: np.ndarray, rt0: np.ndarray | None = None) -> np.ndarray | None:
     """Pose ``rt_cam_board`` (6,) from board points (M, 3) mm and their undistorted normalized images.
 
-    Planar IPPE (OpenCV) followed by Levenberg-Marquardt refinement; None if it fails.
+    Planar IPPE (OpenCV) followed by Levenberg-Marquardt refinement; None if it fails. With
+    ``rt0`` (a nearby pose, e.g. the whole board's for one of its tags) the refinement starts
+    there instead (the same least-squares minimum, in fewer iterations).
     """
     import cv2
 
@@ -686,9 +694,12 @@ def pose_from_points(xyz: np.ndarray, x_norm: np.ndarray) -> np.ndarray | None:
     img = np.ascontiguousarray(x_norm, np.float64).reshape(-1, 1, 2)
     I3 = np.eye(3)
     try:
-        ok, r, t = cv2.solvePnP(obj, img, I3, None, flags=cv2.SOLVEPNP_IPPE)
-        if not ok:
-            return None
+        if rt0 is not None and np.all(np.isfinite(rt0)):
+            r, t = (np.array(rt0[:3], np.float64).reshape(3, 1), np.array(rt0[3:], np.float64).reshape(3, 1))
+        else:
+            ok, r, t = cv2.solvePnP(obj, img, I3, None, flags=cv2.SOLVEPNP_IPPE)
+            if not ok:
+                return None
         r, t = cv2.solvePnPRefineLM(obj, img, I3, None, r, t)
     except cv2.error:
         return None

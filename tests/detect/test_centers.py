@@ -131,3 +131,40 @@ def test_relocalize_and_correct_misuse_and_empty():
     assert np.allclose(q, 0) and q.shape == (2,)
     # ... and an invalid conic gives NaN, not an exception
     assert np.isnan(circle_center_image(np.full((3, 3), np.nan), np.eye(3), [0, 0, 1])).all()
+
+
+def test_compiled_correct_centers_matches_numpy(monkeypatch):
+    # the compiled chain (sample, exact undistortion from a guess, conic fit, pole, lens) gives
+    # the numpy chain's centres to rounding, including NaN for an invalid conic
+    from runecal.detect import centers as CE
+
+    fn = CE._centres_lib()
+    if fn is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    rng = np.random.default_rng(31)
+    for name in ("mild", "strong"):
+        cam = builtin_camera(name)
+        w, h = cam.size
+        n = 400
+        c = np.column_stack([rng.uniform(20, w - 20, n), rng.uniform(20, h - 20, n)])
+        ax = np.column_stack([rng.uniform(3, 12, n), rng.uniform(1.5, 3, n)])
+        ax[:, 0] = np.maximum(ax[:, 0], ax[:, 1])
+        conic = conic_from_ellipse(c, ax, rng.uniform(-1.5, 1.5, n))
+        conic[7] = np.nan
+        E = Ellipses.from_conics(conic, np.zeros(n), np.ones(n), np.full(n, 20), np.ones(n, int))
+        conic = E.conic
+        R = R_from_r(np.array([0.6, -0.4, 0.2]))
+        got, Cu = CE._correct_centers_native(fn, conic, cam, R[:, 2], with_conics=True)
+        Cu_ref = undistort_conics(conic, cam)
+        ref = CE._project_undistorted(cam, circle_center_image(Cu_ref, cam.K, R[:, 2]))
+        assert np.array_equal(np.isnan(got), np.isnan(ref)) and np.isnan(got[7]).all()
+        fin = np.isfinite(ref[:, 0])
+        assert np.abs(got[fin] - ref[fin]).max() < 1e-9  # measured ~4e-11 px
+        assert np.abs(Cu[fin] - Cu_ref[fin]).max() < 1e-12
+        # correct_centers takes the compiled path; RUNECAL_NATIVE=0 the numpy one
+        a = correct_centers(E, cam, R)
+        monkeypatch.setenv("RUNECAL_NATIVE", "0")
+        b = correct_centers(E, cam, R)
+        monkeypatch.delenv("RUNECAL_NATIVE")
+        assert np.array_equal(a, got, equal_nan=True)
+        assert np.array_equal(np.isnan(b), np.isnan(ref)) and np.abs(b[fin] - ref[fin]).max() < 1e-9

@@ -106,6 +106,36 @@ def test_fit_conic_points_exact(far):
         fit_conic_points(q[:, :4])
 
 
+def _fit_conic_points_svd(q):
+    """Reference: smallest right singular vector of the Hartley-normalised design matrix."""
+    m = q.mean(axis=1, keepdims=True)
+    d = q - m
+    s = np.sqrt(2.0) / np.sqrt((d ** 2).sum(-1).mean(-1))
+    x, y = d[..., 0] * s[:, None], d[..., 1] * s[:, None]
+    A = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], -1)
+    p = np.linalg.svd(A)[2][:, -1, :]  # full V: also for 5 points
+    Cn = np.stack([np.stack([p[:, 0], p[:, 1] / 2, p[:, 3] / 2], -1),
+                   np.stack([p[:, 1] / 2, p[:, 2], p[:, 4] / 2], -1),
+                   np.stack([p[:, 3] / 2, p[:, 4] / 2, p[:, 5]], -1)], -2)
+    T = np.zeros((len(q), 3, 3))
+    T[:, 0, 0] = T[:, 1, 1] = s
+    T[:, 0, 2], T[:, 1, 2], T[:, 2, 2] = -s * m[:, 0, 0], -s * m[:, 0, 1], 1.0
+    return normalize_conic(np.swapaxes(T, -1, -2) @ Cn @ T)
+
+
+@pytest.mark.parametrize("noise, n_pts", [(1e-4, 16), (1e-2, 16), (0.3, 16), (0.0, 5)])
+def test_fit_conic_points_equals_svd_reference(noise, n_pts):
+    # inverse iteration on the moment scatter finds the same least-squares conic as the SVD
+    rng = np.random.default_rng(11)
+    c, ax, ang = _random_ellipses(rng, 200, False)
+    q = sample_ellipse(c, ax, ang, n_pts) + rng.normal(0, noise, (200, n_pts, 2))
+    A, B = fit_conic_points(q), _fit_conic_points_svd(q)
+    B = B * np.sign((A * B).sum((1, 2)))[:, None, None]
+    assert np.abs(A - B).max() < 1e-9
+    ca, cb = ellipse_from_conic(A)[0], ellipse_from_conic(B)[0]
+    assert np.abs(ca - cb).max() < 1e-8 * (1 + noise * 1e3)
+
+
 @pytest.mark.parametrize("far", [False, True])
 def test_fit_dual_conics_recovers_exact_tangents(far):
     """Lines tangent to known ellipses (and lines of pixels offset symmetrically along the

@@ -143,3 +143,84 @@ def test_params_validate():
         RingParams(normal_tol_deg=0)
     with pytest.raises(ValueError):
         RingParams(min_dots=2)
+
+
+def _planes_of(x0, size, ok):
+    from runecal.detect.rings import DotPlanes
+
+    n = len(x0)
+    return DotPlanes(Q=np.zeros((n, 3, 3)), x0=x0, normals=np.zeros((n, 2, 3)), size=size, ok=ok)
+
+
+def test_compiled_dot_index_and_match_slots_equal_the_kdtree_versions(monkeypatch, rng):
+    # the grid's nearest dot is cKDTree's, and the compiled match_slots returns the numpy one's
+    # slots, dots and distances (including used dots, the size test, far and non-finite queries)
+    from scipy.spatial import cKDTree
+
+    from runecal.detect.rings import DotIndex, apply_h, match_slots
+
+    hits = 0
+    for trial in range(40):
+        n = int(rng.integers(1, 400))
+        spread = rng.uniform(0.01, 2.0)
+        x0 = rng.uniform(-spread, spread, (n, 2)) * np.array([1.0, rng.uniform(0.05, 1.0)])
+        size = rng.uniform(0.2, 1.0, n) * spread / np.sqrt(n)
+        ok = rng.random(n) > 0.1
+        ok[0] = True
+        planes = _planes_of(x0, size, ok)
+        good = np.flatnonzero(ok)
+        idx = DotIndex(planes, good)
+        if idx.lib is None:
+            pytest.skip("runecal.detect._chordink is not built")
+        m = int(rng.integers(1, 150))
+        # predictions near dots, plus some far away
+        x = x0[rng.integers(0, n, m)] + rng.normal(0, 0.3 * spread / np.sqrt(n), (m, 2))
+        x[: m // 10] = rng.uniform(-5 * spread, 5 * spread, (m // 10, 2))
+        _, nn_ref = cKDTree(x0[good]).query(x)
+        _, nn = idx.query(x)
+        assert np.array_equal(nn, nn_ref)
+        H = np.eye(3) + rng.normal(0, 0.05, (3, 3))
+        H[2, 2] = 1.0
+        t_ref = apply_h(np.linalg.inv(H), x)  # the slots: the dots, with noise, in reference units
+        r_ref = np.full(m, float(np.median(size)))
+        used = rng.random(n) < 0.2
+        for tol, size_tol in ((0.5, 0.35), (1.2, None), (3.0, 0.8)):
+            got = match_slots(planes, idx, good, used, H, x, t_ref, r_ref, tol, size_tol)
+            ref = match_slots(planes, cKDTree(x0[good]), good, used, H, x, t_ref, r_ref, tol, size_tol)
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+            assert np.allclose(got[2], ref[2], rtol=1e-12, atol=1e-13)
+            hits += len(got[0])
+    assert hits > 1500  # the comparison is about real matches
+    # non-finite queries find nothing; RUNECAL_NATIVE=0 falls back to the tree
+    assert idx.query(np.array([[np.nan, 0.0]]))[1].shape == (1,)
+    monkeypatch.setenv("RUNECAL_NATIVE", "0")
+    assert DotIndex(planes, good).lib is None
+
+
+def test_compiled_plane_normals_match_numpy(monkeypatch, rng):
+    # Jacobi (compiled) and LAPACK (numpy) give the same two normals, in either order; a NaN
+    # conic and a conic with the wrong signature are not ok in both
+    from runecal.detect import rings as RI
+
+    if RI._normals_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    K = builtin_camera("small").K
+    Q = []
+    for k in range(600):
+        r = rng.normal(size=3)
+        r *= rng.uniform(0.0 if k % 10 == 0 else 0.05, 1.2) / np.linalg.norm(r)  # some frontal
+        t = np.array([rng.uniform(-200, 200), rng.uniform(-150, 150), rng.uniform(300, 2000)])
+        C = circle_conic(K, R_from_r(r), t, np.zeros(3), rng.uniform(1, 6))
+        q = K.T @ C @ K
+        Q.append(q / np.linalg.norm(q))
+    Q = np.array(Q)
+    Q[3] = np.nan
+    Q[4] = np.eye(3)
+    m1, ok1 = plane_normals(Q)
+    m2, ok2 = RI._plane_normals_numpy(Q)
+    assert np.array_equal(ok1, ok2) and ok1.sum() == len(Q) - 2
+    d = np.minimum(np.abs(m1 - m2).max((1, 2)), np.abs(m1[:, ::-1] - m2).max((1, 2)))
+    assert d[ok1].max() < 1e-10
+    monkeypatch.setenv("RUNECAL_NATIVE", "0")
+    m3, ok3 = plane_normals(Q)
+    assert np.array_equal(m3, m2, equal_nan=True) and np.array_equal(ok3, ok2)

@@ -161,3 +161,36 @@ def test_cached_result_runs_once_per_key(tmp_path):
     assert len(calls) == 2
     assert a["x"] == b["x"] == c["x"] == 1.5 and a["a"] == [0, 1, 2] and np.isnan(b["nan"])
     assert len(X.code_hash()) == 16
+
+
+def _det(n_dots, n_tags=1, found=True):
+    return {"found": found, "point_index": np.arange(n_dots), "xy": np.zeros((n_dots, 2)), "n_tags": n_tags}
+
+
+def test_rune_usable_needs_found_and_enough_dots():
+    assert X.rune_usable(_det(12)) and not X.rune_usable(_det(11))
+    assert not X.rune_usable(_det(100, found=False))
+    assert X.rune_usable(_det(5), min_points=5)
+
+
+def test_second_pass_replaces_follows_runecal_calibrate_rule():
+    first = [_det(100, 2), _det(100, 2), _det(100, 2), _det(100, 2), _det(0, 0, found=False)]
+    second = [_det(90, 2), _det(89, 2), _det(120, 1), _det(100, 3, found=False), _det(40, 1)]
+    assert X.second_pass_replaces(first, second) == [True, False, False, False, True]
+    with pytest.raises(ValueError):
+        X.second_pass_replaces(first, second[:2])
+
+
+def test_rough_camera_recovers_an_exact_camera():
+    from runecal.camera import builtin_camera
+    from runecal.render import sample_poses
+    from runecal.targets import rune_board
+
+    truth, target = builtin_camera("strong"), rune_board("rune129", sheet="A4")
+    dets = []
+    for rt in sample_poses(truth, target, 5, np.random.default_rng(4), tilt_deg=(10, 50), out_of_frame_fraction=0.0):
+        q = truth.project_board(rt, target.points)
+        ok = np.flatnonzero((q[:, 0] > 0) & (q[:, 1] > 0) & (q[:, 0] < truth.size[0] - 1) & (q[:, 1] < truth.size[1] - 1))
+        dets.append({"found": True, "point_index": ok, "xy": q[ok], "n_tags": 6})
+    cam = X.rough_camera(dets, target.points, truth.size)
+    np.testing.assert_allclose(X.intrinsics6(cam), X.intrinsics6(truth), rtol=1e-4, atol=1e-4)
