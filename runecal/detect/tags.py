@@ -267,7 +267,8 @@ class TagVerifier:
         self.used = np.zeros(len(planes), bool)
         self.rejections: dict[str, int] = {}
         self._guide_tried: set = set()  # (missing tag, guide tag) pairs complete() has tried
-        self._empty_cache: dict = {}  # tag index -> its empty slots (_empty_slots)
+        # tag index -> its empty slots (_empty_slots): geometry of the target, kept with it
+        self._empty_cache = target.__dict__.setdefault("_runecal_empty_slots", {})
         self._gray_src = gray
         self._gray = None
 
@@ -652,9 +653,10 @@ class TagVerifier:
     def _empty_slots(self, tag, ti: int, family: str):
         """Board positions (M, 2) mm and dot radii (M,) of the slots the codeword leaves empty
         (computed once per tag)."""
-        if ti not in self._empty_cache:
-            self._empty_cache[ti] = self._empty_slots_of(tag, ti, family)
-        return self._empty_cache[ti]
+        cache = self._empty_cache
+        if ti not in cache:
+            cache[ti] = self._empty_slots_of(tag, ti, family)
+        return cache[ti]
 
     def _empty_slots_of(self, tag, ti: int, family: str):
         from .rings import layer_radii
