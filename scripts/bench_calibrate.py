@@ -388,6 +388,42 @@ def loop_gain_aggregate(rows) -> list[str]:
     return out
 
 
+def loop_gain_verdict(rows) -> str:
+    """Section D's verdict on the iteration-gain target, computed from the rows (strong lens)."""
+    groups: dict = {}
+    for r in rows:
+        if r["camera"] == "strong":
+            groups.setdefault((r["psf"], r["views"]), []).append(r)
+
+    def rms(rs, key, metric):
+        v = [r[key][metric] for r in rs if r.get(key) is not None]
+        return float(np.sqrt(np.mean(np.square(v)))) if v else float("nan")
+
+    parts, met = [], []
+    for (psf, views), rs in sorted(groups.items(), key=lambda kv: (-kv[0][1], kv[0][0])):
+        if len(rs) < 2:
+            continue
+        lp, lc = rms(rs, "loop", "projection_error_px"), rms(rs, "loop", "pp_error_px")
+        g = {key: (_ratio(rms(rs, key, "projection_error_px"), lp), _ratio(rms(rs, key, "pp_error_px"), lc))
+             for key in ("first_solve", "ellipse_no_loop")}
+        parts.append(f"{views} views, {psf} ({len(rs)} seeds): first solve -> loop {_fx(g['first_solve'][0])} / "
+                     f"{_fx(g['first_solve'][1])}, ellipse centres -> loop {_fx(g['ellipse_no_loop'][0])} / "
+                     f"{_fx(g['ellipse_no_loop'][1])}")
+        if all(x is not None and x >= 3 for pair in g.values() for x in pair):
+            met.append(f"{views} views, {psf}")
+    lower = [r for r in rows if r["camera"] == "strong" and r.get("loop") and r.get("first_solve")]
+    k = sum(r["loop"]["projection_error_px"] < r["first_solve"]["projection_error_px"] for r in lower)
+    return ("Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point error with "
+            "strong distortion), computed from the rows above. Over the seeds (RMS of the errors; projection / "
+            "principal point): " + "; ".join(parts) + ". Both gains >= 3x against both baselines: "
+            + (", ".join(met) if met else "in no group") + ". Per session it is not met on every strong session "
+            f"(counts in the bullets above and in the targets section). The loop lowers the projection error "
+            f"against the first solve on {k} of {len(lower)} strong sessions and leaves it at the loop's own "
+            "noise level. These sessions detect once without a camera (no iteration of any kind before the "
+            "loop); `runecal calibrate` itself detects twice (the second pass with a rough calibration), which "
+            "already does part of the loop's work.")
+
+
 def iteration_gain_bullet(rep) -> str:
     """The 'Iteration gain' line of the targets section, from parts A and D of ``rep``."""
     D = rep.get("loop_gain_rendered") or {}
@@ -484,7 +520,8 @@ def loop_gain_markdown(D) -> list[str]:
                  + ", ".join(f"{x:.4f}" for x in lp["per_pass_error_px"])
                  + f" | {r['cpu_s']['calibrate_with_loop']:.1f} |")
     L += [""] + [f"- {s}" for s in loop_gain_aggregate(D["rows"])] + [f"- {s}" for s in loop_gain_summary(D)] \
-        + [f"- {s}" for s in D.get("notes", [])]
+        + [f"- {loop_gain_verdict(D['rows'])}"] \
+        + [f"- {s}" for s in LOOP_GAIN_NOTES]
     gits = [u["git"] for u in runs if u.get("git")]
     if gits:
         heads = sorted({g["head"][:10] for g in gits})
@@ -520,6 +557,16 @@ def _git_state() -> dict:
             return ""
     dirty = [ln[3:] for ln in git("status", "--porcelain", "--", "runecal").splitlines() if len(ln) > 3]
     return {"head": git("rev-parse", "HEAD").strip(), "uncommitted_runecal_files": dirty}
+
+
+def loop_report_only(args) -> int:
+    """Re-render section D (and the targets line) of the report from its JSON, without running."""
+    out = Path(args.out)
+    rep = json.loads(out.with_suffix(".json").read_text())
+    D = rep["loop_gain_rendered"]
+    md_path = out.with_suffix(".md")
+    write_text(md_path, splice_loop_gain(md_path.read_text(), "\n".join(loop_gain_markdown(D)) + "\n", rep))
+    return 0
 
 
 def main_loop_gain(args) -> int:
@@ -569,17 +616,6 @@ def splice_loop_gain(md: str, section: str, rep: dict | None = None) -> str:
 
 
 LOOP_GAIN_NOTES = [
-    "Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point err"
-    'or with strong distortion). Per session it is NOT met on every strong session (counts in t'
-    'he bullets above and in the targets section). Over the seeds (RMS of the errors, first bul'
-    'lets): with 30 views, first solve -> loop 6.3x (projection) and 3.7x (principal point), el'
-    'lipse centres -> loop 3.0x and 3.5x; with 15 views 3.7x / 2.8x and 3.7x / 2.8x. So the gai'
-    'n reaches 3x in the aggregate with 30 views and falls just short with 15 (principal point)'
-    ' and against the ellipse centres (projection, 2.98x). The loop lowers the projection error'
-    " on every session against the first solve, and leaves it at the loop's own noise level. Th"
-    'ese sessions detect once without a camera (no iteration of any kind before the loop); `run'
-    'ecal calibrate` itself detects twice (the second pass with a rough calibration), which alr'
-    "eady does part of the loop's work.",
     "Why the ratio is short on the strong lens: there the ellipse-centre baseline's error is within ~2 of "
     "its own 1σ, i.e. the perspective/distortion bias of the ellipse centres (paper, section 3.2) is below "
     "the noise of 15 views of these small dots, and the loop can then gain little more than the ratio of "
@@ -623,7 +659,11 @@ def main(argv=None) -> int:
     ap.add_argument("--loop-seeds", default="0,1,2")
     ap.add_argument("--loop-views", type=int, default=15)
     ap.add_argument("--loop-psf", default="grid", help="Look.psf values, comma-separated (grid, continuous)")
+    ap.add_argument("--loop-report-only", action="store_true",
+                    help="re-render part D of the report from its JSON (no run)")
     args = ap.parse_args(argv)
+    if args.loop_report_only:
+        return loop_report_only(args)
     if args.loop_gain:
         return main_loop_gain(args)
     t_all = time.perf_counter()
