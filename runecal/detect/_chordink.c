@@ -378,6 +378,58 @@ static int64_t grid_nn(const DotIdx *g, double qx, double qy)
     return bi;
 }
 
+/* The k nearest grid points of each query (q: m x 2), nearest first, as scipy's
+ * cKDTree.query(q, k): out_idx / out_dist (m x k); missing neighbours (k > ng) get index ng and
+ * distance inf. k <= 64. */
+int runecal_grid_knn(const DotIdx *g, int64_t m, const double *q, int64_t k, int64_t *out_idx,
+                     double *out_dist)
+{
+    if (k < 1 || k > 64) return -1;
+    int64_t rmax = g->nx > g->ny ? g->nx : g->ny;
+    for (int64_t s = 0; s < m; s++) {
+        double qx = q[2 * s], qy = q[2 * s + 1];
+        double bd[64];
+        int64_t bi[64];
+        int64_t nb = 0;
+        if (isfinite(qx) && isfinite(qy) && g->ng > 0) {
+            double fx = floor((qx - g->gx) / g->h), fy = floor((qy - g->gy) / g->h);
+            int64_t ci = fx < 0 ? 0 : (fx > g->nx - 1 ? g->nx - 1 : (int64_t)fx);
+            int64_t cj = fy < 0 ? 0 : (fy > g->ny - 1 ? g->ny - 1 : (int64_t)fy);
+            for (int64_t R = 0; R <= rmax; R++) {
+                if (R >= 1 && nb == k) {
+                    double lim = (double)(R - 1) * g->h;
+                    if (bd[k - 1] <= lim * lim) break;
+                }
+                int64_t j0 = cj - R, j1 = cj + R, i0 = ci - R, i1 = ci + R;
+                for (int64_t j = j0; j <= j1; j++) {
+                    if (j < 0 || j >= g->ny) continue;
+                    int64_t step = (j == j0 || j == j1 || R == 0) ? 1 : i1 - i0;
+                    for (int64_t i = i0; i <= i1; i += step) {
+                        if (i < 0 || i >= g->nx) continue;
+                        int64_t c = j * g->nx + i;
+                        for (int64_t t = g->start[c]; t < g->start[c + 1]; t++) {
+                            int64_t p = g->order[t];
+                            double dx = g->pts[2 * p] - qx, dy = g->pts[2 * p + 1] - qy;
+                            double d2 = dx * dx + dy * dy;
+                            if (nb == k && !(d2 < bd[k - 1])) continue;
+                            /* insert, keeping bd ascending */
+                            int64_t a = nb < k ? nb++ : k - 1;
+                            while (a > 0 && bd[a - 1] > d2) { bd[a] = bd[a - 1]; bi[a] = bi[a - 1]; a--; }
+                            bd[a] = d2;
+                            bi[a] = p;
+                        }
+                    }
+                }
+            }
+        }
+        for (int64_t t = 0; t < k; t++) {
+            out_idx[s * k + t] = t < nb ? bi[t] : g->ng;
+            out_dist[s * k + t] = t < nb ? sqrt(bd[t]) : INFINITY;
+        }
+    }
+    return 0;
+}
+
 int runecal_grid_nn(const DotIdx *g, int64_t m, const double *q, int64_t *out)
 {
     for (int64_t s = 0; s < m; s++) out[s] = grid_nn(g, q[2 * s], q[2 * s + 1]);

@@ -100,15 +100,16 @@ def circle_center_image(conic: np.ndarray, K: np.ndarray, n_cam: np.ndarray) -> 
     return q[0] if single else q
 
 
-def undistort_conics(conic: np.ndarray, camera: Camera, n_samples: int = 16) -> np.ndarray:
+def undistort_conics(conic: np.ndarray, camera: Camera, n_samples: int = 8) -> np.ndarray:
     """Carry pixel conics (ellipses) of the distorted image to undistorted pixels.
 
     Each ellipse is sampled at ``n_samples`` points, the points are undistorted exactly
     (``camera.undistort_pixels``) and a conic is fitted to them (Hartley-normalised algebraic
     fit). The local non-affine part of the distortion over a dot (second order, ~1e-3 px for a
     10 px dot with k1 = -0.1) makes the undistorted curve not exactly a conic; its second
-    harmonic does not move the fitted centre to first order: 16 samples gave the same projected
-    centres as 48 to 1e-12 px (a RUNE-129 at 30 deg, k1 = -0.08 and -0.35) at half the cost.
+    harmonic does not move the fitted centre to first order: 8 samples gave the same projected
+    centres as 48 to 1.6e-10 px (16 samples: 1.8e-10 px; 8 strong-lens A4 board views, k1 = -0.35,
+    and a ten-tag RUNE-129 board, k1 = -0.08), the compiled chain in 0.7x the time of 16.
 
     Parameters
     ----------
@@ -205,7 +206,7 @@ def _centres_lib():
 
 
 def _correct_centers_native(fn, conic: np.ndarray, camera: Camera, n_cam: np.ndarray,
-                            n_samples: int = 16, with_conics: bool = False):
+                            n_samples: int = 8, with_conics: bool = False):
     """:func:`correct_centers` by the compiled kernel (``runecal_circle_centres`` in
     ``_chordink.c``): per dot the same steps as :func:`undistort_conics`,
     :func:`circle_center_image` and :func:`_project_undistorted`. Returns ``xy (N, 2)`` and, with

@@ -422,7 +422,8 @@ def _match_lib():
     nn = symbol("runecal.detect._chordink", "runecal_grid_nn", [ix, i64, vp, vp])
     ms = symbol("runecal.detect._chordink", "runecal_match_slots",
                 [ix, i64, vp, vp, vp, vp, vp, f64, f64, vp, vp, vp], restype=ctypes.c_int64)
-    return (nn, ms) if nn is not None and ms is not None else None
+    knn = symbol("runecal.detect._chordink", "runecal_grid_knn", [ix, i64, vp, i64, vp, vp])
+    return (nn, ms, knn) if nn is not None and ms is not None and knn is not None else None
 
 
 class DotIndex:
@@ -468,6 +469,21 @@ class DotIndex:
         out = np.empty(q.shape[:-1], np.int64)
         self.lib[0](ctypes.byref(self.ix), out.size, q.ctypes.data, out.ctypes.data)
         return None, np.maximum(out, 0)
+
+    def query_k(self, x: np.ndarray, k: int):
+        """``(dist, nn)`` of the ``k`` nearest dots of each point, nearest first, as cKDTree's
+        ``query(x, k)`` (missing neighbours: index ``len(good)``, distance inf)."""
+        if self.lib is None or not 1 <= k <= 64:
+            from scipy.spatial import cKDTree
+
+            tree = getattr(self, "tree", None) or cKDTree(self.pts)
+            dist, nn = tree.query(x, k=k)
+            return dist.reshape(len(x), k), nn.reshape(len(x), k)
+        q = np.ascontiguousarray(x, float)
+        nn = np.empty((len(q), k), np.int64)
+        dist = np.empty((len(q), k))
+        self.lib[2](ctypes.byref(self.ix), len(q), q.ctypes.data, int(k), nn.ctypes.data, dist.ctypes.data)
+        return dist, nn
 
     def match(self, used, H, x, t_ref, r_ref, tol, size_tol):
         """:func:`match_slots`, compiled."""
@@ -734,8 +750,6 @@ class _CandidatePairs:
     _CHUNK = 16
 
     def __init__(self, planes: DotPlanes, params: RingParams, used: np.ndarray):
-        from scipy.spatial import cKDTree
-
         self.planes, self.params = planes, params
         self.n_tested = 0  # pairs rectified so far
         self.gi = self.gj = np.zeros(0, int)
@@ -745,9 +759,9 @@ class _CandidatePairs:
         x = planes.x0[good]
         sz = planes.size[good]
         k = min(params.neighbours + 1, len(good))
-        tree = cKDTree(x)
         # scale-free neighbourhood: the nearest neighbours in the image
-        dist, nn = tree.query(x, k=k)
+        index = planes.index() if not used.any() else DotIndex(planes, good)
+        dist, nn = index.query_k(x, k)
         i = np.repeat(np.arange(len(good)), k - 1)
         j = nn[:, 1:].ravel()
         dd = dist[:, 1:].ravel()

@@ -224,3 +224,28 @@ def test_compiled_plane_normals_match_numpy(monkeypatch, rng):
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
     m3, ok3 = plane_normals(Q)
     assert np.array_equal(m3, m2, equal_nan=True) and np.array_equal(ok3, ok2)
+
+
+def test_dot_index_k_nearest_equals_the_kdtree(rng):
+    # the grid's k nearest neighbours (the ring search's pairs) are cKDTree's: same distances,
+    # same dots but where two are equally far (a duplicated dot)
+    from scipy.spatial import cKDTree
+
+    from runecal.detect.rings import DotIndex
+
+    for trial in range(30):
+        n = int(rng.integers(2, 500))
+        x0 = rng.uniform(-1, 1, (n, 2)) * np.array([1.0, rng.uniform(0.05, 1.0)])
+        if trial % 5 == 0:
+            x0[1] = x0[0]
+        planes = _planes_of(x0, np.ones(n), np.ones(n, bool))
+        idx = DotIndex(planes, np.arange(n))
+        k = min(11, n)
+        d1, n1 = idx.query_k(x0, k)
+        d2, n2 = cKDTree(x0).query(x0, k=k)
+        d2, n2 = d2.reshape(n, k), n2.reshape(n, k)
+        assert np.allclose(d1, d2, rtol=0, atol=1e-15)
+        # each neighbour is at its distance (so a different dot only where two are equally far)
+        assert np.allclose(np.linalg.norm(x0[n1] - x0[:, None], axis=-1), d2, rtol=0, atol=1e-15)
+        differ = n1 != n2
+        assert differ.sum() <= 2 * n * (trial % 5 == 0)  # only with the duplicated dot
