@@ -65,30 +65,49 @@ def detect(img, target, **kw):
     return det, (time.process_time() - t) * 1e3
 
 
+#: Detections of each timed image: the machine is shared and its speed drifts, so each stage's
+#: time is also reported as the per-image minimum over these repeats (the least disturbed run).
+TIME_REPEATS = 3
+
+
+def _timed_runs(img, target, stages_first, stages_best, **kw):
+    best: dict = {}
+    det = None
+    for r in range(TIME_REPEATS):
+        det = detect_image(img, target, **kw)
+        for k, v in det.timings_ms.items():
+            if r == 0:
+                stages_first.setdefault(k, []).append(v)
+            best[k] = min(best.get(k, np.inf), v)
+    for k, v in best.items():
+        stages_best.setdefault(k, []).append(v)
+    return det
+
+
 def bench_time(rng, n, out):
     tg = rune_tag("rune129", radius=50)
-    stages: dict[str, list] = {}
+    first: dict[str, list] = {}
+    best: dict[str, list] = {}
     for _ in range(n):
         rt = pose(tg, rng.uniform(380, 520), rng.uniform(0, 60), rng.uniform(0, 180), rng.uniform(0, 360),
                   tg.tags[0].center)
         img, _ = render_view(tg, CAM, rt, Look(), rng)
-        det = detect_image(img, tg, camera=CAM)
-        for k, v in det.timings_ms.items():
-            stages.setdefault(k, []).append(v)
-    one = {k: float(np.median(v)) for k, v in stages.items()}
+        _timed_runs(img, tg, first, best, camera=CAM)
+    med = lambda st: {k: float(np.median(v)) for k, v in st.items()}  # noqa: E731
+    one, one_first = med(best), med(first)
     board = rune_board("rune129", sheet="A3", grid=(5, 2))
-    st10: dict[str, list] = {}
+    first10: dict[str, list] = {}
+    best10: dict[str, list] = {}
     rec = []
     for _ in range(max(3, n // 2)):
         rt = pose(board, rng.uniform(430, 470), rng.uniform(0, 25), rng.uniform(0, 180), rng.uniform(-5, 5))
         img, tr = render_view(board, CAM, rt, Look(), rng)
-        det = detect_image(img, board, camera=CAM)
-        for k, v in det.timings_ms.items():
-            st10.setdefault(k, []).append(v)
+        det = _timed_runs(img, board, first10, best10, camera=CAM)
         full = [i for i in range(len(board.tags)) if tr.dot_visible[board.dot_tag == i].mean() > 0.9]
         rec.append((len({d.tag_index for d in det.tags} & set(full)), len(full)))
-    ten = {k: float(np.median(v)) for k, v in st10.items()}
-    out["time"] = {"one_rune129_ms": one, "ten_rune129_ms": ten, "n_images": n,
+    out["time"] = {"one_rune129_ms": one, "ten_rune129_ms": med(best10),
+                   "one_rune129_single_run_ms": one_first, "ten_rune129_single_run_ms": med(first10),
+                   "repeats": TIME_REPEATS, "n_images": n,
                    "ten_tags_recall": [int(sum(a for a, _ in rec)), int(sum(b for _, b in rec))]}
 
 
@@ -295,13 +314,22 @@ def report(out, path_md):
     L.append("Camera: built-in `small` (1024x768, f = 1100 px, k1 = -0.08); renderer `runecal.render` "
              "(Look defaults: blur 0.6 px, noise 2 grey levels) unless stated. Detector: `DetectParams()` defaults.\n")
     t = o["time"]
+    reps = t.get("repeats", 1)
     L.append("## Time per image (median CPU ms)\n")
+    if reps > 1:
+        L.append(f"Each image is detected {reps} times in a row; the first rows take, per image, the least "
+                 f"CPU time of the {reps} for each stage (the run least disturbed by the shared machine), the "
+                 "'single run' rows the first detection only; both are medians over the images.\n")
     L.append("| case | total | ellipses (1-2) | planes | rings (3) | tags (5) | pose | centers (6) | stages 3-5 + pose + planes | target | original / paper |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, key, tgt, ref in (("one RUNE-129", "one_rune129_ms", "total <= 10; 3-5+pose+planes <= 4",
-                                 "original C++ 360-380; paper 15 (RUNE-43, 1 tag) to 180 (RUNE-129, 10 tags), Core2 2 GHz"),
-                                ("ten RUNE-129", "ten_rune129_ms", "total <= 40; 3-5+pose+planes <= 15",
-                                 "paper ~180 (RUNE-129, 10 tags, Fig. 12)")):
+    cases = [("one RUNE-129", "one_rune129_ms", "total <= 10; 3-5+pose+planes <= 4",
+              "original C++ 360-380; paper 15 (RUNE-43, 1 tag) to 180 (RUNE-129, 10 tags), Core2 2 GHz"),
+             ("ten RUNE-129", "ten_rune129_ms", "total <= 40; 3-5+pose+planes <= 15",
+              "paper ~180 (RUNE-129, 10 tags, Fig. 12)")]
+    if reps > 1:
+        cases += [(f"{name}, single run", key.replace("_ms", "_single_run_ms"), tgt, ref)
+                  for name, key, tgt, ref in cases]
+    for name, key, tgt, ref in cases:
         x = t[key]
         mine = sum(x.get(k, 0) for k in ("planes", "rings", "tags", "pose"))
         L.append(f"| {name} | {x.get('total', 0):.1f} | {x.get('ellipses', 0):.1f} | {x.get('planes', 0):.1f} | "
