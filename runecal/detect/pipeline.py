@@ -160,9 +160,40 @@ class ImageDetections:
         return len(self.tags) > 0
 
 
+def _in_image_lib():
+    import ctypes
+
+    from ..kernels import symbol
+
+    vp, f64 = ctypes.c_void_p, ctypes.c_double
+    return symbol("runecal.detect._chordink", "runecal_in_image",
+                  [ctypes.c_int64, vp, vp, vp, vp, vp, vp, f64, f64, vp])
+
+
 def _in_image_fn(camera: Camera):
-    """Slot readability test: the whole expected dot lies inside the image (see find_rings)."""
+    """Slot readability test: the whole expected dot lies inside the image (see find_rings).
+
+    Compiled (``runecal_in_image`` in ``_chordink.c``, the same formulas) when available:
+    tests/detect/test_pipeline.py compares the two."""
     w, h = camera.size
+    fn = _in_image_lib()
+    if fn is not None and len(camera.dist) <= 12:
+        from ..camera import _full_dist
+
+        K = np.ascontiguousarray(camera.K, float)
+        d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
+        kp, dp = K.ctypes.data, d12.ctypes.data
+
+        def in_image_native(x, H, t, dot_r):
+            x = np.ascontiguousarray(x, float)
+            out = np.empty(len(x), np.bool_)
+            fn(len(x), x.ctypes.data, np.ascontiguousarray(H, float).ctypes.data,
+               np.ascontiguousarray(t, float).ctypes.data, np.ascontiguousarray(dot_r, float).ctypes.data,
+               kp, dp, float(w), float(h), out.ctypes.data)
+            return out
+
+        in_image_native.keep = (K, d12)  # the addresses above stay valid
+        return in_image_native
 
     def in_image(x, H, t, dot_r):
         q = camera.normalized_to_pixel(distort_normalized(x, camera.dist))

@@ -11,6 +11,7 @@ perspective bias of the ellipse centre (~0.03-0.05 px here) dominates.
 import numpy as np
 import pytest
 
+from runecal.camera import builtin_camera
 from runecal.detect import DetectParams, detect_image
 from runecal.detect.focal import estimate_focal
 
@@ -219,3 +220,28 @@ def test_board_observation_holds_only_sub_pixel_fitted_dots():
     rms, rms_all = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(err_all ** 2))
     # fitted dots only: clearly better than with the fallbacks (0.1-0.3 px off), and sub-pixel
     assert rms < 0.75 * rms_all and rms < 0.05, (rms, rms_all)
+
+
+def test_compiled_in_image_equals_numpy(monkeypatch):
+    # the slot readability test, compiled and numpy, on slots across and beyond the image border
+    from runecal.detect import pipeline as P
+
+    if P._in_image_lib() is None:
+        pytest.skip("runecal.detect._chordink is not built")
+    rng = np.random.default_rng(8)
+    for name in ("small", "strong"):
+        cam = builtin_camera(name)
+        native = P._in_image_fn(cam)
+        monkeypatch.setenv("RUNECAL_NATIVE", "0")
+        ref = P._in_image_fn(cam)
+        monkeypatch.delenv("RUNECAL_NATIVE")
+        for _ in range(20):
+            H = np.eye(3) + rng.normal(0, 0.05, (3, 3))
+            t = rng.uniform(-1.5, 1.5, (300, 2))
+            th = t @ H[:, :2].T + H[:, 2]
+            x = th[:, :2] / th[:, 2:]
+            x[:3] = np.nan
+            r = rng.uniform(0.01, 0.2, 300)
+            a, b = native(x, H, t, r), ref(x, H, t, r)
+            assert a.dtype == b.dtype == bool and np.array_equal(a, b)
+            assert 0 < a.sum() < len(a)
