@@ -367,22 +367,23 @@ typedef struct {
     const int64_t *good, *order, *start;
 } DotIdx;
 
-/* index (into pts) of the nearest point to (qx, qy), -1 for a non-finite query: rings of
- * cells around the query's (clamped) cell until no unvisited cell can be closer. */
-static int64_t grid_nn(const DotIdx *g, double qx, double qy)
+/* The k nearest grid points of (qx, qy), nearest first (bd: squared distances, bi: point
+ * indices; k <= 64), by rings of cells around the query's (clamped) cell until no unvisited
+ * cell can be closer: every point of ring R or beyond is more than (R - 1) h away (also for a
+ * query outside the grid, whose clamping only adds distance). Equal distances: the lower index
+ * first. Returns how many were found (< k only when the grid has fewer points). */
+static int64_t grid_search(const DotIdx *g, double qx, double qy, int64_t k, double *bd, int64_t *bi)
 {
-    if (!(isfinite(qx) && isfinite(qy)) || g->ng <= 0) return -1;
+    int64_t nb = 0;
+    if (!(isfinite(qx) && isfinite(qy)) || g->ng <= 0) return 0;
     double fx = floor((qx - g->gx) / g->h), fy = floor((qy - g->gy) / g->h);
     int64_t ci = fx < 0 ? 0 : (fx > g->nx - 1 ? g->nx - 1 : (int64_t)fx);
     int64_t cj = fy < 0 ? 0 : (fy > g->ny - 1 ? g->ny - 1 : (int64_t)fy);
-    double best = INFINITY;
-    int64_t bi = -1;
     int64_t rmax = g->nx > g->ny ? g->nx : g->ny;
     for (int64_t R = 0; R <= rmax; R++) {
-        /* every point of ring R (or beyond) is more than (R - 1) h away */
-        if (R >= 1 && bi >= 0) {
+        if (R >= 1 && nb == k) {
             double lim = (double)(R - 1) * g->h;
-            if (best <= lim * lim) break;
+            if (bd[k - 1] <= lim * lim) break;
         }
         int64_t j0 = cj - R, j1 = cj + R, i0 = ci - R, i1 = ci + R;
         for (int64_t j = j0; j <= j1; j++) {
@@ -391,16 +392,33 @@ static int64_t grid_nn(const DotIdx *g, double qx, double qy)
             for (int64_t i = i0; i <= i1; i += step) {
                 if (i < 0 || i >= g->nx) continue;
                 int64_t c = j * g->nx + i;
-                for (int64_t k = g->start[c]; k < g->start[c + 1]; k++) {
-                    int64_t p = g->order[k];
+                for (int64_t t = g->start[c]; t < g->start[c + 1]; t++) {
+                    int64_t p = g->order[t];
                     double dx = g->pts[2 * p] - qx, dy = g->pts[2 * p + 1] - qy;
                     double d2 = dx * dx + dy * dy;
-                    if (d2 < best || (d2 == best && p < bi)) { best = d2; bi = p; }
+                    if (nb == k && !(d2 < bd[k - 1] || (d2 == bd[k - 1] && p < bi[k - 1]))) continue;
+                    /* insert, keeping (bd, bi) ascending */
+                    int64_t a = nb < k ? nb++ : k - 1;
+                    while (a > 0 && (bd[a - 1] > d2 || (bd[a - 1] == d2 && bi[a - 1] > p))) {
+                        bd[a] = bd[a - 1];
+                        bi[a] = bi[a - 1];
+                        a--;
+                    }
+                    bd[a] = d2;
+                    bi[a] = p;
                 }
             }
         }
     }
-    return bi;
+    return nb;
+}
+
+/* index (into pts) of the nearest point to (qx, qy), -1 for a non-finite query */
+static int64_t grid_nn(const DotIdx *g, double qx, double qy)
+{
+    double d2;
+    int64_t p;
+    return grid_search(g, qx, qy, 1, &d2, &p) ? p : -1;
 }
 
 /* The k nearest grid points of each query (q: m x 2), nearest first, as scipy's
@@ -410,43 +428,10 @@ int runecal_grid_knn(const DotIdx *g, int64_t m, const double *q, int64_t k, int
                      double *out_dist)
 {
     if (k < 1 || k > 64) return -1;
-    int64_t rmax = g->nx > g->ny ? g->nx : g->ny;
     for (int64_t s = 0; s < m; s++) {
-        double qx = q[2 * s], qy = q[2 * s + 1];
         double bd[64];
         int64_t bi[64];
-        int64_t nb = 0;
-        if (isfinite(qx) && isfinite(qy) && g->ng > 0) {
-            double fx = floor((qx - g->gx) / g->h), fy = floor((qy - g->gy) / g->h);
-            int64_t ci = fx < 0 ? 0 : (fx > g->nx - 1 ? g->nx - 1 : (int64_t)fx);
-            int64_t cj = fy < 0 ? 0 : (fy > g->ny - 1 ? g->ny - 1 : (int64_t)fy);
-            for (int64_t R = 0; R <= rmax; R++) {
-                if (R >= 1 && nb == k) {
-                    double lim = (double)(R - 1) * g->h;
-                    if (bd[k - 1] <= lim * lim) break;
-                }
-                int64_t j0 = cj - R, j1 = cj + R, i0 = ci - R, i1 = ci + R;
-                for (int64_t j = j0; j <= j1; j++) {
-                    if (j < 0 || j >= g->ny) continue;
-                    int64_t step = (j == j0 || j == j1 || R == 0) ? 1 : i1 - i0;
-                    for (int64_t i = i0; i <= i1; i += step) {
-                        if (i < 0 || i >= g->nx) continue;
-                        int64_t c = j * g->nx + i;
-                        for (int64_t t = g->start[c]; t < g->start[c + 1]; t++) {
-                            int64_t p = g->order[t];
-                            double dx = g->pts[2 * p] - qx, dy = g->pts[2 * p + 1] - qy;
-                            double d2 = dx * dx + dy * dy;
-                            if (nb == k && !(d2 < bd[k - 1])) continue;
-                            /* insert, keeping bd ascending */
-                            int64_t a = nb < k ? nb++ : k - 1;
-                            while (a > 0 && bd[a - 1] > d2) { bd[a] = bd[a - 1]; bi[a] = bi[a - 1]; a--; }
-                            bd[a] = d2;
-                            bi[a] = p;
-                        }
-                    }
-                }
-            }
-        }
+        int64_t nb = grid_search(g, q[2 * s], q[2 * s + 1], k, bd, bi);
         for (int64_t t = 0; t < k; t++) {
             out_idx[s * k + t] = t < nb ? bi[t] : g->ng;
             out_dist[s * k + t] = t < nb ? sqrt(bd[t]) : INFINITY;
