@@ -124,6 +124,18 @@ def _image(gray):
     return np.ascontiguousarray(gray), code
 
 
+def _prepare(name: str, argtypes, gray, conic):
+    """``(fn, image, dtype code, n, conic (n, 3, 3) float64)`` for a kernel call on ``gray``,
+    or None when the kernel cannot run (not built, disabled, or an image type it does not
+    handle)."""
+    fn = _fn(name, argtypes)
+    im = _image(gray) if fn is not None else None
+    if im is None:
+        return None
+    n = len(conic)
+    return fn, im[0], im[1], n, _f64(conic, (n, 3, 3))
+
+
 def _f64(a, shape):
     return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(shape))
 
@@ -136,13 +148,10 @@ def refine_pass(gray, conic, center, axes, polarity, band: float, cos_max: float
     ``_band_samples`` returns None, the other entries then None), or None when the kernel
     cannot run (use numpy).
     """
-    fn = _fn("runecal_bandfit_refine", _REFINE_ARGS)
-    im = _image(gray) if fn is not None else None
-    if im is None:
+    prep = _prepare("runecal_bandfit_refine", _REFINE_ARGS, gray, conic)
+    if prep is None:
         return None
-    img, code = im
-    n = len(conic)
-    conic = _f64(conic, (n, 3, 3))
+    fn, img, code, n, conic = prep
     center = _f64(center, (n, 2))
     axes = _f64(axes, (n, 2))
     pol = _f64(polarity, (n,))
@@ -243,13 +252,10 @@ def band_samples(gray, conic, band: float, value: bool = False, gradient: bool =
     The sample arrays are views of one buffer (see :func:`_workspace`), which is reused by a
     later call only once all of them are gone.
     """
-    fn = _fn("runecal_bandfit_enum", _ENUM_ARGS)
-    im = _image(gray) if fn is not None else None
-    if im is None:
+    prep = _prepare("runecal_bandfit_enum", _ENUM_ARGS, gray, conic)
+    if prep is None:
         return None
-    img, code = im
-    n = len(conic)
-    conic = _f64(conic, (n, 3, 3))
+    fn, img, code, n, conic = prep
     h, w = img.shape
     ellbuf = np.empty((n, 5)) if ellipse else None
     ell_p = ellbuf.ctypes.data if ellipse else None
