@@ -19,30 +19,16 @@ import os
 
 from setuptools import Extension, setup
 
-setup(
-    ext_modules=[
-        Extension(
-            "runecal.detect._edgefit",
-            ["runecal/detect/_edgefit.c"],
-            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno",
-                                "-fno-trapping-math"],
-            libraries=["m"] if os.name == "posix" else [],
-            optional=True,
-        ),
-        Extension(
-            "runecal.detect._bandfit",
-            ["runecal/detect/_bandfit.c"],
-            extra_compile_args=["-O3", "-ffp-contract=off", "-fno-math-errno",
-                                "-fno-trapping-math"],
-            libraries=["m"] if os.name == "posix" else [],
-            optional=True,
-        ),
-        Extension(
-            "runecal.detect._chordink",
-            ["runecal/detect/_chordink.c"],
-            extra_compile_args=["-O3", "-ffp-contract=off"],
-            libraries=["m"] if os.name == "posix" else [],
-            optional=True,
-        ),
-    ]
-)
+#: Flags of every kernel; the vectorised ones (edge model, band fit) add VECTOR_FLAGS.
+BASE_FLAGS = ["-O3", "-ffp-contract=off"]
+VECTOR_FLAGS = ["-fno-math-errno", "-fno-trapping-math"]
+
+
+def kernel(name: str, vectorised: bool) -> Extension:
+    """The optional extension ``runecal.detect.<name>`` built from ``runecal/detect/<name>.c``."""
+    return Extension(f"runecal.detect.{name}", [f"runecal/detect/{name}.c"],
+                     extra_compile_args=BASE_FLAGS + (VECTOR_FLAGS if vectorised else []),
+                     libraries=["m"] if os.name == "posix" else [], optional=True)
+
+
+setup(ext_modules=[kernel("_edgefit", True), kernel("_bandfit", True), kernel("_chordink", False)])

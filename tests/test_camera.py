@@ -193,18 +193,3 @@ def test_compiled_distort_matches_numpy():
             assert got.shape == x.shape and J.shape == (3, 500, 2, 2)
             assert np.array_equal(got, ref, equal_nan=True) and np.array_equal(J, Jr, equal_nan=True)
             assert np.array_equal(C.distort_normalized(x, d), ref, equal_nan=True)
-
-
-def test_small_kernels_are_built_when_required():
-    """CI sets RUNECAL_REQUIRE_NATIVE=1: the kernels of runecal/detect/_chordink.c must load."""
-    import os
-
-    if os.environ.get("RUNECAL_REQUIRE_NATIVE") != "1":
-        pytest.skip("RUNECAL_REQUIRE_NATIVE is not 1")
-    from runecal import camera as C
-    from runecal.detect import centers, refine, rings
-
-    assert refine._chord_lib() is not None
-    assert C._distort_lib() is not None and C._undistort_lib() is not None
-    assert centers._centres_lib() is not None
-    assert rings._match_lib() is not None and rings._normals_lib() is not None

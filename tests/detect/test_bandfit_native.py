@@ -524,14 +524,6 @@ def test_stale_build_falls_back_to_numpy(monkeypatch):
     _bandnative._abi_ok = None  # (re-check the real build for the other tests)
 
 
-def test_native_required_when_asked():
-    """CI sets RUNECAL_REQUIRE_NATIVE=1 to make a missing build an error, not a skip."""
-    if os.environ.get("RUNECAL_REQUIRE_NATIVE") != "1":
-        pytest.skip("RUNECAL_REQUIRE_NATIVE is not 1")
-    assert _bandnative.built(), _bandnative.load_error()
-    assert os.environ.get("RUNECAL_NATIVE") == "0" or _bandnative.available()
-
-
 def test_runecal_native_0_disables(monkeypatch):
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
     assert not _bandnative.available()

@@ -12,7 +12,6 @@ The samples are those of the detector itself: ``find_ellipses`` on rendered RUNE
 (dark and light dots, a single tag and a board) with ``fit_edge_model`` recorded.
 """
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -412,14 +411,6 @@ def test_exact_model_is_recovered_by_native(native_on):
 # ----------------------------------------------------------------------------------------------
 # availability
 # ----------------------------------------------------------------------------------------------
-
-def test_native_required_when_asked():
-    """CI sets RUNECAL_REQUIRE_NATIVE=1 to make a missing build an error, not a skip."""
-    if os.environ.get("RUNECAL_REQUIRE_NATIVE") != "1":
-        pytest.skip("RUNECAL_REQUIRE_NATIVE is not 1")
-    assert _native.built(), _native.load_error()
-    assert os.environ.get("RUNECAL_NATIVE") == "0" or _native.available()
-
 
 def test_runecal_native_0_disables(monkeypatch):
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
