@@ -61,6 +61,73 @@ def second_pass_better(n_tags_1: int, n_dots_1: int, n_tags_2: int, n_dots_2: in
     return n_dots_2 > 0 and n_tags_2 >= n_tags_1 and n_dots_2 >= 0.9 * n_dots_1
 
 
+#: Pass 1's lens scan: trial barrel distortions, as k1 in units of the image's half-width
+#: (``k1 = kappa (f / (W / 2))^2``), tried in this order on images where the camera-less pass
+#: read nothing (:func:`lens_scan`).
+LENS_SCAN_KAPPA = (-0.1, -0.2)
+#: ... run only when the camera-less pass read fewer views than this or than half of the images
+#: (otherwise the rough calibration from the views read lets pass 2 read the others, and a
+#: retry of an unreadable image costs up to ~0.5 s).
+LENS_SCAN_MIN_VIEWS = 6
+
+
+def _trial_camera(focal: float, size, kappa: float):
+    from ..camera import Camera
+
+    w, h = size
+    K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
+    return Camera(K=K, dist=np.array([kappa * (focal / (w / 2.0)) ** 2, 0, 0, 0, 0]), size=(w, h),
+                  name=f"lens scan k1 = {kappa:+.2f} (half-width units)")
+
+
+def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int = 1,
+              kappas: Sequence[float] = LENS_SCAN_KAPPA) -> tuple[list, int, int]:
+    """Retry, with trial barrel distortions, the images where a camera-less pass read no tag.
+
+    Without a camera the detector assumes a pinhole. A large tag whose outer rings reach into a
+    strong lens's border is then often unreadable: its rings are no longer conics, the slots
+    sampled from their homography miss the dots, and the code is undecodable (single RUNE-129
+    filling A4, k1 = -0.35: 17 of 30 views read). With a rough lens model the rings are conics
+    again. Each trial camera has the principal point at the image centre, the focal ``focal``
+    (else the median refined focal of the views read, else 1.2 image widths) and the distortion
+    ``kappas[j]`` in half-width units; an image keeps the first trial that reads a tag. Only
+    images holding at least half a tag's dots as candidates are retried. The readings are as
+    rough as the trial model (a few dots may be a slot off): they only have to seed the rough
+    calibration, whose robust stage rejects such dots, before pass 2 re-reads every image.
+
+    Returns
+    -------
+    detections : list of ImageDetections (the input list, updated)
+    n_tried, n_found : int
+    """
+    from ..detect.pipeline import redetect_paths
+
+    counts = np.bincount(np.asarray(target.dot_tag, int), minlength=len(target.tags)) if len(target.tags) else [0]
+    per_tag = int(np.min(counts))
+    need = max(6, per_tag // 2)
+    lost = [i for i, d in enumerate(dets) if not d.skipped and not d.tags and d.path
+            and d.ellipses is not None and len(d.ellipses) >= need]
+    if not lost:
+        return dets, 0, 0
+    if focal is None:
+        fs = [d.focal.best for d in dets if d.tags and d.focal is not None and np.isfinite(d.focal.best)]
+        focal = float(np.median(fs)) if fs else None
+    todo = list(lost)
+    for kappa in kappas:
+        if not todo:
+            break
+        by_size: dict = {}
+        for i in todo:
+            by_size.setdefault(tuple(dets[i].size), []).append(i)
+        for size, idx in by_size.items():
+            cam = _trial_camera(focal if focal else 1.2 * size[0], size, kappa)
+            for i, d in zip(idx, redetect_paths([dets[i] for i in idx], target, cam, params, jobs=jobs)):
+                if d.tags:
+                    dets[i] = d
+        todo = [i for i in todo if not dets[i].tags]
+    return dets, len(lost), len(lost) - len(todo)
+
+
 def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
                     jobs: int = 1, progress: bool = True) -> tuple[list, list[str]]:
     """Detect without a camera, calibrate roughly, detect again with that camera.
@@ -76,6 +143,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     its dot labels are right where pass 1, fitting homographies to distorted rings, can take a
     neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
     2.5 px; reports/exp_fig78.md).
+    When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
+    images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
 
     Returns
     -------
@@ -90,6 +159,14 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     fast = replace(dp, rings=replace(dp.rings, max_failures=2))
     dets = detect_paths(files, target, camera=None, focal=focal, params=fast, jobs=jobs, progress=progress)
     notes: list[str] = []
+    with_candidates = [d for d in dets if not d.skipped and d.ellipses is not None and len(d.ellipses)]
+    n_read = sum(bool(d.tags) for d in with_candidates)
+    n_tried = n_found = 0
+    if n_read < max(LENS_SCAN_MIN_VIEWS, 0.5 * len(with_candidates)):
+        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs)
+    if n_tried:
+        notes.append(f"lens scan (pass 1 retried with trial barrel distortions): tags in {n_found} of the "
+                     f"{n_tried} images where the camera-less pass read none")
     todo = [i for i, d in enumerate(dets) if not d.skipped and d.ellipses is not None and len(d.ellipses)]
     if not todo:
         return dets, notes

@@ -11,22 +11,27 @@ from runecal.render import Look, render_view, sample_poses
 from runecal.targets.layout import rune_board
 
 
-@pytest.fixture(scope="module")
-def strong_session(tmp_path_factory):
+def _render(d, target, cam, poses, views, look, seed_of):
+    """Write views ``views`` of ``poses`` to ``d``; their paths and truths."""
     import cv2
 
-    cam = builtin_camera("strong")
-    board = rune_board("rune129", sheet="A4")
-    rng = np.random.default_rng(0)
-    poses = sample_poses(cam, board, 10, rng)  # corner views first: small, squeezed tags
-    d = tmp_path_factory.mktemp("strong")
     files, truths = [], []
-    for i, rt in enumerate(poses):
-        img, tr = render_view(board, cam, rt, Look(), np.random.default_rng([0, i]))
+    for i in views:
+        img, tr = render_view(target, cam, poses[i], look, np.random.default_rng(seed_of(i)))
         p = d / f"v{i:02d}.png"
         cv2.imwrite(str(p), img)
         files.append(str(p))
         truths.append(tr)
+    return files, truths
+
+
+@pytest.fixture(scope="module")
+def strong_session(tmp_path_factory):
+    cam = builtin_camera("strong")
+    board = rune_board("rune129", sheet="A4")
+    poses = sample_poses(cam, board, 10, np.random.default_rng(0))  # corner views first: small, squeezed tags
+    files, truths = _render(tmp_path_factory.mktemp("strong"), board, cam, poses, range(10), Look(),
+                            lambda i: [0, i])
     return cam, board, files, truths
 
 
@@ -49,3 +54,49 @@ def test_second_pass_adds_dots_and_they_are_right(strong_session):
         assert np.median(e) < 0.05 and np.max(e) < 1.0
     obs, _, _ = observations_from_image_detections(two, board)
     assert obs.n_views >= 8
+
+
+@pytest.fixture(scope="module")
+def large_tag_session(tmp_path_factory):
+    """Views of one RUNE-129 filling A4 under the strong lens that the camera-less pass cannot read
+    (its outer rings reach the lens's border; chosen from 30 sampled poses, see lens_scan)."""
+    cam = builtin_camera("strong")
+    tag = rune_board("rune129", sheet="A4", grid=(1, 1))
+    poses = sample_poses(cam, tag, 30, np.random.default_rng(0))
+    files, truths = _render(tmp_path_factory.mktemp("large_tag"), tag, cam, poses, (0, 1, 3, 6, 12),
+                            Look(blur_sigma_px=0.6, noise_sigma=2.0), lambda i: [0, i, 0])
+    return cam, tag, files, truths
+
+
+def test_lens_scan_reads_large_tags_the_pinhole_pass_cannot(large_tag_session):
+    from dataclasses import replace
+
+    from runecal.calibrate.pipeline import lens_scan
+    from runecal.detect.pipeline import DetectParams
+
+    cam, tag, files, truths = large_tag_session
+    fast = replace(DetectParams(), rings=replace(DetectParams().rings, max_failures=2))
+    one = detect_paths(files, tag, params=fast, progress=False)
+    assert not any(d.tags for d in one)
+    dets, n_tried, n_found = lens_scan(list(one), tag, fast)
+    assert n_tried == len(files) and n_found >= len(files) - 1
+    for d, tr in zip(dets, truths):
+        if not d.tags:
+            continue
+        # the right dots (neighbouring slots of this tag are >= 12 px apart in these views), bias-
+        # corrected with the trial lens: measured 0.007-0.017 px median, <= 0.1 px worst
+        e = np.linalg.norm(d.board.xy - tr.dot_xy[d.board.point_index], axis=1)
+        assert len(e) >= 60 and np.median(e) < 0.05 and np.max(e) < 0.5, (len(e), np.median(e), np.max(e))
+
+
+def test_two_pass_calibrates_a_session_only_the_lens_scan_can_start(large_tag_session):
+    cam, tag, files, truths = large_tag_session
+    two, notes = detect_two_pass(files, tag, CalibrationParams(), progress=False)
+    assert any("lens scan" in n for n in notes) and any("second detection pass" in n for n in notes), notes
+    found = [(d, tr) for d, tr in zip(two, truths) if d.tags]
+    assert len(found) == len(files)
+    for d, tr in found:
+        e = np.linalg.norm(d.board.xy - tr.dot_xy[d.board.point_index], axis=1)
+        # with the rough calibration's lens: whole rings, right labels, centres at the noise
+        # (0.005-0.01 px per coordinate at blur 0.6 px, noise 2; measured <= 0.021 px worst)
+        assert len(e) >= 66 and np.median(e) < 0.015 and np.max(e) < 0.06, (len(e), np.median(e), np.max(e))
