@@ -507,11 +507,16 @@ def command_line(script: str, argv: Sequence[str]) -> str:
 
 
 def git_revision() -> str:
-    """``git rev-parse --short HEAD`` plus ``+dirty`` for a modified tree (read-only git calls)."""
+    """``git rev-parse --short HEAD`` plus ``+dirty`` when the code differs from it (read-only git calls).
+
+    Only the code counts (``runecal/``, ``scripts/``, the build files): a report being rewritten by
+    the run itself does not make the tree dirty.
+    """
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "runecal", "scripts",
+                                "setup.py", "pyproject.toml"], cwd=ROOT,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):

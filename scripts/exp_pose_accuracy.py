@@ -279,7 +279,9 @@ def main(args) -> int:
           "* Ours: see the ratio columns. The tables give the numbers; the figure has the same layout as the paper's "
           "Fig. 6 (error on a log axis vs noise, blur, angle).", "",
           "## Limits", "",
-          "* Quick preset: 3 repeats per condition, so a median is one draw of three and the ratios are rough. `--full`: 30 repeats.",
+          f"* {preset['repeats']} repeats per condition"
+          + (": a median is one draw of a few and the ratios are rough (`--full`: 30 repeats)." if preset["repeats"] < 10
+             else "; the 25-75 % columns show the spread of one draw."),
           "* ArUco gives 4 points only (the marker's outer corners). Its corner refinement was chosen by a probe "
           "(5 random poses, noise 5, blur 0; corner RMS vs truth): NONE 0.68 px, SUBPIX 0.21 px, CONTOUR 0.37 px, "
           "APRILTAG 0.71 px, so SUBPIX (default window) is used.",
