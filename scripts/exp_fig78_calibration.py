@@ -658,8 +658,10 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
           "* Ours (rendered truth, so the 'truth' is exact rather than another calibration): see the tables and the "
           "verdict above. Issue 6's target is RUNE + loop better on every parameter.", "",
           "## Limits", "",
-          "* Quick preset: small pools and few repeats; the spreads themselves have ~30 % uncertainty at 5 repeats "
-          "(the std of a std from n samples is ~1/sqrt(2(n-1))). Use `--full` for the complete protocol.",
+          f"* {preset['pool']} views per tilt bin, {preset['repeats']} random subsets per (group, N): the spreads "
+          f"themselves have ~{100 / np.sqrt(2 * (preset['repeats'] - 1)):.0f} % uncertainty (the std of a std from n "
+          "samples is ~1/sqrt(2(n-1)))"
+          + (f". `--full`: {FULL['pool']} views per bin, {FULL['repeats']} subsets." if preset != FULL else "."),
           "* Rendered images: the renderer is exact to ~0.01 px (reports/render.md); real prints add printing and "
           "flatness errors that affect both targets.", ""]
     write_text(out / "exp_fig78.md", "\n".join(L))
