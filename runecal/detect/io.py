@@ -6,6 +6,7 @@ Schema (``format: runecal-detections-1``; pixel coordinates as in docs/conventio
      "camera": {source, K, dist, size} | null, "params": {...},
      "images": [{"path", "size": [w, h], "reason", "skipped", "n_ellipses",
                  "camera_source", "focal": {focal, refined, votes, reason} | null,
+                 "noise_sigma": grey levels | null, "denoised": bool,
                  "rt_cam_board": [6] | null, "centre_kind": "projected" | "ellipse",
                  "timings_ms": {...},
                  "tags": [{"family", "id", "original_id", "rotation", "errors", "erasures",
@@ -64,6 +65,8 @@ def _image_dict(r) -> dict:
     return {"path": r.path, "size": [int(r.size[0]), int(r.size[1])], "reason": r.reason,
             "skipped": bool(r.skipped), "n_ellipses": int(r.n_ellipses),
             "camera_source": r.camera_source, "camera": cam, "focal": focal,
+            "noise_sigma": None if not np.isfinite(r.noise_sigma) else round(float(r.noise_sigma), 3),
+            "denoised": bool(r.denoised),
             "rt_cam_board": _f(r.rt_cam_board), "centre_kind": r.centre_kind,
             "timings_ms": {k: round(float(v), 3) for k, v in r.timings_ms.items()},
             "tags": [_tag_dict(d) for d in r.tags], "board": board}

@@ -60,6 +60,13 @@ class DetectParams:
         Without a camera, refine the voted focal length from the decoded tags' homographies.
     uncalibrated_normal_tol_deg : float, default 20, degrees
         Normal tolerance of the ring search when the focal length is only estimated.
+    denoise_above : float, grey levels, default 25
+        When the image's white-noise sigma (:func:`runecal.detect.ellipses.estimate_noise_sigma`)
+        is at least this, every stage runs on the image smoothed by a Gaussian of
+        ``denoise_sigma_px``: at such noise levels thresholding breaks the dots into noise
+        blobs (a 400 px RUNE-129 at noise 80: found in 0 of 12 views raw, 12 of 12 smoothed).
+        0 switches it off.
+    denoise_sigma_px : float, pixels, default 1.0
     """
 
     ellipses: EllipseParams = EllipseParams()
@@ -69,6 +76,8 @@ class DetectParams:
     correct_centres: bool = True
     refine_focal: bool = True
     uncalibrated_normal_tol_deg: float = 20.0
+    denoise_above: float = 25.0
+    denoise_sigma_px: float = 1.0
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -131,6 +140,10 @@ class ImageDetections:
         Stage-5 verdicts on rejected readings (diagnostics).
     centre_kind : str
         ``"projected"`` when ``xy`` are bias-corrected projected centres, else ``"ellipse"``.
+    noise_sigma : float, grey levels
+        The image's estimated white-noise sigma (NaN when not estimated: stages 1-2 were given).
+    denoised : bool
+        Whether the stages ran on the smoothed image (``DetectParams.denoise_above``).
     reason : str
         Why nothing was found or the image was skipped ('' when tags were found).
     skipped : bool
@@ -155,6 +168,8 @@ class ImageDetections:
     reason: str = ""
     skipped: bool = False
     ellipses: Ellipses | None = field(default=None, repr=False, compare=False)
+    noise_sigma: float = float("nan")
+    denoised: bool = False
 
     def __bool__(self) -> bool:
         return len(self.tags) > 0
@@ -208,6 +223,24 @@ def _in_image_fn(camera: Camera):
                     & (q[:, 1] - r >= -0.5) & (q[:, 1] + r <= h - 0.5) & (x2h[:, 2] > 0))
 
     return in_image
+
+
+def _denoise(image, params: DetectParams):
+    """``(image to detect in, ImageDetections noise fields)``: the image smoothed when its
+    white-noise sigma reaches ``params.denoise_above`` (see :class:`DetectParams`)."""
+    if not params.denoise_above > 0:
+        return image, {}
+    import cv2
+
+    from .ellipses import _gray_native, estimate_noise_sigma
+
+    gray = _gray_native(image, params.ellipses.max_image_pixels)
+    sigma = estimate_noise_sigma(gray)
+    if not sigma >= params.denoise_above:
+        return image, {"noise_sigma": sigma}
+    smooth = cv2.GaussianBlur(gray.astype(np.float32, copy=False), (0, 0), float(params.denoise_sigma_px))
+    # back to uint8 grey levels (the rounding adds 0.3 grey levels of noise to >= 25)
+    return np.clip(np.rint(smooth), 0, 255).astype(np.uint8), {"noise_sigma": sigma, "denoised": True}
 
 
 def _pinhole(focal: float, size) -> Camera:
@@ -264,9 +297,11 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     size = _image_shape(image)
     timings: dict[str, float] = {}
 
+    noise: dict = {}
+
     def done(**kw):
         timings["total"] = (_clock() - t_all) * 1e3
-        return ImageDetections(path=path, size=size, timings_ms=timings, **kw)
+        return ImageDetections(path=path, size=size, timings_ms=timings, **noise, **kw)
 
     if size[0] == 0 or size[1] == 0:
         return done(reason="empty image", skipped=True)
@@ -274,6 +309,11 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
                            f"{camera.size[0]}x{camera.size[1]}", skipped=True)
     t = _clock()
+    try:
+        # the same decision as when given ``ellipses`` were found (same image, same params)
+        image, noise = _denoise(image, params)
+    except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
+        return done(reason=str(e), skipped=True)
     if ellipses is not None:
         if not isinstance(ellipses, Ellipses):
             raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
@@ -281,7 +321,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     else:
         try:
             ell = find_ellipses(image, params.ellipses)
-        except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
+        except ValueError as e:
             return done(reason=str(e), skipped=True)
     timings["ellipses"] = (_clock() - t) * 1e3
     if not ell:

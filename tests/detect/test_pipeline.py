@@ -245,3 +245,45 @@ def test_compiled_in_image_equals_numpy(monkeypatch):
             a, b = native(x, H, t, r), ref(x, H, t, r)
             assert a.dtype == b.dtype == bool and np.array_equal(a, b)
             assert 0 < a.sum() < len(a)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 2.0, 25.0, 60.0])
+def test_noise_sigma_estimate(sigma):
+    from runecal.detect.ellipses import estimate_noise_sigma
+
+    rng = np.random.default_rng(3)
+    h, w = 480, 640
+    yy, xx = np.mgrid[0:h, 0:w]
+    ramp = 40 + 0.1 * xx + 0.05 * yy + 1e-4 * xx * yy  # planes and ramps are invisible to the mask
+    img = ramp + rng.normal(0, sigma, (h, w))
+    est = estimate_noise_sigma(img)
+    # the mean of |response| over ~19k samples: relative spread ~ 0.6 % at one sigma
+    assert abs(est - sigma) <= 0.03 * sigma + 0.01, est
+
+
+@pytest.mark.parametrize("family", ["rune129", "rune43"])
+def test_very_noisy_images_are_smoothed_and_read(family, camera, tag129, tag43, rng):
+    """At noise 80 grey levels thresholding shatters the dots; the smoothed image reads."""
+    tg = tag129 if family == "rune129" else tag43
+    rt = look_at_pose(tg, 430, tilt_deg=20, tilt_axis_deg=rng.uniform(0, 180), roll_deg=rng.uniform(0, 360),
+                      center=tg.tags[0].center)
+    img, (truth,) = render(camera, [(tg, rt)], rng, blur=0.6, noise=80.0)
+    raw = detect_image(img, tg, camera=camera, params=DetectParams(denoise_above=0))
+    assert not raw.denoised and not np.isfinite(raw.noise_sigma)
+    assert not raw.tags  # why the smoothing exists (if the raw image reads one day, drop this line)
+    det = detect_image(img, tg, camera=camera)
+    assert det.denoised and det.noise_sigma > 60
+    assert det and det.tags[0].id == tg.tags[0].id, det.reason
+    e = np.linalg.norm(det.board.xy - truth["xy"][det.board.point_index], axis=1)
+    # noise 80 on dots of ~6 px radius: ~0.2 px per dot (measured 0.19-0.28 px RMS on 400 px tags)
+    assert np.sqrt(np.mean(e ** 2)) < 0.5 and np.max(e) < 2.0
+    # the same detection from the stages 1-2 it returned (the second pass of runecal calibrate)
+    again = detect_image(img, tg, camera=camera, ellipses=det.ellipses)
+    assert again.denoised and np.array_equal(again.board.xy, det.board.xy)
+
+
+def test_clean_images_are_not_smoothed(camera, tag129, rng):
+    rt = look_at_pose(tag129, 430, tilt_deg=20, center=tag129.tags[0].center)
+    img, _ = render(camera, [(tag129, rt)], rng, blur=0.6, noise=2.0)
+    det = detect_image(img, tag129, camera=camera)
+    assert det and not det.denoised and 1.0 < det.noise_sigma < 4.0
