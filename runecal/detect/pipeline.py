@@ -60,11 +60,13 @@ class DetectParams:
         Without a camera, refine the voted focal length from the decoded tags' homographies.
     uncalibrated_normal_tol_deg : float, default 20, degrees
         Normal tolerance of the ring search when the focal length is only estimated.
-    denoise_above : float, grey levels, default 25
+    denoise_above : float, grey levels, default 60
         When the image's white-noise sigma (:func:`runecal.detect.ellipses.estimate_noise_sigma`)
         is at least this, every stage runs on the image smoothed by a Gaussian of
         ``denoise_sigma_px``: at such noise levels thresholding breaks the dots into noise
         blobs (a 400 px RUNE-129 at noise 80: found in 0 of 12 views raw, 12 of 12 smoothed).
+        Below it the raw image reads every view and gives the better pose (smoothing from 25
+        grey levels up made the pose 12-35 % worse at noise 30-60; reports/exp_pose.md).
         0 switches it off.
     denoise_sigma_px : float, pixels, default 1.0
     """
@@ -76,7 +78,7 @@ class DetectParams:
     correct_centres: bool = True
     refine_focal: bool = True
     uncalibrated_normal_tol_deg: float = 20.0
-    denoise_above: float = 25.0
+    denoise_above: float = 60.0
     denoise_sigma_px: float = 1.0
 
     def to_dict(self) -> dict:
