@@ -301,24 +301,27 @@ def _gray_native(image, max_pixels: int = 100_000_000) -> np.ndarray:
     return as_gray(image, max_pixels)
 
 
-def estimate_noise_sigma(gray: np.ndarray, row_step: int = 16) -> float:
-    """White-noise standard deviation of a grey image, grey levels (Immerkaer 1996).
+def estimate_noise_sigma(image, row_step: int = 16) -> float:
+    """White-noise standard deviation of an image, grey levels 0-255 (Immerkaer 1996).
 
     The image is filtered with the mask ``[[1, -2, 1], [-2, 4, -2], [1, -2, 1]]`` (the difference
     of two Laplacians, blind to planes and ramps); for white noise of sigma ``s`` the mean
-    absolute response is ``6 s sqrt(2 / pi)``. Only every ``row_step``-th row triple is filtered
-    (the estimate is a mean over many pixels; one in 16 rows of a 1280x960 image: ~0.15 ms).
-    Edges add to it, so on a strongly textured image it reads high by a few grey levels.
+    absolute response is ``6 s sqrt(2 / pi)``. Only every ``row_step``-th row triple is filtered,
+    and only those rows are converted to grey (:func:`as_gray`), so a colour or 16-bit image
+    costs no full conversion (one in 16 rows of a 1280x960 image: ~0.15 ms). Edges add to it,
+    so on a strongly textured image it reads high by a few grey levels.
 
     Returns NaN for an image smaller than 3x3.
     """
-    g = np.asarray(gray)
-    H, W = g.shape[:2]
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
+        raise ValueError(f"image must be a (H, W) or (H, W, C) numpy array, got {type(image).__name__}")
+    H, W = image.shape[:2]
     if H < 3 or W < 3:
         return float("nan")
     r = np.arange(1, H - 1, max(1, int(row_step)))
-    a, b, c = (g[k].astype(np.float32) for k in (r - 1, r, r + 1))
-    v = a - 2.0 * b + c  # vertical second difference, (R, W)
+    g = image[np.stack([r - 1, r, r + 1], 1).ravel()]
+    g = (g if g.dtype == np.uint8 and g.ndim == 2 else as_gray(g)).astype(np.float32).reshape(len(r), 3, W)
+    v = g[:, 0] - 2.0 * g[:, 1] + g[:, 2]  # vertical second difference, (R, W)
     m = v[:, :-2] - 2.0 * v[:, 1:-1] + v[:, 2:]
     return float(np.mean(np.abs(m)) * np.sqrt(np.pi / 2.0) / 6.0)
 

@@ -236,10 +236,10 @@ def _denoise(image, params: DetectParams):
 
     from .ellipses import _gray_native, estimate_noise_sigma
 
-    gray = _gray_native(image, params.ellipses.max_image_pixels)
-    sigma = estimate_noise_sigma(gray)
+    sigma = estimate_noise_sigma(image)
     if not sigma >= params.denoise_above:
         return image, {"noise_sigma": sigma}
+    gray = _gray_native(image, params.ellipses.max_image_pixels)
     smooth = cv2.GaussianBlur(gray.astype(np.float32, copy=False), (0, 0), float(params.denoise_sigma_px))
     # back to uint8 grey levels (the rounding adds 0.3 grey levels of noise to >= 25)
     return np.clip(np.rint(smooth), 0, 255).astype(np.uint8), {"noise_sigma": sigma, "denoised": True}
