@@ -236,6 +236,7 @@ def bench_wrong_ids(rng, n, out):
     cam = Camera(K=CAM.K, dist=[], size=CAM.size)
     boards = {f: rune_board(f, sheet="A3", grid=(4, 3)) for f in ("rune129", "rune43")}
     wrong = right = missed = misassigned = 0
+    clutter_taken, clutter_dist = 0, []
     n_dots_checked = 0
 
     class E:
@@ -285,7 +286,17 @@ def bench_wrong_ids(rng, n, out):
                 got.add(d.tag_index)
             else:
                 wrong += 1
-            misassigned += int((true_dot != d.dot_index).sum())
+            # a real dot given another dot's label is an error; a clutter circle taken for a
+            # dropped dot sits where that dot would be (it is indistinguishable from it): counted
+            # apart, with its distance to that dot's projection
+            misassigned += int(((true_dot >= 0) & (true_dot != d.dot_index)).sum())
+            cl = np.flatnonzero(true_dot < 0)
+            if len(cl):
+                cc = C[d.dot_index_image[cl]]
+                ctr = np.linalg.solve(cc[:, :2, :2], -cc[:, :2, 2:])[..., 0]
+                q = cam.project(board.dot_xyz[d.dot_index[cl]] @ R.T + t)
+                clutter_taken += len(cl)
+                clutter_dist += np.linalg.norm(ctr - q, axis=1).tolist()
             n_dots_checked += len(d)
         # a tag counts as missed only if enough of it was left to detect (>= 60% of its dots)
         for ti in range(len(board.tags)):
@@ -293,6 +304,8 @@ def bench_wrong_ids(rng, n, out):
                 missed += 1
     out["wrong_ids"] = {"trials": n, "correct": right, "wrong": wrong, "missed": missed,
                         "dots_checked": n_dots_checked, "dots_misassigned": misassigned,
+                        "clutter_taken_for_dropped_dots": clutter_taken,
+                        "clutter_taken_max_dist_px": max(clutter_dist) if clutter_dist else None,
                         "rendered_runs": dict(TALLY)}
 
 
@@ -381,7 +394,13 @@ def report(out, path_md):
     L.append(f"| - dedicated run: whole 12-tag boards, stages 3-5 on exact conics | {w['wrong']} wrong in "
              f"{w['correct'] + w['wrong']} detections ({w['trials']} boards; {w['missed']} tags with >= 60% of their "
              f"dots present missed) | 0 | - |")
-    L.append(f"| - dots assigned to the wrong board dot in that run | {w['dots_misassigned']} of {w['dots_checked']} | 0 | - |")
+    L.append(f"| - real dots given another dot's label in that run | {w['dots_misassigned']} of {w['dots_checked']} | 0 | - |")
+    if "clutter_taken_for_dropped_dots" in w:
+        dmax = w["clutter_taken_max_dist_px"]
+        L.append(f"| - clutter circles taken for a dropped dot (each within "
+                 f"{'-' if dmax is None else f'{dmax:.2f}'} px of where that dot would be) | "
+                 f"{w['clutter_taken_for_dropped_dots']} | - | 60 random clutter circles per image: one can land "
+                 "on a dropped dot's slot, where it is indistinguishable from the dot |")
     L.append(f"| - every tag detected in the rendered occlusion / size / clutter / focal runs | {rr['wrong']} wrong in "
              f"{rr['right'] + rr['wrong']} | 0 | - |")
     L.append("\nDedicated run: each trial projects a whole A3 board of 12 tags (alternately RUNE-129 and RUNE-43) at "
