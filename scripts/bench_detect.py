@@ -399,8 +399,9 @@ def report(out, path_md):
         dmax = w["clutter_taken_max_dist_px"]
         L.append(f"| - clutter circles taken for a dropped dot (each within "
                  f"{'-' if dmax is None else f'{dmax:.2f}'} px of where that dot would be) | "
-                 f"{w['clutter_taken_for_dropped_dots']} | - | 60 random clutter circles per image: one can land "
-                 "on a dropped dot's slot, where it is indistinguishable from the dot |")
+                 f"{w['clutter_taken_for_dropped_dots']} | - | 60 random clutter circles per image: one that lands "
+                 "within the slot tolerance of a dropped dot is read as that dot (a real blob there would be too); "
+                 "not a wrong label, but an error of that many px for the calibration's robust stage to reject |")
     L.append(f"| - every tag detected in the rendered occlusion / size / clutter / focal runs | {rr['wrong']} wrong in "
              f"{rr['right'] + rr['wrong']} | 0 | - |")
     L.append("\nDedicated run: each trial projects a whole A3 board of 12 tags (alternately RUNE-129 and RUNE-43) at "
