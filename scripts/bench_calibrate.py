@@ -404,10 +404,8 @@ def loop_gain_aggregate(rows) -> list[str]:
     for (cam, board, psf, views), rs in groups.items():
         if len(rs) < 2:
             continue
-
         def rms(key, metric):
-            v = [r[key][metric] for r in rs if key in r and r[key] is not None]
-            return float(np.sqrt(np.mean(np.square(v)))) if v else float("nan")
+            return _rms_of(rs, key, metric)
 
         lp, lc = rms("loop", "projection_error_px"), rms("loop", "pp_error_px")
         parts = []
@@ -420,7 +418,7 @@ def loop_gain_aggregate(rows) -> list[str]:
         rw = [r for r in rs if r.get("loop_weighted")]
         if len(rw) >= 2:
             def rms_w(key, metric):
-                return float(np.sqrt(np.mean(np.square([r[key][metric] for r in rw]))))
+                return _rms_of(rw, key, metric)
             out.append(
                 f"**{cam}, {board}, {psf}, {views} views**, the loop weighted by each dot's predicted centre sigma "
                 f"(`image_relocalizer(weighted=True)`), RMS over the same {len(rw)} seeds: projection "

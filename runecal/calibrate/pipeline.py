@@ -72,12 +72,13 @@ LENS_SCAN_MIN_VIEWS = 6
 
 
 def _trial_camera(focal: float, size, kappa: float):
-    from ..camera import Camera
+    """The detector's camera-less pinhole guess with a radial k1 of ``kappa`` half-width units."""
+    from dataclasses import replace
 
-    w, h = size
-    K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
-    return Camera(K=K, dist=np.array([kappa * (focal / (w / 2.0)) ** 2, 0, 0, 0, 0]), size=(w, h),
-                  name=f"lens scan k1 = {kappa:+.2f} (half-width units)")
+    from ..detect.pipeline import _pinhole
+
+    return replace(_pinhole(focal, size), dist=np.array([kappa * (focal / (size[0] / 2.0)) ** 2, 0, 0, 0, 0]),
+                   name=f"lens scan k1 = {kappa:+.2f} (half-width units)")
 
 
 def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int = 1,
@@ -89,7 +90,8 @@ def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int 
     sampled from their homography miss the dots, and the code is undecodable (single RUNE-129
     filling A4, k1 = -0.35: 17 of 30 views read). With a rough lens model the rings are conics
     again. Each trial camera has the principal point at the image centre, the focal ``focal``
-    (else the median refined focal of the views read, else 1.2 image widths) and the distortion
+    (else the median refined focal of the views read, else the detector's fallback,
+    ``params.focal.fallback`` x the image's larger side) and the distortion
     ``kappas[j]`` in half-width units; an image keeps the first trial that reads a tag. Only
     images holding at least half a tag's dots as candidates are retried. The readings are as
     rough as the trial model (a few dots may be a slot off): they only have to seed the rough
@@ -120,7 +122,7 @@ def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int 
         for i in todo:
             by_size.setdefault(tuple(dets[i].size), []).append(i)
         for size, idx in by_size.items():
-            cam = _trial_camera(focal if focal else 1.2 * size[0], size, kappa)
+            cam = _trial_camera(focal if focal else params.focal.fallback * max(size), size, kappa)
             for i, d in zip(idx, redetect_paths([dets[i] for i in idx], target, cam, params, jobs=jobs)):
                 if d.tags:
                     dets[i] = d
@@ -159,15 +161,14 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     fast = replace(dp, rings=replace(dp.rings, max_failures=2))
     dets = detect_paths(files, target, camera=None, focal=focal, params=fast, jobs=jobs, progress=progress)
     notes: list[str] = []
-    with_candidates = [d for d in dets if not d.skipped and d.ellipses is not None and len(d.ellipses)]
-    n_read = sum(bool(d.tags) for d in with_candidates)
-    n_tried = n_found = 0
-    if n_read < max(LENS_SCAN_MIN_VIEWS, 0.5 * len(with_candidates)):
-        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs)
-    if n_tried:
-        notes.append(f"lens scan (pass 1 retried with trial barrel distortions): tags in {n_found} of the "
-                     f"{n_tried} images where the camera-less pass read none")
+    # images with dot candidates (a retry keeps its candidates, so the lens scan leaves this as is)
     todo = [i for i, d in enumerate(dets) if not d.skipped and d.ellipses is not None and len(d.ellipses)]
+    n_read = sum(bool(dets[i].tags) for i in todo)
+    if n_read < max(LENS_SCAN_MIN_VIEWS, 0.5 * len(todo)):
+        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs)
+        if n_tried:
+            notes.append(f"lens scan (pass 1 retried with trial barrel distortions): tags in {n_found} of the "
+                         f"{n_tried} images where the camera-less pass read none")
     if not todo:
         return dets, notes
     try:

@@ -143,7 +143,7 @@ class ImageDetections:
     centre_kind : str
         ``"projected"`` when ``xy`` are bias-corrected projected centres, else ``"ellipse"``.
     noise_sigma : float, grey levels
-        The image's estimated white-noise sigma (NaN when not estimated: stages 1-2 were given).
+        The image's estimated white-noise sigma (NaN when not estimated: ``denoise_above`` 0).
     denoised : bool
         Whether the stages ran on the smoothed image (``DetectParams.denoise_above``).
     reason : str
@@ -241,7 +241,7 @@ def _denoise(image, params: DetectParams):
         return image, {"noise_sigma": sigma}
     gray = _gray_native(image, params.ellipses.max_image_pixels)
     smooth = cv2.GaussianBlur(gray.astype(np.float32, copy=False), (0, 0), float(params.denoise_sigma_px))
-    # back to uint8 grey levels (the rounding adds 0.3 grey levels of noise to >= 25)
+    # back to uint8 grey levels (the rounding adds 0.3 grey levels to a noise of >= denoise_above)
     return np.clip(np.rint(smooth), 0, 255).astype(np.uint8), {"noise_sigma": sigma, "denoised": True}
 
 
