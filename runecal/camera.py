@@ -32,6 +32,7 @@ __all__ = [
     "invert_rt",
     "transform_points",
     "read_camera",
+    "validate_camera",
     "filestorage_extras",
     "write_camera",
     "builtin_camera",
@@ -449,18 +450,78 @@ def read_camera(path: str | Path) -> Camera:
     Raises
     ------
     CameraFileError
-        If the file is missing, unreadable or lacks a required field.
+        If the file is missing, unreadable, lacks a required field, or holds values no camera
+        has (:func:`validate_camera`).
     """
     import cv2
 
     path = Path(path)
     if not path.is_file():
-        raise CameraFileError(f"camera file not found: {path}")
+        raise CameraFileError(f"camera file not found: {path}" if not path.exists()
+                              else f"camera file {path} is not a file")
     try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        return _read_camera_fs(path)
     except (cv2.error, SystemError) as e:  # OpenCV raises SystemError on some unparsable input
-        lines = str(e).strip().splitlines() or [type(e).__name__]
-        raise CameraFileError(f"cannot parse camera file {path}: {lines[-1]}") from None
+        raise CameraFileError(f"cannot parse camera file {path}: {_cv_reason(e)}") from None
+
+
+#: Largest accepted image side in a camera file, pixels (far above any sensor).
+MAX_CAMERA_SIDE = 1_000_000
+
+
+def _cv_reason(e: BaseException) -> str:
+    """The informative line of an OpenCV exception (its cause's text for a SystemError)."""
+    for err in (e.__cause__, e.__context__, e):
+        if err is None:
+            continue
+        lines = [ln.strip() for ln in str(err).strip().splitlines() if ln.strip()]
+        lines = [ln for ln in lines if "returned a result with an exception set" not in ln]
+        if lines:
+            import re
+
+            m = re.search(r"error: \(-?\d+:[^)]*\) (.*)", lines[-1])
+            text = m.group(1) if m else lines[-1]
+            return "not an OpenCV FileStorage file (YAML/XML/JSON)" if "Assertion failed" in lines[-1] else text
+    return "not an OpenCV FileStorage file (YAML/XML/JSON)"
+
+
+def validate_camera(cam: Camera, source: str = "camera") -> None:
+    """Check that a camera's values can be those of a real camera.
+
+    ``fx``, ``fy`` finite and > 0; ``cx``, ``cy`` and the skew finite; the last row of K
+    ``(0, 0, 1)`` and ``K[1, 0] = 0``; every distortion coefficient finite; image size from 1 to
+    :data:`MAX_CAMERA_SIDE` pixels.
+
+    Raises
+    ------
+    CameraFileError
+        Naming ``source`` and the first field that fails.
+    """
+    K = cam.K
+    for name, v in (("fx (camera_matrix[0][0])", K[0, 0]), ("fy (camera_matrix[1][1])", K[1, 1])):
+        if not np.isfinite(v) or v <= 0:
+            raise CameraFileError(f"{source}: focal length {name} must be a positive number of pixels, got {float(v)!r}")
+    for name, v in (("cx (camera_matrix[0][2])", K[0, 2]), ("cy (camera_matrix[1][2])", K[1, 2]),
+                    ("skew (camera_matrix[0][1])", K[0, 1])):
+        if not np.isfinite(v):
+            raise CameraFileError(f"{source}: {name} must be finite, got {float(v)!r}")
+    if not (K[1, 0] == 0 and K[2, 0] == 0 and K[2, 1] == 0 and K[2, 2] == 1):
+        raise CameraFileError(f"{source}: camera_matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got rows "
+                              f"{K[1].tolist()}, {K[2].tolist()}")
+    bad = np.flatnonzero(~np.isfinite(cam.dist))
+    if len(bad):
+        names = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"]
+        raise CameraFileError(f"{source}: distortion_coefficients {names[bad[0]]} (index {bad[0]}) must be finite, "
+                              f"got {float(cam.dist[bad[0]])!r}")
+    w, h = cam.size
+    if w > MAX_CAMERA_SIDE or h > MAX_CAMERA_SIDE:
+        raise CameraFileError(f"{source}: image_width/image_height {w} x {h} is not a camera's image size")
+
+
+def _read_camera_fs(path: Path) -> Camera:
+    import cv2
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     try:
         if not fs.isOpened():
             raise CameraFileError(f"cannot open camera file {path}")
@@ -475,10 +536,14 @@ def read_camera(path: str | Path) -> Camera:
         dist = np.zeros(0) if D is None else D.ravel().astype(float)
         extra = filestorage_extras(fs, ("camera_matrix", "distortion_coefficients", "image_width", "image_height"))
         name = extra.pop("camera_name", "") if isinstance(extra.get("camera_name"), str) else ""
+        if not (np.isfinite(w) and np.isfinite(h)) or w != round(w) or h != round(h):
+            raise CameraFileError(f"{path}: image_width/image_height must be whole numbers of pixels, got {w!r}, {h!r}")
         try:
-            return Camera(K=K, dist=dist, size=(int(round(w)), int(round(h))), name=name, extra=extra)
+            cam = Camera(K=K, dist=dist, size=(int(round(w)), int(round(h))), name=name, extra=extra)
         except ValueError as e:
             raise CameraFileError(f"{path}: {e}") from None
+        validate_camera(cam, str(path))
+        return cam
     finally:
         fs.release()
 

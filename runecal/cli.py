@@ -7,7 +7,8 @@ docstring (its ``--help`` text), ``add_arguments(parser)`` and ``run(args) -> in
 heavy imports inside ``run`` so that ``--help`` and argument errors are instant.
 
 Errors are one line on stderr (``runecal COMMAND: error: ...``) and a non-zero exit: 2 for bad
-arguments or input, 1 for a pipeline that could not finish, 130 on Ctrl-C. ``--debug`` shows
+arguments or input, 1 for a pipeline that could not finish, 130 on Ctrl-C, 143 on SIGTERM
+(worker processes stopped, temporaries removed). ``--debug`` shows
 the traceback instead.
 """
 
@@ -45,19 +46,54 @@ def _available_commands():
         yield name, mod
 
 
+class _LazyCommands(argparse._SubParsersAction):
+    """Sub-command action that adds a command's own arguments only when that command is chosen.
+
+    ``runecal --help`` needs each command's one-line ``HELP`` only; ``runecal detect ...`` needs
+    detect's arguments only. A command's ``add_arguments`` may import what its defaults come from
+    (``calibrate`` imports its parameter dataclass, hence numpy), so calling it for every command
+    on every start would charge all of them to each.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._pending: dict[str, object] = {}
+
+    def add_command(self, name: str, mod) -> argparse.ArgumentParser:
+        p = self.add_parser(name, help=mod.HELP, description=mod.__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(_run=mod.run, _name=name)
+        self._pending[name] = mod
+        return p
+
+    def complete(self, name: str) -> argparse.ArgumentParser:
+        """Add the arguments of command ``name`` (once) and return its parser."""
+        mod = self._pending.pop(name, None)
+        if mod is not None:
+            mod.add_arguments(self._name_parser_map[name])
+        return self._name_parser_map[name]
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values and values[0] in self._name_parser_map:
+            self.complete(values[0])
+        super().__call__(parser, namespace, values, option_string)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``runecal`` parser; a command's own arguments are added when it is parsed.
+
+    ``parser._subparsers._group_actions[0].complete(name)`` adds them up front (for tools that
+    inspect a command's parser without parsing).
+    """
     parser = argparse.ArgumentParser(
         prog="runecal",
         description="Camera calibration with RUNE-Tag targets: targets -> render -> detect -> calibrate -> report.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"runecal {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", action=_LazyCommands)
     for name, mod in _available_commands():
-        p = sub.add_parser(name, help=mod.HELP, description=mod.__doc__,
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
-        mod.add_arguments(p)
-        p.set_defaults(_run=mod.run, _name=name)
+        sub.add_command(name, mod)
     return parser
 
 
@@ -67,13 +103,24 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 2
-    from .errors import InputFileError, RunecalError
+    from .errors import InputFileError, RunecalError, Terminated
+    from .signals import EXIT_SIGTERM, sigterm_handling
 
     try:
-        return int(args._run(args) or 0)
+        with sigterm_handling():  # SIGTERM: workers stopped, temporaries removed, exit 143
+            return int(args._run(args) or 0)
     except KeyboardInterrupt:
+        from .fileio import remove_own_temporaries
+
+        remove_own_temporaries()
         print(f"runecal {args._name}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        from .fileio import remove_own_temporaries
+
+        remove_own_temporaries()
+        print(f"runecal {args._name}: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_SIGTERM
     except Exception as e:  # one clear line, never a traceback (unless --debug)
         if args.debug:
             raise

@@ -2,7 +2,8 @@
 
 Misuse (a malformed argument) raises ``ValueError``/``TypeError``; an expected "nothing
 found" is a falsy value with a reason; only a pipeline that cannot continue raises one of
-these. The CLI turns a :class:`RunecalError` into one line on stderr and a non-zero exit.
+these. The CLI turns a :class:`RunecalError` into one line on stderr and a non-zero exit
+(2 for bad input or output arguments, 1 for a pipeline that cannot finish).
 """
 
 __all__ = [
@@ -10,8 +11,12 @@ __all__ = [
     "InputFileError",
     "CameraFileError",
     "TargetFileError",
+    "ImageFileError",
+    "OutputFileError",
     "DetectionError",
     "CalibrationError",
+    "DegenerateSessionError",
+    "Terminated",
 ]
 
 
@@ -24,11 +29,23 @@ class InputFileError(RunecalError):
 
 
 class CameraFileError(InputFileError):
-    """A camera file cannot be read or lacks required fields."""
+    """A camera file cannot be read, lacks required fields, or holds impossible values."""
 
 
 class TargetFileError(InputFileError):
     """A target description cannot be read or is inconsistent."""
+
+
+class ImageFileError(InputFileError):
+    """An image cannot be read: not an image, truncated, or larger than the pixel limit."""
+
+
+class OutputFileError(InputFileError):
+    """An output cannot be written: it is also an input, its folder is a file, a rename failed.
+
+    A subclass of :class:`InputFileError` because it is a bad argument of the same kind
+    (exit status 2).
+    """
 
 
 class DetectionError(RunecalError):
@@ -37,3 +54,13 @@ class DetectionError(RunecalError):
 
 class CalibrationError(RunecalError):
     """Calibration cannot proceed (too few observations, divergence, ...)."""
+
+
+class DegenerateSessionError(CalibrationError):
+    """The views cannot determine the model (identical views, rank-deficient problem, a rig
+    whose two cameras saw the same images); the message gives the reason."""
+
+
+class Terminated(BaseException):
+    """Raised in the main process by the CLI's SIGTERM handler (like ``KeyboardInterrupt`` for
+    SIGINT): unwinds the pipeline so that temporaries are removed; the CLI exits 143."""

@@ -27,14 +27,9 @@ __all__ = ["image_relocalizer"]
 
 
 def _read_gray(path: str) -> np.ndarray:
-    import cv2
+    from ..imageio import read_image
 
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        from ..errors import InputFileError
-
-        raise InputFileError(f"cannot read image {path}")
-    return img
+    return read_image(path, flags="gray")  # header size checked before decoding
 
 
 def _refine_view(image: Callable[[], np.ndarray], camera, rt, xyz, radius, rp):

@@ -302,15 +302,12 @@ def read_gray(path: str | Path) -> np.ndarray:
     InputFileError
         If the file is missing or is not an image OpenCV can decode.
     """
-    import cv2
+    from ..imageio import read_image
 
     p = Path(path)
     if not p.is_file():
         raise InputFileError(f"image not found: {path}")
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InputFileError(f"cannot decode image {path} (not an image OpenCV can read)")
-    return img
+    return read_image(p, flags="gray")  # header size checked before decoding
 
 
 def _to_gray8(image: np.ndarray) -> np.ndarray:

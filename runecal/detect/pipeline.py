@@ -469,24 +469,28 @@ def list_images(paths: Sequence[str | os.PathLike]) -> list[str]:
 
 
 def read_image(path: str) -> np.ndarray | None:
-    """Read an image file unchanged (8/16-bit, grey or colour); None when unreadable."""
-    import cv2
+    """Read an image file unchanged (8/16-bit, grey or colour); None when unreadable.
+
+    Through :func:`runecal.imageio.read_image` (header size checked before decoding); that
+    function raises with the reason instead of returning None.
+    """
+    from ..errors import ImageFileError
+    from ..imageio import read_image as checked_read
 
     try:
-        if os.path.getsize(path) == 0:
-            return None
-        data = np.fromfile(path, np.uint8)
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION)
-    except (OSError, cv2.error):
+        return checked_read(path)
+    except ImageFileError:
         return None
-    return img
 
 
 def _detect_one(path: str, target, camera, focal, params, ellipses=None) -> ImageDetections:
-    img = read_image(path)
-    if img is None:
-        return ImageDetections(path=path, size=(0, 0), reason="unreadable or empty image file",
-                               skipped=True)
+    from ..errors import ImageFileError
+    from ..imageio import read_image as checked_read
+
+    try:
+        img = checked_read(path)
+    except ImageFileError as e:
+        return ImageDetections(path=path, size=(0, 0), reason=str(e), skipped=True)
     try:
         return detect_image(img, target, camera=camera, focal=focal, params=params, path=path, ellipses=ellipses)
     except ValueError as e:

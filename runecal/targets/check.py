@@ -22,7 +22,12 @@ import numpy as np
 from .layout import N_SECTORS, n_layers, tag_dots
 from .model import RING_TO_DOT, Target, read_target
 
-__all__ = ["TargetCheck", "check_target", "check_geometry"]
+__all__ = ["TargetCheck", "check_target", "check_geometry", "validate_target", "structure_problems",
+           "LOAD_TOL_DOT_FRACTION"]
+
+#: On load (:func:`validate_target`), a dot may sit up to this fraction of its radius from the
+#: RUNE geometry of its tag (hand-edited or measured positions); ``target check`` uses 1e-6 mm.
+LOAD_TOL_DOT_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,70 @@ def check_geometry(target: Target, tol: float = 1e-6) -> tuple[list[str], list[s
     return lines, problems, dev
 
 
+def structure_problems(target: Target) -> list[str]:
+    """Values no target can have: non-finite or non-positive sizes, radii and coordinates,
+    out-of-range layers, sectors and symbols, duplicate tag ids (cheap; run before the geometry)."""
+    out: list[str] = []
+    w, h = target.sheet_size
+    if not (np.isfinite(w) and np.isfinite(h) and w > 0 and h > 0):
+        out.append(f"sheet_size must be two positive lengths in mm, got {w!r} x {h!r}")
+    if target.kind == "chessboard":
+        c, r = target.corners_shape
+        if c < 2 or r < 2:
+            out.append(f"corners_shape must be at least 2x2 inner corners, got {c}x{r}")
+        if not (np.isfinite(target.square) and target.square > 0):
+            out.append(f"square must be a positive length in mm, got {target.square!r}")
+        if not np.all(np.isfinite(target.corner_xyz)):
+            out.append("a chessboard corner has a non-finite coordinate")
+        return out
+    if not target.tags:
+        out.append("a RUNE target needs at least one tag")
+    seen: set = set()
+    for k, t in enumerate(target.tags):
+        if not (np.isfinite(t.radius) and t.radius > 0):
+            out.append(f"tag {k} (id {t.id}): radius must be a positive length in mm, got {t.radius!r}")
+        if not np.all(np.isfinite(t.center)):
+            out.append(f"tag {k} (id {t.id}): centre must be finite, got {t.center.tolist()}")
+        if (t.family, t.id) in seen:
+            out.append(f"tag {t.family} {t.id} appears twice (tag ids must be distinct)")
+        seen.add((t.family, t.id))
+        q = 2 if t.family == "rune43" else 7
+        if np.any(t.codeword < 0) or np.any(t.codeword >= q):
+            out.append(f"tag {k} (id {t.id}): codeword symbols must be in 0..{q - 1}")
+    bad = np.flatnonzero(~np.all(np.isfinite(target.dot_xyz), axis=1))
+    if len(bad):
+        out.append(f"dot {bad[0]} has a non-finite coordinate {target.dot_xyz[bad[0]].tolist()}")
+    bad = np.flatnonzero(~(np.isfinite(target.dot_radius) & (target.dot_radius > 0)))
+    if len(bad):
+        out.append(f"dot {bad[0]}: radius must be a positive length in mm, got {float(target.dot_radius[bad[0]])!r}")
+    if len(target.dot_xyz):
+        if np.any(target.dot_sector < 0) or np.any(target.dot_sector >= N_SECTORS):
+            out.append(f"a dot's sector is outside 0..{N_SECTORS - 1}")
+        fam_layers = np.array([n_layers(target.tags[k].family) for k in target.dot_tag])
+        if np.any(target.dot_layer < 0) or np.any(target.dot_layer >= fam_layers):
+            out.append("a dot's layer is outside its family's layers")
+        if np.any(np.abs(target.dot_xyz[:, 2]) > 0) and np.all(np.isfinite(target.dot_xyz)):
+            out.append("a dot has z != 0 (target points lie on the sheet, z = 0)")
+    return out
+
+
+def validate_target(target: Target) -> str | None:
+    """The first reason ``target`` cannot be used, or None.
+
+    The checks of ``runecal target check`` on the description alone (:func:`check_geometry`:
+    codes, distinct ids, dots on the sheet, tags apart), after :func:`structure_problems`; a
+    dot may lie up to :data:`LOAD_TOL_DOT_FRACTION` of its radius off its tag's geometry.
+    """
+    probs = structure_problems(target)
+    if probs:
+        return probs[0]
+    tol = 1e-6
+    if target.kind == "rune" and len(target.dot_radius):
+        tol = max(tol, LOAD_TOL_DOT_FRACTION * float(np.min(target.dot_radius)))
+    _, probs, _ = check_geometry(target, tol=tol)
+    return probs[0] if probs else None
+
+
 def _match_polygons(want: np.ndarray, have: list) -> tuple[int, float]:
     """How many of ``want`` (S, 4, 2) have a polygon in ``have`` and the worst vertex deviation."""
     quads = np.array([p for p in have if len(p) == 4], float).reshape(-1, 4, 2)
@@ -188,7 +257,7 @@ def check_target(path: str | Path, svg: str | Path | None = None, pdf: str | Pat
     from .svg import read_svg
 
     path = Path(path)
-    target = read_target(path)
+    target = read_target(path, validate=False)
     svg = Path(svg) if svg is not None else path.with_suffix(".svg")
     pdf = Path(pdf) if pdf is not None else path.with_suffix(".pdf")
     w, h = target.sheet_size
@@ -201,6 +270,10 @@ def check_target(path: str | Path, svg: str | Path | None = None, pdf: str | Pat
     else:
         c, r = target.corners_shape
         head = f"{path}: chessboard {target.name!r}, {c}x{r} inner corners, square {target.square:g} mm, sheet {w:g} x {h:g} mm"
+    structure = structure_problems(target)
+    if structure:
+        return TargetCheck(ok=False, problems=tuple(structure), lines=(head, f"FAILED: {len(structure)} problem(s)"),
+                           deviations={})
     lines, problems, gdev = check_geometry(target, tol)
     lines = [head] + lines
     devs = {"json_geometry": gdev}

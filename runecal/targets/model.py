@@ -205,14 +205,38 @@ def target_from_dict(d: dict[str, Any], source: str = "target") -> Target:
         raise TargetFileError(f"{source}: malformed target description ({type(e).__name__}: {e})") from None
 
 
-def read_target(path: str | Path) -> Target:
-    """Read a target JSON file written by ``runecal target``."""
+def read_target(path: str | Path, validate: bool = True) -> Target:
+    """Read a target JSON file written by ``runecal target``.
+
+    Parameters
+    ----------
+    path : path-like
+    validate : bool, default True
+        Refuse a target that ``runecal target check`` would reject on its JSON alone
+        (:func:`runecal.targets.check.validate_target`: non-finite or non-positive values,
+        duplicate ids, dots that are not a clean codeword of their tag, ...). Every command
+        reads targets this way; ``target check`` itself reads with False and lists every problem.
+
+    Raises
+    ------
+    TargetFileError
+        Missing, not JSON, malformed, or (``validate``) not a usable target; one line naming
+        the first problem.
+    """
     from ..fileio import read_json
 
     d = read_json(path, what="target file")
     if not isinstance(d, dict):
         raise TargetFileError(f"{path}: a target file holds a JSON object")
-    return target_from_dict(d, source=str(path))
+    target = target_from_dict(d, source=str(path))
+    if validate:
+        from .check import validate_target
+
+        why = validate_target(target)
+        if why:
+            raise TargetFileError(f"{path}: not a usable target: {why} (`runecal target check {path} --json-only` "
+                                  "lists every problem)")
+    return target
 
 
 def write_target(path: str | Path, target: Target) -> None:
