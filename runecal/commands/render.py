@@ -4,6 +4,8 @@
     runecal render --target targets/rune129_a4.json --camera builtin:mild --views 20 -o session
     runecal render --target targets/chessboard_9x6_25mm.json --camera builtin:strong --stereo --baseline-mm 120 -o rig
     runecal render --target targets/rune129_a4.json --psf continuous --dtype float32 --noise-sigma 0 -o exact
+    runecal render --target targets/rune129_a4.json --print laser --views 20 -o printed
+    runecal render --target targets/rune129_a4.json --print-scale 1.001 0.999 --bow 2 0.5 --dot-gain 0.05 -o bowed
 
 --camera takes a camera file (OpenCV FileStorage YAML) or builtin:mild | builtin:strong |
 builtin:small. Poses are sampled to cover the whole image, corners included; a fraction of the
@@ -13,7 +15,10 @@ Writes into DIR: view_000.png ... (stereo: left/ and right/), camera.yaml (stere
 side, and rig.json with rt_right_left), target.json, and truth.json: per image the exact pose
 rt_cam_board and, for every dot, its projected centre xy (the image of the circle's centre,
 distortion included, pixel (0,0) = centre of the top-left pixel) with visible / in_frame /
-occluded flags; for chessboards every inner corner. Prints one line per image and a summary:
+occluded flags; for chessboards every inner corner. With a print (--print, --print-scale,
+--bow, --twist, --dot-gain) the sheet is rendered as printed and mounted, xy is the projection
+of each dot's printed centre on that sheet, and truth.json records "deformation" and
+"dot_gain_mm". Prints one line per image and a summary:
 
     wrote 10 images (3120 visible points) to DIR
 """
@@ -70,6 +75,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-right", default=None, help="right camera (default: same as --camera)")
     parser.add_argument("--baseline-mm", type=float, default=120.0, help="stereo baseline (default 120)")
     parser.add_argument("--quiet", action="store_true", help="no per-image progress lines")
+    pg = parser.add_argument_group("print (runecal.render.Print: the physical sheet; default exact and flat)")
+    pg.add_argument("--print", dest="print_preset", choices=("flat", "laser"), default=None,
+                    help="print preset: laser = scale 1.0012 x 0.9991, bow 1.5 mm (x) 0.5 mm (y), dot gain 0.04 mm; "
+                         "the options below override its values")
+    pg.add_argument("--print-scale", type=float, nargs=2, metavar=("SX", "SY"), default=None,
+                    help="printed / designed length along the board's x and y (e.g. 1.0012 0.9991)")
+    pg.add_argument("--bow", type=float, nargs=2, metavar=("BX", "BY"), default=None,
+                    help="mm the sheet's middle sits nearer the camera than its left/right (BX) and top/bottom (BY) edges")
+    pg.add_argument("--twist", type=float, default=None, metavar="MM",
+                    help="saddle: mm the corners (0,0) and (W,H) move away from the camera, the other two towards it")
+    pg.add_argument("--dot-gain", type=float, default=None, metavar="MM",
+                    help="ink spread on every dot's radius (and square side), mm; negative = thinner")
     g = parser.add_argument_group("look (runecal.render.Look; defaults in brackets)")
     for name, (typ, metavar, default, text) in LOOK_OPTIONS.items():
         g.add_argument("--" + name.replace("_", "-"), dest="look_" + name, type=typ, metavar=metavar, default=None,
@@ -82,6 +99,25 @@ def _camera(spec: str):
     if spec.startswith("builtin:"):
         return builtin_camera(spec.split(":", 1)[1])
     return read_camera(spec)
+
+
+def _print(args: argparse.Namespace, target):
+    """The Print from --print and the individual print options (None when none is given)."""
+    from runecal.render.look import PRINTS, Print
+
+    given = [args.print_preset, args.print_scale, args.bow, args.twist, args.dot_gain]
+    if all(v is None for v in given):
+        return None
+    d = dict(PRINTS[args.print_preset or "flat"])
+    if args.print_scale is not None:
+        d["scale_x"], d["scale_y"] = args.print_scale
+    if args.bow is not None:
+        d["bow_x"], d["bow_y"] = args.bow
+    if args.twist is not None:
+        d["twist"] = args.twist
+    if args.dot_gain is not None:
+        d["dot_gain_mm"] = args.dot_gain
+    return Print.make(target.sheet_size, **d)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -97,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
                if getattr(args, "look_" + name, None) is not None}
     look = Look(**changes)
     target = read_target(args.target)
+    printed = _print(args, target)
     cam = _camera(args.camera)
     rng = np.random.default_rng(args.seed)
     kw = dict(distance=tuple(args.distance_mm) if args.distance_mm else None, tilt_deg=tuple(args.tilt_deg),
@@ -110,10 +147,11 @@ def run(args: argparse.Namespace) -> int:
         poses = sample_stereo_poses(cam, cam_r, rt_rl, target, args.views, rng, **kw)
         meta.update(stereo=True, baseline_mm=args.baseline_mm, camera_right_spec=args.camera_right)
         out = write_session(args.out, target, (cam, cam_r), poses, look, rng, progress=not args.quiet,
-                            rt_right_left=rt_rl, meta=meta)
+                            rt_right_left=rt_rl, meta=meta, printed=printed)
     else:
         poses = sample_poses(cam, target, args.views, rng, **kw)
-        out = write_session(args.out, target, cam, poses, look, rng, progress=not args.quiet, meta=meta)
+        out = write_session(args.out, target, cam, poses, look, rng, progress=not args.quiet, meta=meta,
+                            printed=printed)
     from runecal.render import read_truth
 
     truths, _ = read_truth(out)

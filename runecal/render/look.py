@@ -11,7 +11,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Look", "BACKGROUNDS", "PHOTOS", "PSF_MODES"]
+from ..targets.deform import SheetDeformation
+
+__all__ = ["Look", "Print", "PRINTS", "BACKGROUNDS", "PHOTOS", "PSF_MODES"]
 
 #: Kinds of scene behind the sheet.
 BACKGROUNDS = ("flat", "texture", "photo")
@@ -171,3 +173,81 @@ class Look:
         if bad:
             raise ValueError(f"unknown Look fields: {sorted(bad)}")
         return cls(**d)
+
+
+#: Named print presets (``Print.preset``): fixed values, not drawn, so that a session is
+#: reproducible and its deformation is known exactly. ``'laser'``: an office laser printer's
+#: anisotropic scale (+0.12 % along x, -0.09 % along y), a sheet taped to a board (bow 1.5 mm
+#: across x, 0.5 mm across y) and toner spread of 0.04 mm on the radius.
+PRINTS = {
+    "flat": {"scale_x": 1.0, "scale_y": 1.0, "bow_x": 0.0, "bow_y": 0.0, "twist": 0.0, "dot_gain_mm": 0.0},
+    "laser": {"scale_x": 1.0012, "scale_y": 0.9991, "bow_x": 1.5, "bow_y": 0.5, "twist": 0.0, "dot_gain_mm": 0.04},
+}
+
+
+@dataclass(frozen=True)
+class Print:
+    """How the target was printed and mounted: the physical sheet the camera sees.
+
+    Attributes
+    ----------
+    deformation : SheetDeformation or None, default None
+        Print scale and height field of the sheet (``runecal.targets.deform``): a designed
+        point ``(x, y)`` is physically at ``(scale_x x, scale_y y, h(x, y))`` (mm, board
+        frame). None: printed at exactly 100 % on a flat sheet.
+    dot_gain_mm : float, default 0.0, mm
+        Ink spread: every printed dot's radius grows by this much (negative: thinner), and every
+        chessboard square's sides move out by it. Laser printers: 0.02-0.08; inkjet on plain
+        paper: up to 0.15. The dot centres do not move.
+    """
+
+    deformation: SheetDeformation | None = None
+    dot_gain_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.deformation is not None and not isinstance(self.deformation, SheetDeformation):
+            raise TypeError(f"deformation must be a SheetDeformation or None, got {type(self.deformation).__name__}")
+        g = self.dot_gain_mm
+        if not (isinstance(g, (int, float)) and not isinstance(g, bool) and abs(g) < 5.0):
+            raise ValueError(f"dot_gain_mm must be a number of mm with |gain| < 5, got {g!r}")
+        object.__setattr__(self, "dot_gain_mm", float(g))
+
+    @property
+    def is_exact(self) -> bool:
+        """True when the sheet is printed exactly and flat (the plain renderer's case)."""
+        return (self.deformation is None or self.deformation.is_flat) and self.dot_gain_mm == 0.0
+
+    @property
+    def sheet(self) -> SheetDeformation | None:
+        """The deformation if it is not the identity, else None."""
+        return None if self.deformation is None or self.deformation.is_flat else self.deformation
+
+    @classmethod
+    def preset(cls, name: str, sheet_size: tuple[float, float]) -> "Print":
+        """The named print (:data:`PRINTS`) on a sheet of ``sheet_size`` (mm)."""
+        if name not in PRINTS:
+            raise ValueError(f"unknown print preset {name!r}; known: {sorted(PRINTS)}")
+        d = PRINTS[name]
+        return cls.make(sheet_size, **d)
+
+    @classmethod
+    def make(cls, sheet_size: tuple[float, float], scale_x: float = 1.0, scale_y: float = 1.0, bow_x: float = 0.0,
+             bow_y: float = 0.0, twist: float = 0.0, dot_gain_mm: float = 0.0) -> "Print":
+        """A print from physical parameters (see :meth:`SheetDeformation.bowed`; mm, ratios)."""
+        deform = SheetDeformation.bowed(tuple(sheet_size), bow_x=bow_x, bow_y=bow_y, twist=twist,
+                                        scale_x=scale_x, scale_y=scale_y)
+        return cls(deformation=None if deform.is_flat else deform, dot_gain_mm=dot_gain_mm)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form: ``{"deformation": SheetDeformation.to_dict() or None, "dot_gain_mm"}``."""
+        return {"deformation": None if self.deformation is None else self.deformation.to_dict(),
+                "dot_gain_mm": self.dot_gain_mm}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Print":
+        """Inverse of :meth:`to_dict`; malformed input raises ``ValueError``."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a print must be a JSON object, got {type(d).__name__}")
+        dd = d.get("deformation")
+        return cls(deformation=None if dd is None else SheetDeformation.from_dict(dd),
+                   dot_gain_mm=float(d.get("dot_gain_mm", 0.0)))

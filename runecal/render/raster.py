@@ -40,7 +40,7 @@ import numpy as np
 
 from ..camera import Camera, R_from_r, distort_normalized
 
-__all__ = ["PixelRays", "pixel_rays", "BoardMap", "board_map", "halfplanes", "Shapes", "coverage",
+__all__ = ["PixelRays", "pixel_rays", "BoardMap", "board_map", "surface_points", "halfplanes", "Shapes", "coverage",
            "box_edge_coverage", "undistort_from", "blurred_disc_profile", "bivariate_normal_cdf",
            "blur_subcells", "REACH_SIGMAS"]
 
@@ -235,6 +235,15 @@ class BoardMap:
         Radius of a board-plane disc certainly containing the pixel's footprint.
     front : bool
         Whether the camera sees the printed side of the sheet.
+    deformation : SheetDeformation or None
+        The physical sheet (print scale and height field) when it is not flat: then ``p`` and
+        ``J`` are the *designed* board coordinates (where the printer was told to put ink) of
+        the point where each ray meets the deformed sheet, and their derivatives; None: the
+        plane ``z_board = 0``, ``p`` from ``Hinv``.
+    rt : (6,) float or None
+        Board -> camera pose (kept for the deformed-sheet intersection).
+    depth : (H*W,) float or None, mm
+        Camera-frame ``Z`` of each pixel centre's surface point (filled only when asked for).
     """
 
     Hinv: np.ndarray
@@ -242,6 +251,9 @@ class BoardMap:
     J: np.ndarray
     reach: np.ndarray
     front: bool
+    deformation: object = None
+    rt: np.ndarray | None = None
+    depth: np.ndarray | None = None
 
 
 def _plane_homography_inv(rt_cam_board: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -267,9 +279,105 @@ def _apply_hinv(Hinv: np.ndarray, m: np.ndarray):
         return np.stack([h0 / h2, h1 / h2], axis=-1), h2
 
 
-def board_map(rays: PixelRays, rt_cam_board: np.ndarray) -> BoardMap:
-    """Intersect every pixel ray with the board plane of pose ``rt_cam_board`` (board -> camera)."""
+#: Newton steps along the ray onto a deformed sheet stop when the height residual is below this
+#: (mm); slopes of a bowed sheet are ~1e-2, so 2-4 steps from the plane solution reach it.
+_SURFACE_TOL_MM = 1e-10
+_SURFACE_MAX_ITER = 12
+
+
+def surface_points(deformation, rt_cam_board: np.ndarray, m: np.ndarray, jacobian: bool = False):
+    """Where rays meet a deformed sheet, in designed board coordinates.
+
+    The physical sheet is ``P(x, y) = (s_x x, s_y y, h(x, y))`` in the board frame
+    (:class:`runecal.targets.deform.SheetDeformation`). A ray ``lambda (m_x, m_y, 1)`` (camera
+    frame) is, in the board frame, ``C + lambda a`` with ``C = -R^T t``, ``a = R^T m~``. Newton
+    on ``g(lambda) = C_z + lambda a_z - h((C_x + lambda a_x) / s_x, (C_y + lambda a_y) / s_y)``
+    from the plane solution ``lambda_0 = -C_z / a_z`` converges quadratically (slopes ~1e-2).
+
+    Parameters
+    ----------
+    deformation : SheetDeformation
+    rt_cam_board : (6,) float
+    m : (..., 2) float
+        Undistorted normalized ray coordinates.
+    jacobian : bool
+        Also return ``d (x, y) / d m``.
+
+    Returns
+    -------
+    xy : (..., 2) float, mm, designed board coordinates (NaN where the ray misses: lambda <= 0
+        or no convergence).
+    lam : (...,) float, mm
+        Camera-frame depth ``Z`` of the surface point.
+    Jxy : (..., 2, 2) float or None
+        ``d xy / d m``: with ``n = (-h_x / s_x, -h_y / s_y, 1)`` (normal of the surface in
+        physical coordinates, unnormalised), ``dP = lambda (I - a n^T / (n . a)) R^T [dm; 0]``
+        and ``d xy = diag(1 / s_x, 1 / s_y) dP_xy``.
+    """
+    rt = np.asarray(rt_cam_board, float).ravel()
+    R = R_from_r(rt[:3])
+    C = -R.T @ rt[3:]
+    sx, sy = deformation.scale_x, deformation.scale_y
+    mx, my = m[..., 0], m[..., 1]
+    # a = R^T (mx, my, 1): row i of R^T is column i of R.
+    ax = R[0, 0] * mx + R[1, 0] * my + R[2, 0]
+    ay = R[0, 1] * mx + R[1, 1] * my + R[2, 1]
+    az = R[0, 2] * mx + R[1, 2] * my + R[2, 2]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        lam = -C[2] / az
+        for _ in range(_SURFACE_MAX_ITER):
+            xy = np.stack([(C[0] + lam * ax) / sx, (C[1] + lam * ay) / sy], axis=-1)
+            g = C[2] + lam * az - deformation.heights(xy)
+            if not np.any(np.abs(g) > _SURFACE_TOL_MM):
+                break
+            grad = deformation.height_gradient(xy)
+            dg = az - grad[..., 0] * ax / sx - grad[..., 1] * ay / sy
+            lam = lam - g / dg
+        xy = np.stack([(C[0] + lam * ax) / sx, (C[1] + lam * ay) / sy], axis=-1)
+        g = C[2] + lam * az - deformation.heights(xy)
+        bad = ~((lam > 0) & (np.abs(g) < 1e3 * _SURFACE_TOL_MM))
+        xy[bad] = np.nan
+        lam = np.where(bad, np.nan, lam)
+        if not jacobian:
+            return xy, lam, None
+        grad = deformation.height_gradient(xy)
+        nx, ny = -grad[..., 0] / sx, -grad[..., 1] / sy
+        na = nx * ax + ny * ay + az
+        # columns of R^T[:, :2]: (R[0, j], R[1, j], R[2, j])^T... R^T[i, j] = R[j, i].
+        Jxy = np.empty(m.shape[:-1] + (2, 2))
+        a_vec = (ax, ay)
+        scl = (sx, sy)
+        for j in range(2):
+            w = (R[j, 0], R[j, 1], R[j, 2])  # R^T e_j, board frame
+            nw = nx * w[0] + ny * w[1] + w[2]
+            for i in range(2):
+                Jxy[..., i, j] = lam * (w[i] - a_vec[i] * nw / na) / scl[i]
+    return xy, lam, Jxy
+
+
+def board_map(rays: PixelRays, rt_cam_board: np.ndarray, deformation=None, want_depth: bool = False) -> BoardMap:
+    """Intersect every pixel ray with the board (its plane, or the deformed sheet).
+
+    Parameters
+    ----------
+    rays : PixelRays
+    rt_cam_board : (6,) float
+        Board -> camera pose.
+    deformation : SheetDeformation, optional
+        A non-flat / rescaled physical sheet (see :func:`surface_points`); None or flat: the
+        plane ``z_board = 0``.
+    want_depth : bool
+        Fill ``BoardMap.depth`` (camera-frame Z of each pixel centre's surface point, mm).
+    """
     Hinv, front = _plane_homography_inv(rt_cam_board)
+    if deformation is not None and not deformation.is_flat:
+        rt = np.asarray(rt_cam_board, float).ravel()
+        p, lam, A = surface_points(deformation, rt, rays.m, jacobian=True)
+        J = A @ rays.Jm
+        c1, c2 = np.hypot(J[:, 0, 0], J[:, 1, 0]), np.hypot(J[:, 0, 1], J[:, 1, 1])
+        reach = (0.5 * (c1 + c2) + np.hypot(c1, c2) * getattr(rays, "err_px", 0.0)) * _FOOTPRINT_SAFETY
+        return BoardMap(Hinv=Hinv, p=p, J=J, reach=reach, front=front, deformation=deformation, rt=rt,
+                        depth=lam if want_depth else None)
     p, h2 = _apply_hinv(Hinv, rays.m)
     # d p / d m = (Hinv[:2, :2] - p (x) Hinv[2, :2]) / h2, then chain with d m / d q.
     a00 = (Hinv[0, 0] - p[:, 0] * Hinv[2, 0]) / h2
@@ -287,7 +395,27 @@ def board_map(rays: PixelRays, rt_cam_board: np.ndarray) -> BoardMap:
     # A pixel-centre position wrong by up to ``rays.err_px`` moves it by at most |J|_F err_px.
     c1, c2 = np.hypot(J[:, 0, 0], J[:, 1, 0]), np.hypot(J[:, 0, 1], J[:, 1, 1])
     reach = (0.5 * (c1 + c2) + np.hypot(c1, c2) * getattr(rays, "err_px", 0.0)) * _FOOTPRINT_SAFETY
-    return BoardMap(Hinv=Hinv, p=p, J=J, reach=reach, front=front)
+    depth = None
+    if want_depth:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            depth = 1.0 / h2  # ray (m, 1) scaled by lambda = 1 / h2: Z = lambda
+    return BoardMap(Hinv=Hinv, p=p, J=J, reach=reach, front=front, depth=depth)
+
+
+def _board_points(bm: BoardMap, m: np.ndarray) -> np.ndarray:
+    """Designed board points (..., 2) of rays ``m`` on the map's surface (plane or deformed sheet)."""
+    if bm.deformation is None:
+        return _apply_hinv(bm.Hinv, m)[0]
+    return surface_points(bm.deformation, bm.rt, m)[0]
+
+
+def _board_to_camera(deformation, rt: np.ndarray, p_board: np.ndarray) -> np.ndarray:
+    """Camera-frame points of designed board points ``p_board (N, 3)`` (z = 0) on the physical sheet."""
+    from ..camera import transform_points
+
+    if deformation is not None and not deformation.is_flat:
+        p_board = deformation.apply(p_board)
+    return transform_points(rt, p_board)
 
 
 # ------------------------------------------------------------------------------------------
@@ -387,8 +515,6 @@ def _disc_pairs(camera: Camera, rt: np.ndarray, bm: BoardMap, centers: np.ndarra
     ``pad_px`` grows the boxes (the blur's reach, pixels); ``ext`` (mm, per pixel) grows the
     brute-force scan's reach likewise.
     """
-    from ..camera import transform_points
-
     W, H = camera.size
     K = len(centers)
     if K == 0:
@@ -397,7 +523,7 @@ def _disc_pairs(camera: Camera, rt: np.ndarray, bm: BoardMap, centers: np.ndarra
     ring = np.stack([np.cos(ang), np.sin(ang)], -1)
     pts = centers[:, None, :] + 1.03 * radii[:, None, None] * ring[None]  # (K, 24, 2)
     p3 = np.concatenate([pts.reshape(-1, 2), np.zeros((K * 24, 1))], axis=1)
-    pc = transform_points(rt, p3)
+    pc = _board_to_camera(bm.deformation, rt, p3)
     q = camera.project(pc)
     ok = np.isfinite(q).all(axis=1)
     if np.any(camera.dist):  # reject points beyond the fold of the distortion polynomial
@@ -441,8 +567,6 @@ def _disc_pairs(camera: Camera, rt: np.ndarray, bm: BoardMap, centers: np.ndarra
 
 def _poly_pixels(camera: Camera, rt: np.ndarray, hp: np.ndarray, bm: BoardMap, pad_px: float = 0.0) -> np.ndarray:
     """Candidate pixels of a convex polygon: its image bounding box, or all pixels if unsure."""
-    from ..camera import transform_points
-
     W, H = camera.size
     # Vertices from consecutive edge lines.
     n, o = hp[:, :2], hp[:, 2]
@@ -452,7 +576,7 @@ def _poly_pixels(camera: Camera, rt: np.ndarray, hp: np.ndarray, bm: BoardMap, p
     s = np.linspace(0, 1, 9)[:-1]
     nxt = np.roll(verts, -1, 0)
     pts = (verts[:, None, :] * (1 - s)[None, :, None] + nxt[:, None, :] * s[None, :, None]).reshape(-1, 2)
-    pc = transform_points(rt, np.concatenate([pts, np.zeros((len(pts), 1))], axis=1))
+    pc = _board_to_camera(bm.deformation, rt, np.concatenate([pts, np.zeros((len(pts), 1))], axis=1))
     q = camera.project(pc)
     ok = np.isfinite(q).all()
     if ok and np.any(camera.dist):
@@ -483,7 +607,8 @@ def blur_subcells(supersample: int, blur_sigma_px: float) -> tuple[int, float]:
 
 
 def coverage(camera: Camera, rt_cam_board: np.ndarray, shapes: Shapes, supersample: int = 4,
-             rays: PixelRays | None = None, blur_sigma_px: float = 0.0):
+             rays: PixelRays | None = None, blur_sigma_px: float = 0.0, deformation=None,
+             want_depth: bool = False):
     """Area-sampled (and optionally PSF-blurred) coverage of the sheet, its ink and its occluders.
 
     Parameters
@@ -501,6 +626,13 @@ def coverage(camera: Camera, rt_cam_board: np.ndarray, shapes: Shapes, supersamp
     blur_sigma_px : float, pixels, default 0
         Standard deviation of the Gaussian PSF convolved with the continuous image *before*
         the pixels integrate it (see the module docstring). 0: hard edges, exact box integral.
+    deformation : SheetDeformation, optional
+        The physical sheet: ``shapes`` are in *designed* board coordinates and every ray
+        (pixel centre and sub-cell) is intersected with ``(s_x x, s_y y, h(x, y))``
+        (:func:`surface_points`), with the Jacobian of that composed map for the edge
+        coverage. None: the plane ``z_board = 0``.
+    want_depth : bool
+        Fill ``bm.depth`` (camera-frame Z per pixel, mm).
 
     Returns
     -------
@@ -513,7 +645,7 @@ def coverage(camera: Camera, rt_cam_board: np.ndarray, shapes: Shapes, supersamp
     W, H = camera.size
     rt = np.asarray(rt_cam_board, float).ravel()
     rays = pixel_rays(camera) if rays is None else rays
-    bm = board_map(rays, rt)
+    bm = board_map(rays, rt, deformation, want_depth)
     HW = W * H
     blur = float(blur_sigma_px)
     if not (blur >= 0 and np.isfinite(blur)):
@@ -596,7 +728,7 @@ def _supersample_edges(camera, rays, bm, shapes, polys, N, e_pix, e_kind, e_shap
             ms, _ = undistort_from(xd, m0, camera.dist)
         else:
             ms = m0
-        ps, _ = _apply_hinv(bm.Hinv, ms)  # (U, S, 2), mm
+        ps = _board_points(bm, ms)  # (U, S, 2), mm
         lo, hi = bounds[a], bounds[b]
         pix = e_pix[lo:hi]
         pos = np.searchsorted(up, pix)
@@ -727,6 +859,9 @@ def _sample_rays(camera: Camera, rays: PixelRays, bm: BoardMap, up: np.ndarray, 
         Jm = inv @ rays.K2inv
     else:
         ms, Jm = m0, np.broadcast_to(rays.K2inv, q.shape[:2] + (2, 2))
+    if bm.deformation is not None:
+        ps, _, A = surface_points(bm.deformation, bm.rt, ms, jacobian=True)
+        return ps, A @ Jm
     ps, h2 = _apply_hinv(bm.Hinv, ms)
     Hi = bm.Hinv
     # d p / d m = (Hinv[:2, :2] - p (x) Hinv[2, :2]) / h2

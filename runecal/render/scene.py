@@ -18,7 +18,7 @@ import numpy as np
 from ..camera import Camera, R_from_r, transform_points
 from ..targets.model import Target
 from . import effects
-from .look import Look
+from .look import Look, Print
 from .raster import Shapes, coverage, halfplanes, pixel_rays
 
 __all__ = ["ViewTruth", "render_view", "render_scene", "target_shapes", "make_occluders", "compute_truth"]
@@ -90,11 +90,32 @@ def _sheet_halfplanes(target: Target) -> np.ndarray:
     return halfplanes(np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]))
 
 
-def target_shapes(target: Target, occluders: Sequence[np.ndarray] = ()) -> Shapes:
-    """Board-frame shapes of ``target``: sheet outline, dots, black squares, occluders."""
-    return Shapes(sheet=_sheet_halfplanes(target), dot_center=target.dot_xyz[:, :2].copy(),
-                  dot_radius=target.dot_radius.copy(),
-                  ink_polys=tuple(halfplanes(sq) for sq in target.squares), occluders=tuple(occluders))
+def target_shapes(target: Target, occluders: Sequence[np.ndarray] = (), printed: Print | None = None) -> Shapes:
+    """Board-frame shapes of ``target``: sheet outline, dots, black squares, occluders.
+
+    With a ``printed`` sheet the shapes stay in *designed* coordinates (the raster maps rays
+    onto the deformed sheet): dot radii and square sides grow by ``dot_gain_mm`` (a dot
+    gain is physical, in mm of the sheet; designed and physical mm differ by the print scale,
+    a 0.1 % effect on a 0.1 mm gain, neglected), and the paper outline is the physical sheet,
+    ``[0, W / s_x] x [0, H / s_y]`` in designed coordinates (the printer scales the print, not
+    the paper).
+    """
+    sheet = _sheet_halfplanes(target)
+    radius = target.dot_radius.copy()
+    squares = tuple(halfplanes(sq) for sq in target.squares)
+    if printed is not None and not printed.is_exact:
+        g = printed.dot_gain_mm
+        if len(radius) and np.min(radius) + g <= 0:
+            raise ValueError(f"dot_gain_mm {g} would leave dots of radius {np.min(radius) + g:.3g} mm")
+        radius = radius + g
+        squares = tuple(np.column_stack([hp[:, :2], hp[:, 2] + g]) for hp in squares)
+        d = printed.sheet
+        if d is not None:
+            w, h = target.sheet_size
+            sheet = halfplanes(np.array([[0.0, 0.0], [w / d.scale_x, 0.0], [w / d.scale_x, h / d.scale_y],
+                                         [0.0, h / d.scale_y]]))
+    return Shapes(sheet=sheet, dot_center=target.dot_xyz[:, :2].copy(), dot_radius=radius,
+                  ink_polys=squares, occluders=tuple(occluders))
 
 
 def make_occluders(target: Target, look: Look, rng: np.random.Generator) -> list[np.ndarray]:
@@ -202,8 +223,13 @@ def _near_occluders(p: np.ndarray, occluders: Sequence[np.ndarray], reach: np.nd
 
 
 def compute_truth(camera: Camera, target: Target, rt_cam_board: np.ndarray, look: Look = Look(),
-                  occluders: Sequence[np.ndarray] = (), covering: Sequence[tuple[Target, np.ndarray]] = ()) -> ViewTruth:
+                  occluders: Sequence[np.ndarray] = (), covering: Sequence[tuple[Target, np.ndarray]] = (),
+                  printed: Print | None = None) -> ViewTruth:
     """Truth of one target: projected points, in-frame and occlusion flags.
+
+    With a ``printed`` sheet every point is where it was printed: the designed point mapped by
+    ``printed.deformation.apply`` (scale and height field), then projected; dot outlines use
+    the grown radius (``dot_gain_mm``). A covering (nearer) sheet is tested as its plane.
 
     Parameters
     ----------
@@ -216,8 +242,16 @@ def compute_truth(camera: Camera, target: Target, rt_cam_board: np.ndarray, look
         Board-frame occluder half-planes (see :func:`make_occluders`).
     covering : sequence of (Target, rt_cam_board)
         Sheets painted over this one.
+    printed : Print, optional
+        How the sheet was printed and mounted (None: exactly, flat).
     """
     rt = np.asarray(rt_cam_board, float).ravel()
+    deform = printed.sheet if printed is not None else None
+    gain = printed.dot_gain_mm if printed is not None else 0.0
+
+    def phys(p):
+        return p if deform is None else deform.apply(p)
+
     W, H = camera.size
     m = float(look.truth_margin_px)
     R = R_from_r(rt[:3])
@@ -228,18 +262,19 @@ def compute_truth(camera: Camera, target: Target, rt_cam_board: np.ndarray, look
 
     K = len(target.dot_xyz)
     if K:
-        xy, ok_c = _project_checked(camera, rt, target.dot_xyz)
+        xy, ok_c = _project_checked(camera, rt, phys(target.dot_xyz))
         ang = np.linspace(0, 2 * np.pi, _OUTLINE, endpoint=False)
         ring = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], -1)
-        outline = target.dot_xyz[:, None, :] + target.dot_radius[:, None, None] * ring[None]
-        qo, ok_o = _project_checked(camera, rt, outline.reshape(-1, 3))
+        radius = target.dot_radius + gain
+        outline = target.dot_xyz[:, None, :] + radius[:, None, None] * ring[None]
+        qo, ok_o = _project_checked(camera, rt, phys(outline.reshape(-1, 3)))
         qo, ok_o = qo.reshape(K, _OUTLINE, 2), ok_o.reshape(K, _OUTLINE)
         in_frame = ok_c & in_image(xy) & np.all(ok_o & in_image(qo), axis=1)
         with np.errstate(invalid="ignore"):
             r_px = np.min(np.linalg.norm(qo - xy[:, None, :], axis=-1), axis=1)
-            mm_per_px = np.where(np.isfinite(r_px) & (r_px > 0), target.dot_radius / r_px, np.inf)
+            mm_per_px = np.where(np.isfinite(r_px) & (r_px > 0), radius / r_px, np.inf)
         occluded = np.full(K, not front)
-        occluded |= _near_occluders(target.dot_xyz[:, :2], occluders, target.dot_radius + m * mm_per_px)
+        occluded |= _near_occluders(target.dot_xyz[:, :2], occluders, radius + m * mm_per_px)
         pts = np.concatenate([qo, xy[:, None, :]], axis=1).reshape(-1, 2)
         oks = np.concatenate([ok_o, ok_c[:, None]], axis=1).ravel()
         occluded |= _covered_by_sheets(camera, pts, oks, covering).reshape(K, _OUTLINE + 1).any(axis=1)
@@ -248,10 +283,10 @@ def compute_truth(camera: Camera, target: Target, rt_cam_board: np.ndarray, look
         in_frame = occluded = np.zeros(0, bool)
     M = len(target.corner_xyz)
     if M:
-        cxy, ok_k = _project_checked(camera, rt, target.corner_xyz)
+        cxy, ok_k = _project_checked(camera, rt, phys(target.corner_xyz))
         c_in = ok_k & in_image(cxy)
-        q1, _ = _project_checked(camera, rt, target.corner_xyz + np.array([1.0, 0.0, 0.0]))
-        q2, _ = _project_checked(camera, rt, target.corner_xyz + np.array([0.0, 1.0, 0.0]))
+        q1, _ = _project_checked(camera, rt, phys(target.corner_xyz + np.array([1.0, 0.0, 0.0])))
+        q2, _ = _project_checked(camera, rt, phys(target.corner_xyz + np.array([0.0, 1.0, 0.0])))
         with np.errstate(invalid="ignore"):
             px_per_mm = np.minimum(np.linalg.norm(q1 - cxy, axis=1), np.linalg.norm(q2 - cxy, axis=1))
             reach = np.where(px_per_mm > 0, m / px_per_mm, np.inf)
@@ -303,14 +338,21 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
     blur = look.blur_sigma_px if look.psf == "continuous" else 0.0
     if bg_kind != "flat" and blur > 0:
         img = effects.gaussian_psf(img, blur)
+    placements, prints = _split_placements(placements)
     rts = [np.asarray(rt, float).ravel() for _, rt in placements]
     order = sorted(range(len(placements)), key=lambda i: -_depth(placements[i][0], rts[i]))  # far first
     occl: dict[int, list[np.ndarray]] = {}
+    want_depth = _needs_depth(look)
+    depth = np.full(H * W, np.inf) if want_depth else None
     for i in order:
         target = placements[i][0]
         occl[i] = make_occluders(target, look, rng)
-        sheet, ink, occ, _ = coverage(camera, rts[i], target_shapes(target, occl[i]), look.supersample, rays,
-                                      blur_sigma_px=blur)
+        pr = prints[i]
+        sheet, ink, occ, bm = coverage(camera, rts[i], target_shapes(target, occl[i], pr), look.supersample, rays,
+                                       blur_sigma_px=blur, deformation=None if pr is None else pr.sheet,
+                                       want_depth=want_depth)
+        if want_depth:
+            depth = np.where(sheet.ravel() >= 0.5, bm.depth, depth)
         ink = np.minimum(ink, sheet)
         img = img * (1.0 - sheet) + look.paper * (sheet - ink) + look.ink * ink
         img = img * (1.0 - occ) + look.occluder_level * occ
@@ -323,10 +365,33 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
     for i, (target, _) in enumerate(placements):
         later = order[order.index(i) + 1:]
         truths.append(compute_truth(camera, target, rts[i], look, occl[i],
-                                    [(placements[j][0], rts[j]) for j in later]))
+                                    [(placements[j][0], rts[j]) for j in later], printed=prints[i]))
     info = {"background": bg_kind, "gradient_deg": ang, "painter_order": order,
             "occluders": {int(i): [hp.tolist() for hp in v] for i, v in occl.items() if v}}
+    if want_depth:
+        info["depth"] = depth.reshape(H, W)
     return img, truths, info
+
+
+def _needs_depth(look: Look) -> bool:
+    """Whether the look needs a per-pixel depth map (depth-dependent defocus)."""
+    return float(getattr(look, "aperture_mm", 0.0)) > 0.0
+
+
+def _split_placements(placements):
+    """``(target, rt)`` or ``(target, rt, Print)`` items -> ([(target, rt)], [Print or None])."""
+    pairs, prints = [], []
+    for item in placements:
+        if len(item) == 3:
+            pr = item[2]
+            if pr is not None and not isinstance(pr, Print):
+                raise TypeError(f"the third item of a placement must be a Print or None, got {type(pr).__name__}")
+            pairs.append((item[0], item[1]))
+            prints.append(None if pr is None or pr.is_exact else pr)
+        else:
+            pairs.append((item[0], item[1]))
+            prints.append(None)
+    return pairs, prints
 
 
 def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]], look: Look = Look(),
@@ -339,7 +404,9 @@ def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]]
     Parameters
     ----------
     camera : Camera
-    placements : sequence of (Target, (6,) rt_cam_board)
+    placements : sequence of (Target, (6,) rt_cam_board) or (Target, rt_cam_board, Print)
+        A :class:`~runecal.render.look.Print` renders that sheet as printed and mounted
+        (print scale, height field, dot gain) and its truth follows it.
     look : Look
     rng : numpy.random.Generator, optional
         Source of all randomness (background, occluders, gradient direction, noise). None:
@@ -355,8 +422,8 @@ def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]]
     if not isinstance(look, Look):
         raise TypeError(f"look must be a Look, got {type(look).__name__}")
     for item in placements:
-        if len(item) != 2 or not isinstance(item[0], Target):
-            raise TypeError("placements must be (Target, rt_cam_board) pairs")
+        if len(item) not in (2, 3) or not isinstance(item[0], Target):
+            raise TypeError("placements must be (Target, rt_cam_board) pairs or (Target, rt_cam_board, Print)")
         rt = np.asarray(item[1], float).ravel()
         if rt.shape != (6,) or not np.all(np.isfinite(rt)):
             raise ValueError(f"rt_cam_board must be 6 finite numbers, got shape {rt.shape}")
@@ -367,7 +434,7 @@ def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]]
 
 
 def render_view(target: Target, camera: Camera, rt_cam_board: np.ndarray, look: Look = Look(),
-                rng: np.random.Generator | None = None) -> tuple[np.ndarray, ViewTruth]:
+                rng: np.random.Generator | None = None, printed: Print | None = None) -> tuple[np.ndarray, ViewTruth]:
     """Render one target seen with pose ``rt_cam_board`` (board -> camera).
 
     Parameters
@@ -379,11 +446,13 @@ def render_view(target: Target, camera: Camera, rt_cam_board: np.ndarray, look: 
     look : Look
     rng : numpy.random.Generator, optional
         See :func:`render_scene`.
+    printed : Print, optional
+        How the sheet was printed and mounted (None: exactly, flat).
 
     Returns
     -------
     image : (H, W) uint8 (or uint16/float32 per ``look.dtype``), grayscale, ``image[v, u]``
     truth : ViewTruth
     """
-    img, truths = render_scene(camera, [(target, rt_cam_board)], look, rng)
+    img, truths = render_scene(camera, [(target, rt_cam_board, printed)], look, rng)
     return img, truths[0]

@@ -21,11 +21,11 @@ from ..camera import Camera, write_camera
 from ..errors import InputFileError
 from ..fileio import read_json, write_bytes, write_json
 from ..targets.model import Target, write_target
-from .look import Look
+from .look import Look, Print
 from .poses import compose_rt
 from .scene import ViewTruth, render_view
 
-__all__ = ["write_session", "read_truth", "truth_to_dict", "truth_from_dict"]
+__all__ = ["write_session", "read_truth", "read_print", "truth_to_dict", "truth_from_dict"]
 
 TRUTH_FORMAT = "runecal-truth-1"
 
@@ -74,7 +74,8 @@ def _encode(img: np.ndarray) -> tuple[bytes, str]:
 
 def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence[Camera], poses: np.ndarray,
                   look: Look = Look(), rng: np.random.Generator | None = None, progress: bool = True, *,
-                  rt_right_left: np.ndarray | None = None, meta: dict[str, Any] | None = None) -> Path:
+                  rt_right_left: np.ndarray | None = None, meta: dict[str, Any] | None = None,
+                  printed: Print | None = None) -> Path:
     """Render every pose and write the session folder.
 
     Parameters
@@ -95,6 +96,11 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     rt_right_left : (6,) float, stereo only
     meta : dict, optional
         Recorded in truth.json (e.g. the command line, the seed).
+    printed : Print, optional
+        How the sheet was printed and mounted (print scale, height field, dot gain); every
+        view shows the same physical sheet. Recorded in truth.json as ``"deformation"``
+        (``SheetDeformation.to_dict()``, or null when flat) and ``"dot_gain_mm"``; read it
+        back with :func:`read_print`.
 
     Returns
     -------
@@ -119,6 +125,8 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         names = ["camera"]
         rt_rl = None
     rng = np.random.default_rng(0) if rng is None else rng
+    if printed is not None and not isinstance(printed, Print):
+        raise TypeError(f"printed must be a Print or None, got {type(printed).__name__}")
     out.mkdir(parents=True, exist_ok=True)
     cam_files = {}
     for name, cam in zip(names, cams):
@@ -136,7 +144,7 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     for i, rt in enumerate(poses):
         for name, cam in zip(names, cams):
             rt_c = rt if name != "right" else compose_rt(rt_rl, rt)
-            img, truth = render_view(target, cam, rt_c, look, rng)
+            img, truth = render_view(target, cam, rt_c, look, rng, printed=printed)
             data, ext = _encode(img)
             rel = f"view_{i:03d}{ext}" if not stereo else f"{name}/view_{i:03d}{ext}"
             write_bytes(out / rel, data)
@@ -159,6 +167,11 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         "xy_meaning": "projected centre: image of the dot's (corner's) 3D centre, distortion included",
         "images": images,
     }
+    if printed is not None:
+        doc["deformation"] = None if printed.sheet is None else printed.sheet.to_dict()
+        doc["dot_gain_mm"] = printed.dot_gain_mm
+        doc["xy_meaning"] += ("; on the sheet as printed and mounted: the designed centre mapped by the "
+                              "deformation (scale, height field), then projected")
     write_json(out / "truth.json", doc)
     return out
 
@@ -197,3 +210,35 @@ def read_truth(path: str | Path) -> tuple[list[ViewTruth], dict[str, Any]]:
     meta = {k: v for k, v in doc.items() if k != "images"}
     meta["views"] = [d.get("view") for d in doc["images"]]
     return truths, meta
+
+
+def read_print(path: str | Path) -> Print:
+    """How a session's sheet was printed and mounted, from its truth.json.
+
+    Parameters
+    ----------
+    path : path
+        ``truth.json`` or the session folder holding it.
+
+    Returns
+    -------
+    Print
+        ``Print()`` (exact, flat) for sessions rendered without one; otherwise its
+        ``deformation`` (a :class:`~runecal.targets.deform.SheetDeformation`, None when flat)
+        and ``dot_gain_mm``.
+
+    Raises
+    ------
+    InputFileError
+        Missing or not a runecal truth file, or a malformed deformation.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "truth.json"
+    doc = read_json(p, what="truth file")
+    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
+        raise InputFileError(f"{p}: not a runecal truth file (format {TRUTH_FORMAT!r} expected)")
+    try:
+        return Print.from_dict({"deformation": doc.get("deformation"), "dot_gain_mm": doc.get("dot_gain_mm", 0.0)})
+    except (TypeError, ValueError) as e:
+        raise InputFileError(f"{p}: malformed deformation ({e})") from None
