@@ -471,6 +471,19 @@ def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float 
     return cv2.compare(g, t, cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
 
 
+def _nearest_index(ref: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(M,) int: index of the nearest row of ``ref`` ((N, 2), N >= 1) to each row of ``q`` ((M, 2)).
+
+    Exhaustive in blocks of about 1e6 distances (no tree to build or import for the few
+    queries of the split pass); the lowest index wins a tie."""
+    out = np.empty(len(q), np.intp)
+    step = max(1, 1_000_000 // max(len(ref), 1))
+    for a in range(0, len(q), step):
+        d = ((q[a:a + step, None, :] - ref[None, :, :]) ** 2).sum(-1)
+        out[a:a + step] = d.argmin(1)
+    return out
+
+
 def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
                 rng: _LocalRange | None = None) -> Ellipses:
     """Stage 1 for one polarity: mid-level blobs, then a deeper-threshold pass for the dots that
@@ -508,9 +521,9 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
     if not second:
         return first
     if first:
-        # drop second-pass blobs whose centre lies inside a first-pass ellipse
-        from scipy.spatial import cKDTree
-        d, j = cKDTree(first.center).query(second.center)
+        # drop second-pass blobs whose centre lies inside a first-pass ellipse (the nearest
+        # first-pass centre's; brute force in blocks of ~1e6 pairs: the split pass adds few blobs)
+        j = _nearest_index(first.center, second.center)
         qh = np.concatenate([second.center, np.ones((len(second), 1))], 1)
         inside = np.einsum("ni,nij,nj->n", qh, first.conic[j], qh) < 0
         second = second.subset(~inside)
