@@ -79,39 +79,6 @@ class _LazyCommands(argparse._SubParsersAction):
         super().__call__(parser, namespace, values, option_string)
 
 
-class _LazyCommands(argparse._SubParsersAction):
-    """Sub-command action that adds a command's own arguments only when that command is chosen.
-
-    ``runecal --help`` needs each command's one-line ``HELP`` only; ``runecal detect ...`` needs
-    detect's arguments only. A command's ``add_arguments`` may import what its defaults come from
-    (``calibrate`` imports its parameter dataclass, hence numpy), so calling it for every command
-    on every start would charge all of them to each.
-    """
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._pending: dict[str, object] = {}
-
-    def add_command(self, name: str, mod) -> argparse.ArgumentParser:
-        p = self.add_parser(name, help=mod.HELP, description=mod.__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        p.set_defaults(_run=mod.run, _name=name)
-        self._pending[name] = mod
-        return p
-
-    def complete(self, name: str) -> argparse.ArgumentParser:
-        """Add the arguments of command ``name`` (once) and return its parser."""
-        mod = self._pending.pop(name, None)
-        if mod is not None:
-            mod.add_arguments(self._name_parser_map[name])
-        return self._name_parser_map[name]
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        if values and values[0] in self._name_parser_map:
-            self.complete(values[0])
-        super().__call__(parser, namespace, values, option_string)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``runecal`` parser; a command's own arguments are added when it is parsed.
 
