@@ -15,11 +15,13 @@ import numpy as np
 
 from .. import __version__
 from ..camera import write_camera
-from ..fileio import atomic_path, write_json, write_text
 
-__all__ = ["write_outputs", "result_to_dict", "ros_camera_info", "kalibr_camchain", "EXPORT_FORMATS"]
+__all__ = ["write_outputs", "output_paths", "CALIBRATION_FORMAT", "result_to_dict", "ros_camera_info", "kalibr_camchain", "EXPORT_FORMATS"]
 
 EXPORT_FORMATS = ("ros", "kalibr")
+#: ``format`` of the camera.json :func:`write_outputs` writes; an existing JSON of another
+#: format at that path is not replaced without ``force`` (:func:`runecal.fileio.check_replaceable`).
+CALIBRATION_FORMAT = "runecal-calibration-1"
 
 
 def _params_dict(params) -> dict:
@@ -31,7 +33,7 @@ def result_to_dict(result, inputs: dict | None = None) -> dict[str, Any]:
     cam = result.camera
     d: dict[str, Any] = {
         "runecal": __version__,
-        "format": "runecal-calibration-1",
+        "format": CALIBRATION_FORMAT,
         "camera": cam.to_dict(),
         "lens_model": result.lens_model,
         "lensmodel_mrcal": result.lensmodel_mrcal,
@@ -61,6 +63,8 @@ def result_to_dict(result, inputs: dict | None = None) -> dict[str, Any]:
         "warnings": list(result.warnings),
         "initialisation": {"method": result.zhang.method, "K": result.zhang.K},
         "params": _params_dict(result.params),
+        "target_deformation": (None if getattr(result, "deformation", None) is None
+                               else dict(result.deformation.summary(), notes=list(result.deformation_notes))),
     }
     if inputs:
         d["inputs"] = inputs
@@ -117,8 +121,25 @@ def kalibr_camchain(camera) -> tuple[str | None, str]:
     return text, note
 
 
-def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), inputs: dict | None = None) -> dict:
+def output_paths(yaml_path: str | Path, exports: tuple[str, ...] = ()) -> list[Path]:
+    """Every file :func:`write_outputs` may write for ``yaml_path`` (for the input/output guard)."""
+    yaml_path = Path(yaml_path)
+    stem = yaml_path.with_suffix("")
+    out = [yaml_path, stem.with_suffix(".json"), stem.with_suffix(".cameramodel")]
+    if "ros" in exports:
+        out.append(Path(f"{stem}_ros.yaml"))
+    if "kalibr" in exports:
+        out.append(Path(f"{stem}_kalibr_camchain.yaml"))
+    return out
+
+
+
+def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), inputs: dict | None = None,
+                  output_set=None) -> dict:
     """Write camera.yaml and, alongside, camera.json, camera.cameramodel and any exports.
+
+    The files are one :class:`runecal.fileio.OutputSet`: all are written to temporaries and
+    then renamed together, so that a failure leaves the previous set as it was.
 
     Parameters
     ----------
@@ -128,45 +149,47 @@ def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), 
     exports : tuple of {"ros", "kalibr"}
     inputs : dict, optional
         Provenance recorded in camera.json (command line, image paths, target).
+    output_set : OutputSet, optional
+        Add the files to this set and leave the commit to the caller (who adds more, e.g. the
+        report); by default a set of these files is committed here.
 
     Returns
     -------
     dict
         ``{"written": [paths], "skipped": {format: reason}}``.
     """
+    from ..fileio import OutputSet, json_text
+
     for e in exports:
         if e not in EXPORT_FORMATS:
             raise ValueError(f"unknown export format {e!r} (have: {', '.join(EXPORT_FORMATS)})")
+    if output_set is None:
+        with OutputSet() as oset:
+            out = write_outputs(result, yaml_path, exports, inputs, output_set=oset)
+            oset.commit()
+        return out
+    oset = output_set
     yaml_path = Path(yaml_path)
     stem = yaml_path.with_suffix("")
     written, skipped = [], {}
     extra = dict(result.camera.extra)
     extra["runecal_params"] = repr(_params_dict(result.params))
-    write_camera(yaml_path, result.camera, extra=extra)
-    written.append(str(yaml_path))
-    jp = stem.with_suffix(".json")
-    write_json(jp, result_to_dict(result, inputs))
-    written.append(str(jp))
-    mp = stem.with_suffix(".cameramodel")
+    written.append(str(oset.add(yaml_path, lambda tmp: write_camera(tmp, result.camera, extra=extra))))
+    written.append(str(oset.add(stem.with_suffix(".json"), json_text(result_to_dict(result, inputs)))))
     model = result.mrcal_model
-    with atomic_path(mp) as tmp:
-        model.write(str(tmp), note=f"runecal {__version__}: {result.lens_model}, RMS per coordinate "
-                                   f"{result.rms_per_coordinate_px:.4f} px (mrcal's definition)")
-    written.append(str(mp))
+    note = (f"runecal {__version__}: {result.lens_model}, RMS per coordinate "
+            f"{result.rms_per_coordinate_px:.4f} px (mrcal's definition)")
+    written.append(str(oset.add(stem.with_suffix(".cameramodel"), lambda tmp: model.write(str(tmp), note=note))))
     if "ros" in exports:
         text, why = ros_camera_info(result.camera, name=result.camera.name or "camera")
         if text is None:
             skipped["ros"] = why
         else:
-            p = Path(f"{stem}_ros.yaml")
-            write_text(p, text)
-            written.append(str(p))
+            written.append(str(oset.add(Path(f"{stem}_ros.yaml"), text)))
     if "kalibr" in exports:
         text, why = kalibr_camchain(result.camera)
         if text is None:
             skipped["kalibr"] = why
         else:
-            p = Path(f"{stem}_kalibr_camchain.yaml")
-            write_text(p, text)
-            written.append(str(p))
+            written.append(str(oset.add(Path(f"{stem}_kalibr_camchain.yaml"), text)))
     return {"written": written, "skipped": skipped}

@@ -173,7 +173,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         return dets, notes
     try:
         obs, _, _ = observations_from_image_detections(dets, target)
-        rough = calibrate(obs, target.points, replace(params, max_iterations=0))
+        rough = calibrate(obs, target.points, replace(params, max_iterations=0), sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
         return dets, notes
@@ -209,11 +209,12 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
             reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs)
         else:
             notes.append("images not readable: re-localisation loop skipped (calibrated on the detected centres)")
-    return calibrate(obs, target.points, params, relocalize=reloc), notes
+    return calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size), notes
 
 
 def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model: str = "opencv5",
                      iterations: int = 5, focal: float | None = None, jobs: int = 1, k_sigma: float = 4.0,
+                     deformation: str = "auto", measured_scale: float | None = None,
                      report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
                      argv: list[str] | None = None, truth=None, two_pass: bool = True) -> dict:
     """The ``runecal calibrate`` pipeline.
@@ -234,7 +235,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     target = read_target(target_path)
     if target.kind != "rune":
         raise InputFileError(f"{target_path}: calibrate needs a RUNE target (use `runecal chessboard` for chessboards)")
-    params = CalibrationParams(model=model, max_iterations=iterations, focal=focal, k_sigma=k_sigma)
+    params = CalibrationParams(model=model, max_iterations=iterations, focal=focal, k_sigma=k_sigma,
+                               deformation=deformation, measured_scale=measured_scale)
     t0 = time.perf_counter()
     jsons = [p for p in inputs if str(p).lower().endswith(".json")]
     notes: list[str] = []

@@ -18,6 +18,29 @@ from ..fileio import atomic_path, write_text
 __all__ = ["summary_text", "write_report"]
 
 
+def deformation_lines(result) -> list[str]:
+    """Text lines on the target's estimated print scale and shape (with 1-sigma)."""
+    fit = getattr(result, "deformation", None)
+    if fit is None:
+        asked = result.params.deformation
+        why = "asked" if asked == "none" else "no deformation model was better by BIC"
+        return [f"target taken as described (flat, exact scale): {why}", ""]
+    d = fit.deformation
+    lines = [f"target deformation (model {fit.model.name}, estimated with the camera; 1-sigma):"]
+    k = 0
+    if fit.model.scale:
+        lines.append(f"  print scale x / y {d.scale_x / d.scale_y:.6f} +- {fit.sigma[0]:.6f} "
+                     f"({1e6 * (d.scale_x / d.scale_y - 1):+.0f} ppm)")
+        k = 1
+    names = fit.model.param_names
+    for n, v, s in zip(names[k:], fit.theta[k:], fit.sigma[k:]):
+        lines.append(f"  height {n} (s^{n[1]} t^{n[2]}) {v:+.4f} +- {s:.4f} mm")
+    bx, by = d.bow_mm()
+    lines.append(f"  bow: middle {bx:+.3f} mm (x) / {by:+.3f} mm (y) nearer the camera than the edges")
+    lines.append("")
+    return lines
+
+
 def summary_text(result, truth=None) -> str:
     """Plain-text summary of a calibration (optionally against a true camera)."""
     from .uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
@@ -54,6 +77,7 @@ def summary_text(result, truth=None) -> str:
         e = projection_error_vs_truth(result.mrcal_model if result.lens_model == "splined" else cam, truth)[0]
         lines.append(f"projection error vs truth (RMS over the image, after the rotation fit): {e:.4f} px")
     lines.append("")
+    lines.extend(deformation_lines(result))
     lines.append(f"rejected views: {len(result.rejected_views)}")
     for r in result.rejected_views:
         lines.append(f"  {r.name}: {r.reason}")

@@ -29,6 +29,7 @@ import numpy as np
 from ..camera import Camera
 from ..errors import CalibrationError
 from .checks import session_warnings
+from .deform import DEFORMATION_CHOICES, DeformationFit, choose_deformation, fit_deformation
 from .mrcal_solve import MrcalSolution, build_cameramodel, mrcal_lensmodel, project_points, solve_mrcal
 from .observations import Observations
 from .robust import RejectedPoint, RejectedView, classify_observations
@@ -92,6 +93,19 @@ class CalibrationParams:
         Knots (Nx, Ny) of the splined model.
     spline_coverage : float
         A warning (splined) when fewer of the knot cells than this hold data.
+    deformation : str
+        How the printed target is taken to differ from its description
+        (:mod:`runecal.calibrate.deform`): ``auto`` (default: the richest of none / x-y print
+        scale / quadratic / cubic / quartic height field that the session determines and the
+        data prefer), ``none`` (the target is exactly as described: only for targets known to
+        be flat and exact, e.g. glass), or one model by name (``scale``, ``bow``,
+        ``quadratic``, ``cubic``, ``quartic``). Ordinary prints on paper or foam board are off
+        by 0.05-0.3 % in scale and bow by 0.5-3 mm, which without a model moves the
+        projection by pixels.
+    measured_scale : float or None
+        Printed length / designed length of the target's scale bar (along the sheet's x), as
+        measured by the user: scales the whole target (the x/y ratio is estimated from the
+        images). It changes only the distances (poses, baselines), never the intrinsics.
     """
 
     model: str = "opencv5"
@@ -111,6 +125,8 @@ class CalibrationParams:
     max_focal_rel_sigma: float = 0.01
     spline_grid: tuple[int, int] = (16, 12)
     spline_coverage: float = 0.8
+    deformation: str = "auto"
+    measured_scale: float | None = None
 
     def __post_init__(self) -> None:
         if self.model not in LENS_MODEL_CHOICES:
@@ -125,6 +141,11 @@ class CalibrationParams:
             raise ValueError(f"min_points_per_view must be >= 6, got {self.min_points_per_view}")
         if self.focal is not None and not self.focal > 0:
             raise ValueError(f"focal must be positive (pixels), got {self.focal}")
+        if self.deformation not in DEFORMATION_CHOICES:
+            raise ValueError(f"deformation must be one of {DEFORMATION_CHOICES}, got {self.deformation!r}")
+        if self.measured_scale is not None and not (np.isfinite(self.measured_scale)
+                                                     and 0.9 < self.measured_scale < 1.1):
+            raise ValueError(f"measured_scale must be a ratio within 10 % of 1, got {self.measured_scale!r}")
 
 
 @dataclass(frozen=True)
@@ -195,6 +216,12 @@ class CalibrationResult:
     solution : MrcalSolution
         The final mrcal solve (its ``optimization_inputs`` give the uncertainty).
     params : CalibrationParams
+    deformation : DeformationFit or None
+        The target's estimated print scale and height field with sigmas (None when the
+        deformation model is ``none``); ``deformation.deformation.apply(points)`` are the
+        target points every solve used.
+    deformation_notes : tuple of str
+        How ``auto`` chose the model (why richer models were not taken).
     """
 
     camera: Camera
@@ -218,6 +245,8 @@ class CalibrationResult:
     zhang: ZhangResult
     solution: MrcalSolution
     params: CalibrationParams
+    deformation: DeformationFit | None = None
+    deformation_notes: tuple = ()
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -353,8 +382,40 @@ def _initial_state(obs: Observations, points: np.ndarray, params: CalibrationPar
     return st, zfull
 
 
+def _fit_target(obs: Observations, points: np.ndarray, st: _State, params: CalibrationParams, n_dist: int,
+                sheet_size: tuple[float, float], model: str, start=None) -> tuple[DeformationFit, list[str]]:
+    """Stage 2c: the target's deformation, jointly with the camera, on the current inliers.
+
+    ``model='auto'`` fits every candidate and keeps the one :func:`choose_deformation` picks;
+    a named model that the session does not determine is kept, with a warning in the notes.
+    """
+    from .deform import _AUTO_LADDER, _determined
+
+    def fit(m):
+        return fit_deformation(obs, points, st.inlier, st.view_active, st.intr, st.rt, n_dist, m, sheet_size,
+                               start=start)
+
+    if model == "auto":
+        # up the ladder until two richer models in a row are not taken
+        fits, chosen, misses = {}, "none", 0
+        for m in _AUTO_LADDER:
+            fits[m] = fit(m)
+            new, notes = choose_deformation(fits)
+            misses = 0 if new != chosen or m == "none" else misses + 1
+            chosen = new
+            if misses == 2:
+                break
+        return fits[chosen], notes
+    one = fit(model)
+    why = _determined(one, 2e-4, 0.1, 0.995)
+    notes = [] if why is None else [f"target deformation '{model}' is poorly determined by this session ({why}); "
+                                     "use more tilted views or --deformation none"]
+    return one, notes
+
+
 def calibrate(observations: Observations, points: np.ndarray, params: CalibrationParams = CalibrationParams(),
-              relocalize: Callable[[Camera, np.ndarray], Observations] | None = None) -> CalibrationResult:
+              relocalize: Callable[[Camera, np.ndarray], Observations] | None = None,
+              sheet_size: tuple[float, float] | None = None) -> CalibrationResult:
     """Calibrate one camera from planar-target observations.
 
     Parameters
@@ -369,6 +430,9 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         ``camera`` is the current OpenCV-model estimate, ``rt_cam_board`` (V, 6) the current
         poses (NaN rows for rejected views). It returns new observations of the same V views
         (any subset of points). Without it, stage 3 is skipped.
+    sheet_size : (float, float), mm, optional
+        The target sheet's ``(width, height)``: the frame of the deformation's height field
+        (default: the points' extent from the origin).
 
     Returns
     -------
@@ -396,9 +460,16 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     n_dist = _NDIST[base_model]
     lensmodel = mrcal_lensmodel(base_model)
     obs = observations
+    if params.measured_scale is not None:
+        points = points * np.array([params.measured_scale, params.measured_scale, 1.0])
+    if sheet_size is None:
+        sheet_size = (float(max(points[:, 0].max(), 1e-6)), float(max(points[:, 1].max(), 1e-6)))
+    points_design = points
 
     # -- stage 2: Zhang, then the non-linear refinement (with stage 4 around it) ----------
     st, zres = _initial_state(obs, points, params, lensmodel, n_dist)
+    active0 = st.view_active.copy()
+    reasons0 = list(st.view_reason)
     if n_dist > 5:
         # a rational/prism model from zero distortion can wander: seed it with opencv5
         st.lensmodel = mrcal_lensmodel("opencv5")
@@ -407,6 +478,27 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         st.lensmodel = lensmodel
         st.intr = np.r_[st.intr, np.zeros(n_dist - 5)]
     st = _robust_solve(obs, points, st, params, regularization=False)
+
+    # -- stage 2c: the printed target's own geometry (print scale, bowed sheet) -----------
+    def_fit, def_notes = None, []
+    if params.deformation != "none":
+        for _round in range(2):
+            if def_fit is None:
+                def_fit, def_notes = _fit_target(obs, points_design, st, params, n_dist, sheet_size,
+                                                 params.deformation)
+            else:  # the model is chosen: refit it on the inliers of the deformed target
+                def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
+                                          def_fit.model, sheet_size, start=def_fit.deformation)
+            if def_fit.model.n_params == 0:
+                break
+            points = def_fit.deformation.apply(points_design)
+            # dots and views rejected against the undeformed target get a second chance
+            st.view_active = active0.copy()
+            st.view_reason = list(reasons0)
+            st.inlier = [np.full(len(a), bool(active0[v])) for v, a in enumerate(obs.q)]
+            st = _robust_solve(obs, points, st, params, regularization=False)
+        if def_fit.model.n_params == 0:
+            def_fit = None
     history = [_record(0, st, size, None, n_dist)]
 
     # -- stage 3: re-localise with the current model, re-calibrate, until it stops moving --
@@ -425,10 +517,16 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                     st.view_reason[v] = f"only {len(obs.q[v])} dots re-localised (< {params.min_points_per_view})"
             st.inlier = [np.full(len(a), bool(st.view_active[v])) for v, a in enumerate(obs.q)]
             st = _robust_solve(obs, points, st, params, regularization=False)
+            if def_fit is not None:
+                def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
+                                          def_fit.model, sheet_size, start=def_fit.deformation)
+                points = def_fit.deformation.apply(points_design)
             history.append(_record(it, st, size, history[-1].camera, n_dist))
             if history[-1].change_px < params.tol_px:
                 converged = True
                 break
+        if def_fit is not None:
+            st = _robust_solve(obs, points, st, params, regularization=False)
 
     # -- stage 5: final model -------------------------------------------------------------
     cam_cv = history[-1].camera
@@ -446,6 +544,11 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
         w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
         cov = intrinsics_covariance(cam_cv, st.rt, points, view, pidx, sigma_noise, w)
+        if def_fit is not None:
+            # the intrinsics' covariance with the deformation's own uncertainty marginalised
+            def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
+                                      def_fit.model, sheet_size, start=def_fit.deformation, max_iterations=3)
+            cov = def_fit.covariance[:len(cov), :len(cov)]
         diag = np.diag(cov)  # negative only when the problem is numerically singular
         sigma = {k: float(np.sqrt(diag[i])) if diag[i] >= 0 else float("nan")
                  for i, k in enumerate(INTRINSIC_NAMES(n_dist))}
@@ -478,6 +581,17 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
              "n_rejected_views": len(rejected_views), "n_rejected_points": len(rejected_points),
              "iterations": len(history) - 1}
     extra.update({f"sigma_{k}": v for k, v in sigma.items()})
+    extra["target_deformation_model"] = def_fit.model.name if def_fit is not None else (
+        "none (asked)" if params.deformation == "none" else "none (chosen)")
+    if def_fit is not None:
+        bx, by = def_fit.deformation.bow_mm()
+        extra.update({"target_scale_ratio_x_over_y": def_fit.deformation.scale_x / def_fit.deformation.scale_y,
+                      "target_bow_x_mm": bx, "target_bow_y_mm": by,
+                      "target_height_terms_mm": [[i, j, c] for (i, j), c in def_fit.deformation.height]})
+        extra.update({f"sigma_target_{n}": float(v) for n, v in zip(def_fit.model.param_names, def_fit.sigma)})
+    if params.measured_scale is not None:
+        extra["target_measured_scale"] = params.measured_scale
+    warns.extend(n for n in def_notes if "poorly determined" in n)
     if params.model == "splined":
         extra["note"] = ("camera_matrix and distortion_coefficients are the opencv8 fit that seeded the splined "
                          "model; the splined model itself is in the .cameramodel file (mrcal)")
@@ -488,7 +602,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2), noise_sigma_px=st.sigma_hat,
         sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
         history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,
-        params=params)
+        params=params, deformation=def_fit, deformation_notes=tuple(def_notes))
 
 
 def _check_plausible(cam: Camera, size, rms_per_coordinate_px: float, n_views: int) -> None:

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_jobs_argument, resolve_jobs
+
 HELP = "calibrate a camera from images (or detections.json) of a RUNE target"
 
 
@@ -41,9 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=d.max_iterations,
                         help=f"re-localisation iterations (default {d.max_iterations}; 0: none)")
     parser.add_argument("--focal", type=float, default=None, help="approximate focal length, pixels")
-    parser.add_argument("-j", "--jobs", type=int, default=1, help="worker processes/threads (default 1)")
+    add_jobs_argument(parser, "worker processes (detection and the re-localisation loop)")
     parser.add_argument("--k-sigma", type=float, default=d.k_sigma,
                         help=f"dot rejection threshold in noise sigmas (default {d.k_sigma:g})")
+    from ..calibrate.deform import DEFORMATION_CHOICES
+
+    parser.add_argument("--deformation", choices=DEFORMATION_CHOICES, default=d.deformation,
+                        help="how the printed target may differ from its description, estimated with the camera "
+                             f"(default {d.deformation}: the x/y print scale and a bowed sheet, as far as the "
+                             "photos determine them; none: a target known to be exact and flat)")
+    parser.add_argument("--measured-scale", type=float, default=None, metavar="RATIO",
+                        help="measured / nominal length of the printed scale bar (e.g. 100.12 mm / 100 mm = "
+                             "1.0012); sets the target's absolute scale (poses, not intrinsics)")
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report with figures here")
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
                         help="also write ROS camera_info / Kalibr camchain YAML (repeatable)")
@@ -58,14 +69,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
-    if args.jobs < 1:
-        raise ValueError(f"-j must be >= 1, got {args.jobs}")
+    args.jobs = resolve_jobs(args.jobs)
     if Path(args.output).suffix.lower() not in (".yaml", ".yml", ".xml", ".json"):
         raise ValueError(f"-o must name a .yaml (or .xml) camera file, got {args.output}")
     if Path(args.output).suffix.lower() == ".json":
         raise ValueError("-o must be the .yaml camera file; camera.json is written next to it")
     out = calibrate_inputs(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
                            focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
+                           deformation=args.deformation, measured_scale=args.measured_scale,
                            exports=tuple(args.export), progress=not args.quiet,
                            argv=["runecal", "calibrate"] + sys.argv[2:])
     print(out["summary"], end="")
