@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_jobs_argument, resolve_jobs
+
 HELP = "render a built-in session, detect, calibrate, report; print errors vs the truth"
 
 
@@ -24,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default="opencv5", choices=("opencv5", "opencv8", "opencv12", "splined"),
                         help="lens model (default opencv5)")
     parser.add_argument("--iterations", type=int, default=5, help="re-localisation iterations (default 5)")
-    parser.add_argument("-j", "--jobs", type=int, default=2, help="worker processes (default 2)")
+    add_jobs_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from ..targets.layout import rune_board
     from ..targets.model import write_target
 
+    args.jobs = resolve_jobs(args.jobs)
     if args.views < 3:
         raise ValueError(f"--views must be >= 3, got {args.views}")
     out = Path(args.output)

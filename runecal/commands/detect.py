@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_jobs_argument, resolve_jobs
+
 HELP = "detect RUNE tags in images -> detections.json"
 
 
@@ -30,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--camera", help="camera file (OpenCV YAML); skips the focal estimate")
     g.add_argument("--focal", type=float, help="focal length, pixels (principal point at the image centre)")
     p.add_argument("-o", "--output", required=True, help="detections JSON to write")
-    p.add_argument("-j", "--jobs", type=int, default=1, help="worker processes (default 1)")
+    add_jobs_argument(p)
     p.add_argument("--draw", metavar="DIR", help="write overlays (dots, ids, slots) into DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", "-v", action="store_true", help="one line per image")
@@ -45,8 +47,7 @@ def run(args) -> int:
     from ..errors import DetectionError
     from ..targets import read_target
 
-    if args.jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    args.jobs = resolve_jobs(args.jobs)
     if args.focal is not None and not args.focal > 0:
         raise ValueError(f"--focal must be a positive number of pixels, got {args.focal}")
     target = read_target(args.target)

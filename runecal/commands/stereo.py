@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 
+from . import add_jobs_argument, resolve_jobs
+
 HELP = "calibrate a stereo rig from left/right image pairs of a RUNE target"
 
 
@@ -50,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
                         help="also write a ROS camera_info pair / a Kalibr camchain (repeatable)")
     parser.add_argument("--maps", action="store_true", help="also write the rectification maps (<stem>_maps.npz)")
-    parser.add_argument("-j", "--jobs", type=int, default=1, help="detection worker processes (default 1)")
+    add_jobs_argument(parser, "detection worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -60,8 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
     if Path(args.output).suffix.lower() not in (".yaml", ".yml", ".xml"):
         raise ValueError(f"-o must name a .yaml (or .xml) rig file, got {args.output}")
-    if args.jobs < 1:
-        raise ValueError(f"-j must be >= 1, got {args.jobs}")
+    args.jobs = resolve_jobs(args.jobs)
     if not args.k_sigma > 0:
         raise ValueError(f"--k-sigma must be > 0, got {args.k_sigma}")
 
