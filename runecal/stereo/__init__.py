@@ -1,4 +1,4 @@
-"""Stereo rigs (issue 5): pair observations, joint rigid-rig solve, rectification, rig files.
+"""Stereo rigs: pair observations, joint rigid-rig solve (the two-camera case of runecal.rig), rectification, rig files.
 
 Stages
 ------

@@ -17,12 +17,12 @@ References
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..camera import Camera, R_from_r, compose_rt, invert_rt, r_from_R
+from ..rig.solve import so3_left_jacobian
 
 __all__ = [
     "r_from_R", "compose_rt", "invert_rt", "rotation_angle_deg", "so3_left_jacobian", "skew",
@@ -46,21 +46,6 @@ def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """
     dR = np.asarray(R_a, float) @ np.asarray(R_b, float).T
     return float(np.degrees(np.linalg.norm(r_from_R(dR))))
-
-
-def so3_left_jacobian(r: np.ndarray) -> np.ndarray:
-    """(3, 3) left Jacobian of SO(3) at the Rodrigues vector ``r`` (rad) [2].
-
-    ``R(r + dr) = exp([J dr]_x) R(r)`` to first order, so a covariance ``C`` of ``r`` becomes
-    the covariance ``J C J^T`` of the small rotation error expressed as an axis-angle vector in
-    the output frame (rad^2); its trace is the mean squared rotation-error angle.
-    """
-    r = np.asarray(r, float).ravel()
-    th = math.sqrt(float(r @ r))
-    S = skew(r)
-    if th < 1e-8:
-        return np.eye(3) + 0.5 * S + S @ S / 6.0
-    return (np.eye(3) + (1 - math.cos(th)) / th**2 * S + (th - math.sin(th)) / th**3 * (S @ S))
 
 
 # ------------------------------------------------------------------------------------------

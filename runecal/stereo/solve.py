@@ -1,23 +1,25 @@
-"""Joint rigid-rig calibration: one board pose per pair plus the fixed left -> right transform.
+"""Joint rigid-rig calibration of a stereo pair: the two-camera case of :mod:`runecal.rig.solve`.
 
-Stage 2 of issue 5. The unknowns are
+The unknowns are
 
 * ``rt_left_board[i]`` (6 per used pair): board -> left camera,
 * ``rt_right_left`` (6): left camera -> right camera, shared by every pair (the rigid rig),
 * the intrinsics ``fx fy cx cy d_1..d_D`` of each camera, unless fixed.
 
+:func:`calibrate_rig` is :func:`runecal.rig.calibrate_multi_rig` with the cameras ``left``
+(the reference) and ``right``: the same parameter layout, Levenberg-Marquardt iterations,
+rejection of dots and of whole pairs (frames) and covariance, presented with the stereo names
+(``rt_right_left``, ``pair_*``, ``*_left``/``*_right``) and the epipolar errors a stereo pair
+adds.
+
 The right camera sees the board through ``rt_right_board = rt_right_left o rt_left_board``, so
 every dot seen by *either* camera constrains the rig (a dot seen only by the right camera still
 pins that pair's pose and the rig transform). The cost is the sum of squared reprojection errors
-in pixels of both cameras, minimised by Levenberg-Marquardt on the normal equations. The
-parameter count is small (``6 V + 6 + 2 (4 + D)``), so ``J^T J`` is formed densely from per-view
-blocks (each view touches only its pose, the rig transform and one camera's intrinsics); the
-Jacobians are analytic: ``cv2.projectPoints`` for projection, ``cv2.composeRT`` for the chain
-through the rig transform.
+in pixels of both cameras.
 
-Robustness as in the mono stage: k-sigma rejection of dots (per-point residual against a robust
-per-coordinate sigma), then of whole pairs (a pair whose inlier RMS is far above the median
-pair, or that lost most of its dots: typically an unsynchronised pair), re-solving each round.
+Robustness: k-sigma rejection of dots (per-point residual against a robust per-coordinate
+sigma), then of whole pairs (a pair whose inlier RMS is far above the median pair, or that lost
+most of its dots: typically an unsynchronised pair), re-solving each round.
 
 Uncertainty: ``Cov = s^2 (J^T J)^-1`` at the solution, ``s^2`` the residual variance per
 coordinate (``2 cost / (m - n)``) or a given noise level. The baseline's sigma is the
@@ -26,13 +28,6 @@ delta-method sigma of ``|t|``; the rotation's is the RMS of the rotation-error a
 
 Symbols: ``V`` pairs, ``P`` target points, ``D`` distortion coefficients, ``n`` parameters,
 ``m`` residual coordinates.
-
-References
-----------
-.. [1] B. Triggs, P. McLauchlan, R. Hartley, A. Fitzgibbon, "Bundle adjustment - a modern
-       synthesis", 2000: sparse normal equations, covariance from the inverse Hessian (sec. 6, 9).
-.. [2] D. W. Marquardt, "An algorithm for least-squares estimation of nonlinear parameters",
-       SIAM J. Appl. Math. 11(2), 1963: the damped step ``(H + lambda diag(H)) dx = -g``.
 """
 
 from __future__ import annotations
@@ -41,14 +36,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import LENS_MODELS, Camera, R_from_r
-from .geometry import compose_rt, epipolar_distances, invert_rt, r_from_R, so3_left_jacobian
+from ..camera import LENS_MODELS, Camera
+from ..rig.observations import FrameObservations
+from ..rig.solve import MultiRigParams, calibrate_multi_rig, initial_multi_rig
+from .geometry import compose_rt, epipolar_distances
 from .observations import RigObservations
 from .rig import Rig
 
 __all__ = ["RigParams", "RigResult", "calibrate_rig", "initial_rig", "rig_residuals"]
-
-_DIST_NAMES = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"]
 
 
 @dataclass(frozen=True)
@@ -240,47 +235,30 @@ class RigResult:
 
 
 # ------------------------------------------------------------------------------------------
-# Initialisation
+# The two-camera case of the N-camera solve
 # ------------------------------------------------------------------------------------------
 
-def _dist_for(cam: Camera, lens_model: str | None) -> np.ndarray:
-    d = np.asarray(cam.dist, float)
-    if lens_model is None:
-        return d
-    D = LENS_MODELS[lens_model]
-    out = np.zeros(D)
-    out[:min(D, len(d))] = d[:D]
-    return out
+_NAMES = ("left", "right")
 
 
-def _pnp(cam: Camera, P: np.ndarray, q: np.ndarray) -> np.ndarray | None:
-    """Board -> camera pose from one view (IPPE for planar targets, SQPnP otherwise), or None."""
-    import cv2
-
-    dist = cam.dist if len(cam.dist) else None
-    planar = np.ptp(P[:, 2]) < 1e-9 * max(1.0, np.abs(P).max())
-    try:
-        if planar:
-            ok, r, t = cv2.solvePnP(P, q, cam.K, dist, flags=cv2.SOLVEPNP_IPPE)
-        else:
-            ok, r, t = cv2.solvePnP(P, q, cam.K, dist, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
-            return None
-        ok, r, t = cv2.solvePnP(P, q, cam.K, dist, r, t, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
-    except cv2.error:
-        return None
-    rt = np.r_[r.ravel(), t.ravel()]
-    if not ok or not np.all(np.isfinite(rt)) or rt[5] <= 0:
-        return None
-    return rt
+def _frames(obs: RigObservations) -> FrameObservations:
+    return FrameObservations(_NAMES, (obs.size_left, obs.size_right),
+                             tuple(zip(obs.point_index_left, obs.point_index_right)),
+                             tuple(zip(obs.q_left, obs.q_right)), obs.names)
 
 
-def _mean_rt(rts: np.ndarray) -> np.ndarray:
-    """Robust mean of rigid transforms: chordal L2 mean rotation, per-axis median translation."""
-    Rs = np.array([R_from_r(rt[:3]) for rt in rts])
-    U, _, Vt = np.linalg.svd(Rs.sum(axis=0))
-    R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
-    return np.r_[r_from_R(R), np.median(rts[:, 3:], axis=0)]
+def _multi_params(params: RigParams) -> MultiRigParams:
+    fixed = tuple(n for n, f in zip(_NAMES, (params.fix_intrinsics_left, params.fix_intrinsics_right)) if f)
+    return MultiRigParams(fix_intrinsics=fixed, lens_model=params.lens_model, reject_k=params.reject_k,
+                          min_outlier_px=params.min_outlier_px, min_frame_rms_px=params.min_pair_rms_px,
+                          reject_frame_ratio=params.reject_pair_ratio,
+                          min_inlier_fraction=params.min_inlier_fraction, max_rounds=params.max_rounds,
+                          min_points=params.min_points, max_iterations=params.max_iterations,
+                          noise_px=params.noise_px)
+
+
+def _pair_words(s: str) -> str:
+    return s.replace("frame RMS", "pair RMS").replace("every frame", "every pair").replace("frames", "pairs")
 
 
 def initial_rig(obs: RigObservations, points: np.ndarray, cam_left: Camera, cam_right: Camera,
@@ -305,197 +283,9 @@ def initial_rig(obs: RigObservations, points: np.ndarray, cam_left: Camera, cam_
     reasons : list of V str
         ``""`` or why the pair has no initial pose.
     """
-    V = obs.n_pairs
-    pose_l = np.full((V, 6), np.nan)
-    pose_r = np.full((V, 6), np.nan)
-    for i in range(V):
-        for cam, idx, q, out in ((cam_left, obs.point_index_left[i], obs.q_left[i], pose_l),
-                                 (cam_right, obs.point_index_right[i], obs.q_right[i], pose_r)):
-            if len(idx) >= min_points:
-                rt = _pnp(cam, points[idx], q)
-                if rt is not None:
-                    out[i] = rt
-    both = np.flatnonzero(np.isfinite(pose_l[:, 0]) & np.isfinite(pose_r[:, 0]))
-    reasons = ["" for _ in range(V)]
-    if len(both) == 0:
-        return None, pose_l, [f"fewer than {min_points} dots or no PnP pose" for _ in range(V)]
-    rl = np.array([compose_rt(pose_r[i], invert_rt(pose_l[i])) for i in both])
-    rt_rl = _mean_rt(rl)
-    rt_lr = invert_rt(rt_rl)
-    for i in range(V):
-        if not np.isfinite(pose_l[i, 0]):
-            if np.isfinite(pose_r[i, 0]):
-                pose_l[i] = compose_rt(rt_lr, pose_r[i])
-            else:
-                reasons[i] = f"fewer than {min_points} dots (or no PnP pose) in both cameras"
-    return rt_rl, pose_l, reasons
-
-
-# ------------------------------------------------------------------------------------------
-# The least-squares problem
-# ------------------------------------------------------------------------------------------
-
-class _Problem:
-    """Parameter layout, residuals and normal equations of the rig solve."""
-
-    def __init__(self, obs: RigObservations, points: np.ndarray, dist_len: tuple[int, int],
-                 free: tuple[bool, bool], pairs: np.ndarray):
-        self.obs = obs
-        self.points = points
-        self.D = dist_len
-        self.free = free
-        self.pairs = np.asarray(pairs, int)  # used pair indices, in parameter order
-        nI = [4 + d if f else 0 for d, f in zip(dist_len, free)]
-        self.off_intr = (0, nI[0])
-        self.n_intr = tuple(nI)
-        self.off_rig = nI[0] + nI[1]
-        self.off_pose = self.off_rig + 6
-        self.n = self.off_pose + 6 * len(self.pairs)
-
-    def names(self) -> tuple[str, ...]:
-        out = []
-        for side, f, D in (("left", self.free[0], self.D[0]), ("right", self.free[1], self.D[1])):
-            if f:
-                out += [f"{side}.{nm}" for nm in ["fx", "fy", "cx", "cy"] + _DIST_NAMES[:D]]
-        out += [f"rig.{nm}" for nm in ("rx", "ry", "rz", "tx", "ty", "tz")]
-        for v in self.pairs:
-            out += [f"pose{v}.{nm}" for nm in ("rx", "ry", "rz", "tx", "ty", "tz")]
-        return tuple(out)
-
-    def pack(self, intr_l: np.ndarray, intr_r: np.ndarray, rt_rl: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        x = np.zeros(self.n)
-        if self.free[0]:
-            x[self.off_intr[0]:self.off_intr[0] + self.n_intr[0]] = intr_l
-        if self.free[1]:
-            x[self.off_intr[1]:self.off_intr[1] + self.n_intr[1]] = intr_r
-        x[self.off_rig:self.off_rig + 6] = rt_rl
-        x[self.off_pose:] = np.asarray(poses, float)[self.pairs].ravel()
-        return x
-
-    def unpack_intr(self, x: np.ndarray, fixed: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        out = []
-        for k in range(2):
-            if self.free[k]:
-                out.append(x[self.off_intr[k]:self.off_intr[k] + self.n_intr[k]])
-            else:
-                out.append(fixed[k])
-        return out[0], out[1]
-
-    def evaluate(self, x: np.ndarray, fixed_intr, masks, want_normal: bool = True, all_points: bool = False):
-        """Cost, normal matrix, gradient and per-view residuals at ``x``.
-
-        ``masks`` are per-camera, per-pair boolean masks of the dots used. With ``all_points``
-        residuals are computed for every dot (for rejection) but only masked ones enter the cost.
-        """
-        import cv2
-
-        intr = self.unpack_intr(x, fixed_intr)
-        rt_rl = x[self.off_rig:self.off_rig + 6]
-        H = np.zeros((self.n, self.n)) if want_normal else None
-        g = np.zeros(self.n) if want_normal else None
-        cost = 0.0
-        m = 0
-        res_out: list[dict[int, np.ndarray]] = [{}, {}]
-        rig_cols = np.arange(self.off_rig, self.off_rig + 6)
-        for j, v in enumerate(self.pairs):
-            rt_lb = x[self.off_pose + 6 * j:self.off_pose + 6 * j + 6]
-            pose_cols = np.arange(self.off_pose + 6 * j, self.off_pose + 6 * j + 6)
-            comp = None
-            for k in range(2):
-                idx = (self.obs.point_index_left, self.obs.point_index_right)[k][v]
-                q = (self.obs.q_left, self.obs.q_right)[k][v]
-                mask = masks[k][v]
-                sel = np.ones(len(idx), bool) if all_points else mask
-                if not sel.any():
-                    res_out[k][v] = np.zeros((len(idx), 2)) * np.nan if all_points else np.zeros((0, 2))
-                    continue
-                fx, fy, cx, cy = intr[k][:4]
-                Kc = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-                dist = intr[k][4:] if self.D[k] else None
-                if k == 0:
-                    rvec, tvec = rt_lb[:3], rt_lb[3:]
-                else:
-                    comp = cv2.composeRT(rt_lb[:3], rt_lb[3:], rt_rl[:3], rt_rl[3:])
-                    rvec, tvec = comp[0].ravel(), comp[1].ravel()
-                P = self.points[idx[sel]].reshape(-1, 1, 3)
-                qh, J = cv2.projectPoints(P, rvec, tvec, Kc, dist)
-                r = (qh.reshape(-1, 2) - q[sel])
-                if all_points:
-                    res_out[k][v] = r
-                    r = r[mask[sel]]
-                    J = J.reshape(-1, 2, J.shape[1])[mask[sel]].reshape(-1, J.shape[-1])
-                else:
-                    res_out[k][v] = r
-                rf = r.ravel()
-                cost += 0.5 * float(rf @ rf)
-                m += rf.size
-                if not want_normal or rf.size == 0:
-                    continue
-                Jp = J[:, 0:6]
-                blocks, cols = [], []
-                if k == 0:
-                    blocks.append(Jp)
-                    cols.append(pose_cols)
-                else:
-                    _, _, dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = comp
-                    M1 = np.block([[dr3dr1, dr3dt1], [dt3dr1, dt3dt1]])  # d rt_RB / d rt_LB
-                    M2 = np.block([[dr3dr2, dr3dt2], [dt3dr2, dt3dt2]])  # d rt_RB / d rt_RL
-                    blocks += [Jp @ M1, Jp @ M2]
-                    cols += [pose_cols, rig_cols]
-                if self.free[k]:
-                    blocks.append(J[:, 6:10 + self.D[k]])
-                    cols.append(np.arange(self.off_intr[k], self.off_intr[k] + self.n_intr[k]))
-                Jv = np.hstack(blocks)
-                cv = np.concatenate(cols)
-                H[np.ix_(cv, cv)] += Jv.T @ Jv
-                g[cv] += Jv.T @ rf
-        return cost, H, g, res_out, m
-
-
-def _lm(prob: _Problem, x: np.ndarray, fixed_intr, masks, max_iterations: int):
-    """Levenberg-Marquardt with Marquardt's diagonal scaling [2]. Returns x, cost, H, iterations, converged."""
-    cost, H, g, _, m = prob.evaluate(x, fixed_intr, masks)
-    lam = 1e-3
-    it = 0
-    converged = False
-    while it < max_iterations:
-        it += 1
-        d = np.diag(H).copy()
-        d[d <= 0] = 1.0
-        accepted = False
-        for _ in range(12):
-            try:
-                step = np.linalg.solve(H + lam * np.diag(d), -g)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            x_new = x + step
-            cost_new, H_new, g_new, _, _ = prob.evaluate(x_new, fixed_intr, masks)
-            if np.isfinite(cost_new) and cost_new <= cost:
-                accepted = True
-                break
-            lam *= 10
-        if not accepted:
-            converged = True  # no descent direction left at machine precision
-            break
-        dcost = cost - cost_new
-        x, cost, H, g = x_new, cost_new, H_new, g_new
-        lam = max(lam / 10, 1e-12)
-        # statistically negligible progress: the chi^2 (cost / s^2, s^2 ~ 2 cost / m) moved
-        # by less than 2e-6, i.e. the parameters by ~1e-3 of their sigma
-        if dcost <= 1e-6 * max(cost, 1e-300) / max(m, 1) or np.max(np.abs(step)) < 1e-12:
-            converged = True
-            break
-    return x, cost, H, it, converged
-
-
-# ------------------------------------------------------------------------------------------
-# Public solve
-# ------------------------------------------------------------------------------------------
-
-def _fail(reason: str, V: int, params: RigParams, pair_reason=None) -> RigResult:
-    return RigResult(ok=False, reason=reason, rt_left_board=np.full((V, 6), np.nan),
-                     pair_used=np.zeros(V, bool), pair_reason=tuple(pair_reason or [reason] * V), params=params)
+    init = initial_multi_rig(_frames(obs), np.asarray(points, float), [cam_left, cam_right], 0, min_points)
+    rt = None if init.rt_cam_ref is None else init.rt_cam_ref[1].copy()
+    return rt, init.rt_ref_board, list(init.reasons)
 
 
 def calibrate_rig(obs: RigObservations, points: np.ndarray, cam_left: Camera, cam_right: Camera,
@@ -532,198 +322,44 @@ def calibrate_rig(obs: RigObservations, points: np.ndarray, cam_left: Camera, ca
     for side, cam, size in (("left", cam_left, obs.size_left), ("right", cam_right, obs.size_right)):
         if tuple(cam.size) != tuple(size):
             raise ValueError(f"{side} camera size {cam.size} differs from the {side} images' {size}")
-    for idx_list in (obs.point_index_left, obs.point_index_right):
-        for idx in idx_list:
-            if len(idx) and idx.max() >= len(points):
-                raise ValueError(f"a point index ({idx.max()}) is out of range for {len(points)} target points")
-    for ql in (obs.q_left, obs.q_right):
-        for q in ql:
-            if not np.all(np.isfinite(q)):
-                raise ValueError("observations contain non-finite pixel positions")
+    m = calibrate_multi_rig(_frames(obs), points, [cam_left, cam_right], _multi_params(params), reference=0)
     V = obs.n_pairs
-    if V == 0:
-        return _fail("no image pairs", 0, params)
-
-    free = (not params.fix_intrinsics_left, not params.fix_intrinsics_right)
-    cams = []
-    for cam, f in zip((cam_left, cam_right), free):
-        cams.append(cam.replace(dist=_dist_for(cam, params.lens_model)) if f else cam)
-    cam_left, cam_right = cams
-    D = (len(cam_left.dist), len(cam_right.dist))
-
-    rt_rl, poses, reasons = initial_rig(obs, points, cam_left, cam_right, params.min_points)
-    if rt_rl is None:
-        return _fail("no pair in which both cameras see enough of the target for a pose "
-                     f"(>= {params.min_points} dots each)", V, params, reasons)
-    active = np.array([r == "" for r in reasons])
-    masks = [[np.ones(len(a), bool) if active[v] else np.zeros(len(a), bool)
-              for v, a in enumerate(idx_list)] for idx_list in (obs.point_index_left, obs.point_index_right)]
-    fixed_intr = (np.r_[cam_left.fx, cam_left.fy, cam_left.cx, cam_left.cy, cam_left.dist],
-                  np.r_[cam_right.fx, cam_right.fy, cam_right.cx, cam_right.cy, cam_right.dist])
-    pair_reason = list(reasons)
-    x = None
-    total_it = 0
-    converged = False
-    n_rounds = 0
-    prob = None
-    for rnd in range(params.max_rounds):
-        n_rounds = rnd + 1
-        pairs = np.flatnonzero(active)
-        n_obs = sum(int(masks[k][v].sum()) for k in range(2) for v in pairs)
-        prob = _Problem(obs, points, D, free, pairs)
-        if 2 * n_obs <= prob.n:
-            return _fail(f"too few dots ({n_obs}) for {prob.n} unknowns", V, params, pair_reason)
-        if x is None:
-            x0 = prob.pack(fixed_intr[0], fixed_intr[1], rt_rl, poses)
-        else:  # carry the previous solution over to the (possibly smaller) set of pairs
-            x0 = prob.pack(*prob_prev.unpack_intr(x, fixed_intr), x[prob_prev.off_rig:prob_prev.off_rig + 6],
-                           _poses_of(prob_prev, x, poses))
-        x, cost, H, it, converged = _lm(prob, x0, fixed_intr, masks, params.max_iterations)
-        total_it += it
-        prob_prev = prob
-        # -- rejection ---------------------------------------------------------------------
-        _, _, _, res_all, _ = prob.evaluate(x, fixed_intr, masks, want_normal=False, all_points=True)
-        inl = np.concatenate([res_all[k][v][masks[k][v]].ravel() for k in range(2) for v in pairs])
-        sigma = 1.4826 * float(np.median(np.abs(inl))) if inl.size else np.nan
-        changed = False
-        new_masks = [list(masks[0]), list(masks[1])]
-        for k in range(2):
-            for v in pairs:
-                nm = np.linalg.norm(res_all[k][v], axis=1) <= max(params.reject_k * sigma, params.min_outlier_px)
-                if not np.array_equal(nm, masks[k][v]):
-                    changed = True
-                new_masks[k][v] = nm
-        pair_rms = np.full(V, np.nan)
-        frac = np.full(V, np.nan)
-        for v in pairs:
-            r = np.concatenate([res_all[k][v][new_masks[k][v]] for k in range(2)])
-            n_all = sum(len(res_all[k][v]) for k in range(2))
-            pair_rms[v] = np.sqrt(np.mean(np.sum(r**2, axis=1))) if len(r) else np.inf
-            frac[v] = len(r) / max(n_all, 1)
-        med = float(np.nanmedian(pair_rms[pairs])) if len(pairs) else np.nan
-        for v in pairs:
-            why = ""
-            if len(pairs) >= 3 and pair_rms[v] > params.reject_pair_ratio * max(med, params.min_pair_rms_px):
-                why = f"pair RMS {pair_rms[v]:.3f} px > {params.reject_pair_ratio:g} x median {med:.3f} px"
-            elif frac[v] < params.min_inlier_fraction:
-                why = f"only {100 * frac[v]:.0f}% of its dots are inliers"
-            if why:
-                active[v] = False
-                pair_reason[v] = why
-                new_masks[0][v] = np.zeros(len(new_masks[0][v]), bool)
-                new_masks[1][v] = np.zeros(len(new_masks[1][v]), bool)
-                changed = True
-        masks = new_masks
-        if not changed:
-            break
-        if not active.any():
-            return _fail("every pair was rejected", V, params, pair_reason)
-    else:
-        # last round changed the masks: solve once more with them
-        pairs = np.flatnonzero(active)
-        prob = _Problem(obs, points, D, free, pairs)
-        x0 = prob.pack(*prob_prev.unpack_intr(x, fixed_intr), x[prob_prev.off_rig:prob_prev.off_rig + 6],
-                       _poses_of(prob_prev, x, poses))
-        x, cost, H, it, converged = _lm(prob, x0, fixed_intr, masks, params.max_iterations)
-        total_it += it
-    return _finish(obs, points, prob, x, fixed_intr, masks, active, pair_reason, params, n_rounds,
-                   total_it, converged, cam_left, cam_right)
-
-
-def _poses_of(prob: _Problem, x: np.ndarray, poses_init: np.ndarray) -> np.ndarray:
-    out = np.array(poses_init, float, copy=True)
-    for j, v in enumerate(prob.pairs):
-        out[v] = x[prob.off_pose + 6 * j:prob.off_pose + 6 * j + 6]
-    return out
-
-
-def _finish(obs, points, prob: _Problem, x, fixed_intr, masks, active, pair_reason, params, n_rounds,
-            total_it, converged, cam_left, cam_right) -> RigResult:
-    V = obs.n_pairs
-    cost, H, _, res_all, m = prob.evaluate(x, fixed_intr, masks, want_normal=True, all_points=True)
-    intr_l, intr_r = prob.unpack_intr(x, fixed_intr)
-    rt_rl = x[prob.off_rig:prob.off_rig + 6].copy()
-    cl = Camera(K=np.array([[intr_l[0], 0, intr_l[2]], [0, intr_l[1], intr_l[3]], [0, 0, 1.0]]),
-                dist=intr_l[4:], size=cam_left.size, name=cam_left.name or "left")
-    cr = Camera(K=np.array([[intr_r[0], 0, intr_r[2]], [0, intr_r[1], intr_r[3]], [0, 0, 1.0]]),
-                dist=intr_r[4:], size=cam_right.size, name=cam_right.name or "right")
+    if not m:
+        return RigResult(ok=False, reason=_pair_words(m.reason), rt_left_board=np.full((V, 6), np.nan),
+                         pair_used=np.zeros(V, bool), pair_reason=tuple(_pair_words(r) for r in m.frame_reason),
+                         params=params)
+    cl, cr = m.cameras
+    rt_rl = m.rt_cam_ref[1].copy()
     rig = Rig(camera_left=cl, camera_right=cr, rt_right_left=rt_rl)
-    dof = m - prob.n
-    s2 = params.noise_px**2 if params.noise_px is not None else (2 * cost / dof if dof > 0 else np.nan)
-    try:
-        cov = s2 * np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        cov = np.full((prob.n, prob.n), np.nan)
-    ir = slice(prob.off_rig, prob.off_rig + 3)
-    it_ = slice(prob.off_rig + 3, prob.off_rig + 6)
-    t = rt_rl[3:]
-    b = float(np.linalg.norm(t))
-    gb = t / b
-    sigma_b = float(np.sqrt(max(gb @ cov[it_, it_] @ gb, 0.0)))
-    Jl = so3_left_jacobian(rt_rl[:3])
-    Cw = Jl @ cov[ir, ir] @ Jl.T
-    sig_rot = float(np.degrees(np.sqrt(max(np.trace(Cw), 0.0))))
-    sig_intr = []
-    for k in range(2):
-        if prob.free[k]:
-            sl = slice(prob.off_intr[k], prob.off_intr[k] + prob.n_intr[k])
-            sig_intr.append(np.sqrt(np.clip(np.diag(cov[sl, sl]), 0, None)))
-        else:
-            sig_intr.append(np.zeros(4 + prob.D[k]))
-    rt_lb = np.full((V, 6), np.nan)
-    for j, v in enumerate(prob.pairs):
-        rt_lb[v] = x[prob.off_pose + 6 * j:prob.off_pose + 6 * j + 6]
-    residual = [[], []]
-    inlier = [[], []]
-    pair_rms = np.full((V, 2), np.nan)
-    for k, idx_list in enumerate((obs.point_index_left, obs.point_index_right)):
-        for v in range(V):
-            if v in res_all[k]:
-                r = res_all[k][v]
-                if r.shape[0] != len(idx_list[v]):  # a camera with no dots in a used pair
-                    r = np.full((len(idx_list[v]), 2), np.nan)
-            else:
-                r = np.full((len(idx_list[v]), 2), np.nan)
-            residual[k].append(r)
-            mk = masks[k][v] if active[v] else np.zeros(len(idx_list[v]), bool)
-            inlier[k].append(mk)
-            if mk.any():
-                pair_rms[v, k] = float(np.sqrt(np.mean(np.sum(r[mk] ** 2, axis=1))))
-    rin = [np.concatenate([residual[k][v][inlier[k][v]] for v in range(V)] + [np.zeros((0, 2))]) for k in range(2)]
-    both = np.concatenate(rin)
-    rms_pt = float(np.sqrt(np.mean(np.sum(both**2, axis=1)))) if len(both) else np.nan
-    rms_l = float(np.sqrt(np.mean(np.sum(rin[0] ** 2, axis=1)))) if len(rin[0]) else np.nan
-    rms_r = float(np.sqrt(np.mean(np.sum(rin[1] ** 2, axis=1)))) if len(rin[1]) else np.nan
     # epipolar error over inlier dots seen by both cameras
     pair_epi = np.full(V, np.nan)
     all_d = []
     for v in range(V):
-        if not active[v]:
+        if not m.frame_used[v]:
             continue
         a, bidx = obs.point_index_left[v], obs.point_index_right[v]
         _, ia, ib = np.intersect1d(a, bidx, assume_unique=True, return_indices=True)
-        keep = inlier[0][v][ia] & inlier[1][v][ib]
+        keep = m.inlier[v][0][ia] & m.inlier[v][1][ib]
         if keep.any():
             d = epipolar_distances(cl, cr, rt_rl, obs.q_left[v][ia[keep]], obs.q_right[v][ib[keep]])
             pair_epi[v] = float(np.sqrt(np.mean(d**2)))
             all_d.append(d.ravel())
     epi = float(np.sqrt(np.mean(np.concatenate(all_d) ** 2))) if all_d else np.nan
-    rejected = int(sum((~inlier[k][v]).sum() for k in range(2) for v in range(V) if active[v]))
-    for v in range(V):
-        if not active[v] and not pair_reason[v]:
-            pair_reason[v] = "not used"
+    names = tuple(n.replace("right.r", "rig.r").replace("right.t", "rig.t") for n in m.param_names)
     return RigResult(
-        ok=True, reason="", rig=rig, rt_left_board=rt_lb, pair_used=active.copy(),
-        pair_reason=tuple(pair_reason), inlier_left=tuple(inlier[0]), inlier_right=tuple(inlier[1]),
-        residual_left=tuple(residual[0]), residual_right=tuple(residual[1]),
-        rms_per_point_px=rms_pt, rms_per_coordinate_px=rms_pt / np.sqrt(2), rms_per_point_left_px=rms_l,
-        rms_per_point_right_px=rms_r, pair_rms_per_point_px=pair_rms, epipolar_rms_px=epi,
-        pair_epipolar_rms_px=pair_epi, sigma_px=float(np.sqrt(s2)), covariance=cov, param_names=prob.names(),
-        baseline_mm=b, sigma_baseline_mm=sigma_b,
-        sigma_translation_mm=np.sqrt(np.clip(np.diag(cov[it_, it_]), 0, None)),
-        sigma_rotation_deg=sig_rot, sigma_rotation_axes_deg=np.degrees(np.sqrt(np.clip(np.diag(Cw), 0, None))),
-        sigma_intrinsics_left=sig_intr[0], sigma_intrinsics_right=sig_intr[1], n_rounds=n_rounds,
-        n_iterations=total_it, converged=bool(converged), rejected_dots=rejected, params=params)
+        ok=True, reason="", rig=rig, rt_left_board=m.rt_ref_board, pair_used=m.frame_used,
+        pair_reason=tuple(_pair_words(r) for r in m.frame_reason),
+        inlier_left=tuple(i[0] for i in m.inlier), inlier_right=tuple(i[1] for i in m.inlier),
+        residual_left=tuple(r[0] for r in m.residual), residual_right=tuple(r[1] for r in m.residual),
+        rms_per_point_px=m.rms_per_point_px, rms_per_coordinate_px=m.rms_per_coordinate_px,
+        rms_per_point_left_px=float(m.camera_rms_per_point_px[0]),
+        rms_per_point_right_px=float(m.camera_rms_per_point_px[1]), pair_rms_per_point_px=m.frame_rms_per_point_px,
+        epipolar_rms_px=epi, pair_epipolar_rms_px=pair_epi, sigma_px=m.sigma_px, covariance=m.covariance,
+        param_names=names, baseline_mm=float(m.baseline_mm[1]), sigma_baseline_mm=float(m.sigma_baseline_mm[1]),
+        sigma_translation_mm=m.sigma_translation_mm[1].copy(), sigma_rotation_deg=float(m.sigma_rotation_deg[1]),
+        sigma_rotation_axes_deg=m.sigma_rotation_axes_deg[1].copy(), sigma_intrinsics_left=m.sigma_intrinsics[0],
+        sigma_intrinsics_right=m.sigma_intrinsics[1], n_rounds=m.n_rounds, n_iterations=m.n_iterations,
+        converged=m.converged, rejected_dots=m.rejected_dots, params=params)
 
 
 def rig_residuals(rig: Rig, obs: RigObservations, points: np.ndarray, rt_left_board: np.ndarray):
