@@ -5,6 +5,7 @@
     runecal render --target targets/chessboard_9x6_25mm.json --camera builtin:strong --stereo --baseline-mm 120 -o rig
     runecal render --target targets/rune129_a4.json --psf continuous --dtype float32 --noise-sigma 0 -o exact
     runecal render --target targets/rune129_a4.json --print laser --views 20 -o printed
+    runecal render --target targets/rune129_a4.json --look photo --print laser --views 20 -o photo
     runecal render --target targets/rune129_a4.json --print-scale 1.001 0.999 --bow 2 0.5 --dot-gain 0.05 -o bowed
 
 --camera takes a camera file (OpenCV FileStorage YAML) or builtin:mild | builtin:strong |
@@ -18,7 +19,9 @@ distortion included, pixel (0,0) = centre of the top-left pixel) with visible / 
 occluded flags; for chessboards every inner corner. With a print (--print, --print-scale,
 --bow, --twist, --dot-gain) the sheet is rendered as printed and mounted, xy is the projection
 of each dot's printed centre on that sheet, and truth.json records "deformation" and
-"dot_gain_mm". Prints one line per image and a summary:
+"dot_gain_mm". With a colour look (--look photo, --bayer, --ca-red/--ca-blue) the images
+are BGR and camera.yaml and xy follow the geometry of their BT.601 luminance
+(cv2.COLOR_BGR2GRAY). Prints one line per image and a summary:
 
     wrote 10 images (3120 visible points) to DIR
 """
@@ -55,7 +58,24 @@ LOOK_OPTIONS = {
     "occlude_tag": (int, "INDEX", None, "index of the tag to occlude (default: random)"),
     "occluder_level": (float, "LEVEL", 0.3, "linear level of the occluder"),
     "truth_margin_px": (float, "PX", 1.5, "margin from the image border and occluders for visible points"),
+    "bayer": (str, "MODE", None, "RGGB Bayer sensor, OpenCV demosaicing: bilinear | ea | vng (colour BGR output; default: mono)"),
+    "full_well_e": (float, "E", 0.0, "electrons at full scale: shot noise variance I * full_well e- (0: off)"),
+    "read_noise_e": (float, "E", 0.0, "read noise, electrons (needs --full-well-e)"),
+    "tone": (str, "CURVE", "gamma", "camera tone curve: gamma (uses --gamma) | linear | srgb | scurve"),
+    "tone_contrast": (float, "K", 0.25, "strength of the scurve tone's contrast S, 0 <= K < 1"),
+    "ca_red": (float, "MAG", 1.0, "lateral colour: red magnification about the principal point (e.g. 1.0002)"),
+    "ca_blue": (float, "MAG", 1.0, "lateral colour: blue magnification about the principal point (e.g. 0.9998)"),
+    "aperture_mm": (float, "MM", 0.0, "thin-lens entrance pupil diameter for depth-dependent defocus, mm (0: off)"),
+    "focus_mm": (float, "MM", None, "focus distance, mm (default: the target's centre)"),
+    "motion_px": (float, "PX", 0.0, "length of the linear motion blur, pixels"),
+    "motion_deg": (float, "DEG", 0.0, "direction of the motion blur (0 = +u, 90 = +v)"),
 }
+
+#: Extra spellings of some look options.
+LOOK_ALIASES = {"jpeg_quality": ("--jpeg",), "aperture_mm": ("--defocus-aperture",)}
+
+#: Names of ``runecal.render.look.LOOKS`` (static, like LOOK_OPTIONS; checked by the tests).
+LOOK_PRESETS = ("default", "photo")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,9 +108,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pg.add_argument("--dot-gain", type=float, default=None, metavar="MM",
                     help="ink spread on every dot's radius (and square side), mm; negative = thinner")
     g = parser.add_argument_group("look (runecal.render.Look; defaults in brackets)")
+    g.add_argument("--look", choices=LOOK_PRESETS, default=None,
+                   help="named look: photo = a phone / machine-vision JPEG camera (Bayer + edge-aware demosaic, "
+                        "sRGB tone, shot + read noise, JPEG, mild lateral colour and vignetting); the options "
+                        "below override its fields")
     for name, (typ, metavar, default, text) in LOOK_OPTIONS.items():
-        g.add_argument("--" + name.replace("_", "-"), dest="look_" + name, type=typ, metavar=metavar, default=None,
-                       help=f"{text} [{default}]")
+        g.add_argument("--" + name.replace("_", "-"), *LOOK_ALIASES.get(name, ()), dest="look_" + name, type=typ,
+                       metavar=metavar, default=None, help=f"{text} [{default}]")
+    g.add_argument("--motion-blur", type=float, nargs=2, metavar=("L", "ANGLE"), default=None,
+                   help="motion blur of length L pixels along ANGLE degrees (= --motion-px L --motion-deg ANGLE)")
 
 
 def _camera(spec: str):
@@ -131,7 +157,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--views must be >= 1, got {args.views}")
     changes = {name: getattr(args, "look_" + name) for name in LOOK_OPTIONS
                if getattr(args, "look_" + name, None) is not None}
-    look = Look(**changes)
+    if args.motion_blur is not None:
+        changes.update(motion_px=args.motion_blur[0], motion_deg=args.motion_blur[1])
+    look = Look.preset(args.look, **changes) if args.look else Look(**changes)
     target = read_target(args.target)
     printed = _print(args, target)
     cam = _camera(args.camera)

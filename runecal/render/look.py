@@ -13,13 +13,19 @@ from typing import Any
 
 from ..targets.deform import SheetDeformation
 
-__all__ = ["Look", "Print", "PRINTS", "BACKGROUNDS", "PHOTOS", "PSF_MODES"]
+__all__ = ["Look", "LOOKS", "Print", "PRINTS", "BACKGROUNDS", "PHOTOS", "PSF_MODES", "BAYER_MODES", "TONES"]
 
 #: Kinds of scene behind the sheet.
 BACKGROUNDS = ("flat", "texture", "photo")
 
 #: Where the Gaussian PSF is applied (``Look.psf``).
 PSF_MODES = ("grid", "continuous")
+
+#: OpenCV demosaicing of the RGGB mosaic (``Look.bayer``): bilinear, edge-aware, VNG.
+BAYER_MODES = ("bilinear", "ea", "vng")
+
+#: Camera tone curves (``Look.tone``).
+TONES = ("gamma", "linear", "srgb", "scurve")
 
 #: scikit-image bundled photos used by ``background='photo'`` (grey-converted).
 PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "camera", "brick", "grass", "gravel",
@@ -31,10 +37,21 @@ class Look:
     """How a rendered image looks: optics, radiometry, sensor and clutter.
 
     The pipeline (``runecal.render.scene``) is: area-sampled scene in linear light (paper, ink,
-    occluders, background) -> illumination gradient and vignetting -> defocus (pillbox) ->
-    Gaussian PSF -> sensor noise (read + shot) -> gamma encoding -> quantisation -> JPEG.
-    With ``psf='continuous'`` the Gaussian PSF is instead applied to the continuous image
-    before the pixels integrate it (inside the area sampling), and defocus follows it.
+    occluders, background) -> illumination gradient and vignetting -> defocus (pillbox, then
+    the depth-dependent thin-lens blur) -> motion blur -> Gaussian PSF -> lateral chromatic
+    aberration (colour) -> Bayer mosaic -> sensor noise (read + shot) -> demosaicing -> tone
+    curve -> quantisation -> JPEG. With ``psf='continuous'`` the Gaussian PSF is instead
+    applied to the continuous image before the pixels integrate it (inside the area
+    sampling), and defocus follows it.
+
+    Colour: the output is a 3-channel BGR image (``image[v, u, c]``) when ``bayer`` is set or
+    a lateral chromatic aberration factor differs from 1 (``Look.color``); otherwise grey.
+    Paper and ink are neutral (equal in R, G, B). The truth of a colour image is the geometry
+    that its BT.601 luminance (``cv2.COLOR_BGR2GRAY``: 0.299 R + 0.587 G + 0.114 B) sees, see
+    :func:`runecal.render.scene.luminance_camera`.
+
+    Every field defaults to the value that leaves earlier renders unchanged; ``LOOKS['photo']``
+    (``Look.preset('photo')``) is a typical phone / machine-vision JPEG camera.
 
     Attributes
     ----------
@@ -101,6 +118,46 @@ class Look:
         A dot (or corner) is ``in_frame`` only if its whole outline stays this far inside the
         image, and not ``occluded`` only if every occluder (and every nearer sheet) stays this
         far from its outline. Raise it when blur is large (about 2.5 * blur_sigma_px).
+    bayer : str or None, default None
+        Sample the image through an RGGB colour filter mosaic (pixel (0, 0) red, (1, 1) blue)
+        and demosaic with OpenCV: ``'bilinear'`` (``COLOR_BayerRGGB2BGR``), ``'ea'``
+        (edge-aware, ``_EA``), ``'vng'`` (``_VNG``; OpenCV's VNG takes 8-bit input only, so
+        it runs after the tone curve, as in cheap webcams). Bilinear and EA run on the raw
+        linear mosaic quantised to 16 bits, before the tone curve, as a camera's ISP does.
+        None: a monochrome sensor.
+    full_well_e : float, default 0.0, electrons
+        Electrons at full scale; with it, shot noise is Poisson-like: variance ``I * full_well``
+        electrons, i.e. ``I / full_well`` in units of full scale (``I`` the linear signal).
+        0 disables. Phones 3000-10000 e- (small pixels), machine-vision 10000-30000.
+    read_noise_e : float, default 0.0, electrons
+        Read noise (needs ``full_well_e``): ``read_noise_e / full_well_e`` of full scale,
+        added in linear light. Typical: 2-10 e-.
+    tone : str, default 'gamma'
+        Camera tone curve applied after the sensor: ``'gamma'`` (``lin ** (1 / gamma)``),
+        ``'linear'``, ``'srgb'`` (IEC 61966-2-1 encoding: linear below 0.0031308, then
+        ``1.055 x^(1/2.4) - 0.055``), ``'scurve'`` (sRGB then a contrast S,
+        ``y - k sin(2 pi y) / (2 pi)`` with ``k = tone_contrast``: darker shadows and
+        brighter highlights, slope ``1 + k`` at mid-grey, like a phone's picture profile).
+    tone_contrast : float, default 0.25
+        ``k`` of the ``'scurve'`` tone (0 <= k < 1 keeps it strictly monotone).
+    ca_red, ca_blue : float, default 1.0
+        Lateral chromatic aberration: the red and blue images are magnified about the
+        principal point by these factors relative to green (typical lenses ``1 +- 2e-4``, i.e.
+        0.1 px at 500 px from the centre). Makes the output colour.
+    aperture_mm : float, default 0.0, mm
+        Entrance-pupil diameter of a thin lens for depth-dependent defocus: a point at depth
+        ``Z`` (camera frame, mm) blurs into a disc of radius
+        ``0.5 * aperture_mm * f_px * |1/focus_mm - 1/Z|`` pixels (f_px the camera's focal
+        length in pixels), so a tilted board is sharp in one band only. 0 disables. A phone
+        (4.3 mm f/1.8) has 2.4 mm, a machine-vision 8 mm f/4 lens 2 mm.
+    focus_mm : float or None, default None, mm
+        Focus distance (camera-frame depth in focus). None: focused on the first target's
+        sheet centre (autofocus). The background (no depth) is at infinity.
+    motion_px : float, default 0.0, pixels
+        Length of a linear motion-blur kernel (camera shake during the exposure): a uniform
+        segment centred on the pixel, so it blurs without shifting. 0 disables.
+    motion_deg : float, default 0.0, degrees
+        Direction of the motion blur in the image (0 = +u, 90 = +v).
     """
 
     supersample: int = 4
@@ -123,6 +180,17 @@ class Look:
     occluder_level: float = 0.3
     truth_margin_px: float = 1.5
     psf: str = "grid"
+    bayer: str | None = None
+    full_well_e: float = 0.0
+    read_noise_e: float = 0.0
+    tone: str = "gamma"
+    tone_contrast: float = 0.25
+    ca_red: float = 1.0
+    ca_blue: float = 1.0
+    aperture_mm: float = 0.0
+    focus_mm: float | None = None
+    motion_px: float = 0.0
+    motion_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.supersample, int) or isinstance(self.supersample, bool) or not 1 <= self.supersample <= 64:
@@ -156,6 +224,40 @@ class Look:
             raise ValueError(f"occlude_fraction must be in [0, 1], got {self.occlude_fraction!r}")
         if self.occlude_tag is not None and (not isinstance(self.occlude_tag, int) or self.occlude_tag < 0):
             raise ValueError(f"occlude_tag must be a tag index >= 0 or None, got {self.occlude_tag!r}")
+        if self.bayer is not None and self.bayer not in BAYER_MODES:
+            raise ValueError(f"bayer must be one of {BAYER_MODES} or None, got {self.bayer!r}")
+        if self.bayer == "vng" and self.dtype != "uint8":
+            raise ValueError(f"bayer='vng' needs dtype='uint8' (OpenCV's VNG is 8-bit only), got dtype={self.dtype!r}")
+        for name in ("full_well_e", "read_noise_e", "aperture_mm", "motion_px"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 and v != float("inf")):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.read_noise_e > 0 and self.full_well_e <= 0:
+            raise ValueError("read_noise_e needs full_well_e (electrons at full scale) to set its scale")
+        if self.tone not in TONES:
+            raise ValueError(f"tone must be one of {TONES}, got {self.tone!r}")
+        if not (isinstance(self.tone_contrast, (int, float)) and 0.0 <= self.tone_contrast < 1.0):
+            raise ValueError(f"tone_contrast must be in [0, 1), got {self.tone_contrast!r}")
+        for name in ("ca_red", "ca_blue"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.95 <= v <= 1.05):
+                raise ValueError(f"{name} must be a magnification in [0.95, 1.05], got {v!r}")
+        if self.focus_mm is not None and not (isinstance(self.focus_mm, (int, float)) and 0 < self.focus_mm < float("inf")):
+            raise ValueError(f"focus_mm must be a positive distance (mm) or None, got {self.focus_mm!r}")
+        if not (isinstance(self.motion_deg, (int, float)) and self.motion_deg == self.motion_deg):
+            raise ValueError(f"motion_deg must be a number (degrees), got {self.motion_deg!r}")
+
+    @property
+    def color(self) -> bool:
+        """Whether the output is a 3-channel BGR image (Bayer sensor or lateral colour)."""
+        return self.bayer is not None or self.ca_red != 1.0 or self.ca_blue != 1.0
+
+    @classmethod
+    def preset(cls, name: str, **changes: Any) -> "Look":
+        """The named look (:data:`LOOKS`), with some fields changed."""
+        if name not in LOOKS:
+            raise ValueError(f"unknown look {name!r}; known: {sorted(LOOKS)}")
+        return LOOKS[name].replace(**changes)
 
     def replace(self, **changes: Any) -> "Look":
         """A copy with some fields changed (validated again)."""
@@ -174,6 +276,15 @@ class Look:
             raise ValueError(f"unknown Look fields: {sorted(bad)}")
         return cls(**d)
 
+
+#: Named looks (``Look.preset``, ``runecal render --look``). ``'photo'``: a typical phone /
+#: machine-vision camera writing JPEGs; its values are measured on real photographs of printed
+#: targets (``scripts/exp_photo_look.py``, ``reports/photo_look.md``).
+LOOKS: dict[str, Look] = {
+    "default": Look(),
+    "photo": Look(blur_sigma_px=0.8, noise_sigma=0.0, full_well_e=6000.0, read_noise_e=3.0, bayer="ea", tone="srgb",
+                  jpeg_quality=90, ca_red=1.0002, ca_blue=0.9998, vignetting=0.15),
+}
 
 #: Named print presets (``Print.preset``): fixed values, not drawn, so that a session is
 #: reproducible and its deformation is known exactly. ``'laser'``: an office laser printer's

@@ -21,7 +21,8 @@ from . import effects
 from .look import Look, Print
 from .raster import Shapes, coverage, halfplanes, pixel_rays
 
-__all__ = ["ViewTruth", "render_view", "render_scene", "target_shapes", "make_occluders", "compute_truth"]
+__all__ = ["ViewTruth", "render_view", "render_scene", "target_shapes", "make_occluders", "compute_truth",
+           "luminance_camera"]
 
 #: Points on each dot's outline used for the in-frame and occlusion tests.
 _OUTLINE = 24
@@ -310,8 +311,34 @@ def _depth(target: Target, rt: np.ndarray) -> float:
     return float(transform_points(rt, np.array([[w / 2, h / 2, 0.0]]))[0, 2])
 
 
+def luminance_camera(camera: Camera, look: Look) -> Camera:
+    """The camera whose geometry the BT.601 luminance of a colour render follows.
+
+    With lateral chromatic aberration the red and blue images are ``camera`` magnified about
+    its principal point by ``ca_red`` / ``ca_blue`` (green is ``camera``). The luminance
+    ``0.299 R + 0.587 G + 0.114 B`` of three copies of a neutral scene, each magnified by its
+    own factor, has its edges and centroids where a single image magnified by
+    ``a_Y = 0.299 ca_red + 0.587 + 0.114 ca_blue`` has them (to first order in
+    ``a - 1``, i.e. to ~1e-8 px for ``|a - 1| ~ 2e-4``), so the truth and the written
+    camera file of a colour session use ``camera`` with ``fx, fy`` (and skew) scaled by
+    ``a_Y``: the camera that ``cv2.COLOR_BGR2GRAY`` sees. A detector reading only the green
+    channel sees ``camera`` itself; the two differ by ``(a_Y - 1) |q - c|`` pixels (0.018 px at
+    500 px from the centre for ``ca_red = 1.0002``, ``ca_blue = 0.9998``).
+
+    Returns ``camera`` itself when there is no lateral colour.
+    """
+    if look.ca_red == 1.0 and look.ca_blue == 1.0:
+        return camera
+    w_b, w_g, w_r = effects.GREY_WEIGHTS
+    a = w_r * look.ca_red + w_g + w_b * look.ca_blue
+    K = camera.K.copy()
+    K[0, :2] *= a
+    K[1, 1] *= a
+    return camera.replace(K=K)
+
+
 def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]], look: Look,
-                  rng: np.random.Generator) -> tuple[np.ndarray, list[ViewTruth], dict]:
+                  rng: np.random.Generator, truth_camera: Camera | None = None) -> tuple[np.ndarray, list[ViewTruth], dict]:
     """The scene in linear light as the pixels integrate it, before defocus and the sensor.
 
     With ``look.psf == 'continuous'`` the Gaussian PSF (``look.blur_sigma_px``) is applied to
@@ -322,6 +349,12 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
     ``sensor(optics(render_linear(...)))`` is exactly what :func:`render_scene` returns
     (:func:`runecal.render.effects.optics` applies the grid Gaussian only for ``'grid'``).
 
+    Parameters
+    ----------
+    truth_camera : Camera, optional
+        Camera the truth is projected through (default ``camera``; a colour render's truth
+        uses :func:`luminance_camera`).
+
     Returns
     -------
     img : (H, W) float
@@ -329,7 +362,9 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
         ``psf='continuous'``), with illumination applied.
     truths : list of ViewTruth, one per placement, in the given order
     info : dict
-        What was drawn from ``rng``: background kind, gradient direction, occluders.
+        What was drawn from ``rng``: background kind, gradient direction, occluders; with
+        depth-dependent defocus also ``'depth'`` ((H, W) mm, camera-frame Z of what each
+        pixel centre sees, ``inf`` for the background) and ``'focus_mm'``.
     """
     W, H = camera.size
     rays = pixel_rays(camera)
@@ -364,12 +399,14 @@ def render_linear(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]
     truths = []
     for i, (target, _) in enumerate(placements):
         later = order[order.index(i) + 1:]
-        truths.append(compute_truth(camera, target, rts[i], look, occl[i],
+        truths.append(compute_truth(camera if truth_camera is None else truth_camera, target, rts[i], look, occl[i],
                                     [(placements[j][0], rts[j]) for j in later], printed=prints[i]))
     info = {"background": bg_kind, "gradient_deg": ang, "painter_order": order,
             "occluders": {int(i): [hp.tolist() for hp in v] for i, v in occl.items() if v}}
     if want_depth:
         info["depth"] = depth.reshape(H, W)
+        info["focus_mm"] = float(look.focus_mm) if look.focus_mm is not None else (
+            _depth(placements[0][0], rts[0]) if placements else float("inf"))
     return img, truths, info
 
 
@@ -414,8 +451,10 @@ def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]]
 
     Returns
     -------
-    image : (H, W) uint8, uint16 or float32 (``look.dtype``), grayscale, ``image[v, u]``
-    truths : list of ViewTruth, one per placement
+    image : (H, W) uint8, uint16 or float32 (``look.dtype``), grayscale, ``image[v, u]``;
+        (H, W, 3) BGR when ``look.color`` (Bayer or lateral colour)
+    truths : list of ViewTruth, one per placement (colour: projected through
+        :func:`luminance_camera`, the geometry of ``cv2.COLOR_BGR2GRAY`` of the image)
     """
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a runecal.camera.Camera, got {type(camera).__name__}")
@@ -428,8 +467,11 @@ def render_scene(camera: Camera, placements: Sequence[tuple[Target, np.ndarray]]
         if rt.shape != (6,) or not np.all(np.isfinite(rt)):
             raise ValueError(f"rt_cam_board must be 6 finite numbers, got shape {rt.shape}")
     rng = np.random.default_rng(0) if rng is None else rng
-    img, truths, _ = render_linear(camera, placements, look, rng)
-    img = effects.optics(img, look)
+    tcam = luminance_camera(camera, look)
+    img, truths, info = render_linear(camera, placements, look, rng, truth_camera=tcam)
+    img = effects.optics(img, look, info.get("depth"), 0.5 * (camera.fx + camera.fy), info.get("focus_mm"))
+    if look.color:
+        img = effects.lateral_colour(img, look, (camera.cx, camera.cy))
     return effects.sensor(img, look, rng), truths
 
 
@@ -451,7 +493,8 @@ def render_view(target: Target, camera: Camera, rt_cam_board: np.ndarray, look: 
 
     Returns
     -------
-    image : (H, W) uint8 (or uint16/float32 per ``look.dtype``), grayscale, ``image[v, u]``
+    image : (H, W) uint8 (or uint16/float32 per ``look.dtype``), grayscale, ``image[v, u]``;
+        (H, W, 3) BGR when ``look.color``
     truth : ViewTruth
     """
     img, truths = render_scene(camera, [(target, rt_cam_board, printed)], look, rng)

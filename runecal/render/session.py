@@ -23,7 +23,7 @@ from ..fileio import read_json, write_bytes, write_json
 from ..targets.model import Target, write_target
 from .look import Look, Print
 from .poses import compose_rt
-from .scene import ViewTruth, render_view
+from .scene import ViewTruth, luminance_camera, render_view
 
 __all__ = ["write_session", "read_truth", "read_print", "truth_to_dict", "truth_from_dict"]
 
@@ -81,7 +81,10 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     Parameters
     ----------
     out_dir : path
-        Created if needed; files in it are overwritten.
+        Created if needed; files in it are overwritten. With a colour look (``look.color``)
+        the images are BGR and ``camera.yaml`` is the camera their BT.601 luminance sees
+        (:func:`~runecal.render.scene.luminance_camera`; the green channel's camera is in
+        truth.json ``green_cameras``).
     target : Target
     camera : Camera or (Camera, Camera)
         One camera (mono) or ``(left, right)`` for a stereo session (then ``rt_right_left`` is
@@ -132,7 +135,7 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     for name, cam in zip(names, cams):
         rel = "camera.yaml" if not stereo else f"{name}/camera.yaml"
         extra = {"rt_right_left": rt_rl.reshape(1, 6)} if stereo and name == "right" else None
-        write_camera(out / rel, cam, extra=extra)
+        write_camera(out / rel, luminance_camera(cam, look), extra=extra)
         cam_files[name] = rel
     write_target(out / "target.json", target)
     if stereo:
@@ -160,13 +163,18 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         "meta": dict(meta or {}),
         "look": look.to_dict(),
         "target": {"name": target.name, "kind": target.kind, "file": "target.json"},
-        "cameras": {name: {"file": cam_files[name], **cam.to_dict()} for name, cam in zip(names, cams)},
+        "cameras": {name: {"file": cam_files[name], **luminance_camera(cam, look).to_dict()}
+                    for name, cam in zip(names, cams)},
         "stereo": stereo,
         "rt_right_left": None if rt_rl is None else rt_rl.tolist(),
         "pixel_convention": "(0, 0) is the centre of the top-left pixel; xy = (u right, v down)",
         "xy_meaning": "projected centre: image of the dot's (corner's) 3D centre, distortion included",
         "images": images,
     }
+    if look.color:
+        doc["grey_conversion"] = ("BT.601 luminance of the BGR image (cv2.COLOR_BGR2GRAY: 0.299 R + 0.587 G + "
+                                  "0.114 B); xy and camera.yaml follow its geometry")
+        doc["green_cameras"] = {name: cam.to_dict() for name, cam in zip(names, cams)}
     if printed is not None:
         doc["deformation"] = None if printed.sheet is None else printed.sheet.to_dict()
         doc["dot_gain_mm"] = printed.dot_gain_mm
