@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Union
 
 __all__ = ["TMP_PREFIX", "atomic_path", "write_text", "write_bytes", "write_json", "read_json",
-           "json_text", "OutputSet", "check_outputs", "remove_stale_temporaries", "remove_own_temporaries",
+           "json_text", "OutputSet", "check_outputs", "check_replaceable", "FORCE_HELP", "add_force_argument",
+           "input_files", "remove_stale_temporaries", "remove_own_temporaries",
            "ensure_folder"]
 
 #: Prefix of every temporary runecal writes (followed by ``<pid>-<name>``).
@@ -241,7 +242,8 @@ def check_outputs(outputs: Iterable[str | os.PathLike], inputs: Iterable[str | o
     Raises
     ------
     OutputFileError
-        Naming the output and the input it would replace.
+        Naming the output and the input it would replace; or when a parent of an output
+        exists and is a file.
     """
     from .errors import OutputFileError
 
@@ -256,6 +258,69 @@ def check_outputs(outputs: Iterable[str | os.PathLike], inputs: Iterable[str | o
         k = _key(o)
         if k in ins:
             raise OutputFileError(f"refusing to write {o}: it is also an input ({ins[k]}); choose another output name")
+        for parent in Path(o).parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise OutputFileError(f"cannot write {o}: {parent} exists and is not a folder")
+                break
+
+
+#: The ``--force`` help text of every command that writes files.
+FORCE_HELP = ("replace existing files at the output paths even when they are not earlier outputs of this "
+              "command (a file the command reads is never replaced)")
+
+
+def add_force_argument(parser) -> None:
+    """Add ``--force`` (:data:`FORCE_HELP`) to a command's parser."""
+    parser.add_argument("--force", action="store_true", help=FORCE_HELP)
+
+
+def input_files(paths: Iterable[str | os.PathLike | None]) -> list[str]:
+    """``paths`` with every folder expanded to the files in it (for :func:`check_outputs`)."""
+    out: list[str] = []
+    for p in paths:
+        if p is None:
+            continue
+        q = Path(p)
+        if q.is_dir():
+            try:
+                out += [str(f) for f in q.iterdir() if f.is_file()]
+            except OSError:
+                pass
+        else:
+            out.append(str(q))
+    return out
+
+
+def check_replaceable(path: str | os.PathLike, formats: Iterable[str], force: bool = False,
+                      what: str = "output") -> None:
+    """Refuse to replace an existing JSON file that is not an earlier output of the same kind.
+
+    Outputs are replaced by default when they are what this command writes (a JSON whose
+    ``format`` is one of ``formats``); an existing JSON of another kind (a target, detections,
+    a file runecal did not write) next to an output set is kept unless ``force``.
+
+    Raises
+    ------
+    OutputFileError
+    """
+    from .errors import OutputFileError
+
+    p = Path(path)
+    if force or not p.exists() or p.suffix.lower() != ".json":
+        return
+    if p.is_dir():
+        raise OutputFileError(f"cannot write {what} {p}: it is a folder")
+    try:
+        with open(p, "r", encoding="utf-8") as f:
+            fmt = json.load(f).get("format")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        fmt = None
+    formats = tuple(formats)
+    if fmt not in formats:
+        kind = f"a {fmt} file" if isinstance(fmt, str) else "not a file runecal wrote"
+        raise OutputFileError(f"refusing to replace {p} ({kind}; this {what} writes {formats[0]}): "
+                              "choose another output name, or pass --force")
 
 
 # ------------------------------------------------------------------------------------------

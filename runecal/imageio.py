@@ -25,14 +25,15 @@ import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
-
-import numpy as np
+from typing import TYPE_CHECKING, Iterator
 
 from .errors import ImageFileError
 
+if TYPE_CHECKING:  # numpy is imported where an image is decoded (the CLI's parser stays light)
+    import numpy as np
+
 __all__ = ["DEFAULT_MAX_PIXELS", "MIN_SIDE", "ImageHeader", "read_header", "check_header", "read_image",
-           "set_max_pixels", "get_max_pixels"]
+           "set_max_pixels", "get_max_pixels", "add_max_pixels_argument", "MAX_PIXELS_HELP"]
 
 #: Default pixel limit (250 MP: above every sensor in common use, 100-150 MP medium format;
 #: far below what a bomb header claims).
@@ -65,6 +66,28 @@ def set_max_pixels(n: int | None) -> None:
 def get_max_pixels() -> int:
     """The pixel limit in force."""
     return _max_pixels
+
+
+MAX_PIXELS_HELP = (f"refuse images of more pixels than this, read from the file's header before decoding "
+                   f"(default {DEFAULT_MAX_PIXELS}; decoded 8-bit grey takes 1 byte per pixel, 16-bit RGBA 8)")
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        v = int(float(text)) if "e" in text.lower() else int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def add_max_pixels_argument(parser) -> None:
+    """Add ``--max-pixels N`` to a command's parser (the command calls :func:`set_max_pixels`)."""
+    parser.add_argument("--max-pixels", type=_positive_int, default=DEFAULT_MAX_PIXELS, metavar="N",
+                        help=MAX_PIXELS_HELP)
 
 
 @dataclass(frozen=True)
@@ -344,6 +367,7 @@ def read_image(path: str | os.PathLike, flags: str = "unchanged", max_pixels: in
         above the pixel limit, or below :data:`MIN_SIDE`.
     """
     import cv2
+    import numpy as np
 
     limit = _max_pixels if max_pixels is None else int(max_pixels)
     p = str(path)

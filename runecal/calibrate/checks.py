@@ -6,6 +6,27 @@
 - corners of the image never covered by a dot (the distortion there is extrapolated);
 - for the splined model, knot cells without data (the spline is then held only by the
   regulariser).
+
+Degenerate sessions are refused, not warned about (:func:`session_degeneracy` before the
+solve, :func:`solution_degeneracy` after it, :func:`rig_degeneracy` for a stereo pair set): each
+returns the reason, or None, and the workflow raises
+:class:`runecal.errors.DegenerateSessionError` with it.
+
+- views that are one view (every dot within :data:`SAME_VIEW_PX` of its position in another
+  view: a static board photographed again, or the same file twice);
+- Zhang's constraint system (two equations per view's homography on the image of the
+  absolute conic ``B = K^-T K^-1``, plus zero skew) of numerical rank below 3 (singular
+  values below :data:`RANK_TOL` of the largest) [Zhang 2000, eqs. 8-9]: rank 5 fixes ``B``
+  up to scale, i.e. ``fx, fy, cx, cy``; with the principal point held at the image centre
+  (the initialisation's fallback) rank 3 still fixes ``fx, fy``; below that nothing does;
+- a solution whose 1-sigma focal length exceeds :data:`MAX_REL_SIGMA_FOCAL` of itself, or any
+  non-finite intrinsic sigma (the normal equations are singular);
+- a stereo rig whose two cameras saw the same images (every dot of every pair within
+  :data:`SAME_VIEW_PX` in the left and right images): the baseline is then 0.
+
+References
+----------
+Z. Zhang, "A flexible new technique for camera calibration", IEEE TPAMI 22(11), 2000.
 """
 
 from __future__ import annotations
@@ -14,7 +35,21 @@ import numpy as np
 
 from ..camera import R_from_r
 
-__all__ = ["view_tilts_deg", "coverage_counts", "session_warnings"]
+__all__ = ["view_tilts_deg", "coverage_counts", "session_warnings", "SAME_VIEW_PX", "RANK_TOL",
+           "MAX_REL_SIGMA_FOCAL", "distinct_views", "zhang_constraint_rank", "session_degeneracy",
+           "solution_degeneracy", "rig_degeneracy"]
+
+#: Two views whose common dots differ by less than this RMS, pixels, are one view: the
+#: detector's centre noise is 0.01-0.1 px, a moved board or camera shifts dots by many pixels.
+SAME_VIEW_PX = 0.5
+#: Relative singular value below which Zhang's system counts as rank-deficient (exactly
+#: repeated homographies give ~1e-16; a real session >= 1e-3).
+RANK_TOL = 1e-6
+#: Largest accepted sigma(fx)/fx and sigma(fy)/fy of a solution (a usable calibration has
+#: 0.01-1 %; :attr:`CalibrationParams.max_focal_rel_sigma` warns from 1 %).
+MAX_REL_SIGMA_FOCAL = 0.1
+#: Fewest common dots for two views to be compared.
+_MIN_COMMON = 4
 
 
 def view_tilts_deg(rt_cam_board: np.ndarray) -> np.ndarray:
@@ -93,3 +128,174 @@ def session_warnings(q_inliers: np.ndarray, rt_cam_board: np.ndarray, image_size
                        f"knot cells hold data (< {100 * params.spline_coverage:.0f}%): the spline is held by the "
                        f"regulariser there; cover the whole image or use opencv8")
     return out
+
+
+def _common_rms(pa, qa, pb, qb) -> float:
+    """RMS per point of the pixel difference over the points two views share (inf if < 4)."""
+    common, ia, ib = np.intersect1d(np.asarray(pa), np.asarray(pb), return_indices=True)
+    if len(common) < _MIN_COMMON:
+        return float("inf")
+    d = np.asarray(qa, float)[ia] - np.asarray(qb, float)[ib]
+    ok = np.all(np.isfinite(d), axis=1)
+    if ok.sum() < _MIN_COMMON:
+        return float("inf")
+    return float(np.sqrt(np.mean(np.sum(d[ok] ** 2, axis=1))))
+
+
+def distinct_views(point_index, q, tol_px: float = SAME_VIEW_PX) -> list[int]:
+    """Indices of one representative per group of views that are the same view.
+
+    Parameters
+    ----------
+    point_index : sequence of V (N_v,) int
+        Target point of each observation.
+    q : sequence of V (N_v, 2) float, pixels
+    tol_px : float, pixels
+        Views closer than this (RMS per point over their common points) are one view.
+
+    Returns
+    -------
+    list of int
+        The first view of each group, in input order.
+    """
+    reps: list[int] = []
+    for v in range(len(q)):
+        if len(q[v]) == 0:
+            continue
+        if not any(_common_rms(point_index[v], q[v], point_index[r], q[r]) < tol_px for r in reps):
+            reps.append(v)
+    return reps
+
+
+def zhang_constraint_rank(homographies, image_size: tuple[int, int]) -> tuple[int, float]:
+    """Numerical rank of Zhang's linear system for ``B = K^-T K^-1`` (with zero skew).
+
+    Parameters
+    ----------
+    homographies : sequence of (3, 3) float
+        Board (x, y, 1), mm -> pixel (u, v, 1), one per view.
+    image_size : (int, int)
+        ``(width, height)``, pixels (used to condition: pixels are centred and scaled by the
+        larger side before the system is built).
+
+    Returns
+    -------
+    rank : int
+        Of the 6 unknowns of ``b``; 5 determines ``fx, fy, cx, cy``.
+    ratio : float
+        Second-smallest over largest singular value (0 when fewer than 5 rows).
+    """
+    w, h = image_size
+    s = float(max(w, h))
+    Ninv = np.linalg.inv(np.array([[s, 0.0, (w - 1) / 2.0], [0.0, s, (h - 1) / 2.0], [0.0, 0.0, 1.0]]))
+
+    def v(H, i, j):
+        return np.array([H[0, i] * H[0, j], H[0, i] * H[1, j] + H[1, i] * H[0, j], H[1, i] * H[1, j],
+                         H[2, i] * H[0, j] + H[0, i] * H[2, j], H[2, i] * H[1, j] + H[1, i] * H[2, j],
+                         H[2, i] * H[2, j]])
+
+    rows = [np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])]  # zero skew: B12 = 0
+    for H in homographies:
+        Hn = Ninv @ np.asarray(H, float)
+        Hn = Hn / np.linalg.norm(Hn[:, :2])
+        rows += [v(Hn, 0, 1), v(Hn, 0, 0) - v(Hn, 1, 1)]
+    V = np.array([r / np.linalg.norm(r) if np.linalg.norm(r) > 0 else r for r in rows])
+    sv = np.linalg.svd(V, compute_uv=False)
+    if len(sv) < 6 or not np.all(np.isfinite(sv)) or sv[0] == 0:
+        return int(np.sum(sv > RANK_TOL * (sv[0] if len(sv) else 1))), 0.0
+    ratio = float(sv[-2] / sv[0])
+    return int(np.sum(sv > RANK_TOL * sv[0])), ratio
+
+
+def session_degeneracy(observations, points: np.ndarray, focal_given: bool = False) -> str | None:
+    """Why these views cannot determine the intrinsics, or None.
+
+    Parameters
+    ----------
+    observations : Observations
+    points : (P, 3) float, mm, board frame
+        Target points (planar, z = 0).
+    focal_given : bool
+        The focal length is fixed by the caller: one distinct view is then enough for Zhang's
+        rank (only the principal point remains), so the rank test is skipped.
+    """
+    from .zhang import homography_dlt
+
+    obs = observations
+    used = [v for v in range(obs.n_views) if len(obs.q[v])]
+    if not used:
+        return "no view holds a target point"
+    reps = distinct_views([obs.point_index[v] for v in used], [obs.q[v] for v in used])
+    reps = [used[i] for i in reps]
+    if len(used) > 1 and len(reps) == 1:
+        return (f"the {len(used)} views are one view (every dot within {SAME_VIEW_PX:g} px of its position in the "
+                f"first view): move the target or the camera between views")
+    if focal_given:
+        return None
+    P = np.asarray(points, float)
+    Hs = []
+    for v in reps:
+        pi = np.asarray(obs.point_index[v])
+        if len(pi) < 4:
+            continue
+        H = homography_dlt(P[pi, :2], np.asarray(obs.q[v], float))
+        if H is not None:
+            Hs.append(H)
+    if not Hs:
+        return None
+    rank, ratio = zhang_constraint_rank(Hs, obs.image_size)
+    if rank < 3:
+        return (f"the {len(reps)} distinct view(s) constrain only {max(rank - 1, 0)} of the pinhole parameters "
+                f"(rank {rank} of Zhang's system; fx and fy need 3 even with the principal point at the image "
+                f"centre): add views at other tilts")
+    return None
+
+
+def solution_degeneracy(sigma: dict, camera) -> str | None:
+    """Why a solved calibration is not determined by its data, or None.
+
+    Parameters
+    ----------
+    sigma : dict of str -> float
+        1-sigma of each intrinsic (``fx``, ``fy``, ``cx``, ``cy``, ...), pixels (empty for the
+        splined model: not checked).
+    camera : Camera
+        The solution.
+    """
+    if not sigma:
+        return None
+    for k in ("fx", "fy", "cx", "cy"):
+        if k in sigma and not np.isfinite(sigma[k]):
+            return f"sigma({k}) is not finite: the views do not determine the intrinsics (singular normal equations)"
+    for k, f in (("fx", camera.fx), ("fy", camera.fy)):
+        if k in sigma and sigma[k] > MAX_REL_SIGMA_FOCAL * abs(f):
+            return (f"sigma({k}) = {sigma[k]:.3g} px is {100 * sigma[k] / abs(f):.0f} % of {k} = {f:.1f} px "
+                    f"(> {100 * MAX_REL_SIGMA_FOCAL:.0f} %): the views do not determine the focal length; "
+                    f"add views at 30-50 deg tilt")
+    return None
+
+
+def rig_degeneracy(left, right, names=None) -> str | None:
+    """Why a set of stereo pairs cannot give a rig, or None.
+
+    Parameters
+    ----------
+    left, right : Observations-like
+        ``point_index`` and ``q`` per pair (same number of pairs, same order).
+    names : sequence of str, optional
+        Pair names for the message.
+    """
+    n = min(len(left.q), len(right.q))
+    compared = same = 0
+    for v in range(n):
+        if len(left.q[v]) == 0 or len(right.q[v]) == 0:
+            continue
+        d = _common_rms(left.point_index[v], left.q[v], right.point_index[v], right.q[v])
+        if not np.isfinite(d):
+            continue
+        compared += 1
+        same += d < SAME_VIEW_PX
+    if compared and same == compared:
+        return (f"the left and right images are the same in all {compared} pair(s) (every dot within {SAME_VIEW_PX:g} px): "
+                f"give each camera's own images (the baseline would be 0)")
+    return None

@@ -199,7 +199,21 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
 
 def calibrate_detections(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
                          jobs: int = 1) -> tuple[CalibrationResult, list[str]]:
-    """Calibrate, with the image re-localisation loop when the images are readable."""
+    """Calibrate, with the image re-localisation loop when the images are readable.
+
+    Raises
+    ------
+    DegenerateSessionError
+        When the views cannot determine the model (:func:`.checks.session_degeneracy` before
+        the solve, :func:`.checks.solution_degeneracy` after it): identical views, a
+        rank-deficient problem, a focal length whose sigma exceeds 10 % of itself.
+    """
+    from ..errors import DegenerateSessionError
+    from .checks import session_degeneracy, solution_degeneracy
+
+    why = session_degeneracy(obs, target.points, focal_given=params.focal is not None)
+    if why:
+        raise DegenerateSessionError(f"degenerate session: {why}")
     notes: list[str] = []
     reloc = None
     if params.max_iterations > 0:
@@ -209,7 +223,11 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
             reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs)
         else:
             notes.append("images not readable: re-localisation loop skipped (calibrated on the detected centres)")
-    return calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size), notes
+    result = calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size)
+    why = solution_degeneracy(result.sigma, result.camera)
+    if why:
+        raise DegenerateSessionError(f"degenerate session: {why}")
+    return result, notes
 
 
 def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model: str = "opencv5",
@@ -228,6 +246,7 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     dict with ``result`` (CalibrationResult), ``summary`` (str), ``notes`` (list of str),
     ``written`` (list of paths) and ``timings_s`` (dict).
     """
+    from ..fileio import OutputSet
     from ..targets.model import read_target
     from .export import write_outputs
     from .report import summary_text, write_report
@@ -270,11 +289,14 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     notes += n3
     t_cal = time.perf_counter() - t0 - t_det
     inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": notes}
-    out = write_outputs(result, output, exports=exports, inputs=inputs_rec)
+    # every output (camera files, exports, report) is one set: written to temporaries, then
+    # renamed together; a failure anywhere leaves the previous outputs as they were
+    with OutputSet() as oset:
+        out = write_outputs(result, output, exports=exports, inputs=inputs_rec, output_set=oset)
+        index = oset.add_folder(report, lambda d: write_report(result, d, truth=truth)) if report else None
+        oset.commit()
     notes += [f"--export {k} skipped: {v}" for k, v in out["skipped"].items()]
-    written = list(out["written"])
-    if report:
-        written.append(str(write_report(result, report, truth=truth)))
+    written = list(out["written"]) + ([str(index)] if index else [])
     return {"result": result, "summary": summary_text(result, truth), "notes": notes, "written": written,
             "timings_s": {"detect": t_det, "calibrate": t_cal, "total": time.perf_counter() - t0},
             "observations": obs, "target": target}

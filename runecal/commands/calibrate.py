@@ -20,6 +20,13 @@ rejection with its reason and warnings about weak sessions.
 
 An input ending in .json is read as detections.json (the re-localisation loop then needs
 the images it names to be readable; otherwise it is skipped with a warning).
+
+Files: no output may be a file this command reads (-o det.yaml next to det.json, or -o T.yaml
+next to the target T.json, is refused). Earlier outputs (camera.yaml, a runecal camera.json,
+camera.cameramodel, the report) are replaced, all together and only when the run succeeds;
+an existing camera.json that is not a runecal calibration is kept unless --force. Images above
+--max-pixels are refused from their header. A session whose views cannot determine the
+camera (identical views, singular problem, sigma(f) > 10 % of f) fails with the reason.
 """
 
 from __future__ import annotations
@@ -59,6 +66,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
                         help="also write ROS camera_info / Kalibr camchain YAML (repeatable)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ..fileio import add_force_argument
+    from ..imageio import add_max_pixels_argument
+
+    add_max_pixels_argument(parser)
+    add_force_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,6 +86,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"-o must name a .yaml (or .xml) camera file, got {args.output}")
     if Path(args.output).suffix.lower() == ".json":
         raise ValueError("-o must be the .yaml camera file; camera.json is written next to it")
+    from ..calibrate.export import CALIBRATION_FORMAT, output_paths
+    from ..fileio import check_outputs, check_replaceable, input_files
+    from ..imageio import set_max_pixels
+
+    set_max_pixels(args.max_pixels)
+    outs = output_paths(args.output, tuple(args.export))
+    check_outputs(outs, input_files([args.target, *args.inputs]))
+    check_replaceable(outs[1], [CALIBRATION_FORMAT], args.force, what="calibration")
     out = calibrate_inputs(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
                            focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
                            deformation=args.deformation, measured_scale=args.measured_scale,

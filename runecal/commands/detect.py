@@ -14,6 +14,12 @@ and original numbering), rotation, errors, erasures, margin, homography, pose an
 reported and skipped. Prints one summary line per image with --verbose, and a total:
 
     detect: 12 images, 12 with tags, 24 tags, 0 skipped -> detections.json
+
+Files: -o (and the --draw overlays) may not be a file this command reads (the target, the
+camera, an image); an existing -o that is not a runecal detections file is kept unless --force.
+The outputs are written together, and only when the run succeeds: if no image can be read, or
+an overlay cannot be written, the previous files stay as they were. Images above --max-pixels
+(default 250 MP) are refused from their header, before decoding.
 """
 
 from __future__ import annotations
@@ -36,20 +42,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--draw", metavar="DIR", help="write overlays (dots, ids, slots) into DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", "-v", action="store_true", help="one line per image")
+    from ..fileio import add_force_argument
+    from ..imageio import add_max_pixels_argument
+
+    add_max_pixels_argument(p)
+    add_force_argument(p)
 
 
 def run(args) -> int:
     import sys
+    from pathlib import Path
 
     from ..camera import read_camera
-    from ..detect.io import write_detections, write_overlay
+    from ..detect.io import FORMAT, detections_to_dict, draw_detections
     from ..detect.pipeline import DetectParams, detect_paths, list_images, read_image
     from ..errors import DetectionError
+    from ..fileio import OutputSet, check_outputs, check_replaceable, input_files, json_text
+    from ..imageio import set_max_pixels
     from ..targets import read_target
 
     args.jobs = resolve_jobs(args.jobs)
-    if args.focal is not None and not args.focal > 0:
+    if args.focal is not None and not (args.focal > 0 and args.focal < float("inf")):
         raise ValueError(f"--focal must be a positive number of pixels, got {args.focal}")
+    set_max_pixels(args.max_pixels)
     target = read_target(args.target)
     if target.kind != "rune" or not target.tags:
         raise ValueError(f"{args.target} is not a RUNE target (kind {target.kind!r})")
@@ -57,12 +72,12 @@ def run(args) -> int:
     files = list_images(args.images)
     if not files:
         raise ValueError("no image files found in " + " ".join(args.images))
+    overlays = {f: Path(args.draw) / (Path(f).stem + ".detect.png") for f in files} if args.draw else {}
+    check_outputs([args.output, *overlays.values()], input_files([args.target, args.camera, *files]))
+    check_replaceable(args.output, [FORMAT], args.force, what="detections file")
     params = DetectParams()
     dets = detect_paths(files, target, camera=camera, focal=args.focal, params=params,
                         jobs=args.jobs, progress=not args.no_progress)
-    cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
-    write_detections(args.output, dets, target, params, target_path=args.target, camera=camera,
-                     command=cmd)
     n_tags = sum(len(d.tags) for d in dets)
     n_skip = sum(d.skipped for d in dets)
     for d in dets:
@@ -71,13 +86,30 @@ def run(args) -> int:
         elif args.verbose:
             ids = ", ".join(f"{t.family}:{t.id}" for t in d.tags) or d.reason
             print(f"{d.path}: {len(d.tags)} tags ({ids}), {d.timings_ms.get('total', 0):.1f} ms")
-    if args.draw:
+    if n_skip == len(dets):
+        raise DetectionError(f"no image could be read ({dets[0].reason}); nothing written")
+    cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
+    # detections.json and the overlays are one output set: a failure leaves the old ones
+    with OutputSet() as out:
+        out.add(args.output, json_text(detections_to_dict(dets, target, params, target_path=args.target,
+                                                          camera=camera, command=cmd)))
         for d in dets:
+            if d.skipped or not args.draw:
+                continue
             img = read_image(d.path)
-            if img is not None and not d.skipped:
-                write_overlay(args.draw, d, img, target)
+            if img is None:
+                continue
+
+            def png(tmp, d=d, img=img):
+                import cv2
+
+                ok, buf = cv2.imencode(".png", draw_detections(img, d, target))
+                if not ok:
+                    raise DetectionError(f"cannot encode the overlay of {d.path}")
+                tmp.write_bytes(buf.tobytes())
+
+            out.add(overlays[d.path], png)
+        out.commit()
     print(f"detect: {len(dets)} images, {sum(bool(d) for d in dets)} with tags, {n_tags} tags, "
           f"{n_skip} skipped -> {args.output}")
-    if n_skip == len(dets):
-        raise DetectionError("no image could be read")
     return 0

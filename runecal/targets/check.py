@@ -22,12 +22,7 @@ import numpy as np
 from .layout import N_SECTORS, n_layers, tag_dots
 from .model import RING_TO_DOT, Target, read_target
 
-__all__ = ["TargetCheck", "check_target", "check_geometry", "validate_target", "structure_problems",
-           "LOAD_TOL_DOT_FRACTION"]
-
-#: On load (:func:`validate_target`), a dot may sit up to this fraction of its radius from the
-#: RUNE geometry of its tag (hand-edited or measured positions); ``target check`` uses 1e-6 mm.
-LOAD_TOL_DOT_FRACTION = 0.1
+__all__ = ["TargetCheck", "check_target", "check_geometry", "validate_target", "structure_problems"]
 
 
 @dataclass(frozen=True)
@@ -195,19 +190,14 @@ def structure_problems(target: Target) -> list[str]:
 
 
 def validate_target(target: Target) -> str | None:
-    """The first reason ``target`` cannot be used, or None.
+    """The first reason ``target`` cannot be used by any command, or None.
 
-    The checks of ``runecal target check`` on the description alone (:func:`check_geometry`:
-    codes, distinct ids, dots on the sheet, tags apart), after :func:`structure_problems`; a
-    dot may lie up to :data:`LOAD_TOL_DOT_FRACTION` of its radius off its tag's geometry.
+    :func:`structure_problems`: the checks every command applies on load and ``target check``
+    applies first. The print checks (dots are exactly the codeword's geometry, codes read
+    back clean, the SVG and PDF agree) stay with ``target check``: a target whose dots were
+    measured rather than designed is still usable.
     """
     probs = structure_problems(target)
-    if probs:
-        return probs[0]
-    tol = 1e-6
-    if target.kind == "rune" and len(target.dot_radius):
-        tol = max(tol, LOAD_TOL_DOT_FRACTION * float(np.min(target.dot_radius)))
-    _, probs, _ = check_geometry(target, tol=tol)
     return probs[0] if probs else None
 
 

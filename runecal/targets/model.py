@@ -212,10 +212,11 @@ def read_target(path: str | Path, validate: bool = True) -> Target:
     ----------
     path : path-like
     validate : bool, default True
-        Refuse a target that ``runecal target check`` would reject on its JSON alone
-        (:func:`runecal.targets.check.validate_target`: non-finite or non-positive values,
-        duplicate ids, dots that are not a clean codeword of their tag, ...). Every command
-        reads targets this way; ``target check`` itself reads with False and lists every problem.
+        Refuse a target no command can use (:func:`runecal.targets.check.validate_target`:
+        non-finite or non-positive sizes, radii and coordinates, duplicate tag ids, layers,
+        sectors or symbols out of range), the first checks of ``runecal target check``. Every
+        command reads targets this way; ``target check`` itself reads with False and lists
+        every problem.
 
     Raises
     ------
