@@ -29,6 +29,7 @@ COMMANDS = [
     ("detect", "runecal.commands.detect"),
     ("calibrate", "runecal.commands.calibrate"),
     ("stereo", "runecal.commands.stereo"),
+    ("rig", "runecal.commands.rig"),
     ("chessboard", "runecal.commands.chessboard"),
     ("compare", "runecal.commands.compare"),
     ("demo", "runecal.commands.demo"),
