@@ -32,6 +32,7 @@ COMMANDS = [
     ("rig", "runecal.commands.rig"),
     ("chessboard", "runecal.commands.chessboard"),
     ("compare", "runecal.commands.compare"),
+    ("check", "runecal.commands.check"),
     ("demo", "runecal.commands.demo"),
 ]
 

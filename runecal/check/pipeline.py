@@ -1,0 +1,348 @@
+"""The ``runecal check`` workflow: camera file(s) + photos -> detections -> check -> outputs.
+
+Stages
+------
+1. Read the calibration: ``camera.yaml`` and, next to it, ``camera.json`` (full covariance of
+   the intrinsics) and ``camera.cameramodel`` (mrcal, for the projection uncertainty); or a
+   ``rig.yaml`` (its two cameras, their sigmas, the rig transform and its sigmas).
+2. Detect the target in the given image files with the calibration's camera
+   (:func:`runecal.detect.detect_paths`), or read a ``detections.json``.
+3. Check (:func:`runecal.check.check_observations`): pose-only fit, global and spatial tests.
+4. When the photos suffice, re-estimate the intrinsics (:func:`runecal.calibrate.pipeline.
+   calibrate_detections`, the same lens model and the re-localisation loop when the images are
+   readable), the parameter test, and the projection difference (:mod:`runecal.compare`).
+5. Rig: the rig transform re-estimated with the intrinsics fixed (:mod:`runecal.check.rig`).
+6. Outputs: ``--json``, ``--report``, written atomically; the verdict decides the exit status.
+
+The file lists come from the caller (the command expands folders); nothing here globs.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import CalibrationError, InputFileError
+from .core import EXIT_CODES, VERDICTS, CheckParams, ParamTest, Reference, check_observations, reference_from_camera
+
+__all__ = ["read_reference", "observations_for_check", "relocalized", "check_camera", "check_inputs", "worst_verdict"]
+
+
+def worst_verdict(verdicts: Sequence[str]) -> str:
+    """The worst of several verdicts (invalid > degraded > consistent)."""
+    return max(verdicts, key=VERDICTS.index) if verdicts else "invalid"
+
+
+def read_reference(camera_path: str | Path) -> tuple[Reference, dict | None, Path | None]:
+    """Stage 1: the calibration in ``camera_path`` and its siblings.
+
+    Returns
+    -------
+    reference : Reference
+    calibration_json : dict or None
+        ``<stem>.json`` when it is a runecal calibration document.
+    cameramodel : Path or None
+        ``<stem>.cameramodel`` when present.
+    """
+    from ..camera import read_camera
+    from ..fileio import read_json
+
+    p = Path(camera_path)
+    cam = read_camera(p)
+    doc = None
+    js = p.with_suffix(".json")
+    if js.is_file() and js != p:
+        try:
+            d = read_json(js, what="calibration file")
+        except InputFileError:
+            d = None
+        if isinstance(d, dict) and d.get("format") == "runecal-calibration-1":
+            doc = d
+    cm = p.with_suffix(".cameramodel")
+    return reference_from_camera(cam, doc), doc, (cm if cm.is_file() else None)
+
+
+def observations_for_check(inputs: Sequence[str], target, camera, jobs: int = 1, progress: bool = True):
+    """Stage 2: observations of the target in image files (or one detections.json).
+
+    Returns
+    -------
+    observations : Observations
+        Views where the target was found (possibly none).
+    paths : list of str
+        Their image paths.
+    notes : list of str
+        One per image without the target.
+    n_images : int
+    """
+    from ..calibrate.observations import Observations, observations_from_detections
+    from ..calibrate.pipeline import observations_from_image_detections
+
+    jsons = [p for p in inputs if str(p).lower().endswith(".json")]
+    notes: list[str] = []
+    if jsons:
+        if len(jsons) != len(inputs) or len(jsons) > 1:
+            raise ValueError("give either one detections.json or images, not both")
+        from ..detect.io import read_detections
+
+        d = read_detections(jsons[0])
+        try:
+            obs = observations_from_detections(d, target)
+        except ValueError as e:
+            raise InputFileError(f"{jsons[0]}: {e}") from None
+        keep = [v for v in range(obs.n_views) if len(obs.q[v])]
+        notes += [f"{obs.names[v]}: no target dots in detections" for v in range(obs.n_views) if not len(obs.q[v])]
+        n_images = obs.n_views
+        obs = obs.select([np.ones(len(a), bool) for a in obs.q], views=keep)
+        base = Path(jsons[0]).parent
+        paths = [p if Path(p).is_absolute() or Path(p).is_file() else str(base / p) for p in obs.names]
+        return obs, paths, notes, n_images
+    from ..detect.pipeline import detect_paths
+
+    dets = detect_paths(list(inputs), target, camera=camera, jobs=jobs, progress=progress)
+    unread = [d for d in dets if d.skipped]
+    if unread and len(unread) == len(dets):
+        raise InputFileError(f"no readable image ({unread[0].path}: {unread[0].reason})")
+    try:
+        obs, paths, notes = observations_from_image_detections(dets, target)
+    except CalibrationError:
+        notes = [f"{d.path}: no target found ({d.reason or 'no dots'})" for d in dets]
+        obs, paths = Observations(point_index=(), q=(), image_size=camera.size), []
+    return obs, list(paths), notes, len(dets)
+
+
+def _recalibrate(ref: Reference, obs, target, paths, jobs: int, k_sigma: float, relocalize: bool):
+    """Stage 4's calibration of the new photos, or a falsy ParamTest saying why there is none."""
+    from dataclasses import replace
+
+    from ..calibrate.pipeline import calibrate_detections
+    from ..calibrate.solve import CalibrationParams
+
+    model = ref.camera.extra.get("lens_model")
+    model = model if model in ("opencv5", "opencv8", "opencv12") else ref.camera.lens_model
+    if model not in ("opencv5", "opencv8", "opencv12"):
+        return ParamTest(reason=f"lens model {model} cannot be re-estimated here (opencv5/8/12 only)")
+    cp = CalibrationParams(model=model, k_sigma=k_sigma, focal=ref.camera.fx)
+    if obs.n_views < cp.min_views:
+        return ParamTest(reason=f"the new photos do not suffice to re-estimate the intrinsics: {obs.n_views} views "
+                                f"with the target (< {cp.min_views})")
+    if not relocalize:
+        cp = replace(cp, max_iterations=0)
+    try:
+        result, _ = calibrate_detections(obs, target, cp, paths if relocalize else None, jobs=jobs)
+    except (CalibrationError, ValueError) as e:
+        return ParamTest(reason=f"the new photos do not suffice to re-estimate the intrinsics: {e}")
+    return result
+
+
+def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, cameramodel=None,
+                 recalibrate: bool = True, relocalize: bool = True, jobs: int = 1, label: str = "camera"):
+    """Stages 3-4 for one camera.
+
+    Returns
+    -------
+    result : CheckResult
+    comparison : runecal.compare.Comparison or None
+        Calibration against the re-estimate (projection difference), when there is one.
+    recalibration : CalibrationResult or None
+    """
+    from ..calibrate.solve import CalibrationResult
+
+    recal = None
+    if recalibrate:
+        recal = _recalibrate(ref, obs, target, paths, jobs, params.k_sigma, relocalize)
+    obs_c, notes = obs, []
+    if relocalize and obs.n_views:
+        obs_c, notes = relocalized(ref, obs, target, paths, params, jobs)
+    res = check_observations(ref, obs_c, target.points, params, recalibration=recal)
+    for n in notes:
+        res = _with_note(res, n)
+    comp = None
+    if isinstance(recal, CalibrationResult):
+        from ..compare import CompareParams, compare_sessions, load_session, session_from_camera, session_from_result
+
+        try:
+            a = load_session(cameramodel, "calibration") if cameramodel is not None else \
+                session_from_camera(ref.camera, "calibration")
+            comp = compare_sessions(a, session_from_result(recal, "new photos"), CompareParams(gridn_width=40))
+        except (ValueError, InputFileError) as e:
+            res = _with_note(res, f"projection difference not computed: {e}")
+    return res, comp, (recal if isinstance(recal, CalibrationResult) else None)
+
+
+def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, jobs: int = 1):
+    """The dots re-localised as the calibration's own were (one pass of its loop's image step).
+
+    ``runecal calibrate`` measures its noise on dots re-localised with its model (the
+    re-localisation loop), which are more accurate than the detector's centres; testing the
+    detector's centres against that noise would flag every session. So the dots of the new
+    photos are re-localised once with the calibration's camera and the poses of a first
+    pose-only fit (:func:`runecal.calibrate.relocalize.image_relocalizer`).
+
+    Returns
+    -------
+    observations : Observations
+        Same views; dots that did not re-localise dropped.
+    notes : list of str
+    """
+    from ..calibrate.relocalize import image_relocalizer
+    from .core import fit_poses
+
+    if not all(Path(p).is_file() for p in paths):
+        return obs, ["images not readable: dots not re-localised (the detector's centres are tested against "
+                     "the calibration's re-localised noise level)"]
+    fit = fit_poses(ref.camera, obs, target.points, params)
+    hook = image_relocalizer(list(paths), target, obs, jobs=jobs)
+    return hook(ref.camera, fit.rt_cam_board), []
+
+
+def _with_note(res, note: str):
+    from dataclasses import replace
+
+    return replace(res, notes=tuple(res.notes) + (note,))
+
+
+def _comparison_summary(comp) -> dict:
+    st = comp.pdiff.stats("all")
+    sig = comp.significance()
+    out = {"method": "mrcal.projection_diff", "fit": comp.pdiff.fit_description,
+           "rotation_deg": comp.pdiff.rotation_deg, "median_px": st["median"], "p95_px": st["p95"],
+           "max_px": st["max"]}
+    if sig is not None:
+        from ..compare import RAYLEIGH_95
+
+        out["fraction_significant_95"] = float(np.mean(sig > RAYLEIGH_95))
+    return out
+
+
+def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], target_path: str | None = None,
+                 rig_path: str | None = None, params: CheckParams = CheckParams(), report: str | None = None,
+                 json_out: str | None = None, jobs: int = 1, progress: bool = True, recalibrate: bool = True,
+                 relocalize: bool = True, pair_by: str = "auto", argv: list[str] | None = None) -> dict:
+    """The whole ``runecal check`` (see the module docstring).
+
+    Parameters
+    ----------
+    camera_path : str or None
+        The camera file (mono); None with ``rig_path``.
+    inputs : dict str -> list of str
+        Image files (or one detections.json) per camera: ``{"camera": [...]}`` for a mono
+        check, ``{"left": [...], "right": [...]}`` for a rig.
+    target_path : str, optional
+        Target JSON; default the one the calibration names (camera.json ``inputs.target``).
+    rig_path : str, optional
+        ``rig.yaml`` (``runecal stereo``).
+
+    Returns
+    -------
+    dict with ``verdict``, ``exit_code``, ``results`` (name -> CheckResult), ``rig``
+    (RigCheck or None), ``summary`` (str), ``document`` (dict, as written with --json),
+    ``written`` (list of str).
+
+    Raises
+    ------
+    ValueError, InputFileError
+        Bad arguments or inputs (the CLI exits 2).
+    """
+    from .. import __version__
+    from ..targets.model import read_target
+    from .report import result_to_dict, summary_text, write_report
+
+    t0 = time.perf_counter()
+    if (camera_path is None) == (rig_path is None):
+        raise ValueError("give a camera file or --rig, not both")
+    refs: dict[str, tuple[Reference, Path | None]] = {}
+    calib_doc = None
+    rig_a = None
+    if rig_path is not None:
+        from .rig import references_from_rig
+
+        rig_a, refs_rig = references_from_rig(rig_path)
+        refs = {k: (v, None) for k, v in refs_rig.items()}
+        calib_doc = rig_a.extra
+    else:
+        ref, calib_doc, cm = read_reference(camera_path)
+        refs = {"camera": (ref, cm)}
+    missing = [k for k in refs if not inputs.get(k)]
+    if missing:
+        raise ValueError(f"no images given for {', '.join(missing)}")
+    extra = [k for k in inputs if k not in refs]
+    if extra:
+        raise ValueError(f"images given for unknown camera(s) {', '.join(extra)} (have: {', '.join(refs)})")
+    if target_path is None:
+        tp = None
+        if isinstance(calib_doc, dict):
+            from .rig import parse_inputs_field
+
+            ins = parse_inputs_field(calib_doc.get("inputs"))
+            if ins is not None and isinstance(ins.get("target"), str):
+                tp = ins["target"]
+        if tp is None or not Path(tp).is_file():
+            raise ValueError("give --target (the calibration does not name a readable target file)")
+        target_path = tp
+    target = read_target(target_path)
+    if target.kind != "rune":
+        raise InputFileError(f"{target_path}: check needs a RUNE target")
+    results, comps, recals, obs_all, paths_all, notes = {}, {}, {}, {}, {}, []
+    for name, (ref, cm) in refs.items():
+        obs, paths, nn, n_img = observations_for_check(inputs[name], target, ref.camera, jobs=jobs, progress=progress)
+        if n_img == 0:
+            raise InputFileError(f"no images found for {name} in " + ", ".join(map(str, inputs[name])))
+        if obs.n_views and tuple(obs.image_size) != tuple(ref.camera.size):
+            raise InputFileError(f"the {name} images are {obs.image_size[0]}x{obs.image_size[1]}, the calibration "
+                                 f"is for {ref.camera.size[0]}x{ref.camera.size[1]}")
+        notes += nn
+        res, comp, recal = check_camera(ref, obs, target, paths, params, cameramodel=cm, recalibrate=recalibrate,
+                                        relocalize=relocalize, jobs=jobs, label=name)
+        results[name], obs_all[name], paths_all[name] = res, obs, paths
+        if comp is not None:
+            comps[name] = comp
+        recals[name] = recal
+    rig_check = None
+    if rig_a is not None:
+        from .rig import check_rig_transform
+
+        rig_check = check_rig_transform(rig_a, obs_all["left"], paths_all["left"], obs_all["right"],
+                                        paths_all["right"], target.points, params, pair_by=pair_by)
+    verdicts = [r.verdict for r in results.values()] + ([rig_check.verdict] if rig_check is not None else [])
+    verdict = worst_verdict(verdicts)
+    reasons = [f"{n}: {r}" if len(results) > 1 else r for n, res in results.items() for r in res.reasons]
+    if rig_check is not None:
+        reasons += [f"rig: {r}" for r in rig_check.reasons]
+    text = "".join(summary_text(res, label=name if len(results) > 1 else "") for name, res in results.items())
+    for name, comp in comps.items():
+        s = _comparison_summary(comp)
+        text += (f"  projection difference ({name}, calibration vs new photos, {s['fit']}): median "
+                 f"{s['median_px']:.4f} px, 95% {s['p95_px']:.4f} px, max {s['max_px']:.4f} px"
+                 + (f"; significant (95%) on {100 * s['fraction_significant_95']:.1f}% of the image"
+                    if "fraction_significant_95" in s else "") + "\n")
+    if rig_check is not None:
+        text += rig_check.text() + "\n"
+    text += f"VERDICT: {verdict.upper()} (exit status {EXIT_CODES[verdict]})\n"
+    doc = {
+        "runecal": __version__, "format": "runecal-check-1", "verdict": verdict, "exit_code": EXIT_CODES[verdict],
+        "reasons": reasons,
+        "cameras": {n: {**result_to_dict(r), **({"projection_difference": _comparison_summary(comps[n])}
+                                                 if n in comps else {})} for n, r in results.items()},
+        "rig": None if rig_check is None else {**rig_check.to_dict(), "text": rig_check.text()},
+        "notes": notes,
+        "inputs": {"camera": camera_path, "rig": rig_path, "target": str(target_path),
+                   "images": {k: list(v) for k, v in inputs.items()},
+                   "command": " ".join(argv) if argv else None},
+        "parameters": {"recalibrate": recalibrate, "relocalize": relocalize, "pair_by": pair_by},
+        "exit_codes": dict(EXIT_CODES),
+    }
+    written: list[str] = []
+    if report:
+        written.append(str(write_report(report, results, doc, comps)))
+    if json_out:
+        from ..fileio import write_json
+
+        write_json(json_out, doc)
+        written.append(str(json_out))
+    doc["time_s"] = time.perf_counter() - t0
+    return {"verdict": verdict, "exit_code": EXIT_CODES[verdict], "results": results, "rig": rig_check,
+            "summary": text, "document": doc, "written": written, "notes": notes, "recalibrations": recals}
