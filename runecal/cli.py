@@ -124,6 +124,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"runecal {args._name}: terminated (SIGTERM)", file=sys.stderr)
         return EXIT_SIGTERM
     except Exception as e:  # one clear line, never a traceback (unless --debug)
+        from .signals import terminated
+
+        if terminated():  # SIGTERM's exception was swallowed (an at-fork hook); what failed is its effect
+            from .fileio import remove_own_temporaries
+
+            remove_own_temporaries()
+            print(f"runecal {args._name}: terminated (SIGTERM)", file=sys.stderr)
+            return EXIT_SIGTERM
         if args.debug:
             raise
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

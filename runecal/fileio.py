@@ -398,7 +398,7 @@ class OutputSet:
         if dest.exists() and not dest.is_dir():
             from .errors import OutputFileError
 
-            raise OutputFileError(f"cannot write the folder {dest}: a file of that name exists")
+            raise OutputFileError(f"cannot write the folder {dest}: it exists and is not a folder")
         tmp = self._new_tmp(dest, "dir-")
         tmp.mkdir()
         self._dirs.append(tmp)

@@ -122,12 +122,17 @@ class ImageHeader:
 
     def describe(self) -> str:
         kind = {1: "grey", 2: "grey+alpha", 3: "RGB", 4: "RGBA"}.get(self.channels, f"{self.channels}-channel")
-        return (f"{self.width} x {self.height} = {self.pixels / 1e6:.1f} MP ({self.bits}-bit {kind} {self.format}, "
+        return (f"{self.width} x {self.height} = {_count(self.pixels)} ({self.bits}-bit {kind} {self.format}, "
                 f"{_gb(self.decoded_bytes)} decoded)")
 
 
 def _gb(n: int) -> str:
-    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else (f"{n / 1e6:.0f} MB" if n >= 1e6 else f"{n / 1e3:.0f} KB")
+
+
+def _count(n: int) -> str:
+    """A pixel count: ``900.0 MP`` or, below 1 MP, ``8000 pixels``."""
+    return f"{n / 1e6:.1f} MP" if n >= 1e6 else f"{n} pixels"
 
 
 def _png(f, head: bytes) -> ImageHeader:
@@ -314,7 +319,7 @@ def check_header(path: str | os.PathLike, max_pixels: int | None = None) -> Imag
     if h is None:
         return None
     if h.pixels > limit:
-        raise ImageFileError(f"{path}: image is {h.describe()}, above the limit of {limit / 1e6:g} MP "
+        raise ImageFileError(f"{path}: image is {h.describe()}, above the limit of {_count(limit).replace('.0 MP', ' MP')} "
                              f"(--max-pixels {limit}); not decoded")
     if h.width < MIN_SIDE or h.height < MIN_SIDE:
         raise ImageFileError(f"{path}: image is {h.width} x {h.height} pixels, too small "
@@ -397,8 +402,8 @@ def read_image(path: str | os.PathLike, flags: str = "unchanged", max_pixels: in
         raise ImageFileError(f"cannot decode image {p}: {why}")
     h, w = img.shape[:2]
     if w * h > limit:  # a format without a header check
-        raise ImageFileError(f"{p}: image is {w} x {h} = {w * h / 1e6:.1f} MP, above the limit of "
-                             f"{limit / 1e6:g} MP (--max-pixels {limit})")
+        raise ImageFileError(f"{p}: image is {w} x {h} = {_count(w * h)}, above the limit of "
+                             f"{_count(limit)} (--max-pixels {limit})")
     if w < MIN_SIDE or h < MIN_SIDE:
         raise ImageFileError(f"{p}: image is {w} x {h} pixels, too small (at least {MIN_SIDE} x {MIN_SIDE})")
     return img

@@ -19,12 +19,20 @@ from typing import Iterator
 
 from .errors import Terminated
 
-__all__ = ["sigterm_handling", "stop_children", "EXIT_SIGTERM"]
+__all__ = ["sigterm_handling", "stop_children", "terminated", "EXIT_SIGTERM"]
 
 #: Exit status after SIGTERM (the shell's 128 + signal number).
 EXIT_SIGTERM = 128 + int(signal.SIGTERM)
 
 _owner_pid: int | None = None
+_received = False
+
+
+def terminated() -> bool:
+    """Whether SIGTERM reached this process during :func:`sigterm_handling` (the exception the
+    handler raises can be swallowed where Python ignores exceptions, e.g. in an at-fork hook;
+    the CLI then reads this flag)."""
+    return _received
 
 
 def _children_of(pid: int) -> list[int]:
@@ -60,11 +68,49 @@ def stop_children() -> None:
             os.kill(pid, signal.SIGTERM)
 
 
+_forking = False
+_pending = False
+
+
+def _before_fork() -> None:
+    global _forking
+    _forking = True
+
+
+def _after_fork_parent() -> None:
+    # Python ignores (and prints) an exception raised inside an at-fork hook, so a SIGTERM
+    # that arrived while a worker was being forked is delivered again once the fork is done
+    global _forking, _pending
+    _forking = False
+    if _pending:
+        _pending = False
+        import threading
+
+        # sent from another thread a moment later, so that the handler runs outside this hook
+        pid = os.getpid()
+        t = threading.Timer(0.02, os.kill, (pid, signal.SIGTERM))
+        t.daemon = True
+        t.start()
+
+
+def _after_fork_child() -> None:
+    global _forking, _pending
+    _forking = _pending = False
+
+
+os.register_at_fork(before=_before_fork, after_in_parent=_after_fork_parent, after_in_child=_after_fork_child)
+
+
 def _on_sigterm(signum, frame) -> None:
+    global _received, _pending
     if os.getpid() != _owner_pid:
         # a forked worker inherited this handler: end as the default action would
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGTERM)
+        return
+    _received = True
+    if _forking:
+        _pending = True
         return
     stop_children()
     raise Terminated()
@@ -79,7 +125,9 @@ def sigterm_handling() -> Iterator[None]:
     except ValueError:  # not the main thread
         yield
         return
+    global _received
     prev_owner, _owner_pid = _owner_pid, os.getpid()
+    _received = False
     try:
         yield
     finally:

@@ -37,7 +37,8 @@ from ..camera import R_from_r
 
 __all__ = ["view_tilts_deg", "coverage_counts", "session_warnings", "SAME_VIEW_PX", "RANK_TOL",
            "MAX_REL_SIGMA_FOCAL", "distinct_views", "zhang_constraint_rank", "session_degeneracy",
-           "solution_degeneracy", "rig_degeneracy"]
+           "solution_degeneracy", "rig_degeneracy", "RUNE43_MAX_ERRORS", "GEOMETRY_TOL_SPACING",
+           "tag_needs_geometry", "tags_to_drop"]
 
 #: Two views whose common dots differ by less than this RMS, pixels, are one view: the
 #: detector's centre noise is 0.01-0.1 px, a moved board or camera shifts dots by many pixels.
@@ -299,3 +300,90 @@ def rig_degeneracy(left, right, names=None) -> str | None:
         return (f"the left and right images are the same in all {compared} pair(s) (every dot within {SAME_VIEW_PX:g} px): "
                 f"give each camera's own images (the baseline would be 0)")
     return None
+
+
+# ------------------------------------------------------------------------------------------
+# RUNE-43 acceptance for calibration
+# ------------------------------------------------------------------------------------------
+
+#: A RUNE-43 tag decoded with more corrected errors than this is used by calibration only when
+#: the board geometry verifies it (:func:`tags_to_drop`). RUNE-43 (d = 13) corrects up to 6
+#: errors, but a word with 7 or more errors is miscorrected to a wrong codeword at distance
+#: >= 13 - t from it, i.e. with few "corrected" errors only when t is large; a uniformly
+#: random word decodes with <= 3 errors with probability 4.9e-5 (<= 6: 2.7e-2;
+#: reports/codes.md). RUNE-129 (d = 30) needs no bound: 0 wrong ids beyond capability.
+RUNE43_MAX_ERRORS = 3
+#: Geometry check: the tag's dots must lie within this fraction of its median image dot
+#: spacing of where the trusted tags of the same view put them (a wrong id moves the tag to
+#: another tag's place on the board, tens of spacings away).
+GEOMETRY_TOL_SPACING = 0.3
+#: Fewest trusted dots for the geometry check's homography.
+_MIN_TRUSTED_DOTS = 8
+
+
+def tag_needs_geometry(family: str, errors: int, guided: bool = False) -> bool:
+    """Whether a decoded tag must be verified by the board geometry before calibration uses it.
+
+    Board-guided tags (found at the place the layout predicts from a decoded neighbour) carry
+    that evidence already; RUNE-129 tags never need it; RUNE-43 tags above
+    :data:`RUNE43_MAX_ERRORS` do.
+    """
+    return (not guided) and family == "rune43" and int(errors) > RUNE43_MAX_ERRORS
+
+
+def tags_to_drop(tags, points: np.ndarray, camera=None) -> list[tuple[int, str]]:
+    """The tags of one view that calibration must not use, with the reason.
+
+    Parameters
+    ----------
+    tags : sequence of (family, id, errors, guided, point_index (N,) int, xy (N, 2) float px)
+        The view's decoded tags: target point of each dot and its image position.
+    points : (P, 3) float, mm, board frame
+        Target points.
+    camera : Camera, optional
+        The camera the detector used: image points are undistorted with it before the
+        homography is fitted (without one, pixels are used as they are).
+
+    Returns
+    -------
+    list of (position in ``tags``, reason)
+    """
+    from .zhang import homography_dlt
+
+    doubtful = [k for k, t in enumerate(tags) if tag_needs_geometry(t[0], t[2], t[3])]
+    if not doubtful:
+        return []
+    P = np.asarray(points, float)
+
+    def image_plane(xy):
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        return xy if camera is None else camera.unproject(xy)
+
+    trusted = [k for k in range(len(tags)) if k not in doubtful]
+    pi = np.concatenate([np.asarray(tags[k][4], int) for k in trusted]) if trusted else np.zeros(0, int)
+    xy = np.concatenate([np.asarray(tags[k][5], float).reshape(-1, 2) for k in trusted]) if trusted else np.zeros((0, 2))
+    ok = np.all(np.isfinite(xy), axis=1)
+    H = homography_dlt(P[pi[ok], :2], image_plane(xy[ok])) if ok.sum() >= _MIN_TRUSTED_DOTS else None
+    out = []
+    for k in doubtful:
+        fam, tid, err = tags[k][0], tags[k][1], int(tags[k][2])
+        head = f"{fam} tag {tid} decoded with {err} errors (> {RUNE43_MAX_ERRORS})"
+        if H is None:
+            out.append((k, f"{head}: no other tag in the view to verify its place; not used"))
+            continue
+        q = image_plane(tags[k][5])
+        pk = np.asarray(tags[k][4], int)
+        fin = np.all(np.isfinite(q), axis=1)
+        if fin.sum() < 4:
+            out.append((k, f"{head}: too few dots to verify; not used"))
+            continue
+        ph = np.c_[P[pk[fin], :2], np.ones(int(fin.sum()))] @ H.T
+        pred = ph[:, :2] / ph[:, 2:3]
+        err_px = np.linalg.norm(pred - q[fin], axis=1)
+        d = np.linalg.norm(q[fin][:, None] - q[fin][None], axis=2)
+        d[d == 0] = np.inf
+        spacing = float(np.median(d.min(axis=1)))
+        if not np.isfinite(spacing) or np.median(err_px) > GEOMETRY_TOL_SPACING * spacing:
+            out.append((k, f"{head}: its dots are {np.median(err_px) / spacing:.1f} dot spacings from where the "
+                           f"other tags place them; not used"))
+    return out

@@ -16,7 +16,7 @@ from ..errors import CalibrationError, InputFileError
 from .observations import Observations, observations_from_detections
 from .solve import CalibrationParams, CalibrationResult, calibrate
 
-__all__ = ["observations_from_image_detections", "detect_two_pass", "second_pass_better", "calibrate_detections",
+__all__ = ["observations_from_image_detections", "detect_two_pass", "read_fully", "second_pass_better", "calibrate_detections",
            "calibrate_inputs"]
 
 
@@ -32,6 +32,8 @@ def observations_from_image_detections(dets: Sequence, target) -> tuple[Observat
     notes : list of str
         One line per image left out, with the detector's reason.
     """
+    from .checks import tags_to_drop
+
     pi, qs, qe, names, notes, sizes = [], [], [], [], [], set()
     for d in dets:
         b = getattr(d, "board", None)
@@ -39,6 +41,14 @@ def observations_from_image_detections(dets: Sequence, target) -> tuple[Observat
             notes.append(f"{d.path}: no target found ({d.reason or 'no dots'})")
             continue
         ok = np.all(np.isfinite(b.xy), axis=1)
+        # RUNE-43 tags read with many corrected errors only when the geometry confirms them
+        evid = [(t.family, t.id, t.errors, getattr(t, "guided", False), t.dot_index, t.xy) for t in d.tags]
+        for k, why in tags_to_drop(evid, target.points, getattr(d, "camera", None)):
+            ok &= ~np.isin(np.asarray(b.point_index), np.asarray(d.tags[k].dot_index))
+            notes.append(f"{d.path}: {why}")
+        if not ok.any():
+            notes.append(f"{d.path}: no target dots left")
+            continue
         idx = np.asarray(b.point_index)[ok]
         _, first = np.unique(idx, return_index=True)
         pi.append(idx[first])
@@ -53,6 +63,50 @@ def observations_from_image_detections(dets: Sequence, target) -> tuple[Observat
     obs = Observations(point_index=tuple(pi), q=tuple(qs), image_size=sizes.pop(), names=tuple(names),
                        q_ellipse=tuple(qe))
     return obs, names, notes
+
+
+def _drop_unverified_tags(doc: dict, target) -> list[str]:
+    """Remove from a detections.json document (in place) the dots of tags that
+    :func:`.checks.tags_to_drop` rejects; one note per tag removed."""
+    from ..camera import Camera
+    from .checks import tags_to_drop
+
+    notes = []
+    for im in doc.get("images", []):
+        evid, keep = [], []
+        for tag in im.get("tags", []):
+            ti = target.tag_index(tag.get("family"), int(tag.get("id", -1)))
+            dots = tag.get("dots", [])
+            if ti is None:
+                continue
+            k = [target.dot_index(ti, int(x["layer"]), int(x["sector"])) for x in dots]
+            xy = [x["xy"] if x.get("xy") is not None else [np.nan, np.nan] for x in dots]
+            m = [j for j, v in enumerate(k) if v is not None]
+            evid.append((tag["family"], int(tag["id"]), int(tag.get("errors", 0)), bool(tag.get("guided", False)),
+                         np.array([k[j] for j in m], int), np.array([xy[j] for j in m], float).reshape(-1, 2)))
+            keep.append(tag)
+        cam = None
+        c = im.get("camera")
+        if isinstance(c, dict) and c.get("K") is not None:
+            try:
+                cam = Camera(K=np.array(c["K"], float), dist=np.array(c.get("dist", []), float), size=tuple(c["size"]))
+            except (KeyError, TypeError, ValueError):
+                cam = None
+        drop = tags_to_drop(evid, target.points, cam)
+        if not drop:
+            continue
+        gone = set()
+        for k, why in drop:
+            gone |= set(evid[k][4].tolist())
+            notes.append(f"{im.get('path', '?')}: {why}")
+            keep[k]["dots"] = []
+        b = im.get("board")
+        if isinstance(b, dict) and b.get("point_index") is not None:
+            sel = [j for j, p in enumerate(b["point_index"]) if int(p) not in gone]
+            for key in ("point_index", "xy", "xy_ellipse"):
+                if b.get(key) is not None:
+                    b[key] = [b[key][j] for j in sel]
+    return notes
 
 
 def second_pass_better(n_tags_1: int, n_dots_1: int, n_tags_2: int, n_dots_2: int) -> bool:
@@ -130,6 +184,16 @@ def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int 
     return dets, len(lost), len(lost) - len(todo)
 
 
+def read_fully(det, target) -> bool:
+    """Whether a detection read every tag of ``target``, each with every dot expected in the
+    image and none in an empty slot: a second pass cannot add dots to it (see
+    :func:`detect_two_pass`)."""
+    tags = getattr(det, "tags", ())
+    if det.skipped or len(tags) != len(target.tags) or len({t.tag_index for t in tags}) != len(target.tags):
+        return False
+    return all(len(t.dot_index) >= t.n_expected and t.n_spurious == 0 for t in tags)
+
+
 def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
                     jobs: int = 1, progress: bool = True) -> tuple[list, list[str]]:
     """Detect without a camera, calibrate roughly, detect again with that camera.
@@ -147,6 +211,9 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     2.5 px; reports/exp_fig78.md).
     When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
     images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
+    Pass 2 skips the images pass 1 read fully (:func:`read_fully`: every tag, every expected dot):
+    it could only relabel their dots, and the re-localisation loop fits each labelled dot at
+    its position predicted by the model, not at pass 1's centre.
 
     Returns
     -------
@@ -178,6 +245,9 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         notes.append(f"second detection pass skipped: no first calibration ({e})")
         return dets, notes
     cam = rough.camera
+    n_full = len(todo)
+    todo = [i for i in todo if not read_fully(dets[i], target)]
+    n_full -= len(todo)
     # with the lens modelled good tags read at the first attempts; 4 bounds the unreadable ones
     # (30 strong-lens views: same dots as no bound, 1.6x faster)
     again = redetect_paths([dets[i] for i in todo], target, cam, replace(dp, rings=replace(dp.rings, max_failures=4)),
@@ -193,7 +263,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         n_more += n_new > n_old
         dets[i] = d
     notes.append(f"second detection pass (with the first-pass camera) in {len(todo)} images: "
-                 f"more dots in {n_more}, first pass kept in {n_kept}")
+                 f"more dots in {n_more}, first pass kept in {n_kept}"
+                 + (f"; not needed in {n_full} read fully by the first" if n_full else ""))
     return dets, notes
 
 
@@ -265,6 +336,7 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         from ..detect.io import read_detections
 
         d = read_detections(jsons[0])
+        notes += _drop_unverified_tags(d, target)
         obs = observations_from_detections(d, target)
         keep = [v for v in range(obs.n_views) if len(obs.q[v])]
         notes += [f"{obs.names[v]}: no target dots in detections" for v in range(obs.n_views) if not len(obs.q[v])]

@@ -64,6 +64,12 @@ def _mono(files, target, det_params, model, k_sigma):
                              f"{len(dets)} images ({dets[0].reason})")
     obs = chessboard_observations(found)
     params = CalibrationParams(model=model, k_sigma=k_sigma, max_iterations=0)
+    from ..calibrate.checks import session_degeneracy
+    from ..errors import DegenerateSessionError
+
+    why = session_degeneracy(obs, target.points)
+    if why:
+        raise DegenerateSessionError(f"degenerate session: {why}")
     return dets, obs, calibrate(obs, target.points, params)
 
 
@@ -114,15 +120,26 @@ def calibrate_chessboard(inputs: Sequence[str], board: str, square: str | None, 
     if any(d.order_ambiguous for d in dets if d):
         notes.append("corner order is ambiguous for this board (cols + rows even, or square): OpenCV's order kept; "
                      "harmless for mono, check stereo pairs")
+    from ..calibrate.checks import solution_degeneracy
+    from ..errors import DegenerateSessionError
+    from ..fileio import OutputSet
+
+    why = solution_degeneracy(result.sigma, result.camera)
+    if why:
+        raise DegenerateSessionError(f"degenerate session: {why}")
     written: list[str] = []
-    if output:
-        inputs_rec = {"argv": argv or [], "board": f"{target.corners_shape[0]}x{target.corners_shape[1]}",
-                      "square": target.square, "square_unit": target.meta.get("square_unit"),
-                      "images": files, "detections": [d.to_dict() for d in dets], "notes": notes}
-        out = write_outputs(result, output, inputs=inputs_rec)
-        written += list(out["written"])
-    if report:
-        written.append(str(write_report(result, report, title="runecal chessboard calibration")))
+    # camera files and report are one output set: renamed together, only when all are written
+    with OutputSet() as oset:
+        if output:
+            inputs_rec = {"argv": argv or [], "board": f"{target.corners_shape[0]}x{target.corners_shape[1]}",
+                          "square": target.square, "square_unit": target.meta.get("square_unit"),
+                          "images": files, "detections": [d.to_dict() for d in dets], "notes": notes}
+            out = write_outputs(result, output, inputs=inputs_rec, output_set=oset)
+            written += list(out["written"])
+        if report:
+            written.append(str(oset.add_folder(report, lambda d: write_report(
+                result, d, title="runecal chessboard calibration"))))
+        oset.commit()
     summary = detections_summary(dets) + summary_text(result)
     return {"result": result, "detections": dets, "target": target, "summary": summary, "notes": notes,
             "written": written, "timings_s": {"total": t_det_cal}, "observations": obs}
@@ -163,6 +180,13 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     # rig observations over all pairs (a camera that missed the board keeps an empty view)
     obs_l = chessboard_observations(dl)
     obs_r = chessboard_observations(dr)
+    from ..calibrate.checks import rig_degeneracy
+
+    why = rig_degeneracy(obs_l, obs_r)
+    if why:
+        from ..errors import DegenerateSessionError
+
+        raise DegenerateSessionError(f"degenerate rig: {why}")
     rig_obs = RigObservations.from_mono(obs_l, obs_r, names=[f"{a}|{b}" for a, b in pairs])
     amb = [p for p, a, b in zip(pairs, dl, dr) if (a and a.order_ambiguous) or (b and b.order_ambiguous)]
     notes = [square_note(target)] + [f"unpaired image: {u}" for u in unpaired]

@@ -23,6 +23,11 @@ length is one square: intrinsics are unaffected, translations and the baseline a
 
 Prints one line per image (detector used, order decision, sharpness), the estimate with
 1-sigma per parameter, the RMS values, rejections and warnings.
+
+Files: no output may be an input image; an existing camera.json beside -o that is not a
+runecal calibration is kept unless --force; earlier outputs are replaced together, only when
+the run succeeds. Images above --max-pixels are refused from their header; an image smaller
+than 8 x 8 pixels is refused with its size.
 """
 
 from __future__ import annotations
@@ -48,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fix-intrinsics", action="store_true",
                         help="stereo: keep each camera's mono intrinsics fixed in the rig solve")
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report here")
+    from ..fileio import add_force_argument
+    from ..imageio import add_max_pixels_argument
+
+    add_max_pixels_argument(parser)
+    add_force_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +80,16 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("no images given (IMAGES_OR_DIRS, or --left/--right for a stereo rig)")
     if Path(args.output).suffix.lower() not in (".yaml", ".yml", ".xml"):
         raise ValueError(f"-o must name a .yaml (or .xml) file, got {args.output}")
+    from ..calibrate.export import CALIBRATION_FORMAT, output_paths
+    from ..fileio import check_outputs, check_replaceable, input_files
+    from ..imageio import set_max_pixels
+
+    set_max_pixels(args.max_pixels)
+    images = list(args.inputs) + list(args.left or []) + list(args.right or [])
+    outs = [Path(args.output)] if stereo else output_paths(args.output)
+    check_outputs(outs, input_files(images))
+    if not stereo:
+        check_replaceable(outs[1], [CALIBRATION_FORMAT], args.force, what="calibration")
     det = ChessboardParams(method=args.detector)
     argv = ["runecal", "chessboard"] + sys.argv[2:]
     if stereo:

@@ -55,6 +55,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--out", default=None, help="folder for the two calibrations' files")
 
 
+def _check_session(s) -> None:
+    """Refuse a model whose focal lengths or intrinsics are not finite positive numbers
+    (an OpenCV file is checked on read; a .cameramodel here)."""
+    import numpy as np
+
+    from ..errors import CameraFileError
+
+    intr = np.asarray(s.intrinsics, float)
+    if len(intr) < 4 or not np.all(np.isfinite(intr)):
+        bad = [n for n, v in zip(s.names, intr) if not np.isfinite(v)]
+        raise CameraFileError(f"{s.source}: intrinsic {bad[0] if bad else '?'} is not finite")
+    if not (intr[0] > 0 and intr[1] > 0):
+        raise CameraFileError(f"{s.source}: focal lengths must be positive, got fx {intr[0]:g}, fy {intr[1]:g}")
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -82,7 +97,11 @@ def run(args: argparse.Namespace) -> int:
 
         parse_board(args.board)
         parse_square(args.square)
+        from ..fileio import check_outputs, input_files
+
         out = Path(args.out or args.report or "compare_out")
+        check_outputs([out / f"{n}.{e}" for n in ("rune", "chessboard") for e in ("yaml", "json", "cameramodel")],
+                      input_files([args.rune, args.chessboard, args.target]))
         r = calibrate_inputs([args.rune], args.target, str(out / "rune.yaml"), model=args.model, progress=False,
                              report=str(out / "rune_report"))
         c = calibrate_chessboard([args.chessboard], args.board, args.square, str(out / "chessboard.yaml"),
@@ -98,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         b = load_session(args.models[1], lb)
         if args.labels is None and a.label == b.label:
             a, b = load_session(args.models[0], "A"), load_session(args.models[1], "B")
+    for s in (a, b):
+        _check_session(s)
     comp = compare_sessions(a, b, params)
     print(summary_text(comp))
     if args.report:

@@ -45,8 +45,16 @@ def run(args: argparse.Namespace) -> int:
     args.jobs = resolve_jobs(args.jobs)
     if args.views < 3:
         raise ValueError(f"--views must be >= 3, got {args.views}")
+    from ..fileio import ensure_folder
+
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_folder(out)
+    # the demo owns DIR/images: an earlier demo's views would otherwise be calibrated too
+    images = out / "images"
+    if images.is_dir():
+        for f in images.glob("view_*"):
+            if f.is_file():
+                f.unlink()
     t0 = time.perf_counter()
     target = rune_board(family="rune129", sheet="A4")
     write_target(out / "target.json", target)

@@ -24,6 +24,10 @@ are BGR and camera.yaml and xy follow the geometry of their BT.601 luminance
 (cv2.COLOR_BGR2GRAY). Prints one line per image and a summary:
 
     wrote 10 images (3120 visible points) to DIR
+
+Rendering into a folder that holds an earlier session first removes that session's view_*
+images and truth (so that truth.json describes every image there); a non-empty folder without
+a session is refused unless --force; -o may not hold the --target or --camera file read.
 """
 
 from __future__ import annotations
@@ -95,6 +99,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-right", default=None, help="right camera (default: same as --camera)")
     parser.add_argument("--baseline-mm", type=float, default=120.0, help="stereo baseline (default 120)")
     parser.add_argument("--quiet", action="store_true", help="no per-image progress lines")
+    parser.add_argument("--force", action="store_true",
+                        help="render into a non-empty folder that holds no earlier session (an earlier "
+                             "session's view_* images and truth are always replaced)")
     pg = parser.add_argument_group("print (runecal.render.Print: the physical sheet; default exact and flat)")
     pg.add_argument("--print", dest="print_preset", choices=("flat", "laser"), default=None,
                     help="print preset: laser = scale 1.0012 x 0.9991, bow 1.5 mm (x) 0.5 mm (y), dot gain 0.04 mm; "
@@ -146,6 +153,44 @@ def _print(args: argparse.Namespace, target):
     return Print.make(target.sheet_size, **d)
 
 
+#: Files of an earlier session in the output folder (and its left/ and right/): replaced.
+_SESSION_FILE = r"^(view_\d+\.(png|tif|tiff|jpg|jpeg|pgm|ppm|exr|npy)|truth\.json|rig\.json)$"
+
+
+def _prepare_folder(args) -> None:
+    """Refuse or clear the output folder so that its files describe one session.
+
+    An earlier session there (``truth.json``) has its view images and truth removed first; a
+    non-empty folder without one is refused unless ``--force``; a file this command reads
+    (``--target``, ``--camera``) is never among the outputs.
+    """
+    import re
+    from pathlib import Path
+
+    from runecal.errors import OutputFileError
+    from runecal.fileio import check_outputs
+
+    out = Path(args.out)
+    names = ["target.json", "truth.json", "camera.yaml", "rig.json", "left/camera.yaml", "right/camera.yaml"]
+    cams = [c for c in (args.camera, args.camera_right) if c and not c.startswith("builtin:")]
+    check_outputs([out / n for n in names], [args.target, *cams])
+    if out.exists() and not out.is_dir():
+        raise OutputFileError(f"cannot render into {out}: it exists and is not a folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    keep = {str(Path(p).resolve()) for p in [args.target, *cams]}
+    pat = re.compile(_SESSION_FILE)
+    stale = [f for d in (out, out / "left", out / "right") if d.is_dir() for f in d.iterdir()
+             if f.is_file() and pat.match(f.name) and str(f.resolve()) not in keep]
+    if not (out / "truth.json").is_file() and not args.force:
+        raise OutputFileError(f"{out} is not empty and holds no runecal session (no truth.json): choose an empty "
+                              "folder, or pass --force")
+    for f in stale:
+        f.unlink()
+    if stale and not args.quiet:
+        print(f"render: removed the earlier session's {len(stale)} view and truth files from {out}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -161,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
         changes.update(motion_px=args.motion_blur[0], motion_deg=args.motion_blur[1])
     look = Look.preset(args.look, **changes) if args.look else Look(**changes)
     target = read_target(args.target)
+    _prepare_folder(args)
     printed = _print(args, target)
     cam = _camera(args.camera)
     rng = np.random.default_rng(args.seed)

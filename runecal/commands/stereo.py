@@ -22,6 +22,10 @@ inputs. R, T map left-camera to right-camera coordinates (p_right = R p_left + T
 
 Prints the baseline and rotation with 1-sigma, both cameras' intrinsics, the RMS values, and
 one line per pair (dots, RMS per camera, epipolar RMS, rejected pairs with the reason).
+
+No output may be a file this command reads; the same images on both sides (every dot within
+0.5 px in the left and right image of every pair) fail with the reason instead of a rig of
+baseline 0. Images above --max-pixels are refused from their header.
 """
 
 from __future__ import annotations
@@ -54,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--maps", action="store_true", help="also write the rectification maps (<stem>_maps.npz)")
     add_jobs_argument(parser, "detection worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from ..imageio import add_max_pixels_argument
+
+    add_max_pixels_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +72,15 @@ def run(args: argparse.Namespace) -> int:
     args.jobs = resolve_jobs(args.jobs)
     if not args.k_sigma > 0:
         raise ValueError(f"--k-sigma must be > 0, got {args.k_sigma}")
+
+    from ..fileio import check_outputs, input_files
+    from ..imageio import set_max_pixels
+
+    set_max_pixels(args.max_pixels)
+    stem = str(Path(args.output).with_suffix(""))
+    outs = [args.output, stem + "_kalibr_camchain.yaml", stem + "_maps.npz", stem + "_ros/left.yaml",
+            stem + "_ros/right.yaml"]
+    check_outputs(outs, input_files([args.target, *args.left, *args.right, *(args.fix_intrinsics or [])]))
 
     from ..stereo.pipeline import stereo_inputs
     from ..stereo.geometry import RectifyParams

@@ -26,6 +26,10 @@ descriptor of each tag. `check` re-reads NAME.json, NAME.svg and NAME.pdf, check
     OK
 
 Exit status 0 when everything agrees, 1 when `check` finds a problem, 2 on bad input.
+
+Files: NAME.json, NAME.svg and NAME.pdf are written together (all or none). An existing
+NAME.json that is not a runecal target is kept unless --force; the input of import-direct is
+never replaced. --radius must be 2 mm to 10 m (smaller dots do not print).
 """
 
 from __future__ import annotations
@@ -39,9 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="what", metavar="KIND", required=True)
 
     def outputs(p):
+        from ..fileio import add_force_argument
+
         p.add_argument("-o", "--output", required=True, metavar="NAME",
                        help="output name: writes NAME.json, NAME.svg, NAME.pdf")
         p.add_argument("--name", help="target name recorded in the files (default: from NAME)")
+        add_force_argument(p)
 
     p = sub.add_parser("tag", help="one RUNE tag on a sheet just large enough")
     p.add_argument("--family", default="rune129", help="rune129 (default) or rune43")
@@ -84,6 +91,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--json-only", action="store_true", help="check the JSON alone (no SVG/PDF next to it)")
 
 
+#: Smallest accepted tag radius R, mm: its dots (R / 17.8 at the outer ring, smaller inside)
+#: would otherwise be below a printer's ~0.1 mm dot.
+MIN_RADIUS_MM = 2.0
+#: Largest accepted length (radius, margin, gap), mm: 10 m, beyond any print.
+MAX_LENGTH_MM = 10000.0
+
+
 def _stem(output: str) -> str:
     return output[:-5] if output.lower().endswith(".json") else output
 
@@ -104,8 +118,18 @@ def run(args: argparse.Namespace) -> int:
             print(f"  problem: {p}")
         return 0 if res else 1
 
+    from ..fileio import check_outputs, check_replaceable
+
     stem = _stem(args.output)
     name = args.name or Path(stem).name
+    for opt in ("radius", "margin", "gap"):
+        v = getattr(args, opt, None)
+        lo = MIN_RADIUS_MM if opt == "radius" else 0.0
+        if v is not None and not (lo <= v <= MAX_LENGTH_MM):
+            raise ValueError(f"--{opt} must be between {lo:g} and {MAX_LENGTH_MM:g} mm, got {v:g}")
+    outputs = [f"{stem}.json", f"{stem}.svg", f"{stem}.pdf"]
+    check_outputs(outputs, [getattr(args, "file", None)])
+    check_replaceable(outputs[0], ["runecal-target-1"], args.force, what="target")
     if args.what == "tag":
         t = layout.rune_tag(args.family, args.id, radius=args.radius, margin=args.margin, name=name)
     elif args.what == "board":
@@ -134,16 +158,22 @@ def run(args: argparse.Namespace) -> int:
 
     meta = dict(t.meta)
     meta["command"] = "runecal target " + args.what
-    meta["cli_args"] = {k: v for k, v in vars(args).items() if not k.startswith("_")}
+    meta["cli_args"] = {k: v for k, v in vars(args).items() if not k.startswith("_") and k != "force"}
     t = replace(t, meta=meta)
-    written = [f"{stem}.json", f"{stem}.svg", f"{stem}.pdf"]
-    write_target(written[0], t)
-    write_svg(written[1], t)
-    write_pdf(written[2], t)
-    if getattr(args, "direct", False):
-        from ..targets.rune_direct import write_direct_all
+    from ..fileio import OutputSet, json_text
 
-        written += [str(p) for p in write_direct_all(stem, t)]
+    if getattr(args, "direct", False):
+        check_outputs([f"{stem}_{x.id}.txt" for x in t.tags], [getattr(args, "file", None)])
+    # JSON, SVG, PDF (and RUNE_direct files) are one output set: renamed together once all are written
+    with OutputSet() as out:
+        out.add(outputs[0], json_text(t.to_dict()))
+        out.add(outputs[1], lambda tmp: write_svg(tmp, t))
+        out.add(outputs[2], lambda tmp: write_pdf(tmp, t))
+        if getattr(args, "direct", False):
+            from ..targets.rune_direct import write_direct_all
+
+            out.add_folder(Path(stem).parent, lambda d: write_direct_all(str(d / Path(stem).name), t))
+        written = out.commit()
     w, h = t.sheet_size
     if t.kind == "rune":
         ids = ", ".join(str(x.id) for x in t.tags)

@@ -197,6 +197,14 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
         raise InputFileError("no left/right image pairs")
     timings["detect"] = time.perf_counter() - t0
 
+    from ..calibrate.checks import rig_degeneracy
+
+    why = rig_degeneracy(vl, vr)  # the same images on both sides: a rig of baseline 0
+    if why:
+        from ..errors import DegenerateSessionError
+
+        raise DegenerateSessionError(f"degenerate rig: {why}")
+
     # -- 3: intrinsics ------------------------------------------------------------------
     t1 = time.perf_counter()
     mono = [None, None]
