@@ -14,7 +14,11 @@ Measured, per family:
 * beyond capability: the fraction of corrupted tags that are refused, miscorrected (decoded
   to a wrong id or rotation) or decoded right;
 * random words: the measured false-decode rate against its exact value
-  ``(q^k - q) V(43, t) / q^43`` (Hamming balls of radius t <= (d-1)/2 are disjoint).
+  ``(q^k - q) V(43, t) / q^43`` (Hamming balls of radius t <= (d-1)/2 are disjoint);
+* RUNE-43 under calibration's acceptance rule
+  (``runecal.calibrate.checks.RUNE43_MAX_ERRORS``): of words with 7-15 errors, the wrong ids
+  the decoder returns, and those the rule still accepts without the board geometry (decoded
+  with at most the bound's errors).
 
 Target: <= 1 ms per decode.
 """
@@ -76,6 +80,26 @@ def beyond_case(fam, t, e, n, rng, np):
             "miscorrection_rate": wrong / n}
 
 
+def rule_case(fam, n, rng, np, ts=range(7, 16)):
+    """Wrong ids beyond capability, before and after calibration's RUNE-43 acceptance rule."""
+    from runecal.calibrate.checks import RUNE43_MAX_ERRORS
+
+    rows = []
+    for t in ts:
+        wrong = wrong_kept = 0
+        for _ in range(n):
+            obs, ident, rot = corrupt(fam, rng, t, 0, np)
+            d = fam.decode(obs)
+            if d and not (d.id == ident and d.rotation == rot):
+                wrong += 1
+                wrong_kept += int(d.errors) <= RUNE43_MAX_ERRORS
+        rows.append({"t": t, "n": n, "wrong": wrong, "wrong_rate": wrong / n, "wrong_kept": wrong_kept,
+                     "wrong_kept_rate": wrong_kept / n})
+    tot = sum(r["n"] for r in rows)
+    return {"max_errors": RUNE43_MAX_ERRORS, "rows": rows, "n": tot,
+            "wrong": sum(r["wrong"] for r in rows), "wrong_kept": sum(r["wrong_kept"] for r in rows)}
+
+
 def ball(n, t, q):
     return sum(comb(n, i) * (q - 1) ** i for i in range(t + 1))
 
@@ -85,6 +109,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-speed", type=int, default=400, help="decodes per speed case")
     ap.add_argument("--n-beyond", type=int, default=400, help="trials per beyond-capability case")
     ap.add_argument("--n-random", type=int, default=20000, help="random words per family")
+    ap.add_argument("--n-rule", type=int, default=4000, help="RUNE-43 words per error count for the rule")
     ap.add_argument("--seed", type=int, default=12345)
     ap.add_argument("--out", default="reports/codes", help="output path without extension")
     args = ap.parse_args(argv)
@@ -160,6 +185,8 @@ def main(argv=None) -> int:
                         "exact_rate_by_max_errors": {
                             str(t): (fam.q ** fam.k - fam.q) * ball(43, t, fam.q) / fam.q ** 43
                             for t in range(radius + 1)}}
+        if fam.name == "rune43":
+            fr["rule"] = rule_case(fam, args.n_rule, rng, np)
         res["families"][fam.name] = fr
     res["elapsed_s"] = time.time() - t_start
 
@@ -211,6 +238,23 @@ def render_md(res) -> str:
               "Exact false-decode rate of a random word by `DecodeParams(max_errors=t)`: " +
               ", ".join(f"t={t}: {v:.1e}" for t, v in rr["exact_rate_by_max_errors"].items()),
               ""]
+        if "rule" in fr:
+            ru = fr["rule"]
+            b = ru["max_errors"]
+            L += ["### Calibration's acceptance rule", "",
+                  f"A RUNE-43 tag decoded with more than {b} corrected errors is used by calibration only "
+                  "when the board geometry verifies it (board-guided, or placed by the view's other "
+                  "tags; `runecal.calibrate.checks.tags_to_drop`). Words with t errors beyond capability: "
+                  "wrong ids the decoder returns, and those the rule still accepts on the code alone "
+                  f"(decoded with <= {b} errors).", "",
+                  "| t | trials | wrong ids | rate | wrong ids with <= bound errors | rate |",
+                  "|---|---|---|---|---|---|"]
+            for r in ru["rows"]:
+                L.append(f"| {r['t']} | {r['n']} | {r['wrong']} | {r['wrong_rate']:.4f} | "
+                         f"{r['wrong_kept']} | {r['wrong_kept_rate']:.5f} |")
+            L += ["", f"All t = 7-15: {ru['wrong']}/{ru['n']} wrong ids ({ru['wrong'] / ru['n']:.2%}); "
+                  f"{ru['wrong_kept']}/{ru['n']} ({ru['wrong_kept'] / ru['n']:.3%}) accepted without the "
+                  "geometry.", ""]
     return "\n".join(L) + "\n"
 
 

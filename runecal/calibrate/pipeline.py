@@ -336,8 +336,11 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         from ..detect.io import read_detections
 
         d = read_detections(jsons[0])
-        notes += _drop_unverified_tags(d, target)
-        obs = observations_from_detections(d, target)
+        try:
+            notes += _drop_unverified_tags(d, target)
+            obs = observations_from_detections(d, target)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise InputFileError(f"{jsons[0]}: malformed detections file ({type(e).__name__}: {e})") from None
         keep = [v for v in range(obs.n_views) if len(obs.q[v])]
         notes += [f"{obs.names[v]}: no target dots in detections" for v in range(obs.n_views) if not len(obs.q[v])]
         obs = obs.select([np.ones(len(a), bool) for a in obs.q], views=keep)
