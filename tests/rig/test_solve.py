@@ -56,7 +56,7 @@ def test_bridged_three_camera_rig_recovers_extrinsics_within_sigma():
 
 
 def test_noise_free_is_exact_and_the_reference_is_only_a_choice_of_frame():
-    rng, cams, rt, pts, poses, obs = _bridged(2, sigma=0.0)
+    rng, cams, rt, pts, poses, obs = _bridged(2, n_per_pair=3, sigma=0.0)
     res = calibrate_multi_rig(obs, pts, [perturbed(cam, rng) for cam in cams])
     assert res and res.converged and res.rejected_dots == 0
     assert np.abs(res.rt_cam_ref - rt).max() < 1e-7
@@ -178,3 +178,30 @@ def test_match_frames_by_stem(names, files, keys):
 def test_match_frames_refuses_ambiguous_names():
     with pytest.raises(ValueError, match="same frame key"):
         match_frames([["a/cam0_1.png", "a/1.png"], ["b/1.png"]], ["cam0", "cam1"])
+
+
+def test_normal_equations_match_finite_differences():
+    from runecal.rig.solve import _Problem
+
+    rng, cams, rt, pts, poses, obs = _bridged(8, n_per_pair=2)
+    F, C = obs.n_frames, obs.n_cameras
+    prob = _Problem(obs, pts, (5, 5, 5), (True, True, True), 0, np.arange(F))
+    fixed = [np.r_[c.fx, c.fy, c.cx, c.cy, c.dist] for c in cams]
+    x = prob.pack(fixed, rt, poses) + rng.normal(0, 1e-3, prob.n)
+    masks = [[np.ones(len(obs.point_index[f][c]), bool) for c in range(C)] for f in range(F)]
+    _, H, g, _, _ = prob.evaluate(x, fixed, masks)
+
+    def residuals(x):
+        res = prob.evaluate(x, fixed, masks, want_normal=False)[3]
+        return np.concatenate([res[f, c].ravel() for f in range(F) for c in range(C)])
+
+    J = np.zeros((len(residuals(x)), prob.n))
+    for k in range(prob.n):
+        e = np.zeros(prob.n)
+        e[k] = 1e-6 * max(1.0, abs(x[k]))
+        J[:, k] = (residuals(x + e) - residuals(x - e)) / (2 * e[k])
+    Hn = J.T @ J
+    # central differences: relative truncation + rounding error ~1e-7 of each entry's scale
+    scale = np.sqrt(np.outer(np.diag(Hn), np.diag(Hn)))
+    assert np.max(np.abs(H - Hn) / scale) < 1e-5
+    assert np.max(np.abs(g - J.T @ residuals(x))) < 1e-6 * np.max(np.abs(g))
