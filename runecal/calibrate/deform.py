@@ -22,7 +22,8 @@ Models, by name: ``none``; ``scale`` (aniso only); ``bow`` (mrcal's ``calobject_
 ``s**2`` and ``t**2``); ``quadratic`` (aniso + every degree-2 term: bow x, bow y and the twist
 ``s t``); ``cubic`` and ``quartic`` (aniso + the height field to degree 3 or 4); ``auto`` (the
 richest model up to ``quartic`` that the session determines and that the data prefer by the
-Bayesian information criterion; see :func:`choose_deformation`).
+Bayesian information criterion; see :func:`choose_deformation`); ``free`` (the ``auto`` sheet,
+then every dot free around it: :func:`fit_free_points`).
 
 Symbols: ``V`` views, ``N`` inlier observations, ``I`` intrinsics, ``D`` deformation
 parameters.
@@ -45,10 +46,10 @@ import numpy as np
 from ..targets.deform import SheetDeformation, height_terms
 
 __all__ = ["DEFORMATION_CHOICES", "DeformationModel", "DeformationFit", "fit_deformation",
-           "choose_deformation"]
+           "choose_deformation", "FreePointsFit", "fit_free_points"]
 
 #: Names accepted by ``CalibrationParams.deformation`` / ``--deformation``.
-DEFORMATION_CHOICES = ("auto", "none", "scale", "bow", "quadratic", "cubic", "quartic")
+DEFORMATION_CHOICES = ("auto", "none", "scale", "bow", "quadratic", "cubic", "quartic", "free")
 
 #: Candidates ``auto`` considers, simplest first.
 _AUTO_LADDER = ("none", "scale", "quadratic", "cubic", "quartic")
@@ -343,6 +344,171 @@ def fit_deformation(obs, points: np.ndarray, inlier, view_active, intrinsics: np
     return DeformationFit(model=model, deformation=model.deformation(theta, sheet_size), theta=theta,
                           sigma=sd[I:], covariance=cov, intrinsics=intr, rt_cam_board=rt_out,
                           rms_per_coordinate_px=rms, n_residuals=n_res, bic=bic, max_correlation=max_corr)
+
+
+@dataclass(frozen=True)
+class FreePointsFit:
+    """Every target point free (a bundle adjustment of the pattern), the parametric sheet as prior.
+
+    Attributes
+    ----------
+    base : DeformationFit
+        The parametric model the offsets are measured from (their prior mean).
+    offsets : (P, 3) float, mm, board frame
+        Each point's position minus ``base.deformation.apply(design)``; zero for points never
+        observed.
+    offset_sigma : (P, 3) float, mm
+        1-sigma of each offset (poses, intrinsics and the other points marginalised).
+    intrinsics : (I,) float
+    rt_cam_board : (V, 6) float
+    rms_per_coordinate_px : float
+    prior_mm : float
+        Standard deviation of the offsets' prior.
+    """
+
+    base: DeformationFit
+    offsets: np.ndarray
+    offset_sigma: np.ndarray
+    intrinsics: np.ndarray
+    rt_cam_board: np.ndarray
+    rms_per_coordinate_px: float
+    prior_mm: float
+
+    def points(self, p_design: np.ndarray) -> np.ndarray:
+        """The estimated physical points ((P, 3) mm) of the designed ones."""
+        return self.base.deformation.apply(p_design) + self.offsets
+
+
+def fit_free_points(obs, points: np.ndarray, inlier, view_active, base: DeformationFit, n_dist: int,
+                    prior_mm: float = 0.1, max_iterations: int = 15, tol: float = 1e-9) -> FreePointsFit:
+    """Bundle-adjust every target point, with the parametric sheet ``base`` as a Gaussian prior.
+
+    The pattern's points are free up to what the prior holds: a similarity of the whole point
+    set trades with the poses, and the prior (each offset ~ N(0, ``prior_mm``**2) per axis)
+    fixes it. This is Schöps et al.'s dense pattern model [2]_ with runecal's parametric
+    sheet as its mean: what a printer's local errors or a warped board do beyond a smooth
+    height field is absorbed by the offsets, so they cannot bias the camera.
+
+    Parameters
+    ----------
+    obs : Observations
+    points : (P, 3) float, mm
+        Designed points.
+    inlier, view_active
+        As for :func:`fit_deformation`.
+    base : DeformationFit
+        Parametric solve to start from (its intrinsics, poses and sheet).
+    n_dist : int
+    prior_mm : float, mm
+        Prior standard deviation of a point's offset from the parametric sheet. 0.1 mm is
+        generous for a laser print (toner placement is good to ~0.02 mm); raise it for a
+        hand-made target.
+
+    Returns
+    -------
+    FreePointsFit
+    """
+    points = np.asarray(points, float)
+    views, data = _gather(obs, inlier, view_active)
+    I = 4 + n_dist
+    P = len(points)
+    V = len(views)
+    p0 = base.deformation.apply(points)
+    intr = np.array(base.intrinsics[:I], float)
+    rt = np.array([base.rt_cam_board[v] for v in views], float)
+    off = np.zeros((P, 3))
+    n_res = 2 * sum(len(d[0]) for d in data)
+    sigma_px = max(base.rms_per_coordinate_px, 1e-6)
+    wp = sigma_px / prior_mm  # prior residual = offset * wp, in pixels
+    n = I + 3 * P + 6 * V
+    op = I  # offsets' first column
+
+    def evaluate(intr, off, rt, jac):
+        p_all = p0 + off
+        cost = float(np.sum((off * wp) ** 2))
+        parts = []
+        for k, (pidx, q, w) in enumerate(data):
+            qh, J_pose, J_intr, J_p = _project_with_jacobians(intr, n_dist, rt[k], p_all[pidx])
+            r = ((qh - q) * w[:, None]).reshape(-1)
+            cost += float(r @ r)
+            if jac:
+                parts.append((pidx, w, r, J_intr * np.repeat(w, 2)[:, None], J_pose * np.repeat(w, 2)[:, None],
+                              J_p * w[:, None, None]))
+        return cost, parts
+
+    def normal(parts, off):
+        A = np.zeros((n, n))
+        b = np.zeros(n)
+        for k, (pidx, w, r, Ji, Jr, Jp) in enumerate(parts):
+            sv = slice(I + 3 * P + 6 * k, I + 3 * P + 6 * k + 6)
+            A[:I, :I] += Ji.T @ Ji
+            A[:I, sv] += Ji.T @ Jr
+            A[sv, sv] += Jr.T @ Jr
+            b[:I] += Ji.T @ r
+            b[sv] += Jr.T @ r
+            r2 = r.reshape(-1, 2)
+            Ji2 = Ji.reshape(-1, 2, I)
+            Jr2 = Jr.reshape(-1, 2, 6)
+            cols = op + 3 * pidx[:, None] + np.arange(3)          # (K, 3)
+            # point-point (3x3 per point), point-intrinsics, point-pose, gradient
+            App = np.einsum("kai,kaj->kij", Jp, Jp)
+            Api = np.einsum("kai,kaj->kij", Jp, Ji2)
+            Apr = np.einsum("kai,kaj->kij", Jp, Jr2)
+            bp = np.einsum("kai,ka->ki", Jp, r2)
+            A[cols[:, :, None], cols[:, None, :]] += App
+            A[cols[:, :, None], np.arange(I)[None, None, :]] += Api
+            A[np.arange(I)[None, :, None], cols[:, None, :]] += np.transpose(Api, (0, 2, 1))
+            A[cols[:, :, None], np.arange(sv.start, sv.stop)[None, None, :]] += Apr
+            A[np.arange(sv.start, sv.stop)[None, :, None], cols[:, None, :]] += np.transpose(Apr, (0, 2, 1))
+            b[cols] += bp
+        idx = np.arange(op, op + 3 * P)
+        A[idx, idx] += wp ** 2
+        b[idx] += wp ** 2 * off.reshape(-1)
+        A[I + 3 * P:, :I] = A[:I, I + 3 * P:].T  # the intrinsics-pose blocks were filled on one side
+        return A, b
+
+    cost, parts = evaluate(intr, off, rt, True)
+    lam = 1e-3
+    for _ in range(max_iterations):
+        A, b = normal(parts, off)
+        d = np.sqrt(np.maximum(np.diag(A), 1e-30))
+        An = A / np.outer(d, d)
+        bn = b / d
+        improved = False
+        for _try in range(8):
+            try:
+                step = -np.linalg.solve(An + lam * np.eye(n), bn) / d
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            intr_n = intr + step[:I]
+            off_n = off + step[op:op + 3 * P].reshape(P, 3)
+            rt_n = rt + step[I + 3 * P:].reshape(V, 6)
+            cost_n, _ = evaluate(intr_n, off_n, rt_n, False)
+            if np.isfinite(cost_n) and cost_n < cost:
+                rel = (cost - cost_n) / max(cost, 1e-300)
+                intr, off, rt, cost = intr_n, off_n, rt_n, cost_n
+                lam = max(lam / 10, 1e-12)
+                improved = True
+                break
+            lam *= 10
+        if not improved:
+            break
+        cost, parts = evaluate(intr, off, rt, True)
+        if rel < tol:
+            break
+    A, _ = normal(parts, off)
+    sigma2 = cost / max(n_res - (I + 6 * V), 1)
+    try:
+        cov_diag = np.diag(np.linalg.inv(A)) * sigma2
+    except np.linalg.LinAlgError:
+        cov_diag = np.full(n, np.inf)
+    osig = np.sqrt(np.clip(cov_diag[op:op + 3 * P], 0, None)).reshape(P, 3)
+    rt_out = np.full((obs.n_views, 6), np.nan)
+    rt_out[views] = rt
+    r_only = cost - float(np.sum((off * wp) ** 2))
+    return FreePointsFit(base=base, offsets=off, offset_sigma=osig, intrinsics=intr, rt_cam_board=rt_out,
+                         rms_per_coordinate_px=float(np.sqrt(max(r_only, 0.0) / n_res)), prior_mm=float(prior_mm))
 
 
 def _determined(fit: DeformationFit, max_aniso_sigma: float, max_height_sigma_mm: float,

@@ -29,7 +29,8 @@ import numpy as np
 from ..camera import Camera
 from ..errors import CalibrationError
 from .checks import session_warnings
-from .deform import DEFORMATION_CHOICES, DeformationFit, choose_deformation, fit_deformation
+from .deform import (DEFORMATION_CHOICES, DeformationFit, FreePointsFit, choose_deformation, fit_deformation,
+                     fit_free_points)
 from .mrcal_solve import MrcalSolution, build_cameramodel, mrcal_lensmodel, project_points, solve_mrcal
 from .observations import Observations
 from .robust import RejectedPoint, RejectedView, classify_observations
@@ -222,6 +223,9 @@ class CalibrationResult:
         target points every solve used.
     deformation_notes : tuple of str
         How ``auto`` chose the model (why richer models were not taken).
+    free_points : FreePointsFit or None
+        With ``deformation='free'``: every target point's offset from the parametric sheet
+        (then ``free_points.points(design)`` are the points every solve used).
     """
 
     camera: Camera
@@ -247,6 +251,7 @@ class CalibrationResult:
     params: CalibrationParams
     deformation: DeformationFit | None = None
     deformation_notes: tuple = ()
+    free_points: FreePointsFit | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -354,7 +359,7 @@ def _record(it: int, st: _State, size, prev: Camera | None, n_dist: int) -> Iter
 
 
 def _initial_state(obs: Observations, points: np.ndarray, params: CalibrationParams,
-                   lensmodel: str, n_dist: int) -> tuple[_State, ZhangResult]:
+                   lensmodel: str, n_dist: int, seed=None) -> tuple[_State, ZhangResult]:
     V = obs.n_views
     reasons = [""] * V
     active = np.ones(V, bool)
@@ -364,6 +369,16 @@ def _initial_state(obs: Observations, points: np.ndarray, params: CalibrationPar
             reasons[v] = f"only {len(obs.q[v])} dots detected (< {params.min_points_per_view})"
     if active.sum() < 3:
         raise CalibrationError(f"only {int(active.sum())} views have >= {params.min_points_per_view} dots (need >= 3)")
+    if seed is not None:
+        intr, rt = (np.array(a, float) for a in seed)
+        if intr.shape != (4 + n_dist,) or rt.shape != (V, 6):
+            raise ValueError(f"seed must be ({4 + n_dist},) intrinsics and ({V}, 6) poses, "
+                             f"got {intr.shape} and {rt.shape}")
+        active &= np.all(np.isfinite(rt), axis=1)
+        K = np.array([[intr[0], 0, intr[2]], [0, intr[1], intr[3]], [0, 0, 1.0]])
+        st = _State(lensmodel=lensmodel, intr=intr, rt=rt, view_active=active, view_reason=reasons,
+                    inlier=[np.full(len(a), bool(active[v])) for v, a in enumerate(obs.q)])
+        return st, ZhangResult(K=K, rt_cam_board=rt.copy(), method="seed", reason="")
     sub = obs.select([np.ones(len(a), bool) for a in obs.q], views=np.flatnonzero(active))
     z = zhang_init(sub, points, focal=params.focal)
     if not z:
@@ -415,7 +430,8 @@ def _fit_target(obs: Observations, points: np.ndarray, st: _State, params: Calib
 
 def calibrate(observations: Observations, points: np.ndarray, params: CalibrationParams = CalibrationParams(),
               relocalize: Callable[[Camera, np.ndarray], Observations] | None = None,
-              sheet_size: tuple[float, float] | None = None) -> CalibrationResult:
+              sheet_size: tuple[float, float] | None = None,
+              seed: tuple[np.ndarray, np.ndarray] | None = None) -> CalibrationResult:
     """Calibrate one camera from planar-target observations.
 
     Parameters
@@ -433,6 +449,10 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     sheet_size : (float, float), mm, optional
         The target sheet's ``(width, height)``: the frame of the deformation's height field
         (default: the points' extent from the origin).
+    seed : ((I,) float, (V, 6) float), optional
+        Start from these intrinsics (OpenCV order, ``params.model``'s length) and poses instead
+        of Zhang's closed form: to re-solve another solver's problem from its answer (e.g. a
+        mrcal model's optimisation inputs), or for lenses too wide for a pinhole start.
 
     Returns
     -------
@@ -467,10 +487,10 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     points_design = points
 
     # -- stage 2: Zhang, then the non-linear refinement (with stage 4 around it) ----------
-    st, zres = _initial_state(obs, points, params, lensmodel, n_dist)
+    st, zres = _initial_state(obs, points, params, lensmodel, n_dist, seed)
     active0 = st.view_active.copy()
     reasons0 = list(st.view_reason)
-    if n_dist > 5:
+    if n_dist > 5 and seed is None:
         # a rational/prism model from zero distortion can wander: seed it with opencv5
         st.lensmodel = mrcal_lensmodel("opencv5")
         st.intr = st.intr[:9]
@@ -480,12 +500,12 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     st = _robust_solve(obs, points, st, params, regularization=False)
 
     # -- stage 2c: the printed target's own geometry (print scale, bowed sheet) -----------
-    def_fit, def_notes = None, []
+    def_fit, def_notes, free_fit = None, [], None
+    sheet_model = "auto" if params.deformation == "free" else params.deformation
     if params.deformation != "none":
         for _round in range(2):
             if def_fit is None:
-                def_fit, def_notes = _fit_target(obs, points_design, st, params, n_dist, sheet_size,
-                                                 params.deformation)
+                def_fit, def_notes = _fit_target(obs, points_design, st, params, n_dist, sheet_size, sheet_model)
             else:  # the model is chosen: refit it on the inliers of the deformed target
                 def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                           def_fit.model, sheet_size, start=def_fit.deformation)
@@ -497,7 +517,11 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             st.view_reason = list(reasons0)
             st.inlier = [np.full(len(a), bool(active0[v])) for v, a in enumerate(obs.q)]
             st = _robust_solve(obs, points, st, params, regularization=False)
-        if def_fit.model.n_params == 0:
+        if params.deformation == "free":
+            free_fit = fit_free_points(obs, points_design, st.inlier, st.view_active, def_fit, n_dist)
+            points = free_fit.points(points_design)
+            st = _robust_solve(obs, points, st, params, regularization=False)
+        elif def_fit.model.n_params == 0:
             def_fit = None
     history = [_record(0, st, size, None, n_dist)]
 
@@ -517,7 +541,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                     st.view_reason[v] = f"only {len(obs.q[v])} dots re-localised (< {params.min_points_per_view})"
             st.inlier = [np.full(len(a), bool(st.view_active[v])) for v, a in enumerate(obs.q)]
             st = _robust_solve(obs, points, st, params, regularization=False)
-            if def_fit is not None:
+            if def_fit is not None and free_fit is None:
                 def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                           def_fit.model, sheet_size, start=def_fit.deformation)
                 points = def_fit.deformation.apply(points_design)
@@ -525,6 +549,9 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             if history[-1].change_px < params.tol_px:
                 converged = True
                 break
+        if free_fit is not None:
+            free_fit = fit_free_points(obs, points_design, st.inlier, st.view_active, def_fit, n_dist)
+            points = free_fit.points(points_design)
         if def_fit is not None:
             st = _robust_solve(obs, points, st, params, regularization=False)
 
@@ -544,7 +571,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         pidx = np.concatenate([obs.point_index[v][st.inlier[v]] for v in act])
         w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act])
         cov = intrinsics_covariance(cam_cv, st.rt, points, view, pidx, sigma_noise, w)
-        if def_fit is not None:
+        if def_fit is not None and free_fit is None:
             # the intrinsics' covariance with the deformation's own uncertainty marginalised
             def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                       def_fit.model, sheet_size, start=def_fit.deformation, max_iterations=3)
@@ -589,6 +616,9 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                       "target_bow_x_mm": bx, "target_bow_y_mm": by,
                       "target_height_terms_mm": [[i, j, c] for (i, j), c in def_fit.deformation.height]})
         extra.update({f"sigma_target_{n}": float(v) for n, v in zip(def_fit.model.param_names, def_fit.sigma)})
+    if free_fit is not None:
+        extra["target_deformation_model"] += " + free points"
+        extra["target_point_offset_rms_mm"] = float(np.sqrt(np.mean(free_fit.offsets ** 2)))
     if params.measured_scale is not None:
         extra["target_measured_scale"] = params.measured_scale
     warns.extend(n for n in def_notes if "poorly determined" in n)
@@ -602,7 +632,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2), noise_sigma_px=st.sigma_hat,
         sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
         history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,
-        params=params, deformation=def_fit, deformation_notes=tuple(def_notes))
+        params=params, deformation=def_fit, deformation_notes=tuple(def_notes), free_points=free_fit)
 
 
 def _check_plausible(cam: Camera, size, rms_per_coordinate_px: float, n_views: int) -> None:

@@ -119,3 +119,32 @@ def test_bad_parameters():
         CalibrationParams(measured_scale=float("nan"))
     with pytest.raises(ValueError):
         DeformationModel.from_name("sextic")
+
+
+def test_free_points_absorb_what_no_smooth_sheet_explains():
+    from runecal.calibrate.deform import fit_free_points
+
+    rng = np.random.default_rng(8)
+    pts, _ = planar_dot_grid(SHEET, spacing=30.0)
+    local = rng.normal(0.0, 0.08, pts.shape)  # each dot misplaced by 0.08 mm: beyond any height field
+    rt = sample_views(CAM, SHEET, 10, rng)
+    obs = synthetic_observations(CAM, PRINT.apply(pts) + local, rt, 0.01, rng)
+    inl = [np.ones(len(q), bool) for q in obs.q]
+    intr = np.r_[CAM.fx, CAM.fy, CAM.cx, CAM.cy, CAM.dist]
+    sheet = fit_deformation(obs, pts, inl, np.ones(10, bool), intr, rt, 5, "quadratic", SHEET)
+    free = fit_free_points(obs, pts, inl, np.ones(10, bool), sheet, 5, prior_mm=0.2)
+    # the smooth sheet leaves the local errors in the residuals; free points fit down to the noise
+    assert sheet.rms_per_coordinate_px > 5 * 0.01
+    assert free.rms_per_coordinate_px < 1.5 * 0.01
+    from runecal.calibrate.uncertainty import camera_from_intrinsics
+
+    e_sheet = projection_error_vs_truth(camera_from_intrinsics(sheet.intrinsics, CAM.size), CAM)[0]
+    e_free = projection_error_vs_truth(camera_from_intrinsics(free.intrinsics, CAM.size), CAM)[0]
+    assert e_free < 0.5 * e_sheet
+    # the offsets follow the true local errors once the similarity gauge is removed
+    est = free.points(pts)
+    tru = PRINT.apply(pts) + local
+    A = np.c_[est, np.ones(len(est))]
+    coef, *_ = np.linalg.lstsq(A, tru, rcond=None)  # best affine map absorbs the gauge
+    resid = tru - A @ coef
+    assert np.sqrt(np.mean(resid[:, :2] ** 2)) < 0.5 * 0.08
