@@ -195,7 +195,7 @@ def read_fully(det, target) -> bool:
 
 
 def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
-                    jobs: int = 1, progress: bool = True) -> tuple[list, list[str]]:
+                    jobs: int = 1, progress: bool = True, skip_full: bool = False) -> tuple[list, list[str]]:
     """Detect without a camera, calibrate roughly, detect again with that camera.
 
     Without a camera the detector guesses the focal length and ignores the lens distortion;
@@ -211,9 +211,12 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     2.5 px; reports/exp_fig78.md).
     When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
     images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
-    Pass 2 skips the images pass 1 read fully (:func:`read_fully`: every tag, every expected dot):
-    it could only relabel their dots, and the re-localisation loop fits each labelled dot at
-    its position predicted by the model, not at pass 1's centre.
+    With ``skip_full``, pass 2 skips the images pass 1 read fully (:func:`read_fully`: every
+    tag, every expected dot). Their centres then stay pass 1's (bias-corrected through the
+    pinhole guess: 0.017 px median error instead of 0.01 on a strong lens), so use it only when
+    the re-localisation loop follows: it fits each labelled dot at the position the model
+    predicts, whatever its first centre (30 strong-lens views: same projection error, 4 of the
+    30 pass-2 detections saved).
 
     Returns
     -------
@@ -246,7 +249,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         return dets, notes
     cam = rough.camera
     n_full = len(todo)
-    todo = [i for i in todo if not read_fully(dets[i], target)]
+    if skip_full:
+        todo = [i for i in todo if not read_fully(dets[i], target)]
     n_full -= len(todo)
     # with the lens modelled good tags read at the first attempts; 4 bounds the unreadable ones
     # (30 strong-lens views: same dots as no bound, 1.6x faster)
@@ -353,7 +357,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         if not files:
             raise InputFileError("no images found in " + ", ".join(map(str, inputs)))
         if two_pass:
-            dets, n1 = detect_two_pass(files, target, params, focal=focal, jobs=jobs, progress=progress)
+            dets, n1 = detect_two_pass(files, target, params, focal=focal, jobs=jobs, progress=progress,
+                                       skip_full=params.max_iterations > 0)
             notes += n1
         else:
             dets = detect_paths(files, target, camera=None, focal=focal, jobs=jobs, progress=progress)
