@@ -54,10 +54,12 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..camera import read_camera
-    from ..detect.io import FORMAT, detections_to_dict, draw_detections
-    from ..detect.pipeline import DetectParams, detect_paths, list_images, read_image
+    from dataclasses import replace
+
+    from ..detect.io import FORMAT, draw_detections, write_detections
+    from ..detect.pipeline import DetectParams, iter_detect_paths, list_images, read_image
     from ..errors import DetectionError
-    from ..fileio import OutputSet, check_outputs, check_replaceable, input_files, json_text
+    from ..fileio import OutputSet, check_outputs, check_replaceable, input_files
     from ..imageio import set_max_pixels
     from ..targets import read_target
 
@@ -76,40 +78,48 @@ def run(args) -> int:
     check_outputs([args.output, *overlays.values()], input_files([args.target, args.camera, *files]))
     check_replaceable(args.output, [FORMAT], args.force, what="detections file")
     params = DetectParams()
-    dets = detect_paths(files, target, camera=camera, focal=args.focal, params=params,
-                        jobs=args.jobs, progress=not args.no_progress)
-    n_tags = sum(len(d.tags) for d in dets)
-    n_skip = sum(d.skipped for d in dets)
-    for d in dets:
+    cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
+    # Streamed: each image's result is written (and its overlay drawn) as it arrives, then only
+    # a summary of it is kept (``dets``: no dots), so memory does not grow with the images.
+    dets, lines = [], []
+    n_tags = n_found = n_skip = 0
+
+    def on_image(d):
+        nonlocal n_tags, n_found, n_skip
+        n_tags += len(d.tags)
+        n_found += bool(d)
+        n_skip += bool(d.skipped)
         if d.skipped:
-            print(f"detect: skipped {d.path}: {d.reason}", file=sys.stderr)
+            lines.append((sys.stderr, f"detect: skipped {d.path}: {d.reason}"))
         elif args.verbose:
             ids = ", ".join(f"{t.family}:{t.id}" for t in d.tags) or d.reason
-            print(f"{d.path}: {len(d.tags)} tags ({ids}), {d.timings_ms.get('total', 0):.1f} ms")
-    if n_skip == len(dets):
-        raise DetectionError(f"no image could be read ({dets[0].reason}); nothing written")
-    cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
+            lines.append((sys.stdout, f"{d.path}: {len(d.tags)} tags ({ids}), "
+                                      f"{d.timings_ms.get('total', 0):.1f} ms, {d.cpu_ms.get('total', 0):.1f} ms CPU"))
+        if args.draw and not d.skipped:
+            img = read_image(d.path)
+            if img is not None:
+                def png(tmp, d=d, img=img):
+                    import cv2
+
+                    ok, buf = cv2.imencode(".png", draw_detections(img, d, target))
+                    if not ok:
+                        raise DetectionError(f"cannot encode the overlay of {d.path}")
+                    tmp.write_bytes(buf.tobytes())
+
+                out.add(overlays[d.path], png)
+        dets.append(replace(d, tags=(), board=None, ellipses=None))
+
     # detections.json and the overlays are one output set: a failure leaves the old ones
     with OutputSet() as out:
-        out.add(args.output, json_text(detections_to_dict(dets, target, params, target_path=args.target,
-                                                          camera=camera, command=cmd)))
-        for d in dets:
-            if d.skipped or not args.draw:
-                continue
-            img = read_image(d.path)
-            if img is None:
-                continue
-
-            def png(tmp, d=d, img=img):
-                import cv2
-
-                ok, buf = cv2.imencode(".png", draw_detections(img, d, target))
-                if not ok:
-                    raise DetectionError(f"cannot encode the overlay of {d.path}")
-                tmp.write_bytes(buf.tobytes())
-
-            out.add(overlays[d.path], png)
+        out.add(args.output, lambda tmp: write_detections(
+            tmp, iter_detect_paths(files, target, camera=camera, focal=args.focal, params=params,
+                                   jobs=args.jobs, progress=not args.no_progress),
+            target, params, on_image=on_image, target_path=args.target, camera=camera, command=cmd))
+        for stream, line in lines:
+            print(line, file=stream)
+        if n_skip == len(dets):
+            raise DetectionError(f"no image could be read ({dets[0].reason}); nothing written")
         out.commit()
-    print(f"detect: {len(dets)} images, {sum(bool(d) for d in dets)} with tags, {n_tags} tags, "
+    print(f"detect: {len(dets)} images, {n_found} with tags, {n_tags} tags, "
           f"{n_skip} skipped -> {args.output}")
     return 0

@@ -8,7 +8,7 @@ Schema (``format: runecal-detections-1``; pixel coordinates as in docs/conventio
                  "camera_source", "focal": {focal, refined, votes, reason} | null,
                  "noise_sigma": grey levels | null, "denoised": bool,
                  "rt_cam_board": [6] | null, "centre_kind": "projected" | "ellipse",
-                 "timings_ms": {...},
+                 "timings_ms": {stage: wall-clock ms}, "cpu_ms": {"total": CPU ms},
                  "tags": [{"family", "id", "original_id", "rotation", "errors", "erasures",
                            "margin", "tag_index", "rms_px", "n_expected", "n_spurious",
                            "homography": 3x3, "rt_cam_tag": [6] | null,
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -69,6 +69,7 @@ def _image_dict(r) -> dict:
             "denoised": bool(r.denoised),
             "rt_cam_board": _f(r.rt_cam_board), "centre_kind": r.centre_kind,
             "timings_ms": {k: round(float(v), 3) for k, v in r.timings_ms.items()},
+            "cpu_ms": {k: round(float(v), 3) for k, v in getattr(r, "cpu_ms", {}).items()},
             "tags": [_tag_dict(d) for d in r.tags], "board": board}
 
 
@@ -90,11 +91,39 @@ def detections_to_dict(dets: Sequence, target, params=None, target_path: str | N
     return out
 
 
-def write_detections(path, dets: Sequence, target, params=None, **kw) -> None:
-    """Write ``detections.json`` atomically (extra keywords: see :func:`detections_to_dict`)."""
-    from ..fileio import write_json
+def write_detections(path, dets: Iterable, target, params=None, on_image: Callable | None = None,
+                     **kw) -> int:
+    """Write ``detections.json`` atomically, one image at a time.
 
-    write_json(path, detections_to_dict(dets, target, params, **kw), indent=None)
+    ``dets`` may be a generator (e.g. :func:`runecal.detect.pipeline.iter_detect_paths`): each
+    detection is converted and written when it arrives and then dropped, so memory does not
+    grow with the number of images. The file appears under ``path`` only once complete; it is
+    the text :func:`detections_to_dict` gives as JSON (extra keywords: see there).
+
+    Parameters
+    ----------
+    on_image : callable ``(ImageDetections) -> None``, optional
+        Called with each detection after it is written (summary lines, overlays, counts).
+
+    Returns
+    -------
+    int
+        Images written.
+    """
+    from ..fileio import atomic_path, json_text
+
+    head = json_text(detections_to_dict([], target, params, **kw), indent=None)
+    cut = head.index('"images": []') + len('"images": [')  # top level: keys inside strings are escaped
+    n = 0
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
+        f.write(head[:cut])
+        for r in dets:
+            f.write((", " if n else "") + json_text(_image_dict(r), indent=None).rstrip("\n"))
+            n += 1
+            if on_image is not None:
+                on_image(r)
+        f.write(head[cut:])
+    return n
 
 
 def read_detections(path) -> dict:

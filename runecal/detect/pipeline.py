@@ -26,7 +26,8 @@ from .focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homogr
 from .rings import RingParams, dot_planes, find_rings
 from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
 
-__all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "list_images",
+__all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "iter_detect_paths",
+           "list_images",
            "redetect_paths",
            "IMAGE_EXTENSIONS"]
 
@@ -135,9 +136,12 @@ class ImageDetections:
         Stage 4's result when it ran.
     n_ellipses : int
         Dot candidates found.
-    timings_ms : dict str -> float
+    timings_ms : dict str -> float, milliseconds of wall-clock time
         Per stage: ``ellipses``, ``focal``, ``planes``, ``rings``, ``tags``, ``pose``,
-        ``centers``, ``total``.
+        ``centers``, ``total`` (other jobs on the machine lengthen them).
+    cpu_ms : dict str -> float, milliseconds of CPU time
+        ``total``: CPU time of the process (all its threads) during :func:`detect_image`,
+        what the detection cost whatever else runs on the machine.
     rejections : dict str -> int
         Stage-5 verdicts on rejected readings (diagnostics).
     centre_kind : str
@@ -165,6 +169,7 @@ class ImageDetections:
     focal: FocalEstimate | None = None
     n_ellipses: int = 0
     timings_ms: dict = field(default_factory=dict)
+    cpu_ms: dict = field(default_factory=dict)
     rejections: dict = field(default_factory=dict)
     centre_kind: str = "ellipse"
     reason: str = ""
@@ -292,6 +297,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         For a target that is not a RUNE target, a non-positive focal, or a non-array image.
     """
     t_all = _clock()
+    c_all = time.process_time()
     if getattr(target, "kind", None) != "rune" or not target.tags:
         raise ValueError("target must be a RUNE target with at least one tag")
     if focal is not None and not (np.isfinite(focal) and focal > 0):
@@ -303,7 +309,8 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
 
     def done(**kw):
         timings["total"] = (_clock() - t_all) * 1e3
-        return ImageDetections(path=path, size=size, timings_ms=timings, **noise, **kw)
+        return ImageDetections(path=path, size=size, timings_ms=timings,
+                               cpu_ms={"total": (time.process_time() - c_all) * 1e3}, **noise, **kw)
 
     if size[0] == 0 or size[1] == 0:
         return done(reason="empty image", skipped=True)
@@ -513,24 +520,41 @@ def _map_detect(tasks: list, jobs: int):
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-        yield from ex.map(_worker, tasks)
+        # at most 2 tasks per worker in flight: results held waiting for their turn stay few,
+        # so memory does not grow with the number of images
+        ahead = 2 * int(jobs)
+        pending = [ex.submit(_worker, t) for t in tasks[:ahead]]
+        for k in range(len(tasks)):
+            r = pending.pop(0).result()
+            if k + ahead < len(tasks):
+                pending.append(ex.submit(_worker, tasks[k + ahead]))
+            yield r
 
 
 def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
-                   params: DetectParams = DetectParams(), jobs: int = 1) -> list[ImageDetections]:
+                   params: DetectParams = DetectParams(), jobs: int = 1, progress: bool = False,
+                   desc: str = "detect again") -> list[ImageDetections]:
     """Detect again, with ``camera``, in the images of earlier detections (their ``path``).
 
     Stages 1-2 are not rerun where a detection holds its ``ellipses`` (same
     ``params.ellipses`` assumed); the images are read again for stage 5's grey-level tests.
-    Results in input order; entries without a path are returned unchanged.
+    Results in input order; entries without a path are returned unchanged. ``progress``: a
+    bar labelled ``desc`` on a terminal.
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     todo = [i for i, d in enumerate(dets) if d.path and not d.skipped]
     out = list(dets)
     tasks = [(dets[i].path, target, camera, None, params, dets[i].ellipses) for i in todo]
-    for i, r in zip(todo, list(_map_detect(tasks, jobs))):
-        out[i] = r
+    bar = progress_bar(len(tasks), desc, enabled=progress)
+    try:
+        for i, r in zip(todo, _map_detect(tasks, jobs)):
+            out[i] = r
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     return out
 
 
@@ -555,21 +579,39 @@ def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | No
     list of ImageDetections
         One per image; an unreadable image gives a skipped entry with its reason.
     """
+    return list(iter_detect_paths(paths, target, camera=camera, focal=focal, params=params, jobs=jobs,
+                                  progress=progress))
+
+
+def progress_bar(total: int, desc: str, unit: str = "img", enabled: bool = True):
+    """A tqdm bar on stderr, or None when ``enabled`` is false, there is at most one item, or
+    stderr is not a terminal (logs and pipes get no bar)."""
+    import sys
+
+    if not enabled or total < 2 or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, desc=desc, leave=False)
+
+
+def iter_detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | None = None,
+                      focal: float | None = None, params: DetectParams = DetectParams(), jobs: int = 1,
+                      progress: bool = True, desc: str = "detect"):
+    """:func:`detect_paths` as a generator: each ImageDetections in input order as soon as it is
+    ready, none kept (memory independent of the number of images).
+
+    ``desc`` labels the progress bar (shown on a terminal only, see :func:`progress_bar`).
+    """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     files = list_images(paths)
-    bar = None
-    if progress and len(files) > 1:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(files), unit="img", desc="detect", leave=False)
-    results: list[ImageDetections] = []
+    bar = progress_bar(len(files), desc, enabled=progress)
     try:
         for r in _map_detect([(f, target, camera, focal, params) for f in files], jobs):
-            results.append(r)
             if bar is not None:
                 bar.update(1)
+            yield r
     finally:
         if bar is not None:
             bar.close()
-    return results
