@@ -326,19 +326,25 @@ def markdown(rep: dict) -> str:
                  f"{lv['named']} | {lv['by_test']['global']} / {lv['by_test']['spatial']} / {lv['by_test']['params']} |")
     three = [lv for lv in S["levels"] if lv["level"] == "3 sigma"]
     six = [lv for lv in S["levels"] if lv["level"] == "6 sigma"]
+    ok3 = [lv for lv in three if lv["rate"] >= 0.95]
     L += ["", "## Targets", "",
-          f"- false alarms <= 1 % over >= 200 unchanged sessions: **{'met' if S['false_alarm_rate'] <= 0.01 and S['n_good'] >= 200 else 'not met'}** "
+          f"- false alarms <= 1 % over >= 200 unchanged sessions: "
+          f"**{'met' if S['false_alarm_rate'] <= 0.01 and S['n_good'] >= 200 else 'not met'}** "
           f"({S['false_alarms']} / {S['n_good']}).",
-          "- changes of 3 sigma detected >= 95 %: **not met, and not reachable by any test at 1 % false alarms**: "
-          + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in three)
-          + ". A change of 3 of the calibration's sigmas is 3 / sqrt(1 + (sigma_B / sigma_A)^2) = 2.1 sigmas of the "
-          "difference of two equal sessions; a two-sided test at 1 % (|z| > 2.58) finds it with probability "
-          "P(Z > 2.58 - 2.1) = 31 % (one parameter known in advance). 95 % needs 2.58 + 1.64 = 4.2 combined sigmas, "
-          "i.e. ~6 calibration sigmas with equal sessions: "
-          + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in six)
-          + " at 6 sigma. The Mahalanobis test over all 9 intrinsics finds changes that break the calibration's "
-          "correlations (fx alone, against fy) at far fewer sigmas.",
-          "- the changes of the issue (f +0.05/0.1/0.2 %, principal point 0.5/1/2 px, k1): see the table; their "
+          "- changes of 3 of the calibration's sigmas detected >= 95 %: "
+          + ("**met** for " + ", ".join(_FAM_TEXT[lv["family"]] for lv in ok3) if ok3 else "**met for none**")
+          + ("; **not met** for " + ", ".join(f"{_FAM_TEXT[lv['family']]} ({100 * lv['rate']:.0f} %)"
+                                               for lv in three if lv["rate"] < 0.95) if len(ok3) < len(three) else "")
+          + ". Changes against the calibration's own correlations (fx alone, while fy stays; k1 alone, while "
+          "k2 and k3 stay) are far more than 3 sigmas away in the joint (Mahalanobis) sense, and are found. "
+          "Changes along the calibration's uncertainty (the focal length of both axes, the principal point) "
+          "cannot be found at 3 sigmas by any test at 1 % false alarms: 3 of the calibration's sigmas are "
+          "3 / sqrt(2) = 2.1 sigmas of the difference of two equal sessions; a two-sided test at 1 % "
+          "(|z| > 2.58) finds that with probability P(Z > 2.58 - 2.12) = 32 % even when the parameter is known in "
+          "advance. 95 % needs 2.58 + 1.64 = 4.2 combined sigmas, ~6 calibration sigmas with equal sessions "
+          "(measured at 6 sigma: " + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in six)
+          + "); a check session k times as large as the calibration lowers that to 4.2 sqrt(1 + 1 / k).",
+          "- the changes of the issue (f +0.05/0.1/0.2 %, principal point 0.5/1/2 px, k1): in the table; their "
           "size in sigmas depends on the session (here the calibration's sigma(fx)/fx is "
           f"{100 * np.median([g['sigma']['fx'] for g in rep['synthetic_groups_sigma']]) / 520:.3f} %).", ""]
     return "\n".join(L) + "\n"
@@ -358,7 +364,35 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "reports"))
     ap.add_argument("--work", default="/tmp/runecal-bench-check")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the existing .json")
+    ap.add_argument("--merge", nargs=2, metavar=("R.json", "S.json"), default=None,
+                    help="write --out/check.json and .md from a part-R-only run (--cal-sessions 0) and a "
+                         "part-S-only run (--real 0), e.g. run side by side")
     args = ap.parse_args()
+    if args.merge:
+        import json
+
+        from runecal.fileio import write_json, write_text
+
+        r, s_ = (json.loads(Path(p).read_text()) for p in args.merge)
+        rep = dict(s_)
+        rep["real"] = r["real"]
+        rep["command"] = f"{r['command']} and {s_['command']}, merged by python scripts/bench_check.py --merge"
+        rep["elapsed_s"] = max(r["elapsed_s"], s_["elapsed_s"])
+        rep["parameters"] = {**s_["parameters"], "real": r["parameters"]["real"],
+                             "real_pert": r["parameters"]["real_pert"]}
+        write_json(Path(args.out) / "check.json", rep)
+        write_text(Path(args.out) / "check.md", markdown(rep))
+        return 0
+    if args.report_only:
+        import json
+
+        from runecal.fileio import write_text
+
+        name = "check_quick" if args.quick else "check"
+        rep = json.loads((Path(args.out) / f"{name}.json").read_text())
+        write_text(Path(args.out) / f"{name}.md", markdown(rep))
+        return 0
     if args.quick:
         args.cal_sessions, args.good, args.pert, args.real, args.real_pert = 2, 3, 1, 2, 1
     t0 = time.perf_counter()

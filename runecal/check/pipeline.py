@@ -321,6 +321,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
                     if "fraction_significant_95" in s else "") + "\n")
     if rig_check is not None:
         text += rig_check.text() + "\n"
+    text += "".join(f"  - {r}\n" for r in reasons)
     text += f"VERDICT: {verdict.upper()} (exit status {EXIT_CODES[verdict]})\n"
     doc = {
         "runecal": __version__, "format": "runecal-check-1", "verdict": verdict, "exit_code": EXIT_CODES[verdict],

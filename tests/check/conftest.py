@@ -8,7 +8,7 @@ from runecal.camera import Camera
 from runecal.render import sample_poses
 from runecal.targets.model import read_target
 
-TARGET = "targets/rune129_a4.json"
+TARGET = "targets/rune129_a4_1tag.json"
 #: Centre noise per coordinate of the synthetic detections, pixels.
 SIGMA = 0.05
 

@@ -50,13 +50,14 @@ def test_focal_change_exit_3_or_4(tmp_path, camera_file, target, capsys):
     cam = true_camera()
     bent = cam.replace(K=cam.K @ np.diag([1.02, 1.0, 1.0]))
     dets = _detections(tmp_path / "bent.json", session(bent, target.points, target, 31))
-    code = main(["check", str(camera_file), str(dets), "--quiet"])
-    out = capsys.readouterr().out
-    assert code in (3, 4) and out.strip().startswith("VERDICT:") and len(out.strip().splitlines()) == 1
     code = main(["check", str(camera_file), str(dets)])
     out = capsys.readouterr().out
-    assert code in (3, 4)
+    assert code in (3, 4), out
     assert "moved: fx" in out
+    # the pose-only tests alone see it too (residuals far beyond the calibration's noise)
+    code = main(["check", str(camera_file), str(dets), "--quiet", "--no-recalibrate"])
+    out = capsys.readouterr().out
+    assert code in (3, 4) and out.strip().startswith("VERDICT:") and len(out.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("args, message", [
