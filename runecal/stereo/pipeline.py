@@ -80,7 +80,7 @@ def _subset(v: _Views, idx: Sequence[int]) -> _Views:
     return _Views([v.point_index[i] for i in idx], [v.q[i] for i in idx], v.image_size, [v.names[i] for i in idx])
 
 
-def _mono(views: _Views, points: np.ndarray, model: str, side: str):
+def _mono(views: _Views, points: np.ndarray, model: str, side: str, sheet_size=None):
     from ..calibrate import CalibrationParams, Observations, calibrate
 
     keep = [i for i in range(len(views.q)) if len(views.q[i]) >= 12]
@@ -90,7 +90,7 @@ def _mono(views: _Views, points: np.ndarray, model: str, side: str):
     obs = Observations(point_index=tuple(views.point_index[i] for i in keep), q=tuple(views.q[i] for i in keep),
                        image_size=views.image_size, names=tuple(views.names[i] for i in keep))
     try:
-        res = calibrate(obs, points, CalibrationParams(model=model))
+        res = calibrate(obs, points, CalibrationParams(model=model), sheet_size=sheet_size)
     except CalibrationError as e:
         raise CalibrationError(f"{side} camera: {e}") from None
     return res
@@ -209,8 +209,17 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     t1 = time.perf_counter()
     mono = [None, None]
     if cams is None:
-        mono = [_mono(vl, points, model, "left"), _mono(vr, points, model, "right")]
+        mono = [_mono(vl, points, model, "left", target.sheet_size),
+                _mono(vr, points, model, "right", target.sheet_size)]
         cams = (mono[0].camera, mono[1].camera)
+        # both cameras saw the same physical sheet: the rig uses the better-determined estimate
+        # of its print scale and shape (the camera that kept more dots)
+        best = max(mono, key=lambda m: m.n_inliers)
+        if best.deformation is not None:
+            points = best.deformation.deformation.apply(points)
+            notes.append(f"target deformation from the {'left' if best is mono[0] else 'right'} camera's "
+                         f"calibration: model {best.deformation.model.name}, bow "
+                         + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
     else:
         for side, cam, v in (("left", cams[0], vl), ("right", cams[1], vr)):
             if tuple(cam.size) != tuple(v.image_size):
