@@ -136,7 +136,7 @@ def _trial_camera(focal: float, size, kappa: float):
 
 
 def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int = 1,
-              kappas: Sequence[float] = LENS_SCAN_KAPPA) -> tuple[list, int, int]:
+              kappas: Sequence[float] = LENS_SCAN_KAPPA, progress: bool = False) -> tuple[list, int, int]:
     """Retry, with trial barrel distortions, the images where a camera-less pass read no tag.
 
     Without a camera the detector assumes a pinhole. A large tag whose outer rings reach into a
@@ -177,7 +177,8 @@ def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int 
             by_size.setdefault(tuple(dets[i].size), []).append(i)
         for size, idx in by_size.items():
             cam = _trial_camera(focal if focal else params.focal.fallback * max(size), size, kappa)
-            for i, d in zip(idx, redetect_paths([dets[i] for i in idx], target, cam, params, jobs=jobs)):
+            for i, d in zip(idx, redetect_paths([dets[i] for i in idx], target, cam, params, jobs=jobs,
+                                                progress=progress, desc=f"lens scan k1 {kappa:+.2f}")):
                 if d.tags:
                     dets[i] = d
         todo = [i for i in todo if not dets[i].tags]
@@ -235,7 +236,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     todo = [i for i, d in enumerate(dets) if not d.skipped and d.ellipses is not None and len(d.ellipses)]
     n_read = sum(bool(dets[i].tags) for i in todo)
     if n_read < max(LENS_SCAN_MIN_VIEWS, 0.5 * len(todo)):
-        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs)
+        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs, progress=progress)
         if n_tried:
             notes.append(f"lens scan (pass 1 retried with trial barrel distortions): tags in {n_found} of the "
                          f"{n_tried} images where the camera-less pass read none")
@@ -243,10 +244,13 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         return dets, notes
     try:
         obs, _, _ = observations_from_image_detections(dets, target)
+        _status(f"calibrate: rough solve for the second detection pass ({obs.n_views} views)", progress)
         rough = calibrate(obs, target.points, replace(params, max_iterations=0), sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
         return dets, notes
+    finally:
+        _status("", progress)
     cam = rough.camera
     n_full = len(todo)
     if skip_full:
@@ -255,7 +259,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     # with the lens modelled good tags read at the first attempts; 4 bounds the unreadable ones
     # (30 strong-lens views: same dots as no bound, 1.6x faster)
     again = redetect_paths([dets[i] for i in todo], target, cam, replace(dp, rings=replace(dp.rings, max_failures=4)),
-                           jobs=jobs)
+                           jobs=jobs, progress=progress, desc="detect (pass 2)")
     n_more = n_kept = 0
     for i, d in zip(todo, again):
         old = dets[i].board
@@ -272,9 +276,20 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     return dets, notes
 
 
+def _status(text: str, enabled: bool) -> None:
+    """One transient status line on stderr when it is a terminal ('' clears it)."""
+    import sys
+
+    if enabled and sys.stderr.isatty():
+        sys.stderr.write("\r\x1b[K" + text)
+        sys.stderr.flush()
+
+
 def calibrate_detections(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
-                         jobs: int = 1) -> tuple[CalibrationResult, list[str]]:
+                         jobs: int = 1, progress: bool = False) -> tuple[CalibrationResult, list[str]]:
     """Calibrate, with the image re-localisation loop when the images are readable.
+
+    ``progress``: on a terminal, a status line for the solves and a bar per loop pass.
 
     Raises
     ------
@@ -295,10 +310,14 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
         if image_paths is not None and all(Path(p).is_file() for p in image_paths):
             from .relocalize import image_relocalizer
 
-            reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs)
+            reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs, progress=progress)
         else:
             notes.append("images not readable: re-localisation loop skipped (calibrated on the detected centres)")
-    result = calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size)
+    _status(f"calibrate: solving ({obs.n_views} views, {params.model})", progress)
+    try:
+        result = calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size)
+    finally:
+        _status("", progress)
     why = solution_degeneracy(result.sigma, result.camera)
     if why:
         raise DegenerateSessionError(f"degenerate session: {why}")
@@ -365,7 +384,7 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         obs, paths, n2 = observations_from_image_detections(dets, target)
         notes += n2
     t_det = time.perf_counter() - t0
-    result, n3 = calibrate_detections(obs, target, params, paths, jobs=jobs)
+    result, n3 = calibrate_detections(obs, target, params, paths, jobs=jobs, progress=progress)
     notes += n3
     t_cal = time.perf_counter() - t0 - t_det
     inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": notes}

@@ -50,7 +50,7 @@ def _refine_task(args):
 
 def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], target, initial: Observations,
                       jobs: int = 1, params=None, method: str = "model",
-                      weighted: bool = False) -> Callable[[Camera, np.ndarray], Observations]:
+                      weighted: bool = False, progress: bool = False) -> Callable[[Camera, np.ndarray], Observations]:
     """Build the re-localisation hook for a set of images.
 
     Parameters
@@ -72,6 +72,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         ``model`` only: weight each dot by ``median(sigma) / sigma`` of its predicted centre
         error (:attr:`RefinedDots.centre_sigma_px`, clipped to 0.25..2), so small, blurred or
         crowded dots count less. Off by default (the robust stage assumes one noise level).
+    progress : bool
+        On a terminal, a bar over the views for each call (one per loop pass).
 
     Returns
     -------
@@ -135,8 +137,20 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
 
     use_procs = method == "model" and not callable(images) and jobs > 1
 
+    passes = [0]
+
     def hook(camera: Camera, rt_cam_board: np.ndarray) -> Observations:
+        from ..detect.pipeline import progress_bar
+
         tasks = [(v, camera, rt_cam_board[v]) for v in range(initial.n_views)]
+        passes[0] += 1
+        bar = progress_bar(len(tasks), f"loop pass {passes[0]}", unit="view", enabled=progress)
+
+        def ticked(results):
+            for r in results:
+                if bar is not None:
+                    bar.update(1)
+                yield r
         if use_procs:
             # worker processes: the model fit is many small numpy operations (GIL-bound)
             import multiprocessing as mp
@@ -145,16 +159,25 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
             ptasks = [(str(images[v]), camera, rt, target.dot_xyz[initial.point_index[v]],
                        target.dot_radius[initial.point_index[v]], rp) for v, camera, rt in tasks]
-            with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-                refined = list(ex.map(_refine_task, ptasks))
+            try:
+                with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+                    refined = list(ticked(ex.map(_refine_task, ptasks)))
+            finally:
+                if bar is not None:
+                    bar.close()
             out = [finish(v, r) for (v, _, _), r in zip(tasks, refined)]
-        elif jobs > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(max_workers=int(jobs)) as ex:
-                out = list(ex.map(one, tasks))
         else:
-            out = [one(t) for t in tasks]
+            try:
+                if jobs > 1:
+                    from concurrent.futures import ThreadPoolExecutor
+
+                    with ThreadPoolExecutor(max_workers=int(jobs)) as ex:
+                        out = list(ticked(ex.map(one, tasks)))
+                else:
+                    out = list(ticked(one(t) for t in tasks))
+            finally:
+                if bar is not None:
+                    bar.close()
         new = Observations(point_index=initial.point_index, q=tuple(o[0] for o in out),
                            image_size=initial.image_size, weight=tuple(o[2] for o in out), names=initial.names,
                            q_ellipse=initial.q_ellipse, radius_px=initial.radius_px)
