@@ -1,4 +1,4 @@
-"""Benchmark of the stereo rig calibration (issue 5) on rendered rigs with known truth.
+"""Benchmark of the stereo rig calibration on rendered rigs with known truth.
 
     .venv/bin/python scripts/bench_stereo.py [--quick] [--pairs 20] [--noise 2] [--seed 0] [--out reports]
         -> reports/stereo.md, reports/stereo.json, reports/stereo/*.png
