@@ -11,7 +11,8 @@ Stages
 4. When the photos suffice, re-estimate the intrinsics (:func:`runecal.calibrate.pipeline.
    calibrate_detections`, the same lens model and the re-localisation loop when the images are
    readable), the parameter test, and the projection difference (:mod:`runecal.compare`).
-5. Rig: the rig transform re-estimated with the intrinsics fixed (:mod:`runecal.check.rig`).
+5. Rig: every camera's transform to the reference re-estimated with the intrinsics fixed
+   (:mod:`runecal.check.rig`).
 6. Outputs: ``--json``, ``--report``, written atomically; the verdict decides the exit status.
 
 The file lists come from the caller (the command expands folders); nothing here globs.
@@ -221,7 +222,7 @@ def _comparison_summary(comp) -> dict:
 def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], target_path: str | None = None,
                  rig_path: str | None = None, params: CheckParams = CheckParams(), report: str | None = None,
                  json_out: str | None = None, jobs: int = 1, progress: bool = True, recalibrate: bool = True,
-                 relocalize: bool = True, pair_by: str = "auto", argv: list[str] | None = None) -> dict:
+                 relocalize: bool = True, argv: list[str] | None = None) -> dict:
     """The whole ``runecal check`` (see the module docstring).
 
     Parameters
@@ -230,16 +231,17 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
         The camera file (mono); None with ``rig_path``.
     inputs : dict str -> list of str
         Image files (or one detections.json) per camera: ``{"camera": [...]}`` for a mono
-        check, ``{"left": [...], "right": [...]}`` for a rig.
+        check, one entry per camera name of the rig file for a rig (a stereo rig file's
+        cameras are "left" and "right"); a rig's frames are matched by file stem.
     target_path : str, optional
         Target JSON; default the one the calibration names (camera.json ``inputs.target``).
     rig_path : str, optional
-        ``rig.yaml`` (``runecal stereo``).
+        ``rig.yaml`` of ``runecal rig`` (N cameras) or ``runecal stereo``.
 
     Returns
     -------
     dict with ``verdict``, ``exit_code``, ``results`` (name -> CheckResult), ``rig``
-    (RigCheck or None), ``summary`` (str), ``document`` (dict, as written with --json),
+    (:class:`runecal.check.rig.RigCheck` or None), ``summary`` (str), ``document`` (dict, as written with --json),
     ``written`` (list of str).
 
     Raises
@@ -258,10 +260,10 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
     calib_doc = None
     rig_a = None
     if rig_path is not None:
-        from .rig import references_from_rig
+        from .rig import load_rig, references_from_rig
 
-        rig_a, refs_rig = references_from_rig(rig_path)
-        refs = {k: (v, None) for k, v in refs_rig.items()}
+        rig_a = load_rig(rig_path)
+        refs = {k: (v, None) for k, v in references_from_rig(rig_a).items()}
         calib_doc = rig_a.extra
     else:
         ref, calib_doc, cm = read_reference(camera_path)
@@ -303,10 +305,9 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
         recals[name] = recal
     rig_check = None
     if rig_a is not None:
-        from .rig import check_rig_transform
+        from .rig import check_rig_transforms
 
-        rig_check = check_rig_transform(rig_a, obs_all["left"], paths_all["left"], obs_all["right"],
-                                        paths_all["right"], target.points, params, pair_by=pair_by)
+        rig_check = check_rig_transforms(rig_a, obs_all, paths_all, target.points, params)
     verdicts = [r.verdict for r in results.values()] + ([rig_check.verdict] if rig_check is not None else [])
     verdict = worst_verdict(verdicts)
     reasons = [f"{n}: {r}" if len(results) > 1 else r for n, res in results.items() for r in res.reasons]
@@ -333,7 +334,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
         "inputs": {"camera": camera_path, "rig": rig_path, "target": str(target_path),
                    "images": {k: list(v) for k, v in inputs.items()},
                    "command": " ".join(argv) if argv else None},
-        "parameters": {"recalibrate": recalibrate, "relocalize": relocalize, "pair_by": pair_by},
+        "parameters": {"recalibrate": recalibrate, "relocalize": relocalize},
         "exit_codes": dict(EXIT_CODES),
     }
     written: list[str] = []

@@ -2,8 +2,8 @@
 
     runecal check CAMERA.yaml IMAGES_OR_DIRS... [--target T.json] [--report DIR] [--json OUT]
                   [-j N] [--quiet] [--alpha A] [--noise-tolerance X] [--no-recalibrate]
-    runecal check --rig rig.yaml --left L... --right R... [--target T.json] [...]
-    runecal check --rig rig.yaml --cam left=DIR --cam right=DIR [...]
+    runecal check --rig rig.yaml --cam NAME=DIR --cam NAME=DIR [...] [--target T.json] [...]
+    runecal check --rig rig.yaml --left L... --right R... [...]      (a runecal stereo rig.yaml)
 
 Detects the target in the photos with the given camera, solves each view's board pose with the
 intrinsics fixed, rejects outlier dots by the calibration's own k-sigma rule, and tests:
@@ -19,9 +19,10 @@ intrinsics fixed, rejects outlier dots by the calibration's own k-sigma rule, an
   difference map (as runecal compare).
 
 RMS values are printed per point (sqrt(mean |q - q_hat|^2), OpenCV's) and per coordinate (that /
-sqrt 2, mrcal's). --rig checks each camera of a rig.yaml (runecal stereo) and the rig transform
-re-estimated with the intrinsics fixed (baseline change in mm and sigmas, rotation change in
-degrees and sigmas).
+sqrt 2, mrcal's). --rig checks each camera of a rig.yaml (runecal rig, or runecal stereo whose
+cameras are named left and right) and every camera's transform to the reference re-estimated
+with the intrinsics fixed (baseline change in mm and sigmas, rotation change in degrees and
+sigmas); --cam NAME=DIR gives each camera's images, matched into frames by file stem.
 
 Exit status: 0 consistent, 3 degraded (a test rejected; the reasons are printed), 4 invalid
 (the target found in fewer than 3 images, or residuals beyond 5x the calibration's noise);
@@ -45,12 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="*", metavar="IMAGES", help="images, folders of images, or detections.json")
     parser.add_argument("--target", default=None, help="target JSON (default: the one the calibration names)")
     parser.add_argument("--rig", default=None, metavar="rig.yaml", help="check a stereo rig file instead of a camera")
-    parser.add_argument("--left", nargs="+", default=None, metavar="L", help="with --rig: left images or folders")
-    parser.add_argument("--right", nargs="+", default=None, metavar="R", help="with --rig: right images or folders")
+    parser.add_argument("--left", nargs="+", default=None, metavar="L",
+                        help="with --rig: images of camera 'left' (same as --cam left=...)")
+    parser.add_argument("--right", nargs="+", default=None, metavar="R",
+                        help="with --rig: images of camera 'right' (same as --cam right=...)")
     parser.add_argument("--cam", action="append", default=[], metavar="NAME=PATH",
-                        help="with --rig: images of camera NAME (left or right); repeatable")
-    parser.add_argument("--pair-by", choices=("auto", "name", "order"), default="auto",
-                        help="with --rig: how to pair left and right images (default auto)")
+                        help="with --rig: images (folder, files or detections.json) of camera NAME; repeatable")
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report here")
     parser.add_argument("--json", metavar="OUT", default=None, help="write every number as JSON here")
     parser.add_argument("--alpha", type=float, default=0.01, help="false-alarm probability (default 0.01)")
@@ -95,8 +96,8 @@ def _inputs(args) -> tuple[str | None, dict]:
         if not sep or not name or not path:
             raise ValueError(f"--cam takes NAME=PATH, got {c!r}")
         cams.setdefault(name, []).append(path)
-    if set(cams) != {"left", "right"}:
-        raise ValueError(f"--rig needs the images of both cameras (left and right), got {sorted(cams) or 'none'}")
+    if not cams:
+        raise ValueError("--rig needs the images of every camera (--cam NAME=PATH)")
     return None, {k: files(v) for k, v in cams.items()}
 
 
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     params = CheckParams(alpha=args.alpha, noise_tolerance=args.noise_tolerance)
     out = check_inputs(camera, inputs, target_path=args.target, rig_path=args.rig, params=params,
                        report=args.report, json_out=args.json, jobs=args.jobs, progress=not args.quiet,
-                       recalibrate=not args.no_recalibrate, pair_by=args.pair_by,
+                       recalibrate=not args.no_recalibrate,
                        argv=["runecal", "check"] + sys.argv[2:])
     if args.quiet:
         print(out["summary"].splitlines()[-1])

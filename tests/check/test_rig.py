@@ -46,7 +46,7 @@ def test_rig_consistent_and_baseline_change(tmp_path, rig_file, target, capsys):
     code = main(["check", "--rig", str(p), "--cam", f"left={dl}", "--cam", f"right={dr}", "--no-recalibrate"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "rig transform (intrinsics fixed, 6/6 pairs)" in out
+    assert "rig transforms to left (intrinsics fixed, 6/6 frames)" in out
     # the right camera moved 10 baseline sigmas along the baseline (the rig was bumped)
     moved = rt_rl.copy()
     moved[3:] *= 1 + 10 * res.sigma_baseline_mm / np.linalg.norm(rt_rl[3:])
@@ -57,10 +57,52 @@ def test_rig_consistent_and_baseline_change(tmp_path, rig_file, target, capsys):
                  "--json", str(tmp_path / "rig.json")])
     out = capsys.readouterr().out
     assert code == 3, out
-    assert "- rig: baseline changed by +" in out
+    assert "- rig: right: baseline changed by +" in out
     import json
 
     doc = json.loads((tmp_path / "rig.json").read_text())
-    b = doc["rig"]["baseline_mm"]
+    b = doc["rig"]["cameras"]["right"]["baseline_mm"]
     # the change is found within 4 of its combined sigmas
     assert b["change"] == pytest.approx(10 * res.sigma_baseline_mm, abs=4 * np.hypot(b["sigma_rig_file"], b["sigma_new"]))
+
+
+def test_three_camera_rig_names_the_moved_camera(tmp_path, target, capsys):
+    """A runecal rig file of 3 cameras; cam2 moved by 10 of its baseline sigmas -> exit 3, cam2 named."""
+    from runecal.calibrate import Observations
+    from runecal.render import sample_poses
+    from runecal.rig import MultiRig, MultiRigParams, calibrate_multi_rig, synthetic_frame_observations, write_multi_rig
+    from runecal.rig.pipeline import rig_file_fields as multi_fields
+
+    cams = [true_camera().replace(name=n) for n in ("cam0", "cam1", "cam2")]
+    rt = np.array([[0, 0, 0, 0, 0, 0], [0, 0.02, 0, -60.0, 0, 0], [0, -0.02, 0, 60.0, 0, 0]], float)
+    names = ("cam0", "cam1", "cam2")
+
+    def frames(rt_cam_ref, seed, n):
+        rng = np.random.default_rng(seed)
+        poses = sample_poses(cams[0], target, n, rng, out_of_frame_fraction=0.0)
+        return synthetic_frame_observations(cams, rt_cam_ref, target.points, poses, SIGMA, rng, names=names,
+                                            margin_px=2.0)
+
+    res = calibrate_multi_rig(frames(rt, 50, 8), target.points, cams, MultiRigParams(fix_intrinsics=names))
+    assert res
+    top, per_cam, pairs = multi_fields(res)
+    top["inputs"] = {"target": str(ROOT / TARGET)}
+    path = tmp_path / "rig3.yaml"
+    write_multi_rig(path, MultiRig.from_result(res), extra=top, camera_extra=per_cam)
+    moved = rt.copy()
+    moved[2, 3:] *= 1 + 10 * res.sigma_baseline_mm[2] / np.linalg.norm(rt[2, 3:])
+    fo = frames(moved, 51, 6)
+    args = ["check", "--rig", str(path), "--no-recalibrate", "--json", str(tmp_path / "r.json")]
+    for c, n in enumerate(names):
+        obs = Observations(point_index=[fo.point_index[f][c] for f in range(fo.n_frames)],
+                           q=[fo.q[f][c] for f in range(fo.n_frames)], image_size=cams[c].size)
+        args += ["--cam", f"{n}={_detections(tmp_path / n / 'd.json', obs)}"]
+    code = main(args)
+    out = capsys.readouterr().out
+    assert code == 3, out
+    assert "- rig: cam2: baseline changed by +" in out and "cam1: baseline changed" not in out
+    import json
+
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert set(doc["rig"]["cameras"]) == {"cam1", "cam2"} and doc["rig"]["reference"] == "cam0"
+    assert abs(doc["rig"]["cameras"]["cam1"]["baseline_mm"]["z"]) < 4
