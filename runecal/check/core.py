@@ -722,7 +722,7 @@ class CheckResult:
 
 
 def check_observations(ref: Reference, obs: Observations, points: np.ndarray, params: CheckParams = CheckParams(),
-                       recalibration=None) -> CheckResult:
+                       recalibration=None, n_images: int | None = None) -> CheckResult:
     """Check a calibration on new observations (stages 1-4 of the module docstring).
 
     Parameters
@@ -738,6 +738,8 @@ def check_observations(ref: Reference, obs: Observations, points: np.ndarray, pa
         Stage 4's input: the calibration of the new photos (``runecal.calibrate.calibrate``
         on ``obs``, same lens model), or a falsy :class:`ParamTest` saying why there is none.
         None: stage 4 is not run ("not asked").
+    n_images : int, optional
+        Images looked at (default ``obs.n_views``; images without the target have no view).
 
     Returns
     -------
@@ -778,11 +780,12 @@ def check_observations(ref: Reference, obs: Observations, points: np.ndarray, pa
         pt = recalibration_test(ref, recalibration, params)
     n_used = int(fit.view_used.sum())
     n_views = obs.n_views
+    n_img = n_views if n_images is None else int(n_images)
     reasons: list[str] = []
     verdict = "consistent"
     if n_used < params.min_views:
         verdict = "invalid"
-        reasons.append(f"the target was usable in {n_used} of {n_views} images (< {params.min_views})")
+        reasons.append(f"the target was usable in {n_used} of {n_img} images (< {params.min_views})")
     elif g.invalid:
         verdict = "invalid"
         reasons.append(f"residual RMS {g.rms_per_coordinate_px:.3g} px per coordinate is {g.noise_ratio:.1f}x the "

@@ -140,7 +140,7 @@ def _recalibrate(ref: Reference, obs, target, paths, jobs: int, k_sigma: float, 
 
 
 def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, cameramodel=None,
-                 recalibrate: bool = True, relocalize: bool = True, jobs: int = 1, label: str = "camera"):
+                 recalibrate: bool = True, relocalize: bool = True, jobs: int = 1, n_images: int | None = None):
     """Stages 3-4 for one camera.
 
     Returns
@@ -158,7 +158,7 @@ def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: Chec
     obs_c, notes = obs, []
     if relocalize and obs.n_views:
         obs_c, notes = relocalized(ref, obs, target, paths, params, jobs)
-    res = check_observations(ref, obs_c, target.points, params, recalibration=recal)
+    res = check_observations(ref, obs_c, target.points, params, recalibration=recal, n_images=n_images)
     for n in notes:
         res = _with_note(res, n)
     comp = None
@@ -298,7 +298,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
                                  f"is for {ref.camera.size[0]}x{ref.camera.size[1]}")
         notes += nn
         res, comp, recal = check_camera(ref, obs, target, paths, params, cameramodel=cm, recalibrate=recalibrate,
-                                        relocalize=relocalize, jobs=jobs, label=name)
+                                        relocalize=relocalize, jobs=jobs, n_images=n_img)
         results[name], obs_all[name], paths_all[name] = res, obs, paths
         if comp is not None:
             comps[name] = comp
