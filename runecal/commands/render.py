@@ -62,7 +62,7 @@ LOOK_OPTIONS = {
     "occlude_tag": (int, "INDEX", None, "index of the tag to occlude (default: random)"),
     "occluder_level": (float, "LEVEL", 0.3, "linear level of the occluder"),
     "truth_margin_px": (float, "PX", 1.5, "margin from the image border and occluders for visible points"),
-    "bayer": (str, "MODE", None, "RGGB Bayer sensor, OpenCV demosaicing: bilinear | ea | vng (colour BGR output; default: mono)"),
+    "bayer": (str, "MODE", None, "RGGB Bayer sensor, OpenCV demosaicing: bilinear | ea | vng | none (colour BGR output; default: mono)"),
     "full_well_e": (float, "E", 0.0, "electrons at full scale: shot noise variance I * full_well e- (0: off)"),
     "read_noise_e": (float, "E", 0.0, "read noise, electrons (needs --full-well-e)"),
     "tone": (str, "CURVE", "gamma", "camera tone curve: gamma (uses --gamma) | linear | srgb | scurve"),
@@ -202,6 +202,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--views must be >= 1, got {args.views}")
     changes = {name: getattr(args, "look_" + name) for name in LOOK_OPTIONS
                if getattr(args, "look_" + name, None) is not None}
+    if changes.get("bayer") == "none":  # lets --bayer none turn a preset's mosaic off
+        changes["bayer"] = None
     if args.motion_blur is not None:
         changes.update(motion_px=args.motion_blur[0], motion_deg=args.motion_blur[1])
     look = Look.preset(args.look, **changes) if args.look else Look(**changes)

@@ -278,12 +278,20 @@ class Look:
 
 
 #: Named looks (``Look.preset``, ``runecal render --look``). ``'photo'``: a typical phone /
-#: machine-vision camera writing JPEGs; its values are measured on real photographs of printed
-#: targets (``scripts/exp_photo_look.py``, ``reports/photo_look.md``).
+#: machine-vision camera writing JPEGs, for a 1280x960 image; its values are measured on real
+#: photographs of printed targets (``scripts/exp_photo_look.py``, ``reports/photo_look.md``):
+#: the 10-90 % edge rise of the two real sets, scaled to 1280 px wide, needs a 1.0-1.25 px PSF
+#: (after demosaicing and JPEG); their paper / ink levels bracket 219 / 49 of 255 (sRGB of 0.75
+#: / 0.03); the high-resolution set's 8x8 blocking is nearest JPEG 97's; its white noise
+#: (0.3 grey levels) is that of a 20000 e- full well behind JPEG 97 (an effective value: real
+#: cameras denoise, which is not modelled). Lateral colour (the real
+#: photos are grey), vignetting and the 2.4 mm pupil (a 4.3 mm f/1.8 phone lens, focused on
+#: the target) are typical values, not measured here.
 LOOKS: dict[str, Look] = {
     "default": Look(),
-    "photo": Look(blur_sigma_px=0.8, noise_sigma=0.0, full_well_e=6000.0, read_noise_e=3.0, bayer="ea", tone="srgb",
-                  jpeg_quality=90, ca_red=1.0002, ca_blue=0.9998, vignetting=0.15),
+    "photo": Look(blur_sigma_px=1.1, noise_sigma=0.0, full_well_e=20000.0, read_noise_e=3.0, bayer="ea", tone="srgb",
+                  jpeg_quality=97, ca_red=1.0002, ca_blue=0.9998, vignetting=0.15, paper=0.75, ink=0.03,
+                  aperture_mm=2.4, truth_margin_px=2.75),
 }
 
 #: Named print presets (``Print.preset``): fixed values, not drawn, so that a session is
