@@ -348,8 +348,11 @@ def test_stale_temporaries_of_dead_processes_are_removed(tmp_path, session):
     stale.write_bytes(b"x" * 1000)
     mine = tmp_path / f".runecal-tmp-{os.getpid()}-other.json"
     mine.write_bytes(b"y")
-    removed = remove_stale_temporaries(tmp_path)
-    assert removed == [stale] and not stale.exists() and mine.exists()
+    # the next write into that folder removes the dead process's temporary, not a live one's
+    write_json(tmp_path / "det.json", {"a": 1})
+    assert not stale.exists() and mine.exists()
+    stale.write_bytes(b"x")
+    assert remove_stale_temporaries(tmp_path) == [stale] and mine.exists()
 
 
 # -- camera and target files validated on read -------------------------------------------
