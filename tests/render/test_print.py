@@ -115,6 +115,23 @@ def test_deformed_sheet_render_matches_truth(view):
     assert np.max(moved) < 0.01
 
 
+@pytest.mark.parametrize("psf", ["grid", "continuous"])
+def test_deformed_sheet_through_strong_distortion(distorted_small, psf):
+    """The same check through the builtin 'strong' lens (every sub-cell ray undistorted by Newton,
+    then intersected with the sheet) and with the PSF applied before pixel integration (the
+    blurred-edge path's own Jacobians); a blur moves no centroid, so the sharp reference holds."""
+    cs = [[x, y] for x in (25.0, 60.0, 95.0) for y in (25.0, 65.0)]
+    r_mm = 4.5  # 8-10 px at this distance and focal length
+    tgt = dots_target(cs, [r_mm] * len(cs), sheet=SHEET)
+    rt = pose([0.3, -0.35, 0.15], [25.0, 12.0, 120.0])
+    look = EXACT.replace(psf=psf, blur_sigma_px=0.6 if psf == "continuous" else 0.0, supersample=4)
+    img, tr = render_view(tgt, distorted_small, rt, look, printed=PRINT)
+    assert tr.dot_visible.all()
+    got = measured_centroids(img, tr.dot_xy)
+    ref = np.array([image_area_centroid(distorted_small, rt, PRINT.deformation, c, r_mm) for c in cs])
+    assert np.max(np.linalg.norm(got - ref, axis=1)) < 0.003
+
+
 def test_dot_gain_grows_the_printed_radius():
     """Fronto-parallel: the ink area gives the printed radius r + gain (px = mm * f / Z)."""
     rt = POSES["fronto"]
