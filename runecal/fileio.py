@@ -22,7 +22,7 @@ import os
 import re
 import shutil
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Union
+from typing import Any, Callable, Iterable, Iterator, Union
 
 __all__ = ["TMP_PREFIX", "atomic_path", "write_text", "write_bytes", "write_json", "read_json",
            "json_text", "OutputSet", "check_outputs", "check_replaceable", "FORCE_HELP", "add_force_argument",

@@ -24,7 +24,6 @@ import struct
 import tempfile
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
 
 from .errors import ImageFileError

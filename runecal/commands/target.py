@@ -106,7 +106,6 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..targets import layout
-    from ..targets.model import write_target
 
     if args.what == "check":
         from ..targets.check import check_target
@@ -170,9 +169,10 @@ def run(args: argparse.Namespace) -> int:
         out.add(outputs[1], lambda tmp: write_svg(tmp, t))
         out.add(outputs[2], lambda tmp: write_pdf(tmp, t))
         if getattr(args, "direct", False):
-            from ..targets.rune_direct import write_direct_all
+            from ..targets.rune_direct import write_direct
 
-            out.add_folder(Path(stem).parent, lambda d: write_direct_all(str(d / Path(stem).name), t))
+            for i, x in enumerate(t.tags):
+                out.add(f"{stem}_{x.id}.txt", lambda tmp, i=i: write_direct(tmp, t, i))
         written = out.commit()
     w, h = t.sheet_size
     if t.kind == "rune":
