@@ -26,6 +26,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default="opencv5", choices=("opencv5", "opencv8", "opencv12", "splined"),
                         help="lens model (default opencv5)")
     parser.add_argument("--iterations", type=int, default=5, help="re-localisation iterations (default 5)")
+    parser.add_argument("--look", default="plain", choices=("plain", "photo"),
+                        help="how the camera renders: plain (linear, grey, blur 0.6 px, noise 2) or photo (a "
+                             "phone-like JPEG camera: Bayer, sRGB, shot noise, JPEG 95, lateral colour; "
+                             "docs/render.md)")
+    parser.add_argument("--print", dest="print_", default="flat", choices=("flat", "laser"),
+                        help="how the target was printed: flat (exact, flat) or laser (an office print taped to "
+                             "a board: x/y scale +0.12 %% / -0.09 %%, bow 1.5 / 0.5 mm, toner spread 0.04 mm)")
     add_jobs_argument(parser)
 
 
@@ -63,9 +70,15 @@ def run(args: argparse.Namespace) -> int:
     # A careful session: the board fills a good part of the frame (300-560 mm: its smallest dots
     # stay >= ~1.5 px across), tilted up to 45 deg, and it is moved into every corner.
     poses = sample_poses(cam, target, args.views, rng, distance=(300.0, 560.0), tilt_deg=(5.0, 45.0))
-    look = Look(blur_sigma_px=0.6, noise_sigma=2.0)
-    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=False,
-                  meta={"command": "runecal demo", "seed": args.seed})
+    from ..camera import read_camera
+    from ..render.look import Print
+
+    look = Look(blur_sigma_px=0.6, noise_sigma=2.0) if args.look == "plain" else Look.preset("photo")
+    printed = Print.preset(args.print_, target.sheet_size)
+    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=False, printed=printed,
+                  meta={"command": "runecal demo", "seed": args.seed, "look": args.look, "print": args.print_})
+    # the truth is the camera the images' grey conversion sees (lateral colour moves it a little)
+    cam = read_camera(out / "images" / "camera.yaml")
     t_render = time.perf_counter() - t0
     print(f"rendered {args.views} views of {target.name or 'RUNE-129 A4'} with builtin-strong in {t_render:.1f} s "
           f"-> {out / 'images'}", file=sys.stderr)
@@ -74,6 +87,10 @@ def run(args: argparse.Namespace) -> int:
                            report=str(out / "report"), progress=False, truth=cam,
                            argv=["runecal", "demo"] + sys.argv[2:])
     print(res["summary"], end="")
+    if printed.sheet is not None:
+        d = printed.sheet
+        print(f"true print: x/y scale {d.scale_x / d.scale_y:.6f}, bow "
+              + " / ".join(f"{b:+.3f}" for b in d.bow_mm()) + " mm (x / y)")
     for n in res["notes"]:
         print(f"note: {n}")
     t = res["timings_s"]
