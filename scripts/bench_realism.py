@@ -59,6 +59,24 @@ PRINT_EFFECTS = {
     "bow": {"bow_x": 1.5, "bow_y": 0.5},
 }
 COMBINED = ("photo", "laser", "all")
+#: What in runecal answers each effect (the mechanism, not a measurement).
+REMEDY = {
+    "clean": "-",
+    "bayer": "grey = BT.601 of the demosaiced image; the edge model's free blur absorbs the demosaic's softening",
+    "tone-srgb": "the tone response is undone before edge fitting (DetectParams.response)",
+    "tone-scurve": "as tone-srgb; an S-curve is not sRGB, so only the response estimate can follow it",
+    "jpeg90": "nothing specific: the block noise averages over a dot's edge",
+    "shot-noise": "nothing specific: weighted edge fits",
+    "lateral-colour": "truth and calibration are the luminance camera; --channel green for strong colour",
+    "depth-defocus": "the edge model's blur is fitted per dot",
+    "motion-blur": "the edge model's blur is fitted per dot (isotropic: a residual bias along the motion)",
+    "dot-gain": "the dot radius is free in the edge model and the re-localisation",
+    "print-scale": "the target model's x/y scale (calibrate --deformation)",
+    "bow": "the target model's height field (calibrate --deformation)",
+    "photo": "all camera-side remedies",
+    "laser": "the target model, free radius",
+    "all": "all of the above",
+}
 ALL_EFFECTS = tuple(CAMERA_EFFECTS) + tuple(PRINT_EFFECTS) + COMBINED
 #: Rows that also get the chessboard baseline (it costs a second render per view).
 CHESS_ROWS = ("clean", "photo", "laser", "all")
@@ -213,8 +231,10 @@ def write_report(rows: list[dict], args, elapsed: float) -> None:
              "RMS over the image, in pixels, against the exact truth.", "",
              "| camera | effect | views used | recall | wrong dots | centre RMS detector | centre RMS final | "
              "rejected | projection error | worst param (sigma) | deformation model | x/y scale ppm (true) | "
-             "bow x / y mm (true) | chessboard projection error | RUNE advantage |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "bow x / y mm (true) | chessboard projection error | RUNE advantage | cost vs clean: centres / projection "
+             "| what answers it |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    clean = {(r["camera"], r["views"]): r["rune"] for r in rows if r["effect"] == "clean"}
     for r in rows:
         ru, d, cb = r["rune"], r["deformation"], r.get("chessboard")
         scale = _f(d.get("scale_ratio_ppm"), "{:+.0f}") + (f" ({d['true_scale_ratio_ppm']:+.0f})"
@@ -223,11 +243,15 @@ def write_report(rows: list[dict], args, elapsed: float) -> None:
                + (f" ({d['true_bow_x_mm']:+.2f} / {d['true_bow_y_mm']:+.2f})" if "true_bow_x_mm" in d else ""))
         cbe = cb["projection_error_px"] if cb else None
         adv = (f"{cbe / ru['projection_error_px']:.0f}x" if cbe and ru["projection_error_px"] > 0 else "-")
+        c = clean.get((r["camera"], r["views"]))
+        cost = "-" if c is None or r["effect"] == "clean" else (
+            f"{ru['centre_rms_final_px'] / c['centre_rms_final_px']:.2f}x / "
+            f"{ru['projection_error_px'] / c['projection_error_px']:.2f}x")
         lines.append(
             f"| {r['camera']} | {r['effect']} | {ru['views_used']}/{r['views']} | {100 * ru['recall']:.1f} % | "
             f"{ru['wrong_dots_final']} | {_f(ru['centre_rms_detector_px'])} | {_f(ru['centre_rms_final_px'])} | "
             f"{ru['rejected_dots']} | {_f(ru['projection_error_px'])} | {_f(ru['max_param_error_sigma'], '{:.1f}')} | "
-            f"{d['model']} | {scale} | {bow} | {_f(cbe)} | {adv} |")
+            f"{d['model']} | {scale} | {bow} | {_f(cbe)} | {adv} | {cost} | {REMEDY.get(r['effect'], '')} |")
     lines += ["", "Per-row parameters, sigmas, warnings and the deformation's own sigmas are in "
               "`reports/realism.json`.", ""]
     out = ROOT / "reports"
@@ -248,6 +272,10 @@ def main(argv=None) -> int:
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--workdir", default="/tmp/runecal-realism")
     ap.add_argument("--no-chessboard", action="store_true")
+    ap.add_argument("--render-only", action="store_true",
+                    help="only render (and cache) the sessions, last row first; no report")
+    ap.add_argument("--headline-views", type=int, default=30,
+                    help="also run the strong lens with every effect on at this many views (0: not)")
     args = ap.parse_args(argv)
     if args.quick:
         args.cameras, args.effects, args.views = "strong", "clean,all", 12
@@ -261,10 +289,29 @@ def main(argv=None) -> int:
     for cam in args.cameras.split(","):
         for e in effects if cam == "strong" else [e for e in args.mild_effects.split(",") if e in effects]:
             for s in (int(x) for x in args.seeds.split(",")):
-                jobs.append((cam, e, s))
-    for i, (cam, e, s) in enumerate(jobs):
-        print(f"[{i + 1}/{len(jobs)}] {cam} {e} seed {s}", file=sys.stderr, flush=True)
-        row = run_row(cam, e, args.views, s, args.jobs, Path(args.workdir),
+                jobs.append((cam, e, s, args.views))
+    if args.headline_views and not args.quick:
+        jobs += [("strong", "all", int(x), args.headline_views) for x in args.seeds.split(",")]
+    if args.render_only:
+        from runecal.camera import builtin_camera
+        from runecal.render import sample_poses
+        from runecal.targets.layout import chessboard, rune_board
+
+        for cam_name, e, s, nv in reversed(jobs):
+            cam = builtin_camera(cam_name)
+            rune = rune_board(family="rune129", sheet="A4")
+            poses = sample_poses(cam, rune, nv, np.random.default_rng([s, nv]))
+            look, printed = look_and_print(e, rune.sheet_size)
+            base = Path(args.workdir) / f"{cam_name}_{nv}_{s}_{e}"
+            print(f"render {base.name}", file=sys.stderr, flush=True)
+            render_session(base / "rune", rune, cam, poses, look, printed, s)
+            if not args.no_chessboard and e in CHESS_ROWS:
+                render_session(base / "chess", chessboard(inner=(9, 6), square=25.0, sheet="A4"), cam, poses, look,
+                               printed, s + 1000)
+        return 0
+    for i, (cam, e, s, nv) in enumerate(jobs):
+        print(f"[{i + 1}/{len(jobs)}] {cam} {e} seed {s}, {nv} views", file=sys.stderr, flush=True)
+        row = run_row(cam, e, nv, s, args.jobs, Path(args.workdir),
                       chess=not args.no_chessboard and e in CHESS_ROWS)
         print(f"    projection error {row['rune']['projection_error_px']:.4f} px, centre RMS "
               f"{row['rune']['centre_rms_final_px']:.4f} px, deformation {row['deformation']['model']}",
