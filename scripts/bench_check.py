@@ -283,10 +283,17 @@ def markdown(rep: dict) -> str:
         good = [r for r in rows if r["family"] == "none"]
         fa = sum(r["verdict"] != "consistent" for r in good)
         ce = [r["centre_error_rms_per_coordinate_px"] for r in good if r["centre_error_rms_per_coordinate_px"]]
+        C = R["calibration"]
+        tc = true_camera()
+        zt = {"fx": (C["fx"] - tc.fx) / C["sigma"]["fx"], "cx": (C["cx"] - tc.cx) / C["sigma"]["cx"],
+              "k1": (C["k1"] - tc.dist[0]) / C["sigma"]["k1"]}
         L += ["## R. Real renders, the whole workflow (`check_inputs`: detector, re-localisation, loop)", "",
-              f"Calibration (rendered, `calibrate_inputs`): {R['calibration']['views_used']} views, noise "
-              f"{R['calibration']['noise_sigma_px']:.4f} px per coordinate, sigma fx {R['calibration']['sigma']['fx']:.3f} px, "
-              f"cx {R['calibration']['sigma']['cx']:.3f} px, k1 {R['calibration']['sigma']['k1']:.2g}.", "",
+              f"Calibration (rendered, `calibrate_inputs`): {C['views_used']} views, noise "
+              f"{C['noise_sigma_px']:.4f} px per coordinate, sigma fx {C['sigma']['fx']:.3f} px, "
+              f"cx {C['sigma']['cx']:.3f} px, k1 {C['sigma']['k1']:.2g}; its own error against the truth: fx "
+              f"{zt['fx']:+.1f}, cx {zt['cx']:+.1f}, k1 {zt['k1']:+.1f} of its sigmas. Every session of this part "
+              "is checked against this one calibration, so its false-alarm rate is conditional on that error "
+              "(part S draws a new calibration for every 10 sessions).", "",
               f"- unchanged camera: **{fa} false alarms in {len(good)} sessions**; noise ratio (residuals / the "
               f"calibration's noise) median {np.median([r['noise_ratio'] for r in good]):.2f}, range "
               f"{min(r['noise_ratio'] for r in good):.2f}-{max(r['noise_ratio'] for r in good):.2f};",
@@ -330,20 +337,24 @@ def markdown(rep: dict) -> str:
     L += ["", "## Targets", "",
           f"- false alarms <= 1 % over >= 200 unchanged sessions: "
           f"**{'met' if S['false_alarm_rate'] <= 0.01 and S['n_good'] >= 200 else 'not met'}** "
-          f"({S['false_alarms']} / {S['n_good']}).",
+          f"({S['false_alarms']} / {S['n_good']} synthetic"
+          + (f"; real renders {sum(r['verdict'] != 'consistent' for r in R['rows'] if r['family'] == 'none')} / "
+             f"{sum(r['family'] == 'none' for r in R['rows'])}, against one calibration" if R else "") + ").",
           "- changes of 3 of the calibration's sigmas detected >= 95 %: "
           + ("**met** for " + ", ".join(_FAM_TEXT[lv["family"]] for lv in ok3) if ok3 else "**met for none**")
           + ("; **not met** for " + ", ".join(f"{_FAM_TEXT[lv['family']]} ({100 * lv['rate']:.0f} %)"
                                                for lv in three if lv["rate"] < 0.95) if len(ok3) < len(three) else "")
-          + ". Changes against the calibration's own correlations (fx alone, while fy stays; k1 alone, while "
-          "k2 and k3 stay) are far more than 3 sigmas away in the joint (Mahalanobis) sense, and are found. "
-          "Changes along the calibration's uncertainty (the focal length of both axes, the principal point) "
-          "cannot be found at 3 sigmas by any test at 1 % false alarms: 3 of the calibration's sigmas are "
-          "3 / sqrt(2) = 2.1 sigmas of the difference of two equal sessions; a two-sided test at 1 % "
-          "(|z| > 2.58) finds that with probability P(Z > 2.58 - 2.12) = 32 % even when the parameter is known in "
-          "advance. 95 % needs 2.58 + 1.64 = 4.2 combined sigmas, ~6 calibration sigmas with equal sessions "
-          "(measured at 6 sigma: " + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in six)
-          + "); a check session k times as large as the calibration lowers that to 4.2 sqrt(1 + 1 / k).",
+          + ". How many sigmas a change is depends on its direction. fx alone and k1 alone break the "
+          "calibration's correlations (fx with fy; k1 with k2 and k3): in the joint (Mahalanobis) sense they are "
+          "many more than 3 sigmas from the calibration, and are found. The focal length of both axes moves along "
+          "the calibration's least certain direction, where the marginal sigma is the whole story: 3 calibration "
+          "sigmas are 3 / sqrt(2) = 2.1 sigmas of the difference of two equal sessions, and even a test of that one "
+          "parameter, known in advance, at 1 % false alarms (|z| > 2.58) finds it with probability "
+          "P(Z > 2.58 - 2.12) = 32 %. So no test at <= 1 % false alarms meets this target for such changes; 95 % "
+          "needs 2.58 + 1.64 = 4.2 combined sigmas, ~6 calibration sigmas with equal sessions (measured at 6 sigma: "
+          + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in six)
+          + "), or a check session k times as large as the calibration: 4.2 sqrt(1 + 1/k) combined sigmas. The "
+          "principal point lies in between (partly correlated with the views' rotations).",
           "- the changes of the issue (f +0.05/0.1/0.2 %, principal point 0.5/1/2 px, k1): in the table; their "
           "size in sigmas depends on the session (here the calibration's sigma(fx)/fx is "
           f"{100 * np.median([g['sigma']['fx'] for g in rep['synthetic_groups_sigma']]) / 520:.3f} %).", ""]
