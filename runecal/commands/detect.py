@@ -1,11 +1,15 @@
 """Detect RUNE tags in images and write their dots as calibration observations.
 
     runecal detect --target T.json [--camera C.yaml | --focal F] [-j N] [--draw DIR]
+                   [--response linear|srgb|gamma:G|auto] [--channel gray|green|red|blue]
                    IMAGES... -o detections.json
 
 IMAGES are files or folders (their .png/.jpg/.tif/... files, sorted). Without --camera or
 --focal the focal length is estimated per image (principal point at the image centre; the
-paper's section 2.2, refined from the decoded tags) and reported.
+paper's section 2.2, refined from the decoded tags) and reported. The camera's tone curve is
+undone before the edges are fitted (--response; auto estimates it per image and reports it,
+with the image's blur, in detections.json); colour images are converted to BT.601 grey, or
+one channel is used (--channel).
 
 Output (detections.json, see docs/detect.md): per image its size, per tag family, id (runecal
 and original numbering), rotation, errors, erasures, margin, homography, pose and dots with
@@ -42,6 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--draw", metavar="DIR", help="write overlays (dots, ids, slots) into DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", "-v", action="store_true", help="one line per image")
+    p.add_argument("--response", default="auto", metavar="R",
+                   help="tone response undone before fitting edges: linear | srgb | gamma:<g> | auto "
+                        "(default auto: estimated per image from the dots' edge profiles)")
+    p.add_argument("--channel", default="gray", choices=("gray", "green", "red", "blue"),
+                   help="grey conversion of colour images (default gray: BT.601 luminance; green "
+                        "for lenses with strong lateral colour)")
     from ..fileio import add_force_argument
     from ..imageio import add_max_pixels_argument
 
@@ -77,7 +87,7 @@ def run(args) -> int:
     overlays = {f: Path(args.draw) / (Path(f).stem + ".detect.png") for f in files} if args.draw else {}
     check_outputs([args.output, *overlays.values()], input_files([args.target, args.camera, *files]))
     check_replaceable(args.output, [FORMAT], args.force, what="detections file")
-    params = DetectParams()
+    params = DetectParams(response=args.response, channel=args.channel)  # ValueError: one line
     cmd = "runecal detect " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else None
     # Streamed: each image's result is written (and its overlay drawn) as it arrives, then only
     # a summary of it is kept (``dets``: no dots), so memory does not grow with the images.
@@ -122,4 +132,10 @@ def run(args) -> int:
         out.commit()
     print(f"detect: {len(dets)} images, {n_found} with tags, {n_tags} tags, "
           f"{n_skip} skipped -> {args.output}")
+    unsure = [d for d in dets if d.response_estimate is not None and not d.response_estimate.determined]
+    if unsure:
+        print(f"detect: warning: the tone response could not be measured in {len(unsure)} of {len(dets)} "
+              f"images ({unsure[0].path}: {unsure[0].response_estimate.reason}); they were taken as "
+              f"linear: pass --response srgb for camera JPEGs, --response linear for raw data",
+              file=sys.stderr)
     return 0

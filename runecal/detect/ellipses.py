@@ -216,6 +216,10 @@ class Ellipses:
         +1 for a dark dot on light paper, -1 for a light dot on dark.
     reason : str
         Why the set is empty ('' when it is not).
+    response : str
+        The tone response undone in the image they were fitted in (``'linear'``, ``'srgb'``,
+        ``'gamma:<g>'``; see :mod:`runecal.detect.response`), '' when not recorded (taken as
+        linear). Set by the detection pipeline; kept by :meth:`subset`.
     """
 
     center: np.ndarray
@@ -227,6 +231,7 @@ class Ellipses:
     n_edge: np.ndarray
     polarity: np.ndarray
     reason: str = field(default="", compare=False)
+    response: str = field(default="", compare=False)
 
     _ARRAYS = ("center", "axes", "angle", "conic", "residual", "contrast", "n_edge", "polarity")
 
@@ -261,7 +266,8 @@ class Ellipses:
             raise ValueError(f"mask must have shape ({len(self)},), got {index.shape}")
         kw = {k: getattr(self, k)[index] for k in self._ARRAYS}
         n = len(kw["center"])
-        return Ellipses(**kw, reason="" if n else (self.reason or "no candidate selected"))
+        return Ellipses(**kw, reason="" if n else (self.reason or "no candidate selected"),
+                        response=self.response)
 
     @classmethod
     def empty(cls, reason: str = "no dot candidates") -> "Ellipses":

@@ -7,6 +7,11 @@ Schema (``format: runecal-detections-1``; pixel coordinates as in docs/conventio
      "images": [{"path", "size": [w, h], "reason", "skipped", "n_ellipses",
                  "camera_source", "focal": {focal, refined, votes, reason} | null,
                  "noise_sigma": grey levels | null, "denoised": bool,
+                 "channel": "gray" | "green" | "red" | "blue",
+                 "response": "linear" | "srgb" | "gamma:<g>" (the curve undone),
+                 "response_estimate": {gamma, gamma_sigma, blur_px, n_dots, determined,
+                                       reason} | null (response 'auto'),
+                 "blur_px": edge-profile sigma, pixels | null,
                  "rt_cam_board": [6] | null, "centre_kind": "projected" | "ellipse",
                  "timings_ms": {stage: wall-clock ms}, "cpu_ms": {"total": CPU ms},
                  "tags": [{"family", "id", "original_id", "rotation", "errors", "erasures",
@@ -50,6 +55,18 @@ def _tag_dict(d) -> dict:
             "rt_cam_tag": _f(d.rt_cam_tag), "dots": dots}
 
 
+def _num(x, nd: int = 4):
+    """A finite float rounded to ``nd`` decimals, or None."""
+    return None if x is None or not np.isfinite(x) else round(float(x), nd)
+
+
+def _response_dict(est) -> dict | None:
+    if est is None:
+        return None
+    return {"gamma": _num(est.gamma), "gamma_sigma": _num(est.gamma_sigma), "blur_px": _num(est.blur_px),
+            "n_dots": int(est.n_dots), "determined": bool(est.determined), "reason": est.reason}
+
+
 def _image_dict(r) -> dict:
     fe = r.focal
     focal = None if fe is None else {
@@ -67,6 +84,9 @@ def _image_dict(r) -> dict:
             "camera_source": r.camera_source, "camera": cam, "focal": focal,
             "noise_sigma": None if not np.isfinite(r.noise_sigma) else round(float(r.noise_sigma), 3),
             "denoised": bool(r.denoised),
+            "channel": getattr(r, "channel", "gray"), "response": getattr(r, "response", "linear"),
+            "response_estimate": _response_dict(getattr(r, "response_estimate", None)),
+            "blur_px": _num(getattr(r, "blur_px", float("nan"))),
             "rt_cam_board": _f(r.rt_cam_board), "centre_kind": r.centre_kind,
             "timings_ms": {k: round(float(v), 3) for k, v in r.timings_ms.items()},
             "cpu_ms": {k: round(float(v), 3) for k, v in getattr(r, "cpu_ms", {}).items()},

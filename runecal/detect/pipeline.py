@@ -22,6 +22,7 @@ import numpy as np
 
 from ..camera import Camera, distort_normalized
 from .ellipses import EllipseParams, Ellipses, find_ellipses
+from .response import ResponseEstimate
 from .focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies
 from .rings import RingParams, dot_planes, find_rings
 from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
@@ -70,6 +71,27 @@ class DetectParams:
         grey levels up made the pose 12-35 % worse at noise 30-60; reports/exp_pose.md).
         0 switches it off.
     denoise_sigma_px : float, pixels, default 1.0
+    response : str, default 'auto'
+        The camera's tone response, undone before stages 1-2 (the edge model assumes linear
+        light; :mod:`runecal.detect.response`): ``'linear'`` (raw sensor data, linear renders),
+        ``'srgb'`` (JPEGs and most 8-bit camera files), ``'gamma:<g>'`` (``E = I ** (1 / g)``)
+        or ``'auto'``: the exponent is estimated from the dots' blurred-edge profiles
+        (:func:`runecal.detect.response.estimate_response`); when it is determined and at least
+        ``auto_min_gamma``, stages 1-2 run again on the image linearised with it, otherwise
+        the image is taken as linear (``ImageDetections.response`` says which, and why).
+    auto_min_gamma : float, default 1.3
+        Smallest estimated exponent that ``'auto'`` applies. Cameras encode with compressive
+        curves (exponent 1.8-2.6); an estimate near or below 1 on a linear image is the
+        estimator's bias (about +-0.15 at blur 0.4-1.2 px), not a response.
+    channel : str, default 'gray'
+        Grey conversion of colour images: ``'gray'`` is BT.601 luminance (OpenCV's
+        ``COLOR_BGR2GRAY``: 0.299 R + 0.587 G + 0.114 B); ``'green'``, ``'red'`` or
+        ``'blue'`` use that channel alone (green for lenses with strong lateral colour, whose
+        red and blue images are magnified differently: the dot centres are then those of
+        the green image). A grey image is used as it is.
+    measure_blur : bool, default True
+        Measure the image's blur (the dots' median edge-profile sigma, pixels, reported in
+        ``ImageDetections.blur_px``; a few ms). ``'auto'`` measures it anyway.
     """
 
     ellipses: EllipseParams = EllipseParams()
@@ -81,6 +103,19 @@ class DetectParams:
     uncalibrated_normal_tol_deg: float = 20.0
     denoise_above: float = 60.0
     denoise_sigma_px: float = 1.0
+    response: str = "auto"
+    auto_min_gamma: float = 1.3
+    channel: str = "gray"
+    measure_blur: bool = True
+
+    def __post_init__(self) -> None:
+        from .response import CHANNELS, parse_response
+
+        parse_response(self.response)  # ValueError naming the bad value
+        if self.channel not in CHANNELS:
+            raise ValueError(f"channel must be one of {', '.join(CHANNELS)}, got {self.channel!r}")
+        if not self.auto_min_gamma >= 1.0:
+            raise ValueError(f"auto_min_gamma must be >= 1, got {self.auto_min_gamma}")
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -150,6 +185,16 @@ class ImageDetections:
         The image's estimated white-noise sigma (NaN when not estimated: ``denoise_above`` 0).
     denoised : bool
         Whether the stages ran on the smoothed image (``DetectParams.denoise_above``).
+    response : str
+        The tone response undone before stages 1-2 (``'linear'``, ``'srgb'``,
+        ``'gamma:<g>'``); with ``DetectParams.response = 'auto'`` the one chosen.
+    response_estimate : ResponseEstimate or None
+        What ``'auto'`` measured (exponent, its sigma, whether determined, why not).
+    blur_px : float, pixels
+        Median edge-profile sigma of the dots in linear light (PSF and pixel box combined;
+        NaN when not measured).
+    channel : str
+        The grey conversion used (``DetectParams.channel``).
     reason : str
         Why nothing was found or the image was skipped ('' when tags were found).
     skipped : bool
@@ -177,6 +222,10 @@ class ImageDetections:
     ellipses: Ellipses | None = field(default=None, repr=False, compare=False)
     noise_sigma: float = float("nan")
     denoised: bool = False
+    response: str = "linear"
+    response_estimate: "ResponseEstimate | None" = None
+    blur_px: float = float("nan")
+    channel: str = "gray"
 
     def __bool__(self) -> bool:
         return len(self.tags) > 0
@@ -250,6 +299,60 @@ def _denoise(image, params: DetectParams):
     return np.clip(np.rint(smooth), 0, 255).astype(np.uint8), {"noise_sigma": sigma, "denoised": True}
 
 
+def _select_channel(image, channel: str):
+    from .response import select_channel
+
+    return select_channel(image, channel)
+
+
+def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, record: dict):
+    """Stages 1-2 on the image in linear light: ``(image to read, Ellipses)``.
+
+    Undoes ``params.response`` (``'auto'``: estimated from the edges of a first pass; see
+    :class:`DetectParams`) and fills ``record`` with the ``ImageDetections`` fields
+    ``response``, ``response_estimate`` and ``blur_px``. Given ``ellipses`` (found earlier
+    with the same parameters) are reused with the response they were found under
+    (``Ellipses.response``) and nothing is estimated again.
+    """
+    from dataclasses import replace as _replace
+
+    from .ellipses import _gray_native
+    from .response import estimate_response, linearize, parse_response
+
+    if ellipses is not None:
+        resp = parse_response(ellipses.response or "linear")
+        record["response"] = resp.name
+        return linearize(image, resp, params.ellipses.max_image_pixels), ellipses
+    resp = parse_response(params.response)
+    if resp.kind != "auto":
+        lin = linearize(image, resp, params.ellipses.max_image_pixels)
+        ell = find_ellipses(lin, params.ellipses)
+        record["response"] = resp.name
+        if params.measure_blur and ell:
+            est = estimate_response(_gray_native(lin, params.ellipses.max_image_pixels), ell, max_dots=30,
+                                    gamma=1.0)
+            record["blur_px"] = est.blur_px
+        return lin, _replace(ell, response=resp.name)
+    ell = find_ellipses(image, params.ellipses)
+    if not ell:
+        record["response"] = "linear"
+        return image, ell
+    est = estimate_response(_gray_native(image, params.ellipses.max_image_pixels), ell)
+    record["response_estimate"] = est
+    record["blur_px"] = est.blur_px
+    if not (est.determined and est.gamma >= params.auto_min_gamma):
+        record["response"] = "linear"
+        return image, _replace(ell, response="linear")
+    chosen = parse_response(f"gamma:{est.gamma:.3f}")
+    lin = linearize(image, chosen, params.ellipses.max_image_pixels)
+    ell2 = find_ellipses(lin, params.ellipses)
+    if not ell2:  # keep the first pass rather than lose the image
+        record["response"] = "linear"
+        return image, _replace(ell, response="linear")
+    record["response"] = chosen.name
+    return lin, _replace(ell2, response=chosen.name)
+
+
 def _pinhole(focal: float, size) -> Camera:
     w, h = size
     K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
@@ -318,20 +421,20 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
                            f"{camera.size[0]}x{camera.size[1]}", skipped=True)
     t = _clock()
+    noise["channel"] = params.channel
     try:
+        image = _select_channel(image, params.channel)
         # the same decision as when given ``ellipses`` were found (same image, same params)
-        image, noise = _denoise(image, params)
+        image, nz = _denoise(image, params)
+        noise.update(nz)
     except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
         return done(reason=str(e), skipped=True)
-    if ellipses is not None:
-        if not isinstance(ellipses, Ellipses):
-            raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
-        ell = ellipses
-    else:
-        try:
-            ell = find_ellipses(image, params.ellipses)
-        except ValueError as e:
-            return done(reason=str(e), skipped=True)
+    if ellipses is not None and not isinstance(ellipses, Ellipses):
+        raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+    try:
+        image, ell = _linear_ellipses(image, params, ellipses, noise)
+    except ValueError as e:
+        return done(reason=str(e), skipped=True)
     timings["ellipses"] = (_clock() - t) * 1e3
     if not ell:
         return done(reason=ell.reason or "no dot candidates", n_ellipses=0, ellipses=ell)

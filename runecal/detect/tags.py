@@ -70,7 +70,15 @@ class TagParams:
         texture. Occluders then cost erasures (1 unit of the ``2t + e <= d - 1`` budget) instead
         of errors (2 units).
     paper_tol : float, default 0.3, fraction of the paper-ink contrast
-        Tolerance of the paper test.
+        Largest tolerance of the paper test. The paper level is a plane fitted over the tag
+        (the gaps between the layers of the sectors that show a dot: illumination gradients
+        and vignetting are followed); the tolerance is ``paper_noise_k`` times the spread of
+        those paper samples, clipped to ``[paper_tol_min, paper_tol]`` times the contrast. A
+        grey card or a hand (0.1-0.75 of full scale on paper of 0.85) is then not paper; an
+        occluder as light as the paper cannot be told from it.
+    paper_tol_min : float, default 0.1, fraction of the paper-ink contrast
+        Smallest tolerance of the paper test (JPEG ringing, residual shading).
+    paper_noise_k : float, default 4.0, robust sigmas of the paper samples
     target_match : bool, default True
         When the cyclic-code decoder gives up (more erasures than ``d - 1``, e.g. a sparse
         RUNE-43 word under a large occluder), match the word against the *target's* codewords
@@ -86,6 +94,11 @@ class TagParams:
         Fewest read (non-erased) symbols for a target match. None: 16 for RUNE-43 (16 bits) and
         8 for RUNE-129 (8 x log2 7 = 22 bits; a tag 70% hidden shows ~12 sectors).
     match_margin : int, default 6, symbols
+        Smallest lead of the best (tag, rotation) over the next in disagreeing symbols.
+    match_margin_exact : int, default 4, symbols
+        The same lead when the best agrees with every read symbol: a wrong rotation would then
+        need that many read symbols wrong at once, each a specific wrong value, and the
+        geometric verification (dots in the codeword's empty slots) still follows.
     board_guided : bool, default True
         On a multi-tag board, once a tag is decoded the board layout predicts where every other
         tag lies: each missing tag is then looked for at its predicted place (starting from the
@@ -111,10 +124,13 @@ class TagParams:
     min_margin: int = 1
     infer_occlusion: bool = True
     paper_tol: float = 0.3
+    paper_tol_min: float = 0.1
+    paper_noise_k: float = 4.0
     target_match: bool = True
     match_max_errors: int = 1
     match_min_known: int | None = None
     match_margin: int = 6
+    match_margin_exact: int = 4
     board_guided: bool = True
     guide_tol: float = 1.2
 
@@ -122,6 +138,10 @@ class TagParams:
         for name in ("assoc_tol", "size_tol", "outlier_k", "sigma_floor", "max_rms", "guide_tol"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 < self.paper_tol_min <= self.paper_tol:
+            raise ValueError(f"paper_tol_min must be in (0, paper_tol], got {self.paper_tol_min}")
+        if not self.paper_noise_k > 0:
+            raise ValueError(f"paper_noise_k must be positive, got {self.paper_noise_k}")
         if not 0 <= self.min_fraction <= 1:
             raise ValueError(f"min_fraction must be in [0, 1], got {self.min_fraction}")
         if self.min_dots < 4:
@@ -328,15 +348,65 @@ class TagVerifier:
         pts = t[..., None, :] + r[..., None, None] * offs  # (L, 43, 5, 2)
         v = self._sample(self._to_px(cand.H, pts.reshape(-1, 2))).reshape(st.shape + (5,))
         ink = np.nanmedian(v[st == 1][:, 0])
-        paper = self._paper_level(cand.H, cand.family, np.flatnonzero((st == 1).any(axis=0)))
-        contrast = paper - ink
+        fit = self._paper_plane(cand.H, cand.family, st == 1)
+        if fit is None:
+            return occ
+        coef, sigma_p = fit
+        paper = coef[0] + pts[..., 0] * coef[1] + pts[..., 1] * coef[2]  # (L, 43, 5) local paper level
+        contrast = coef[0] - ink
         if not contrast > 10:
             return occ
-        tol = self.params.paper_tol * contrast
+        p = self.params
+        tol = float(np.clip(p.paper_noise_k * sigma_p, p.paper_tol_min * contrast, p.paper_tol * contrast))
         with np.errstate(invalid="ignore"):
             looks_paper = (np.abs(v - paper) < tol).all(axis=-1)
         occ = empty & ~looks_paper
         return occ
+
+    def _paper_plane(self, H: np.ndarray, family: str, present: np.ndarray):
+        """Paper level over a tag as a plane in tag-reference coordinates, and its spread.
+
+        Sampled next to each dot read (``present``, (L, 43) bool): on its sector's radius,
+        half-way to the neighbouring layers (or as far beyond the innermost and outermost
+        layers), points that are paper whenever that dot is visible, whatever the codeword,
+        ~0.8 dot radii or more from any dot edge; an occluder that hides the tag's centre or a
+        neighbouring layer does not reach them as it reaches a sector's other gaps. A
+        least-squares plane ``a + b t_x + c t_y`` (an illumination gradient or vignetting
+        across the tag) is refitted without the samples beyond 3 robust sigmas (a dot edge, an
+        occluder's edge). Returns ``((a, b, c), sigma)`` with ``sigma`` the robust spread
+        (1.4826 MAD, at least 0.5) of the kept samples, grey levels; None with fewer than 6
+        finite samples.
+        """
+        from .rings import layer_radii
+
+        r = layer_radii(family)
+        if len(r) > 1:
+            mid = (r[:-1] + r[1:]) / 2
+            lo = np.concatenate([[r[0] - (mid[0] - r[0])], mid])  # (L,) gap inside layer l
+            hi = np.concatenate([mid, [r[-1] + (r[-1] - mid[-1])]])  # (L,) gap outside it
+        else:
+            lo, hi = np.array([r[0] - 0.1]), np.array([r[0] + 0.1])
+        l_d, j_d = np.nonzero(present)
+        if len(l_d) < 3:
+            return None
+        th = 2 * np.pi * j_d.astype(float) / SECTORS
+        u = np.stack([np.cos(th), -np.sin(th)], -1)
+        t = np.concatenate([lo[l_d, None] * u, hi[l_d, None] * u])
+        v = self._sample(self._to_px(H, t))
+        fin = np.isfinite(v)
+        if fin.sum() < 6:
+            return None
+        t, v = t[fin], v[fin]
+        A = np.column_stack([np.ones(len(t)), t])
+        keep = np.ones(len(v), bool)
+        for _ in range(2):
+            coef = np.linalg.lstsq(A[keep], v[keep], rcond=None)[0]
+            res = v - A @ coef
+            sig = 1.4826 * float(np.median(np.abs(res[keep] - np.median(res[keep]))))
+            keep = np.abs(res) <= 3 * max(sig, 1.0)
+            if keep.sum() < 6:
+                return None
+        return coef, max(sig, 0.5)
 
     def _reject(self, why: str):
         self.rejections[why] = self.rejections.get(why, 0) + 1
@@ -369,7 +439,7 @@ class TagVerifier:
             word = self._word(cand, True)
             dec = fam.decode(word)
         if not dec and self.params.target_match:
-            dec = self._match_target(word, cand.family, fam)
+            dec = self._match_target(word, cand.family, fam, cand)
         if not dec:
             return self._reject("undecodable")
         if int(dec.margin) < self.params.min_margin:
@@ -379,8 +449,15 @@ class TagVerifier:
             return self._reject("id not in target")
         return self._verify(cand, dec, ti)
 
-    def _match_target(self, word: np.ndarray, family: str, fam):
-        """Nearest codeword of the target's tags over all rotations (see ``target_match``)."""
+    def _match_target(self, word: np.ndarray, family: str, fam, cand: RingCandidate | None = None):
+        """Nearest codeword of the target's tags over all rotations (see ``target_match``).
+
+        With the reading ``cand``, a sector that is only partly read (an occluder's edge cuts
+        it: some slots read, the others erased) also counts: a hypothesis disagrees with it
+        when a read slot disagrees with the codeword's slot there. Such a sector counts as the
+        fraction of its slots read towards ``match_min_known``; at least half of that must be
+        wholly read sectors.
+        """
         from types import SimpleNamespace
 
         p = self.params
@@ -388,24 +465,49 @@ class TagVerifier:
         min_known = p.match_min_known
         if min_known is None:
             min_known = _MATCH_MIN_KNOWN[family]
+        L = FAMILIES[family][0]
+        slot_known = slot_bit = None
+        if cand is not None and L > 1:
+            st = cand.slot_state
+            occ = self._occluded(cand) if p.infer_occlusion else np.zeros(st.shape, bool)
+            slot_known = (st == 1) | ((st == 0) & ~occ)  # (L, 43)
+            slot_bit = st == 1
+            # (a sector read all empty is impossible on RUNE-129: something paper-like hides it)
+            partial = slot_known.any(axis=0) & ~slot_known.all(axis=0) & ~known
+        else:
+            partial = np.zeros(SECTORS, bool)
         n_known = int(known.sum())
-        if n_known < min_known:
+        # a partly read sector counts by its share of read slots (1 of 3: a third of a symbol)
+        n_eff = n_known + (float(slot_known[:, partial].sum()) / L if partial.any() else 0.0)
+        if n_eff < min_known or n_known < min_known / 2:
             return None
-        max_err = p.match_max_errors if n_known >= min_known + 4 else 0
+        max_err = p.match_max_errors if n_eff >= min_known + 4 else 0
         tags = [t for t in self.target.tags if t.family == family]
         if not tags:
             return None
         j = np.arange(SECTORS)
         rots = (j[None, :] + j[:, None]) % SECTORS  # [rotation, j] -> printed sector
         best = []
+        if partial.any():
+            # the layer bits of each symbol (inverse of the bits -> symbol table)
+            inv = np.zeros((int(self.tables[family].max()) + 1, L), bool)
+            for b, sym in enumerate(self.tables[family]):
+                if sym >= 0:
+                    inv[sym] = [(b >> l) & 1 for l in range(L)]
+            pj = np.flatnonzero(partial)
         for t in tags:
             mism = ((t.codeword[rots] != word[None, :]) & known[None, :]).sum(1)  # per rotation
+            if partial.any():
+                cw_bits = inv[np.clip(t.codeword[rots[:, pj]], 0, len(inv) - 1)]  # (43, P, L)
+                dis = (cw_bits != slot_bit[:, pj].T[None]) & slot_known[:, pj].T[None]
+                mism = mism + dis.any(axis=2).sum(1)
             for r in np.argsort(mism)[:2]:
                 best.append((int(mism[r]), t.id, int(r)))
         best.sort()
         if best[0][0] > max_err:
             return None
-        if len(best) > 1 and best[1][0] - best[0][0] < p.match_margin:
+        need = p.match_margin_exact if best[0][0] == 0 else p.match_margin
+        if len(best) > 1 and best[1][0] - best[0][0] < need:
             return None
         e, tid, rot = best[0]
         return SimpleNamespace(id=tid, original_id=int(fam.original_id(tid)), rotation=rot, errors=e,

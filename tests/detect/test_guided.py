@@ -35,9 +35,11 @@ def test_tags_cut_by_the_border_are_found_from_the_board(camera, board, ox):
     found = {d.tag_index: d for d in det.tags}
     assert found_alone <= set(found)
     extra = set(found) - found_alone
-    # the extra tags are the partly visible ones (a third of their dots in the image): the
-    # search alone cannot read them, the board layout predicts them
-    assert extra, (vis, found_alone)
+    # the partly visible tags (a fifth to a half of their dots in the image) are all found; those
+    # the search alone cannot read (its slot evidence reads some of them), the layout predicts
+    partly = {i for i in range(len(board.tags)) if 0.2 < vis[i] < 0.5}
+    assert partly and partly <= set(found), (vis, set(found))
+    assert extra or partly <= found_alone, (vis, found_alone)
     for ti in extra:
         d = found[ti]
         assert d.guided and 0.2 < vis[ti] < 0.5
