@@ -328,7 +328,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
                      iterations: int = 5, focal: float | None = None, jobs: int = 1, k_sigma: float = 4.0,
                      deformation: str = "auto", measured_scale: float | None = None,
                      report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
-                     argv: list[str] | None = None, truth=None, two_pass: bool = True) -> dict:
+                     argv: list[str] | None = None, truth=None, two_pass: bool = True,
+                     camera_name: str | None = None) -> dict:
     """The ``runecal calibrate`` pipeline.
 
     With ``two_pass`` (default) and images as input, detection runs twice (see
@@ -391,7 +392,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     # every output (camera files, exports, report) is one set: written to temporaries, then
     # renamed together; a failure anywhere leaves the previous outputs as they were
     with OutputSet() as oset:
-        out = write_outputs(result, output, exports=exports, inputs=inputs_rec, output_set=oset)
+        out = write_outputs(result, output, exports=exports, inputs=inputs_rec, output_set=oset,
+                            camera_name=camera_name)
         index = oset.add_folder(report, lambda d: write_report(result, d, truth=truth)) if report else None
         oset.commit()
     notes += [f"--export {k} skipped: {v}" for k, v in out["skipped"].items()]

@@ -40,7 +40,7 @@ from .zhang import ZhangResult, zhang_init
 
 __all__ = ["CalibrationParams", "IterationRecord", "CalibrationResult", "calibrate", "LENS_MODEL_CHOICES"]
 
-LENS_MODEL_CHOICES = ("opencv5", "opencv8", "opencv12", "splined")
+LENS_MODEL_CHOICES = ("opencv4", "opencv5", "opencv8", "opencv12", "splined")
 _NDIST = {"opencv4": 4, "opencv5": 5, "opencv8": 8, "opencv12": 12}
 
 
@@ -51,7 +51,8 @@ class CalibrationParams:
     Attributes
     ----------
     model : str
-        ``opencv5`` (default: k1 k2 p1 p2 k3, right for most lenses), ``opencv8`` (rational
+        ``opencv4`` (k1 k2 p1 p2: exactly Kalibr's pinhole-radtan), ``opencv5`` (default:
+        k1 k2 p1 p2 k3, right for most lenses), ``opencv8`` (rational
         k4..k6: wide angle), ``opencv12`` (thin prism s1..s4: decentred/cheap lenses), or
         ``splined`` (mrcal's splined stereographic model: any lens, needs data over the whole
         image).

@@ -1,8 +1,8 @@
 """Calibrate one camera from photos of a RUNE-Tag target (or from detections.json).
 
-    runecal calibrate --target T.json [--model opencv5|opencv8|opencv12|splined]
+    runecal calibrate --target T.json [--model opencv4|opencv5|opencv8|opencv12|splined]
                       [--iterations N] [--focal F] [-j N] IMAGES_OR_DIRS_OR_DETECTIONS_JSON...
-                      -o camera.yaml [--report DIR] [--export ros|kalibr]
+                      -o camera.yaml [--report DIR] [--export ros|kalibr] [--camera-name NAME]
 
 Pipeline: detect the tags -> Zhang initialisation -> non-linear refinement (mrcal) with k-sigma
 rejection of bad dots and views -> N passes of re-localising every dot with the current model
@@ -13,7 +13,14 @@ Writes camera.yaml (OpenCV FileStorage: camera_matrix, distortion_coefficients, 
 image_height, rms_per_point_px (OpenCV's), rms_per_coordinate_px (mrcal's = per point /
 sqrt 2), sigma_<param>), and next to it camera.json (everything, with rejections and
 iterations) and camera.cameramodel (mrcal, with its optimisation inputs for uncertainty).
---export ros writes <stem>_ros.yaml (camera_info); --export kalibr <stem>_kalibr_camchain.yaml.
+--export ros writes <stem>_ros.yaml (camera_info; camera_name from --camera-name, default the
+file stem); --export kalibr <stem>_kalibr_camchain.yaml.
+
+Exports are exact or refused before anything runs: Kalibr's pinhole-radtan is k1 k2 p1 p2, so
+--export kalibr needs --model opencv4; ROS's plumb_bob / rational_polynomial hold opencv4,
+opencv5 and opencv8 (not opencv12's thin-prism terms). With --model splined, camera.yaml, the
+printed table and the ROS file are the spline's opencv8 approximation: stderr says how far
+(pixels RMS over the image) it is from the spline, which is in camera.cameramodel.
 
 Prints the estimate with 1-sigma per parameter, the RMS values, every iteration, every
 rejection with its reason and warnings about weak sessions.
@@ -44,9 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = CalibrationParams()
     parser.add_argument("inputs", nargs="+", metavar="IMAGES_OR_DIRS", help="images, folders of images, or detections.json")
     parser.add_argument("--target", required=True, help="target description (runecal target JSON)")
-    parser.add_argument("-o", "--output", required=True, help="camera file to write (.yaml)")
+    parser.add_argument("-o", "--output", required=True, metavar="FILE",
+                        help="camera file to write (.yaml); camera.json, camera.cameramodel and the exports "
+                             "are written next to it")
     parser.add_argument("--model", choices=LENS_MODEL_CHOICES, default=d.model,
-                        help=f"lens model (default {d.model}; splined: mrcal's, needs full image coverage)")
+                        help=f"lens model (default {d.model}; opencv4: k1 k2 p1 p2, Kalibr's radtan; splined: "
+                             "mrcal's, needs full image coverage)")
     parser.add_argument("--iterations", type=int, default=d.max_iterations,
                         help=f"re-localisation iterations (default {d.max_iterations}; 0: none)")
     parser.add_argument("--focal", type=float, default=None, help="approximate focal length, pixels")
@@ -64,7 +74,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "1.0012); sets the target's absolute scale (poses, not intrinsics)")
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report with figures here")
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
-                        help="also write ROS camera_info / Kalibr camchain YAML (repeatable)")
+                        help="also write ROS camera_info / Kalibr camchain YAML (repeatable; refused when "
+                             "the format cannot hold the lens model exactly)")
+    parser.add_argument("--camera-name", default=None, metavar="NAME",
+                        help="ROS camera_name (letters, digits, _; default: the -o file stem with other "
+                             "characters as _)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     from ..fileio import add_force_argument
     from ..imageio import add_max_pixels_argument
@@ -91,15 +105,27 @@ def run(args: argparse.Namespace) -> int:
     from ..imageio import set_max_pixels
 
     set_max_pixels(args.max_pixels)
+    from ..calibrate.export import model_export_refusal, ros_camera_name, splined_note
+
+    for e in dict.fromkeys(args.export):
+        why = model_export_refusal(args.model, e)
+        if why:
+            raise ValueError(why)
+    if args.camera_name is not None:
+        ros_camera_name(args.camera_name)
     outs = output_paths(args.output, tuple(args.export))
     check_outputs(outs, input_files([args.target, *args.inputs]))
     check_replaceable(outs[1], [CALIBRATION_FORMAT], args.force, what="calibration")
     out = calibrate_inputs(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
                            focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
                            deformation=args.deformation, measured_scale=args.measured_scale,
-                           exports=tuple(args.export), progress=not args.quiet,
+                           exports=tuple(dict.fromkeys(args.export)), progress=not args.quiet,
+                           camera_name=args.camera_name,
                            argv=["runecal", "calibrate"] + sys.argv[2:])
     print(out["summary"], end="")
+    note = splined_note(out["result"])
+    if note:
+        print(f"runecal calibrate: {note}", file=sys.stderr)
     for w in out["notes"]:
         print(f"note: {w}")
     print("wrote " + ", ".join(out["written"]))

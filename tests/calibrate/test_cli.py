@@ -45,7 +45,8 @@ def files(tmp_path_factory, grid):
 def test_cli_calibrate_from_detections(files, capsys):
     d, cam = files
     rc = main(["calibrate", "--target", str(d / "target.json"), str(d / "detections.json"), "-o",
-               str(d / "out" / "camera.yaml"), "--export", "ros", "--export", "kalibr", "--report", str(d / "rep")])
+               str(d / "out" / "camera.yaml"), "--export", "ros", "--export", "kalibr", "--report", str(d / "rep"),
+               "--model", "opencv4", "--camera-name", "front_left"])
     out = capsys.readouterr().out
     assert rc == 0
     assert "re-localisation loop skipped" in out and "RMS per point" in out
@@ -58,6 +59,20 @@ def test_cli_calibrate_from_detections(files, capsys):
         assert (d / "rep" / f).is_file(), f
     j = json.loads((d / "out" / "camera.json").read_text())
     assert j["inputs"]["argv"][:2] == ["runecal", "calibrate"]
+    assert "camera_name: front_left\n" in (d / "out" / "camera_ros.yaml").read_text()
+
+
+@pytest.mark.parametrize("extra, says", [(["--export", "kalibr"], "--model opencv4"),
+                                         (["--export", "ros", "--model", "opencv12"], "--model opencv8"),
+                                         (["--export", "ros", "--camera-name", "left-cam"], "letters, digits")])
+def test_cli_inexact_export_refused_before_running(files, capsys, extra, says):
+    d, _ = files
+    out = d / "refused"
+    rc = main(["calibrate", "--target", str(d / "target.json"), str(d / "detections.json"), "-o",
+               str(out / "camera.yaml"), *extra])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and says in err
+    assert not out.exists()
 
 
 def test_cli_bad_input_is_one_line(files, capsys):
