@@ -88,6 +88,10 @@ class RefineParams:
     tangent_nodes : int, default 5
         Gauss-Hermite nodes across the PSF along the outline (the forward model's quadrature,
         :func:`_chord_ink`). 3 is 40 % faster and a little less exact on 1-2 px dots.
+    response : str, default 'linear'
+        The image's tone response (``'linear'``, ``'srgb'``, ``'gamma:<g>'``; see
+        :mod:`runecal.detect.response`), undone before the fit: the blurred-disc model is in
+        linear light. Pass the detection's ``ImageDetections.response`` for camera files.
     """
 
     margin_px: float = 2.5
@@ -103,6 +107,7 @@ class RefineParams:
     scale_range: tuple[float, float] = (0.7, 1.3)
     max_residual: float = 0.08
     tangent_nodes: int = 5
+    response: str = "linear"
 
     def __post_init__(self) -> None:
         if not self.margin_px > 0.5:
@@ -115,6 +120,10 @@ class RefineParams:
             raise ValueError(f"tol_px must be >= 0 and max_offset_px > 0, got {self.tol_px}, {self.max_offset_px}")
         if not (isinstance(self.max_neighbours, int) and self.max_neighbours >= 0):
             raise ValueError(f"max_neighbours must be an int >= 0, got {self.max_neighbours!r}")
+        from .response import parse_response
+
+        if parse_response(self.response).kind == "auto":
+            raise ValueError("RefineParams.response must be a known response (the detection's), not 'auto'")
         if not (isinstance(self.tangent_nodes, int) and 1 <= self.tangent_nodes <= 15):
             raise ValueError(f"tangent_nodes must be an int in 1..15, got {self.tangent_nodes!r}")
         if not self.huber_k > 0 or not self.max_residual > 0:
@@ -395,7 +404,7 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     Parameters
     ----------
     image : (H, W) or (H, W, 3|4) array, ``image[v, u]``
-        Grey levels (any dtype; linear response assumed).
+        Grey levels (any dtype), encoded by ``params.response``.
     camera : Camera
         Current model (intrinsics and distortion).
     rt_cam_board : (6,) float
@@ -435,6 +444,10 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     if rho is None or not np.all(rho > 0):
         raise ValueError(f"dot_radius must be positive, scalar or ({N},), got shape {np.shape(dot_radius)}")
     gray = _gray(image)
+    if params.response != "linear":
+        from .response import linearize
+
+        gray = linearize(gray, params.response)
     Hh, Ww = gray.shape
     out_xy = np.full((N, 2), np.nan)
     empty = dict(offset_mm=np.zeros((N, 2)), residual=np.full(N, np.nan), scale=np.full(N, np.nan),

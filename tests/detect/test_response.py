@@ -199,3 +199,24 @@ def test_pole_of_a_concentric_circle_is_the_same_centre():
         Q = np.array([[1, 0, -c[0]], [0, 1, -c[1]], [-c[0], -c[1], c @ c - r * r]])
         C = Hi.T @ Q @ Hi
         np.testing.assert_allclose(circle_center_image(C, K, R[:, 2]), q, atol=1e-9)
+
+
+def test_refine_dots_undoes_the_response(camera, tag129):
+    """The calibration loop's blurred-disc fit (refine_dots) is in linear light too."""
+    from runecal.detect.refine import RefineParams, refine_dots
+
+    lin, truth = _linear_view(tag129, camera, 1.0, seed=3)
+    jpg = _file(lin, "srgb")
+    rt = truth.rt_cam_board
+    out = {}
+    for resp in ("linear", "srgb"):
+        r = refine_dots(jpg, camera, rt, tag129.dot_xyz, tag129.dot_radius, RefineParams(response=resp))
+        e = np.linalg.norm(r.xy[r.ok] - truth.dot_xy[r.ok], axis=1)
+        out[resp] = (float(np.sqrt(np.mean(e ** 2))), float(np.median(r.sigma_px[r.ok])))
+        assert r.ok.sum() >= 0.9 * len(tag129.dot_xyz)
+    # in linear light the fitted edge sigma is the PSF's combined with the pixel box; the
+    # encoded edge is not a blurred step
+    assert abs(out["srgb"][1] - np.hypot(1.0, np.sqrt(1 / 12))) < 0.1, out
+    assert out["srgb"][0] <= out["linear"][0] + 0.001, out
+    with pytest.raises(ValueError):
+        RefineParams(response="auto")
