@@ -122,3 +122,64 @@ def test_cli_disconnected_cameras_name_the_groups(session, tmp_path, capsys):
     assert rc == 1 and len(err.strip().splitlines()) == 1, err
     assert "{cam0} | {cam2}" in err or "both cameras" in err
     assert not (tmp_path / "rig.yaml").exists()
+
+
+class _FakeBoard:
+    def __init__(self, idx, xy):
+        self.point_index, self.xy = idx, xy
+
+    def __len__(self):
+        return len(self.point_index)
+
+
+class _FakeDetections:
+    """What ``detect_paths`` returns per image, for a folder session without rendering."""
+
+    def __init__(self, path, size, idx, xy):
+        self.path, self.size, self.skipped, self.reason = path, size, False, ""
+        self.board = _FakeBoard(idx, xy)
+
+    def __bool__(self):
+        return len(self.board) > 0
+
+
+def test_cli_folders_matched_by_stem(tmp_path, monkeypatch, capsys):
+    """Folders of images named <camera>_<frame>.png, each camera missing some frames."""
+    import runecal.detect.pipeline as dp
+
+    target = rune_board()
+    write_target(tmp_path / "target.json", target)
+    cams, rt = three_cameras()
+    rng = np.random.default_rng(31)
+    poses, drop = bridged_poses(4, rng, target.points, z_range=(550, 800), spread=0.1)
+    obs = synthetic_frame_observations(cams, rt, target.points, poses, SIGMA, rng, drop=drop)
+    truth = {}
+    for c, name in enumerate(obs.camera_names):
+        (tmp_path / name).mkdir()
+        write_camera(tmp_path / f"{name}.yaml", cams[c])
+        for f in range(obs.n_frames):
+            if len(obs.point_index[f][c]):
+                p = tmp_path / name / f"{name}_{f:04d}.png"
+                p.write_bytes(b"")  # listed by name only: detection is replaced below
+                truth[str(p)] = (cams[c].size, obs.point_index[f][c], obs.q[f][c])
+    seen_cameras = []
+
+    def fake_detect_paths(paths, target, camera=None, **kw):
+        seen_cameras.append(camera)
+        return [_FakeDetections(str(p), *truth[str(p)]) for p in paths]
+
+    monkeypatch.setattr(dp, "detect_paths", fake_detect_paths)
+    argv = ["rig", "--target", str(tmp_path / "target.json"), "-o", str(tmp_path / "rig.yaml"), "--quiet"]
+    for name in obs.camera_names:
+        argv += ["--cam", f"{name}={tmp_path / name}", "--fix", f"{name}={tmp_path / name}.yaml"]
+    rc = main(argv)
+    assert rc == 0, capsys.readouterr()
+    # the fixed cameras were used for detection, and the frames matched across folders
+    assert all(c is not None for c in seen_cameras)
+    rig = read_multi_rig(tmp_path / "rig.yaml")
+    frames = json.loads(rig.extra["inputs"])["frames"]
+    assert sorted(frames) == [f"{f:04d}" for f in range(obs.n_frames)]
+    assert frames["0000"]["cam2"] is None and frames["0007"]["cam0"] is None
+    for k in (1, 2):
+        st = rig.extra["cameras_extra"][k]["sigma_T_mm"].ravel()
+        assert np.all(np.abs(rig.rt_cam_ref[k][3:] - rt[k][3:]) < 4 * st)
