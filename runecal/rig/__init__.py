@@ -24,13 +24,13 @@ from .files import (MultiRig, kalibr_camchain_multi, read_multi_rig, ros_camera_
                     write_multi_rig)
 from .graph import components, describe_components, shared_frames, spanning_tree
 from .observations import FrameObservations, frame_key, match_frames, synthetic_frame_observations
-from .solve import (MultiRigParams, MultiRigResult, PairExtrinsics, calibrate_multi_rig, initial_multi_rig,
+from .solve import (InitialRig, MultiRigParams, MultiRigResult, PairExtrinsics, calibrate_multi_rig, initial_multi_rig,
                     pair_extrinsics)
 
 __all__ = [
     "FrameObservations", "frame_key", "match_frames", "synthetic_frame_observations",
     "components", "describe_components", "shared_frames", "spanning_tree",
-    "MultiRigParams", "MultiRigResult", "PairExtrinsics", "calibrate_multi_rig", "initial_multi_rig",
+    "MultiRigParams", "MultiRigResult", "PairExtrinsics", "InitialRig", "calibrate_multi_rig", "initial_multi_rig",
     "pair_extrinsics",
     "MultiRig", "write_multi_rig", "read_multi_rig", "write_cameramodels", "kalibr_camchain_multi",
     "ros_camera_info_multi",

@@ -60,8 +60,8 @@ from ..camera import LENS_MODELS, Camera, R_from_r, compose_rt, invert_rt, r_fro
 from .graph import components, describe_components, shared_frames, spanning_tree
 from .observations import FrameObservations
 
-__all__ = ["MultiRigParams", "MultiRigResult", "PairExtrinsics", "calibrate_multi_rig", "initial_multi_rig",
-           "pair_extrinsics", "so3_left_jacobian"]
+__all__ = ["MultiRigParams", "MultiRigResult", "PairExtrinsics", "InitialRig", "calibrate_multi_rig",
+           "initial_multi_rig", "pair_extrinsics", "so3_left_jacobian"]
 
 _DIST_NAMES = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"]
 _RT_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -354,9 +354,27 @@ def _mean_rt(rts: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _Init:
-    rt_cam_ref: np.ndarray | None  # (C, 6) or None when the graph is not connected
-    rt_ref_board: np.ndarray  # (F, 6), NaN rows where no camera has a pose
+class InitialRig:
+    """Initial transforms and poses (stages 1-3).
+
+    Attributes
+    ----------
+    rt_cam_ref : (C, 6) float or None
+        Reference -> camera (rad, mm); None when the co-visibility graph is not connected.
+    rt_ref_board : (F, 6) float
+        Board -> reference camera per frame; NaN rows for frames without any PnP pose.
+    reasons : list of F str
+        ``""`` or why a frame has no initial pose.
+    shared : (C, C) int
+        Co-visibility graph (frames in which both cameras have a PnP pose).
+    tree : list of (int, int)
+        (parent, child) edges of the maximum spanning tree from the reference.
+    comps : list of lists of int
+        The graph's connected components.
+    """
+
+    rt_cam_ref: np.ndarray | None
+    rt_ref_board: np.ndarray
     reasons: list
     shared: np.ndarray
     tree: list
@@ -364,7 +382,7 @@ class _Init:
 
 
 def initial_multi_rig(obs: FrameObservations, points: np.ndarray, cameras: Sequence[Camera], reference: int = 0,
-                      min_points: int = 6) -> _Init:
+                      min_points: int = 6) -> InitialRig:
     """Initial camera transforms and frame poses from per-camera PnP along the spanning tree.
 
     Parameters
@@ -380,10 +398,7 @@ def initial_multi_rig(obs: FrameObservations, points: np.ndarray, cameras: Seque
 
     Returns
     -------
-    An object with ``rt_cam_ref`` ((C, 6) or None when the co-visibility graph is not
-    connected), ``rt_ref_board`` ((F, 6), NaN rows for frames without any pose), ``reasons``
-    (F str: ``""`` or why a frame has no pose), ``shared`` ((C, C) int), ``tree`` (list of
-    (parent, child)) and ``comps`` (the graph's components).
+    InitialRig
     """
     F, C = obs.n_frames, obs.n_cameras
     pose = np.full((F, C, 6), np.nan)
@@ -400,7 +415,7 @@ def initial_multi_rig(obs: FrameObservations, points: np.ndarray, cameras: Seque
     tree = spanning_tree(shared, reference)
     both_word = "both cameras" if C == 2 else "every camera"
     if len(comps) > 1:
-        return _Init(None, pose[:, reference].copy(), [f"fewer than {min_points} dots or no PnP pose"] * F,
+        return InitialRig(None, pose[:, reference].copy(), [f"fewer than {min_points} dots or no PnP pose"] * F,
                      shared, tree, comps)
     rt_cam_ref = np.zeros((C, 6))
     for parent, child in tree:
@@ -422,7 +437,7 @@ def initial_multi_rig(obs: FrameObservations, points: np.ndarray, cameras: Seque
             continue
         c = max(cands, key=lambda k: (counts[f, k], -k))
         poses[f] = compose_rt(rt_ref_cam[c], pose[f, c])
-    return _Init(rt_cam_ref, poses, reasons, shared, tree, comps)
+    return InitialRig(rt_cam_ref, poses, reasons, shared, tree, comps)
 
 
 # ------------------------------------------------------------------------------------------
