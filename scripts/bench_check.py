@@ -1,7 +1,7 @@
 """Benchmark of ``runecal check``: false alarms on an unchanged camera, detection of known changes.
 
     .venv/bin/python scripts/bench_check.py [--quick] [--cal-sessions 20] [--good 10] [--pert 2]
-                                            [--real 20] [-j 2] [--seed 0] [--out reports]
+                                            [--real 20] [--rig-cal 10] [-j 2] [--seed 0] [--out reports]
         -> reports/check.md, reports/check.json
 
 Camera: 640x480, f = 520 px, k1 = -0.12 (a small machine-vision camera). Target: one RUNE-129
@@ -28,6 +28,13 @@ principal point cx +0.5/1/2 px, k1 +2e-4/5e-4/1e-3, and, per calibration, 2/3/4.
 sigmas of f, fx alone, cx and k1. Each session is checked by ``check_observations`` with the
 re-estimation (``calibrate``, no loop: synthetic dots have no bias to remove). A session is
 "flagged" when the verdict is not *consistent*.
+
+Part T (rig transforms, synthetic). A stereo rig of two 640x480 cameras 120 mm apart
+(``sample_stereo_rig``), ``--rig-cal`` calibrations of it (``runecal.rig.calibrate_multi_rig``,
+intrinsics free, 10 frames); each checked by ``--rig-good`` new unchanged sessions and
+``--rig-pert`` sessions per change (baseline +0.5 mm, +3 and +6 of the calibration's baseline
+sigmas, rotation by 6 of its rotation sigmas about the y axis): the transforms re-estimated with
+the intrinsics fixed at the calibration's and ``runecal.check.rig.transform_test``.
 
 The statistical limit stated in docs/check.md: at 1 % false alarms a change is detected with
 95 % probability only from about 4.2 sigmas of the difference of two calibrations (two-sided
@@ -147,6 +154,88 @@ def synthetic_group(args):
             rows.append({"cal": a_idx, "family": fam, "level": f"{val:g}" + (" sigma" if kind == "sigma" else ""),
                          "size": size, "size_sigma_a": size / sa, **out})
     return {"cal": a_idx, "sigma": dict(cal.sigma), "rows": rows}
+
+
+# ------------------------------------------------------------------------------------------
+# Part T: rig transforms (synthetic)
+# ------------------------------------------------------------------------------------------
+
+RIG_LEVELS = (("baseline", "abs", 0.5), ("baseline", "sigma", 3.0), ("baseline", "sigma", 6.0),
+              ("rotation", "sigma", 6.0))
+
+
+def rig_group(args):
+    """One stereo-rig calibration (intrinsics free) and its transform checks (intrinsics fixed)."""
+    from runecal.camera import R_from_r, r_from_R
+    from runecal.check.core import CheckParams
+    from runecal.check.rig import transform_test
+    from runecal.render import sample_stereo_poses, sample_stereo_rig
+    from runecal.rig import MultiRig, MultiRigParams, calibrate_multi_rig, synthetic_frame_observations
+    from runecal.rig.pipeline import rig_file_fields
+    from runecal.targets.model import read_target
+
+    a_idx, seed, sigma, n_good, n_pert = args
+    target = read_target(TARGET)
+    cl = true_camera().replace(name="left")
+    cr = cl.replace(K=cl.K + np.diag([4.0, 4.0, 0.0]) + np.array([[0, 0, -2.0], [0, 0, 1.5], [0, 0, 0]]),
+                    name="right")
+    rt_rl = sample_stereo_rig(120.0)
+    names = ("left", "right")
+
+    def frames(rt, s):
+        rng = np.random.default_rng(s)
+        poses = sample_stereo_poses(cl, cr, rt, target, N_VIEWS, rng, out_of_frame_fraction=0.0)
+        return synthetic_frame_observations([cl, cr], np.vstack([np.zeros(6), rt]), target.points, poses, sigma,
+                                            rng, names=names, margin_px=2.0)
+
+    A = calibrate_multi_rig(frames(rt_rl, [seed, 7, a_idx, 0]), target.points, [cl, cr], MultiRigParams())
+    top, per_cam, _ = rig_file_fields(A)
+    rig = MultiRig.from_result(A, extra={**top, "cameras_extra": per_cam})
+    sb, sr = float(A.sigma_baseline_mm[1]), float(A.sigma_rotation_deg[1])
+    rows = []
+
+    def one(rt, s, family, level, size, size_sigma):
+        B = calibrate_multi_rig(frames(rt, s), target.points, list(rig.cameras),
+                                MultiRigParams(fix_intrinsics=names))
+        t = transform_test(rig, B, CheckParams())
+        ch = t.changes[0] if t.changes else None
+        rows.append({"cal": a_idx, "family": family, "level": level, "size": size, "size_sigma_a": size_sigma,
+                     "verdict": t.verdict, "z_baseline": None if ch is None else ch.z,
+                     "rotation_sigmas": None if ch is None else ch.rotation_sigmas})
+
+    for k in range(n_good):
+        one(rt_rl, [seed, 7, a_idx, 1, k], "none", "none", 0.0, 0.0)
+    for li, (fam, kind, val) in enumerate(RIG_LEVELS):
+        for k in range(n_pert):
+            rt = rt_rl.copy()
+            if fam == "baseline":
+                d = val if kind == "abs" else val * sb
+                rt[3:] *= 1 + d / np.linalg.norm(rt[3:])
+                size, ss = d, d / sb
+            else:
+                ang = np.radians(val * sr)
+                rt[:3] = r_from_R(R_from_r([0.0, ang, 0.0]) @ R_from_r(rt[:3]))
+                size, ss = val * sr, val
+            one(rt, [seed, 7, a_idx, 2, li, k], fam, f"{val:g}" + (" sigma" if kind == "sigma" else " mm"), size, ss)
+    return {"cal": a_idx, "sigma_baseline_mm": sb, "sigma_rotation_deg": sr,
+            "baseline_error_sigmas": (float(A.baseline_mm[1]) - float(np.linalg.norm(rt_rl[3:]))) / sb, "rows": rows}
+
+
+def summarise_rig(groups: list) -> dict:
+    rows = [r for g in groups for r in g["rows"]]
+    good = [r for r in rows if r["family"] == "none"]
+    fa = sum(r["verdict"] != "consistent" for r in good)
+    out = {"false_alarms": fa, "n_good": len(good), "false_alarm_ci95": _wilson(fa, len(good)),
+           "sigma_baseline_mm_median": float(np.median([g["sigma_baseline_mm"] for g in groups])),
+           "sigma_rotation_deg_median": float(np.median([g["sigma_rotation_deg"] for g in groups])), "levels": []}
+    for fam, kind, val in RIG_LEVELS:
+        lev = f"{val:g}" + (" sigma" if kind == "sigma" else " mm")
+        rs = [r for r in rows if r["family"] == fam and r["level"] == lev]
+        k = sum(r["verdict"] != "consistent" for r in rs)
+        out["levels"].append({"family": fam, "level": lev, "n": len(rs), "detected": k, "rate": k / max(len(rs), 1),
+                              "ci95": _wilson(k, len(rs)),
+                              "size_sigma_a_median": float(np.median([r["size_sigma_a"] for r in rs]))})
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -331,6 +420,19 @@ def markdown(rep: dict) -> str:
         L.append(f"| {_FAM_TEXT[lv['family']]} | {_size_text(lv['family'], lv['level'], lv['size_median'])} | "
                  f"{lv['size_sigma_a_median']:.1f} | {lv['n']} | **{100 * lv['rate']:.0f} %** | {100 * a:.0f}-{100 * b:.0f} % | "
                  f"{lv['named']} | {lv['by_test']['global']} / {lv['by_test']['spatial']} / {lv['by_test']['params']} |")
+    T = rep.get("rig")
+    if T:
+        lo_t, hi_t = T["false_alarm_ci95"]
+        L += ["", "## T. Stereo rig transforms (synthetic, `transform_test`)", "",
+              f"Two 640x480 cameras 120 mm apart (`sample_stereo_rig`), {p.get('rig_cal', 0)} rig calibrations "
+              f"(`calibrate_multi_rig`, intrinsics free; median sigma of the baseline "
+              f"{T['sigma_baseline_mm_median']:.4f} mm, of the rotation {T['sigma_rotation_deg_median']:.5f} deg), each "
+              f"checked by new {N_VIEWS}-frame sessions with the intrinsics fixed at the calibration's "
+              "(the transform test alone, not the per-camera checks).", "",
+              f"- false alarms: **{T['false_alarms']} / {T['n_good']}** (95 % interval {100 * lo_t:.1f}-{100 * hi_t:.1f} %).",
+              ""] + ["| change | size / sigma_A | sessions | detected | 95 % interval |", "|---|---|---|---|---|"] + [
+              f"| {lv['family']} {lv['level']} | {lv['size_sigma_a_median']:.1f} | {lv['n']} | **{100 * lv['rate']:.0f} %** | "
+              f"{100 * lv['ci95'][0]:.0f}-{100 * lv['ci95'][1]:.0f} % |" for lv in T["levels"]]
     three = [lv for lv in S["levels"] if lv["level"] == "3 sigma"]
     six = [lv for lv in S["levels"] if lv["level"] == "6 sigma"]
     ok3 = [lv for lv in three if lv["rate"] >= 0.95]
@@ -371,27 +473,37 @@ def main() -> int:
     ap.add_argument("--real-pert", type=int, default=3, help="rendered sessions per change (part R)")
     ap.add_argument("--sigma", type=float, default=None,
                     help="centre noise of part S, px per coordinate (default: part R's measurement)")
+    ap.add_argument("--rig-cal", type=int, default=10, help="stereo rig calibrations (part T)")
+    ap.add_argument("--rig-good", type=int, default=10, help="unchanged rig sessions per calibration")
+    ap.add_argument("--rig-pert", type=int, default=3, help="rig sessions per change and calibration")
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "reports"))
     ap.add_argument("--work", default="/tmp/runecal-bench-check")
     ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the existing .json")
-    ap.add_argument("--merge", nargs=2, metavar=("R.json", "S.json"), default=None,
-                    help="write --out/check.json and .md from a part-R-only run (--cal-sessions 0) and a "
-                         "part-S-only run (--real 0), e.g. run side by side")
+    ap.add_argument("--merge", nargs="+", metavar="JSON", default=None,
+                    help="R.json S.json [T.json]: write --out/check.json and .md from a part-R run "
+                         "(--cal-sessions 0 --rig-cal 0), a part-S run (--real 0 --rig-cal 0) and a part-T run, "
+                         "e.g. run side by side")
     args = ap.parse_args()
     if args.merge:
         import json
 
         from runecal.fileio import write_json, write_text
 
-        r, s_ = (json.loads(Path(p).read_text()) for p in args.merge)
+        docs = [json.loads(Path(p).read_text()) for p in args.merge]
+        r, s_ = docs[0], docs[1]
         rep = dict(s_)
         rep["real"] = r["real"]
-        rep["command"] = f"{r['command']} and {s_['command']}, merged by python scripts/bench_check.py --merge"
-        rep["elapsed_s"] = max(r["elapsed_s"], s_["elapsed_s"])
+        rep["command"] = "; ".join(d["command"] for d in docs) + "; merged by python scripts/bench_check.py --merge " \
+            + " ".join(args.merge)
+        rep["elapsed_s"] = max(d["elapsed_s"] for d in docs)
         rep["parameters"] = {**s_["parameters"], "real": r["parameters"]["real"],
                              "real_pert": r["parameters"]["real_pert"]}
+        if len(docs) > 2:
+            t = docs[2]
+            rep["rig"], rep["rig_rows"] = t.get("rig"), t.get("rig_rows", [])
+            rep["parameters"].update({k: t["parameters"][k] for k in ("rig_cal", "rig_good", "rig_pert")})
         write_json(Path(args.out) / "check.json", rep)
         write_text(Path(args.out) / "check.md", markdown(rep))
         return 0
@@ -406,6 +518,7 @@ def main() -> int:
         return 0
     if args.quick:
         args.cal_sessions, args.good, args.pert, args.real, args.real_pert = 2, 3, 1, 2, 1
+        args.rig_cal, args.rig_good, args.rig_pert = 1, 2, 1
     t0 = time.perf_counter()
     import platform
     import shlex
@@ -438,8 +551,17 @@ def main() -> int:
         for t in tasks:
             groups.append(synthetic_group(t))
             print(f"  calibration {t[0]} done", file=sys.stderr)
+    rig_groups = []
+    if args.rig_cal > 0:
+        print(f"part T: rig transforms, sigma {sigma:.4f} px", file=sys.stderr)
+        for a in range(args.rig_cal):
+            rig_groups.append(rig_group((a, args.seed, sigma, args.rig_good, args.rig_pert)))
+            print(f"  rig calibration {a} done", file=sys.stderr)
+    rep["rig"] = summarise_rig(rig_groups) if rig_groups else None
+    rep["rig_rows"] = [r for g in rig_groups for r in g["rows"]]
     rep["parameters"] = {"seed": args.seed, "cal_sessions": args.cal_sessions, "good": args.good, "pert": args.pert,
                          "real": args.real, "real_pert": args.real_pert, "sigma_px": sigma, "views": N_VIEWS,
+                         "rig_cal": args.rig_cal, "rig_good": args.rig_good, "rig_pert": args.rig_pert,
                          "sigma_levels": list(SIGMA_LEVELS), "abs_levels": ABS_LEVELS,
                          "camera": true_camera().to_dict(), "target": str(TARGET.relative_to(ROOT))}
     rep["real"] = real
