@@ -199,3 +199,19 @@ def test_look_presets_match_the_cli_table():
         Look(read_noise_e=3.0)
     with pytest.raises(ValueError, match="tone_contrast"):
         Look(tone="scurve", tone_contrast=1.0)
+
+
+@pytest.mark.parametrize("blur, tol", [(0.6, 0.012), (1.1, 0.001)])
+def test_bayer_luminance_centroids_follow_truth(blur, tol):
+    """Red and blue sampled at a quarter of the pixels alias a sharp dot: the BT.601 centroid of a
+    demosaiced r ~ 4 px dot moves by up to ~0.008 px at blur 0.6 px, by < 3e-4 px at 1.1 px
+    (the continuous PSF removes the renderer's own grid aliasing, so the mono image is exact)."""
+    rng = np.random.default_rng(5)
+    cs = np.array([[x, y] for x in np.linspace(15, 105, 5) for y in np.linspace(15, 75, 4)]) + rng.uniform(-1, 1, (20, 2))
+    tgt = dots_target(cs, [1.5] * len(cs), sheet=(120.0, 90.0))
+    rt = fronto(tgt)
+    for mode in ("bilinear", "ea"):
+        img, tr = render_view(tgt, CAM, rt, QUIET.replace(psf="continuous", blur_sigma_px=blur, bayer=mode))
+        err = dot_centroids(ink(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)), tr.dot_xy, half=10) - tr.dot_xy
+        assert np.max(np.linalg.norm(err, axis=1)) < tol
+        assert abs(err.mean(axis=0)).max() < 0.3 * tol  # no systematic (convention) shift
