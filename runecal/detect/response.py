@@ -197,8 +197,9 @@ class ResponseEstimate:
     n_dots : int
         Dots whose profiles were used.
     determined : bool
-        Whether the exponent is determined: enough dots and ``gamma_sigma < 0.1 gamma`` with the
-        minimum inside the searched range (0.5-3.5), or the minimum at 0.5 with every exponent
+        Whether the exponent is determined: enough dots and, with the minimum inside the
+        searched range (0.5-3.5), ``gamma_sigma < 0.1 gamma`` or ``gamma - 4 gamma_sigma > 1.3``
+        (a compressive curve beyond doubt, if imprecise); or the minimum at 0.5 with every exponent
         from 1.3 up fitting worse by more than 5 sigma (then ``gamma`` = 0.5 means "no camera
         curve": the profiles are at least as symmetric in the image as they are linearised).
     reason : str
@@ -227,7 +228,7 @@ def _profiles(gray: np.ndarray, ell, max_dots: int):
     pol = np.asarray(ell.polarity, int)
     H, W = gray.shape
     with np.errstate(invalid="ignore", divide="ignore"):
-        ok = (pol > 0) & (ax[:, 1] >= 3.0) & (ax[:, 1] / ax[:, 0] >= 0.75) & (res <= 0.15) \
+        ok = (pol > 0) & (ax[:, 1] >= 2.5) & (ax[:, 1] / ax[:, 0] >= 0.4) & (res <= 0.15) \
             & (con >= 20) & np.all(np.isfinite(c), axis=1)
     ok &= (c[:, 0] > ax[:, 0] + 6) & (c[:, 0] < W - 7 - ax[:, 0]) & (c[:, 1] > ax[:, 0] + 6) \
         & (c[:, 1] < H - 7 - ax[:, 0])
@@ -238,7 +239,7 @@ def _profiles(gray: np.ndarray, ell, max_dots: int):
     ds, es = [], []
     for i in idx:
         a, b = ax[i]
-        dmax = min(4.0, 0.6 * b)
+        dmax = min(4.0, 0.8 * b)
         h = int(math.ceil(a + dmax)) + 1
         u0, v0 = int(round(c[i, 0])), int(round(c[i, 1]))
         vv, uu = np.mgrid[v0 - h:v0 + h + 1, u0 - h:u0 + h + 1]
@@ -247,7 +248,8 @@ def _profiles(gray: np.ndarray, ell, max_dots: int):
         xr, yr = ca * x + sa * y, -sa * x + ca * y
         rho = np.sqrt((xr / a) ** 2 + (yr / b) ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            d = np.hypot(x, y) * (1.0 - 1.0 / rho)
+            # first-order distance to the ellipse rho = 1: (rho - 1) / |grad rho|
+            d = (rho - 1.0) * rho / np.hypot(xr / a ** 2, yr / b ** 2)
         m = np.abs(d) <= dmax
         # no sample in another candidate's reach (its outline plus dmax)
         dn = np.hypot(c[:, 0] - c[i, 0], c[:, 1] - c[i, 1])
@@ -356,8 +358,9 @@ def estimate_response(gray: np.ndarray, ellipses, max_dots: int = 60,
     gray : (H, W) array, grey levels 0-255 (uint8 or float)
         The encoded image (as the camera wrote it), in which ``ellipses`` were found.
     ellipses : runecal.detect.ellipses.Ellipses
-        Stage 1-2 dot candidates of that image; the ``max_dots`` most contrasted round dots of
-        at least 3 px semi-minor axis, free of neighbours within 4 px of their edge, are used.
+        Stage 1-2 dot candidates of that image; the ``max_dots`` most contrasted dots of
+        at least 2.5 px semi-minor axis and axis ratio 0.4, free of neighbours within 4 px of
+        their edge, are used.
     max_dots : int, default 60
     gamma : float, optional
         A known exponent: only the blur is measured, at that exponent.
@@ -370,7 +373,7 @@ def estimate_response(gray: np.ndarray, ellipses, max_dots: int = 60,
     """
     prof = _profiles(np.asarray(gray), ellipses, max_dots)
     if prof is None:
-        return ResponseEstimate(reason="too few isolated round dots of 3 px or more for the edge profiles")
+        return ResponseEstimate(reason="too few isolated dots of 2.5 px or more for the edge profiles")
     D, E, Wt = prof
     if gamma is not None:
         sse, s, ok, _ = _fit_profiles(D, E, Wt, float(gamma))
@@ -410,7 +413,9 @@ def estimate_response(gray: np.ndarray, ellipses, max_dots: int = 60,
     low_edge = i == 0 and bool(np.all(tot[_GRID >= 1.3] - tot[0] > 25.0 * s2))
     sse, s, okb, _ = _fit_profiles(D, E, Wt, g, init=par_i, iterations=4)
     blur = float(np.median(s[okb])) if okb.any() else math.nan
-    det = bool(np.isfinite(sig) and sig < 0.1 * g) or low_edge
+    # determined: precise (sigma < 10 %), or far enough from linear for the choice to be clear
+    # (a camera curve: more than 4 sigma above 1.3; auto then applies it)
+    det = bool(np.isfinite(sig) and (sig < 0.1 * g or g - 4 * sig > 1.3)) or low_edge
     if det:
         why = "" if not low_edge else "no compressive tone curve (the profiles are most symmetric as they are)"
     elif not np.isfinite(sig):
