@@ -321,6 +321,13 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
     why = solution_degeneracy(result.sigma, result.camera)
     if why:
         raise DegenerateSessionError(f"degenerate session: {why}")
+    from .rejections import rejection_cluster_warnings
+
+    clustered = rejection_cluster_warnings(result, target.points)
+    if clustered:  # rejections piled up in one region: a systematic misfit, said as a warning
+        import dataclasses
+
+        result = dataclasses.replace(result, warnings=tuple(result.warnings) + tuple(clustered))
     return result, notes
 
 

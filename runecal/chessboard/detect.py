@@ -2,10 +2,15 @@
 
 Pipeline per image (numbered as in the code):
 
-1. ``cv2.findChessboardCornersSB`` with ``CALIB_CB_ACCURACY`` (sector-based detector with the
-   localized Radon transform refinement [1]); corners are already sub-pixel.
-2. On failure, the classic ``cv2.findChessboardCorners`` (adaptive threshold + quad linking)
-   followed by ``cv2.cornerSubPix`` with a window sized from the corner spacing.
+1. The classic ``cv2.findChessboardCorners`` (adaptive threshold + quad linking) followed by
+   ``cv2.cornerSubPix`` with a window sized from the corner spacing. The default: the more
+   accurate corners (reports/chessboard_real.md: on rendered boards with known corners
+   ``cornerSubPix`` errs by 0.01-0.1 px RMS, SB with ``CALIB_CB_ACCURACY`` by 0.2-0.45 px;
+   on OpenCV's stereo photos the classic corners fit with 0.195 / 0.207 px RMS per point
+   before any rejection, SB's with 0.256 / 0.250 px).
+2. On failure, ``cv2.findChessboardCornersSB`` with ``CALIB_CB_ACCURACY`` (sector-based
+   detector with the localized Radon transform refinement [1]; corners already sub-pixel): the
+   more robust finder (blur, clutter, low contrast).
 3. Canonical ordering (see below), then the evidence the calibration and reports use: which
    detector, corner spacing, the chessboard sharpness (edge width, px) and the colour-parity
    contrast that decided the order.
@@ -74,8 +79,9 @@ class ChessboardParams:
     Attributes
     ----------
     method : str, default "auto"
-        ``"auto"``: the SB detector, falling back to the classic one; ``"sb"`` or ``"classic"``
-        to force one (e.g. to compare them, or when SB is too slow on very large images).
+        ``"auto"``: the classic detector + ``cornerSubPix`` (the more accurate corners),
+        falling back to SB where it finds nothing; ``"sb"`` or ``"classic"`` to force one
+        (e.g. to compare them).
     sb_accuracy : bool, default True
         ``CALIB_CB_ACCURACY``: up-sample and refine corners in SB (better sub-pixel accuracy at
         some cost in time). Turn off only for speed.
@@ -263,6 +269,12 @@ def parse_square(square: Any) -> tuple[float, str]:
 def board_target(board: Any, square: Any = None):
     """The :class:`~runecal.targets.model.Target` of a ``--board`` / ``--square`` pair.
 
+    The board frame's origin is the outer corner of the top-left (black) square and the
+    "sheet" is the squares' area, ``((cols + 1) s, (rows + 1) s)``: the geometry is the same
+    shape whatever the unit, so that a calibration without ``--square`` is the one with it,
+    its lengths divided by the square size (a frame whose origin lay far outside the board
+    would change pose initialisation and the sheet-deformation basis with the unit).
+
     Parameters
     ----------
     board : str or (int, int)
@@ -273,21 +285,23 @@ def board_target(board: Any, square: Any = None):
     Returns
     -------
     Target
-        From :func:`runecal.targets.layout.chessboard`; ``meta["square_unit"]`` is ``"mm"`` or
-        ``"square"``.
+        Corner ``(i, j)`` (index ``j * cols + i``) at ``((i + 1) s, (j + 1) s, 0)``;
+        ``meta["square_unit"]`` is ``"mm"`` or ``"square"``.
     """
     from ..targets.layout import chessboard
     from ..targets.model import Target
 
     cols, rows = parse_board(board)
     size, unit = parse_square(square)
-    t = chessboard(inner=(cols, rows), square=size,
-                   margin=None if unit == "mm" else size)
+    t = chessboard(inner=(cols, rows), square=size)
+    origin = t.corner_xyz[0, :2] - size  # outer corner of the top-left square
     meta = dict(t.meta)
     meta["square_unit"] = unit
+    meta["frame"] = "origin at the outer corner of the top-left (black) square; sheet = the squares' area"
     return Target(name=t.name if unit == "mm" else f"chessboard_{cols}x{rows}_1square", kind=t.kind,
-                  sheet_size=t.sheet_size, corner_xyz=t.corner_xyz, corners_shape=t.corners_shape,
-                  square=t.square, squares=t.squares, meta=meta)
+                  sheet_size=((cols + 1) * size, (rows + 1) * size),
+                  corner_xyz=t.corner_xyz - np.r_[origin, 0.0], corners_shape=t.corners_shape,
+                  square=t.square, squares=np.asarray(t.squares) - origin, meta=meta)
 
 
 # ------------------------------------------------------------------------------------------
@@ -396,22 +410,11 @@ def detect_chessboard(image: np.ndarray, pattern: Any, params: ChessboardParams 
     M = cols * rows
     tried = []
 
-    # 1. SB detector (sub-pixel by itself)
+    # 1. classic detector + cornerSubPix (window from the corner spacing)
     corners = None
     method = ""
     window = 0
-    if params.method in ("auto", "sb"):
-        flags = ((cv2.CALIB_CB_ACCURACY if params.sb_accuracy else 0)
-                 | (cv2.CALIB_CB_NORMALIZE_IMAGE if params.sb_normalize else 0)
-                 | (cv2.CALIB_CB_EXHAUSTIVE if params.sb_exhaustive else 0))
-        ok, c = cv2.findChessboardCornersSB(gray, pattern, flags=flags)
-        if ok and c is not None and len(c) == M:
-            corners, method = c.reshape(-1, 2).astype(float), "sb"
-        else:
-            tried.append("findChessboardCornersSB")
-
-    # 2. classic detector + cornerSubPix
-    if corners is None and params.method in ("auto", "classic"):
+    if params.method in ("auto", "classic"):
         ok, c = cv2.findChessboardCorners(gray, pattern, flags=int(params.classic_flags))
         if ok and c is not None and len(c) == M:
             spacing = _spacing(c.reshape(-1, 2).astype(float), pattern)
@@ -422,6 +425,17 @@ def detect_chessboard(image: np.ndarray, pattern: Any, params: ChessboardParams 
             corners, method = c.reshape(-1, 2).astype(float), "classic"
         else:
             tried.append("findChessboardCorners")
+
+    # 2. SB detector (sub-pixel by itself), where the classic one found nothing
+    if corners is None and params.method in ("auto", "sb"):
+        flags = ((cv2.CALIB_CB_ACCURACY if params.sb_accuracy else 0)
+                 | (cv2.CALIB_CB_NORMALIZE_IMAGE if params.sb_normalize else 0)
+                 | (cv2.CALIB_CB_EXHAUSTIVE if params.sb_exhaustive else 0))
+        ok, c = cv2.findChessboardCornersSB(gray, pattern, flags=flags)
+        if ok and c is not None and len(c) == M:
+            corners, method = c.reshape(-1, 2).astype(float), "sb"
+        else:
+            tried.append("findChessboardCornersSB")
 
     if corners is None:
         return ChessboardDetection(name=name, image_size=size, pattern=pattern,
@@ -450,16 +464,61 @@ def detect_chessboard(image: np.ndarray, pattern: Any, params: ChessboardParams 
                                sharpness_px=sharp)
 
 
+def _detect_file(args) -> ChessboardDetection:
+    path, pattern, params = args
+    return detect_chessboard(read_gray(path), pattern, params, name=str(path))
+
+
 def detect_chessboard_files(paths: Sequence[str | Path], pattern: Any,
-                            params: ChessboardParams = ChessboardParams()) -> list[ChessboardDetection]:
-    """:func:`detect_chessboard` on each image file (named by its path as given).
+                            params: ChessboardParams = ChessboardParams(), jobs: int = 1,
+                            progress: bool = False) -> list[ChessboardDetection]:
+    """:func:`detect_chessboard` on each image file (named by its path as given), in order.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+    pattern : (int, int) or str
+    params : ChessboardParams
+    jobs : int
+        Worker processes (1: in this process). Each image is detected alone, so the result
+        does not depend on it.
+    progress : bool
+        A progress bar on stderr when it is a terminal (never in logs or pipes).
 
     Raises
     ------
     InputFileError
         If a file is missing or not an image.
+    ValueError
+        ``jobs`` < 1.
     """
-    return [detect_chessboard(read_gray(p), pattern, params, name=str(p)) for p in paths]
+    from ..detect.pipeline import progress_bar
+
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    tasks = [(p, pattern, params) for p in paths]
+    bar = progress_bar(len(tasks), "chessboard corners", enabled=progress)
+    out: list[ChessboardDetection] = []
+    try:
+        if int(jobs) == 1 or len(tasks) < 2:
+            for t in tasks:
+                out.append(_detect_file(t))
+                if bar is not None:
+                    bar.update(1)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            with ProcessPoolExecutor(max_workers=min(int(jobs), len(tasks)), mp_context=ctx) as ex:
+                for d in ex.map(_detect_file, tasks):
+                    out.append(d)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
 
 
 def chessboard_observations(detections: Sequence[ChessboardDetection]):

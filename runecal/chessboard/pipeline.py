@@ -16,11 +16,14 @@ from pathlib import Path
 from typing import Sequence
 
 
+import numpy as np
+
 from ..errors import CalibrationError, DetectionError
 from .detect import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,
                      detect_chessboard_files)
 
-__all__ = ["detections_summary", "calibrate_chessboard", "calibrate_chessboard_stereo", "square_note"]
+__all__ = ["detections_summary", "calibrate_chessboard", "calibrate_chessboard_stereo", "square_note",
+           "chessboard_target", "with_rejection_warnings"]
 
 
 def square_note(target) -> str:
@@ -32,17 +35,25 @@ def square_note(target) -> str:
 
 
 def detections_summary(dets: Sequence[ChessboardDetection]) -> str:
-    """One line per image: found or why not, detector, order decision, sharpness."""
+    """Which detector found each board (with its ``cornerSubPix`` window), the corner order
+    decision, corner spacing and edge width; or why nothing was found."""
     lines = []
     for d in dets:
         if d:
-            lines.append(f"  {d.name}: {len(d.corners)} corners ({d.method}{', reversed to canonical order' if d.reversed else ''}"
-                         f"{', ORDER AMBIGUOUS' if d.order_ambiguous else ''}), spacing >= {d.spacing_px:.1f} px, "
-                         f"parity contrast {d.parity_contrast:.0f}, edge width {d.sharpness_px:.2f} px")
+            how = (f"classic + cornerSubPix, half-window {d.subpix_window} px" if d.method == "classic"
+                   else "SB detector, CALIB_CB_ACCURACY")
+            order = ("corner order undecidable (symmetric board): OpenCV's kept" if d.order_ambiguous else
+                     f"corner 0 at the black corner square (black/white contrast {d.parity_contrast:.0f} grey levels"
+                     f"{', order turned 180 deg' if d.reversed else ''})")
+            lines.append(f"  {Path(d.name).name}: {len(d.corners)} corners ({how}); {order}; corner spacing >= "
+                         f"{d.spacing_px:.1f} px, edge width {d.sharpness_px:.2f} px")
         else:
-            lines.append(f"  {d.name}: not found ({d.reason})")
+            lines.append(f"  {Path(d.name).name}: not found ({d.reason})")
     n = sum(bool(d) for d in dets)
-    return f"chessboard found in {n}/{len(dets)} images\n" + "\n".join(lines) + "\n"
+    n_cl = sum(bool(d) and d.method == "classic" for d in dets)
+    return (f"chessboard found in {n}/{len(dets)} images ({n_cl} by findChessboardCorners + cornerSubPix with the "
+            f"window sized from the corner spacing, {n - n_cl} by findChessboardCornersSB)\n"
+            + "\n".join(lines) + "\n")
 
 
 def _list(inputs: Sequence[str]) -> list[str]:
@@ -54,29 +65,93 @@ def _list(inputs: Sequence[str]) -> list[str]:
     return files
 
 
-def _mono(files, target, det_params, model, k_sigma):
+def chessboard_target(board: str | None = None, square: str | None = None, target=None):
+    """The chessboard :class:`~runecal.targets.model.Target` of a run.
+
+    ``target`` (a Target, or the path of the JSON ``runecal target chessboard`` writes) gives
+    the board exactly as printed (its frame, mm); otherwise ``board``/``square`` describe it
+    (:func:`~runecal.chessboard.detect.board_target`). With both, ``board`` must agree with the
+    file's inner corners.
+
+    Raises
+    ------
+    ValueError
+        Neither given, or ``board`` disagreeing with the target file.
+    TargetFileError
+        A target file that is not a chessboard.
+    """
+    from ..errors import TargetFileError
+    from .detect import parse_board
+
+    if target is None:
+        if board is None:
+            raise ValueError("give --board COLSxROWS or --target chessboard.json")
+        return board_target(board, square)
+    path = None
+    if not hasattr(target, "kind"):
+        from ..targets.model import read_target
+
+        path, target = str(target), read_target(target)
+    if target.kind != "chessboard":
+        raise TargetFileError(f"{path or target.name}: not a chessboard target (a {target.kind} target: "
+                              "use `runecal calibrate` for RUNE targets)")
+    if board is not None and parse_board(board) != tuple(target.corners_shape):
+        c, r = target.corners_shape
+        raise ValueError(f"--board {board} disagrees with the target file's {c}x{r} inner corners")
+    if square is not None:
+        raise ValueError("--square is given by the target file (its squares are in mm): drop --square")
+    meta = dict(target.meta)
+    meta.setdefault("square_unit", "mm")  # a target file's lengths are mm
+    import dataclasses
+
+    return dataclasses.replace(target, meta=meta)
+
+
+def _mono(files, target, det_params, model, k_sigma, jobs=1, progress=False, focal=None):
     from ..calibrate import CalibrationParams, calibrate
 
-    dets = detect_chessboard_files(files, target.corners_shape, det_params)
+    dets = detect_chessboard_files(files, target.corners_shape, det_params, jobs=jobs, progress=progress)
     found = [d for d in dets if d]
     if not found:
         raise DetectionError(f"no {target.corners_shape[0]}x{target.corners_shape[1]} chessboard found in any of "
                              f"{len(dets)} images ({dets[0].reason})")
     obs = chessboard_observations(found)
-    params = CalibrationParams(model=model, k_sigma=k_sigma, max_iterations=0)
+    params = CalibrationParams(model=model, k_sigma=k_sigma, max_iterations=0, focal=focal)
     from ..calibrate.checks import session_degeneracy
     from ..errors import DegenerateSessionError
 
-    why = session_degeneracy(obs, target.points)
+    why = session_degeneracy(obs, target.points, focal_given=focal is not None)
     if why:
         raise DegenerateSessionError(f"degenerate session: {why}")
-    return dets, obs, calibrate(obs, target.points, params)
+    if progress:
+        from ..calibrate.pipeline import _status
+
+        _status(f"chessboard: solving ({obs.n_views} views, {model})", progress)
+    try:
+        result = calibrate(obs, target.points, params, sheet_size=target.sheet_size)
+    finally:
+        if progress:
+            _status("", progress)
+    return dets, obs, with_rejection_warnings(result, target.points)
 
 
-def calibrate_chessboard(inputs: Sequence[str], board: str, square: str | None, output: str | None,
+def with_rejection_warnings(result, points):
+    """``result`` with a warning for each region where its rejected points cluster
+    (:mod:`runecal.calibrate.rejections`)."""
+    import dataclasses
+
+    from ..calibrate.rejections import rejection_cluster_warnings
+
+    extra = rejection_cluster_warnings(result, points)
+    return dataclasses.replace(result, warnings=tuple(result.warnings) + tuple(extra)) if extra else result
+
+
+def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str | None, output: str | None,
                          model: str = "opencv5", k_sigma: float = 4.0,
                          det_params: ChessboardParams = ChessboardParams(), report: str | None = None,
-                         argv: list[str] | None = None) -> dict:
+                         argv: list[str] | None = None, target=None, jobs: int = 1, progress: bool = False,
+                         exports: tuple[str, ...] = (), camera_name: str | None = None,
+                         focal: float | None = None) -> dict:
     """Mono calibration from chessboard images (the ``runecal chessboard`` pipeline).
 
     Parameters
@@ -95,6 +170,18 @@ def calibrate_chessboard(inputs: Sequence[str], board: str, square: str | None, 
     det_params : ChessboardParams
     report : str, optional
         Folder for the HTML report.
+    target : Target or path, optional
+        The chessboard as ``runecal target chessboard`` wrote it (instead of board/square).
+    jobs : int
+        Worker processes for the corner detection.
+    progress : bool
+        Progress on stderr when it is a terminal.
+    exports : tuple of {"ros", "kalibr"}
+        As for ``runecal calibrate`` (exact or refused, :mod:`runecal.calibrate.export`).
+    camera_name : str, optional
+        ROS camera_name.
+    focal : float, optional, pixels
+        Approximate focal length (skips Zhang's closed form).
 
     Returns
     -------
@@ -111,10 +198,16 @@ def calibrate_chessboard(inputs: Sequence[str], board: str, square: str | None, 
     from ..calibrate.export import write_outputs
     from ..calibrate.report import summary_text, write_report
 
-    target = board_target(board, square)
+    from ..calibrate.export import model_export_refusal
+
+    for e in exports:
+        why = model_export_refusal(model, e)
+        if why:
+            raise ValueError(why)
+    target = chessboard_target(board, square, target)
     t0 = time.perf_counter()
     files = _list(inputs)
-    dets, obs, result = _mono(files, target, det_params, model, k_sigma)
+    dets, obs, result = _mono(files, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
     t_det_cal = time.perf_counter() - t0
     notes = [square_note(target)] + [f"{d.name}: {d.reason}" for d in dets if not d]
     if any(d.order_ambiguous for d in dets if d):
@@ -134,29 +227,57 @@ def calibrate_chessboard(inputs: Sequence[str], board: str, square: str | None, 
             inputs_rec = {"argv": argv or [], "board": f"{target.corners_shape[0]}x{target.corners_shape[1]}",
                           "square": target.square, "square_unit": target.meta.get("square_unit"),
                           "images": files, "detections": [d.to_dict() for d in dets], "notes": notes}
-            out = write_outputs(result, output, inputs=inputs_rec, output_set=oset)
+            out = write_outputs(result, output, exports=tuple(exports), inputs=inputs_rec, output_set=oset,
+                                camera_name=camera_name)
             written += list(out["written"])
         if report:
             written.append(str(oset.add_folder(report, lambda d: write_report(
                 result, d, title="runecal chessboard calibration"))))
         oset.commit()
+    if target.meta.get("square_unit") == "square":  # lengths in squares are never under a key named *_mm
+        for w in written:
+            if Path(w).suffix.lower() in (".yaml", ".yml", ".json"):
+                _mm_keys_to_squares(Path(w))
     summary = detections_summary(dets) + summary_text(result)
     return {"result": result, "detections": dets, "target": target, "summary": summary, "notes": notes,
             "written": written, "timings_s": {"total": t_det_cal}, "observations": obs}
 
 
-def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str, square: str | None,
+def _mm_keys_to_squares(path: Path) -> None:
+    """Rename every ``*_mm`` key of a YAML (FileStorage) or JSON file to ``*_squares``, in place.
+
+    For a board of unknown square size the lengths are in squares; the stereo writers name
+    their length keys in mm.
+    """
+    import re
+
+    text = path.read_text()
+    if path.suffix.lower() == ".json":
+        text = re.sub(r'"([A-Za-z0-9_]*?)_mm"(\s*:)', r'"\1_squares"\2', text)
+    else:
+        text = re.sub(r"(?m)^(\s*[A-Za-z0-9_]*?)_mm(\s*:)", r"\1_squares\2", text)
+    from ..fileio import write_text
+
+    write_text(path, text)
+
+
+def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str | None, square: str | None,
                                 output: str | None, model: str = "opencv5", k_sigma: float = 4.0,
                                 det_params: ChessboardParams = ChessboardParams(),
                                 fix_intrinsics: bool = False, report: str | None = None,
-                                argv: list[str] | None = None) -> dict:
+                                argv: list[str] | None = None, target=None, jobs: int = 1,
+                                progress: bool = False, exports: tuple[str, ...] = (),
+                                focal: float | None = None, alpha: float = 0.0) -> dict:
     """Stereo rig calibration from chessboard image pairs.
 
     Each camera is first calibrated alone (:func:`calibrate_chessboard`'s stages); the rig is
     then solved jointly by :func:`runecal.stereo.calibrate_rig` (intrinsics free, seeded by the
     mono results, or fixed to them with ``fix_intrinsics``). The canonical corner order makes
     the corner indices of the two images of a pair refer to the same physical corners even
-    when one camera falls back to the classic detector.
+    when one camera falls back to the SB detector. The outputs are ``runecal stereo``'s:
+    rig.yaml (with rectification), its report (rig table with sigmas, per-pair table with the
+    reasons of rejected pairs, epipolar errors, a rectified pair), and the ROS pair / Kalibr
+    camchain exports (Kalibr needs ``opencv4``).
 
     Returns
     -------
@@ -167,16 +288,31 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     ------
     CalibrationError
         If the rig solve fails.
+    ValueError
+        An export that cannot hold the model.
     """
-    from ..stereo import RigObservations, RigParams, calibrate_rig, pair_paths, write_rig
+    from dataclasses import asdict
 
-    target = board_target(board, square)
+    from ..calibrate.export import model_export_refusal
+    from ..fileio import OutputSet
+    from ..stereo import RigObservations, RigParams, calibrate_rig, pair_paths, write_rig
+    from ..stereo.geometry import RectifyParams, rectify
+    from ..stereo.pipeline import rig_file_fields, summary_text as rig_summary
+
+    for e in exports:
+        if e not in ("ros", "kalibr"):
+            raise ValueError(f"unknown export format {e!r} (have: ros, kalibr)")
+        why = model_export_refusal(model, e) or ("--export ros: the stereo ROS pair needs an OpenCV model, "
+                                                 "not splined" if model == "splined" and e == "ros" else "")
+        if why:
+            raise ValueError(why)
+    target = chessboard_target(board, square, target)
     pairs, unpaired = pair_paths(_list(left), _list(right))
     if not pairs:
         raise ValueError("no left/right image pairs (pair by file name or give equally many images per camera)")
     lf, rf = [p[0] for p in pairs], [p[1] for p in pairs]
-    dl, ol, rl = _mono(lf, target, det_params, model, k_sigma)
-    dr, or_, rr = _mono(rf, target, det_params, model, k_sigma)
+    dl, ol, rl = _mono(lf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
+    dr, or_, rr = _mono(rf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
     # rig observations over all pairs (a camera that missed the board keeps an empty view)
     obs_l = chessboard_observations(dl)
     obs_r = chessboard_observations(dr)
@@ -187,36 +323,85 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
         from ..errors import DegenerateSessionError
 
         raise DegenerateSessionError(f"degenerate rig: {why}")
-    rig_obs = RigObservations.from_mono(obs_l, obs_r, names=[f"{a}|{b}" for a, b in pairs])
+    names = [f"{Path(a).name}|{Path(b).name}" for a, b in pairs]
+    rig_obs = RigObservations.from_mono(obs_l, obs_r, names=names)
     amb = [p for p, a, b in zip(pairs, dl, dr) if (a and a.order_ambiguous) or (b and b.order_ambiguous)]
     notes = [square_note(target)] + [f"unpaired image: {u}" for u in unpaired]
+    notes += [f"{d.name}: {d.reason}" for d in list(dl) + list(dr) if not d]
     if amb:
         notes.append(f"{len(amb)} pair(s) with an ambiguous corner order (board with cols + rows even): OpenCV's "
                      "order kept; a 180-degree mismatch shows up as a rejected pair")
     rp = RigParams(fix_intrinsics_left=fix_intrinsics, fix_intrinsics_right=fix_intrinsics, reject_k=k_sigma)
-    res = calibrate_rig(rig_obs, target.points, rl.camera, rr.camera, rp)
+    res = calibrate_rig(rig_obs, target.points, rl.camera.replace(name="left", extra={}),
+                        rr.camera.replace(name="right", extra={}), rp)
     if not res:
         raise CalibrationError(f"stereo calibration failed: {res.reason}")
-    written: list[str] = []
-    if output:
-        extra = {"board": f"{target.corners_shape[0]}x{target.corners_shape[1]}", "square": float(target.square),
-                 "square_unit": str(target.meta.get("square_unit")),
-                 "rms_per_point_px": res.rms_per_point_px, "rms_per_coordinate_px": res.rms_per_coordinate_px,
-                 "epipolar_rms_px": res.epipolar_rms_px, "baseline": res.baseline_mm,
-                 "sigma_baseline": res.sigma_baseline_mm, "fix_intrinsics": int(fix_intrinsics),
-                 "command": " ".join(argv or [])}
-        write_rig(output, res.rig, extra=extra)
-        written.append(str(output))
-    if report:
-        from ..calibrate.report import write_report
+    for v in np.flatnonzero(~res.pair_used):
+        notes.append(f"pair {rig_obs.names[v]} not used: {res.pair_reason[v]}")
+    rig = res.rig
+    rect_params = RectifyParams(alpha=alpha)
+    rect = None
+    if tuple(rig.camera_left.size) == tuple(rig.camera_right.size):
+        rect = rectify(rig.camera_left, rig.camera_right, rig.rt_right_left, rect_params)
+    squares = target.meta.get("square_unit") == "square"
+    unit = "squares" if squares else "mm"
 
-        base = Path(report)
-        written.append(str(write_report(rl, base / "left", title="runecal chessboard calibration (left)")))
-        written.append(str(write_report(rr, base / "right", title="runecal chessboard calibration (right)")))
-    unit = "squares" if target.meta.get("square_unit") == "square" else "mm"
+    def unit_keys(d: dict) -> dict:  # lengths in squares are never under a key named *_mm
+        return {(k.replace("_mm", "_squares") if squares else k): v for k, v in d.items()}
+
+    written: list[str] = []
+    inputs = {"board": f"{target.corners_shape[0]}x{target.corners_shape[1]}", "square": float(target.square),
+              "square_unit": str(target.meta.get("square_unit")), "left": lf, "right": rf,
+              "command": " ".join(argv or [])}
+    with OutputSet() as oset:
+        if output:
+            extra = unit_keys(rig_file_fields(res))
+            extra.update({"length_unit": unit, "baseline": res.baseline_mm, "fix_intrinsics": int(fix_intrinsics),
+                          "board": inputs["board"], "square": inputs["square"], "square_unit": inputs["square_unit"],
+                          "parameters": {"rig": asdict(rp), "rectify": asdict(rect_params), "model": model,
+                                         "detector": det_params.method},
+                          "inputs": inputs})
+            def rig_writer(tmp):
+                write_rig(tmp, rig, rect, extra=extra)
+                if squares:
+                    _mm_keys_to_squares(Path(tmp))
+
+            written.append(str(oset.add(Path(output), rig_writer)))
+            stem = Path(output).with_suffix("")
+            if "ros" in exports:
+                if rect is None:
+                    raise ValueError("--export ros: the two cameras have different image sizes (no rectification)")
+                from ..stereo.rig import ros_camera_info_pair
+
+                tl, tr = ros_camera_info_pair(rig, rect)
+                written.append(str(oset.add(Path(f"{stem}_ros") / "left.yaml", tl)))
+                written.append(str(oset.add(Path(f"{stem}_ros") / "right.yaml", tr)))
+            if "kalibr" in exports:
+                from ..stereo.rig import kalibr_camchain
+
+                text, _ = kalibr_camchain(rig)
+                written.append(str(oset.add(Path(f"{stem}_kalibr_camchain.yaml"), text)))
+        if report:
+            from ..stereo.report import write_report as stereo_report
+
+            def report_writer(d):
+                index = stereo_report(d, res, rig_obs, rect, pairs=pairs, points=target.points, mono=(rl, rr),
+                                      inputs=inputs, title="runecal chessboard stereo calibration")
+                if squares:
+                    for f in Path(d).glob("*.json"):
+                        _mm_keys_to_squares(f)
+                return index
+
+            written.append(str(oset.add_folder(report, report_writer)))
+        oset.commit()
+    text = rig_summary(res, rig_obs)
+    if squares:
+        text = text.replace(" mm", " squares").replace(", mm:", ", squares:")
     summary = ("left:  " + detections_summary(dl) + "right: " + detections_summary(dr)
                + f"mono RMS per point: left {rl.rms_per_point_px:.4f} px, right {rr.rms_per_point_px:.4f} px\n"
-               + f"stereo ({'intrinsics fixed' if fix_intrinsics else 'intrinsics free'}): "
-               + res.summary().replace(" mm", f" {unit}") + "\n")
+               + f"stereo ({'intrinsics fixed' if fix_intrinsics else 'intrinsics free'}), lengths in {unit}:\n"
+               + text)
+    for side, m in (("left", rl), ("right", rr)):
+        notes += [f"{side}: {w}" for w in m.warnings]
     return {"rig_result": res, "mono": (rl, rr), "detections": (dl, dr), "pairs": pairs, "target": target,
-            "summary": summary, "notes": notes, "written": written}
+            "summary": summary, "notes": notes, "written": written, "rectification": rect}

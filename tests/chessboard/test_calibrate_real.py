@@ -38,15 +38,30 @@ def test_mono_real(side, fx_cv, tmp_path):
     assert "1 square" in out["notes"][0]
 
 
-def test_stereo_real():
+def test_stereo_real_does_not_depend_on_the_unit(tmp_path):
+    """The same pairs and intrinsics with and without --square; lengths scale by the square."""
+    import cv2
+
     from runecal.chessboard.pipeline import calibrate_chessboard_stereo
 
-    out = calibrate_chessboard_stereo(sorted(str(p) for p in DATA.glob("left*.jpg")),
-                                      sorted(str(p) for p in DATA.glob("right*.jpg")), "9x6", None, None)
-    res = out["rig_result"]
+    L = sorted(str(p) for p in DATA.glob("left*.jpg"))
+    R = sorted(str(p) for p in DATA.glob("right*.jpg"))
+    out = calibrate_chessboard_stereo(L, R, "9x6", None, str(tmp_path / "rig.yaml"), report=str(tmp_path / "rep"))
+    mm = calibrate_chessboard_stereo(L, R, "9x6", "25mm", None)
+    res, res_mm = out["rig_result"], mm["rig_result"]
     assert res and len(out["pairs"]) == 13
-    assert res.pair_used.sum() >= 10
+    assert res.pair_used.sum() == res_mm.pair_used.sum() == 13
+    np.testing.assert_allclose(res.rig.camera_left.K, res_mm.rig.camera_left.K, rtol=1e-7)
+    np.testing.assert_allclose(res.rig.rt_right_left[3:] * 25.0, res_mm.rig.rt_right_left[3:], rtol=1e-6)
     assert 0.1 < res.rms_per_point_px < 0.5
     # README: almost purely horizontal baseline of about 3.3 squares
     t = res.rig.rt_right_left[3:]
     assert 3.2 < np.linalg.norm(t) < 3.45 and abs(t[0]) / np.linalg.norm(t) > 0.99
+    # no key named *_mm holds squares; the stereo report is runecal stereo's
+    text = (tmp_path / "rig.yaml").read_text()
+    assert "_mm:" not in text and "length_unit: squares" in text
+    fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("baseline_squares").real() == pytest.approx(np.linalg.norm(t))
+    fs.release()
+    assert (tmp_path / "rep" / "rectified_pair.png").is_file() and (tmp_path / "rep" / "per_pair.png").is_file()
+    assert '_mm"' not in (tmp_path / "rep" / "report.json").read_text()

@@ -67,6 +67,23 @@ def test_board_target_order_matches_opencv():
     assert np.allclose(t.corner_xyz[9] - t.corner_xyz[0], [0.0, 25.0, 0.0])
     t1 = board_target("9x6")
     assert t1.square == 1.0 and t1.meta["square_unit"] == "square"
+    # the same shape in either unit: origin at the outer corner of the top-left square, sheet = squares
+    np.testing.assert_allclose(t1.corner_xyz * 25.0, t.corner_xyz, atol=1e-12)
+    np.testing.assert_allclose(np.multiply(t1.sheet_size, 25.0), t.sheet_size)
+    assert np.allclose(t.corner_xyz[0], [25.0, 25.0, 0.0]) and t.sheet_size == (250.0, 175.0)
+    assert np.allclose(t.squares[0], [[0, 0], [0, 25], [25, 25], [25, 0]])
+
+
+def test_default_detector_is_classic_with_spacing_window():
+    img, q_true = render_board((9, 6), 40.0, (97.3, 71.8), rng=np.random.default_rng(3))
+    det = detect_chessboard(img, "9x6")
+    assert det.method == "classic" and det.subpix_window == 5  # min(5, floor(0.45 * 40))
+    assert np.linalg.norm(det.corners - q_true, axis=1).max() < 0.2
+    small, q_small = render_board((9, 6), 9.0, (197.3, 171.8), rng=np.random.default_rng(3))
+    d2 = detect_chessboard(small, "9x6")
+    assert d2.method == "classic"
+    # 9 px squares: the window shrinks so that it never reaches the neighbouring corners
+    assert 2 <= d2.subpix_window < 5 and d2.subpix_window <= 0.45 * 9.0
 
 
 @pytest.mark.parametrize("flip", [False, True])
@@ -119,10 +136,11 @@ def test_bad_inputs(tmp_path):
 def test_real_photos_all_found_and_both_detectors_agree_on_order():
     files = sorted(DATA.glob("*.jpg"))
     assert len(files) == 26
-    sb = detect_chessboard_files(files, "9x6")
+    sb = detect_chessboard_files(files, "9x6", ChessboardParams(method="sb"), jobs=2)
     assert all(sb), [d.reason for d in sb if not d]
-    cl = detect_chessboard_files(files, "9x6", ChessboardParams(method="classic"))
-    assert all(cl)
+    assert {d.method for d in sb} == {"sb"}
+    cl = detect_chessboard_files(files, "9x6")
+    assert all(cl) and {d.method for d in cl} == {"classic"}
     for a, b in zip(sb, cl):
         # without canonical ordering SB and classic are reversed relative to each other on these photos;
         # with it, the same physical corners: differences are sub-pixel refinement differences only
