@@ -14,6 +14,13 @@ notice "print at 100% / actual size, no scaling". Print the PDF at 100% (no "fit
 and measure the scale bar. Lengths are mm in the board frame (origin top-left of the sheet,
 x right, y down; see docs/conventions.md and docs/targets.md).
 
+Ids: every id is a different codeword, i.e. a different pattern of dots. A RUNE-43 tag has one
+dot per sector with the symbol 1, 13 to 30 of its 43 sectors depending on the id; a RUNE-129
+sector holds 0 to 3 dots (its symbol's layers), 57 to 90 per tag. Every dot is a calibration
+point and a reading of the code, so by default `tag` and `board` use the densest ids (most
+dots; ties by the smaller id): RUNE-43 30 dots per tag (id 15471 first), RUNE-129 90 (id
+289862 first). --id / --ids choose others (any valid id; `target check` names the ids).
+
 --direct also writes NAME_<id>.txt, the original RUNE-Tag implementation's RUNE_direct
 descriptor of each tag. `check` re-reads NAME.json, NAME.svg and NAME.pdf, checks they agree to
 1e-6 mm and that every tag's dots are a clean codeword of its id, and prints e.g.:
@@ -52,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = sub.add_parser("tag", help="one RUNE tag on a sheet just large enough")
     p.add_argument("--family", default="rune129", help="rune129 (default) or rune43")
-    p.add_argument("--id", type=int, default=None, help="runecal tag id (default: the smallest valid id)")
+    p.add_argument("--id", type=int, default=None,
+                   help="runecal tag id (default: the family's densest id, the most dots)")
     p.add_argument("--radius", type=float, default=50.0, help="outer ring radius R in mm (default 50)")
     p.add_argument("--margin", type=float, default=None,
                    help="white around the outer dots in mm (default max(10, 2 dot spacings))")
@@ -64,7 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--sheet", default="A4", help="A5, A4, A3, A2, Letter, Legal, Tabloid or WxH in mm (default A4)")
     p.add_argument("--portrait", action="store_true", help="portrait orientation of a named sheet")
     p.add_argument("--grid", default=None, help="COLSxROWS (default: the grid of >= 6 tags with the largest R)")
-    p.add_argument("--ids", default=None, help="comma-separated distinct ids, row-major (default: smallest ids)")
+    p.add_argument("--ids", default=None,
+                   help="comma-separated distinct ids, row-major (default: the densest ids, the most dots)")
     p.add_argument("--radius", type=float, default=None, help="outer ring radius in mm (default: largest that fits)")
     p.add_argument("--margin", type=float, default=10.0, help="white border at the sheet edge, mm (default 10)")
     p.add_argument("--gap", type=float, default=None,
@@ -96,6 +105,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 MIN_RADIUS_MM = 2.0
 #: Largest accepted length (radius, margin, gap), mm: 10 m, beyond any print.
 MAX_LENGTH_MM = 10000.0
+
+
+def dense_ids(family: str, n: int) -> list[int]:
+    """The ``n`` ids of ``family`` whose codewords carry the most dots (ties: smaller id first).
+
+    A tag's dot count is the sum over its 43 sectors of the layers its symbol fills
+    (:func:`runecal.targets.layout.layers_of_symbol`): RUNE-43 13-30, RUNE-129 57-90.
+    """
+    import numpy as np
+
+    from ..coding.codes import get_family
+    from ..targets.layout import family_name, layers_of_symbol
+
+    fam = family_name(family)
+    code = get_family(fam)
+    ids = np.asarray(code.ids)
+    per_symbol = np.array([sum(layers_of_symbol(fam, s)) for s in range(code.q)])
+    words = code.all_codewords()[ids]
+    n_dots = per_symbol[words].sum(axis=1)
+    order = np.lexsort((ids, -n_dots))
+    if n > len(order):
+        raise ValueError(f"{fam} has only {len(order)} ids, {n} needed")
+    return [int(i) for i in ids[order[:n]]]
 
 
 def _stem(output: str) -> str:
@@ -130,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(outputs, [getattr(args, "file", None)])
     check_replaceable(outputs[0], ["runecal-target-1"], args.force, what="target")
     if args.what == "tag":
-        t = layout.rune_tag(args.family, args.id, radius=args.radius, margin=args.margin, name=name)
+        tag_id = args.id if args.id is not None else dense_ids(args.family, 1)[0]
+        t = layout.rune_tag(args.family, tag_id, radius=args.radius, margin=args.margin, name=name)
     elif args.what == "board":
         ids = None
         if args.ids:
@@ -138,8 +171,14 @@ def run(args: argparse.Namespace) -> int:
                 ids = [int(v) for v in args.ids.replace(" ", "").split(",") if v]
             except ValueError:
                 raise ValueError(f"--ids must be comma-separated integers, got {args.ids!r}") from None
-        t = layout.rune_board(args.family, sheet=args.sheet, ids=ids, grid=args.grid, radius=args.radius,
-                              margin=args.margin, gap=args.gap, landscape=not args.portrait, name=name)
+        kw = dict(sheet=args.sheet, radius=args.radius, margin=args.margin, gap=args.gap,
+                  landscape=not args.portrait, name=name)
+        grid = args.grid
+        if ids is None:  # the layout's grid, filled with the densest ids
+            t0 = layout.rune_board(args.family, ids=None, grid=grid, **kw)
+            c, r = t0.meta["params"]["grid"]
+            grid, ids = f"{c}x{r}", dense_ids(args.family, c * r)
+        t = layout.rune_board(args.family, ids=ids, grid=grid, **kw)
     elif args.what == "chessboard":
         t = layout.chessboard(args.inner, square=args.square, margin=args.margin, name=name, sheet=args.sheet,
                               landscape=not args.portrait)
