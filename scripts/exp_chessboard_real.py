@@ -3,7 +3,7 @@
     .venv/bin/python scripts/exp_chessboard_real.py [--data DIR] [--out reports]
 
 Measures: corners found per image (SB / classic), mono calibration per camera with runecal's
-machinery (default detector = SB with the classic fallback, and classic + cornerSubPix), plain
+machinery (default detector = classic + cornerSubPix with the SB fallback, and SB forced), plain
 OpenCV cross-checks (calibrateCamera with cornerSubPix half-windows 5 and 11, the latter
 reproducing the dataset README), the stereo rig (runecal.stereo, intrinsics free and fixed;
 cv2.stereoCalibrate with fixed intrinsics), and a runecal compare of the two detectors' left
@@ -64,13 +64,14 @@ def main(argv=None) -> int:
 
     # 1. detection
     det = {}
-    for m in ("auto", "classic"):
+    for m in ("auto", "sb"):
         det[m] = detect_chessboard_files(L + R, "9x6", ChessboardParams(method=m))
     res["detections"] = [{"image": d.name.split("/")[-1], "found_auto": bool(d), "method_auto": d.method,
-                          "reversed_auto": d.reversed, "found_classic": bool(c), "reversed_classic": c.reversed,
+                          "subpix_window_auto": d.subpix_window,
+                          "reversed_auto": d.reversed, "found_sb": bool(c), "reversed_sb": c.reversed,
                           "parity_contrast": d.parity_contrast, "spacing_px": d.spacing_px, "edge_width_px": d.sharpness_px,
                           "max_sb_vs_classic_px": float(np.abs(d.corners - c.corners).max())}
-                         for d, c in zip(det["auto"], det["classic"])]
+                         for d, c in zip(det["auto"], det["sb"])]
     img = read_gray(L[0])
     ok, buf = cv2.imencode(".png", draw_detection(img, det["auto"][0]))
     write_bytes(figs / "left01_corners.png", buf.tobytes())
@@ -78,10 +79,10 @@ def main(argv=None) -> int:
     # 2. mono, runecal machinery
     mono = {}
     for side, files in (("left", L), ("right", R)):
-        for m in ("auto", "classic"):
+        for m in ("auto", "sb"):
             o = calibrate_chessboard([str(f) for f in files], "9x6", None, str(work / f"{side}_{m}.yaml"),
                                      det_params=ChessboardParams(method=m),
-                                     report=str(figs / f"mono_{side}_{m}") if m == "classic" else None)
+                                     report=str(figs / f"mono_{side}_{m}") if m == "auto" else None)
             r = o["result"]
             mono[f"{side}_{m}"] = {"rms_per_point_px": r.rms_per_point_px, "rms_per_coordinate_px": r.rms_per_coordinate_px,
                                    "n_views": int(np.isfinite(r.rt_cam_board[:, 0]).sum()), "n_inliers": r.n_inliers,
@@ -100,7 +101,7 @@ def main(argv=None) -> int:
 
     # 4. stereo
     st = {}
-    for m in ("auto", "classic"):
+    for m in ("auto", "sb"):
         for fix in (False, True):
             o = calibrate_chessboard_stereo([str(f) for f in L], [str(f) for f in R], "9x6", None,
                                             str(work / f"rig_{m}_{'fixed' if fix else 'free'}.yaml"),
@@ -123,8 +124,8 @@ def main(argv=None) -> int:
     res["stereo"] = st
 
     # 5. compare: left, classic vs auto (SB) corners
-    ca = load_session(work / "left_classic.cameramodel", "left classic")
-    cb = load_session(work / "left_auto.cameramodel", "left SB")
+    ca = load_session(work / "left_auto.cameramodel", "left classic")
+    cb = load_session(work / "left_sb.cameramodel", "left SB")
     comp = compare_sessions(ca, cb)
     write_report(comp, figs / "compare_left_classic_vs_sb")
     res["compare_summary"] = summary_text(comp)
@@ -138,16 +139,19 @@ def main(argv=None) -> int:
 def render_md(r: dict) -> str:
     m, cv, st = r["mono"], r["opencv_mono"], r["stereo"]
     n_auto = sum(d["found_auto"] for d in r["detections"])
-    n_cl = sum(d["found_classic"] for d in r["detections"])
-    rows = "\n".join(f"| {d['image']} | {'yes' if d['found_auto'] else 'NO'} ({d['method_auto']}) | "
-                     f"{'yes' if d['found_classic'] else 'NO'} | {'yes' if d['reversed_auto'] else 'no'} / "
-                     f"{'yes' if d['reversed_classic'] else 'no'} | {d['parity_contrast']:.0f} | {d['spacing_px']:.1f} | "
+    n_cl = sum(d["method_auto"] == "classic" for d in r["detections"])
+    n_sb = sum(d["found_sb"] for d in r["detections"])
+    rows = "\n".join(f"| {d['image']} | {'yes' if d['found_auto'] else 'NO'} ({d['method_auto']}, half-window "
+                     f"{d['subpix_window_auto']} px) | {'yes' if d['found_sb'] else 'NO'} | "
+                     f"{'yes' if d['reversed_auto'] else 'no'} / {'yes' if d['reversed_sb'] else 'no'} | "
+                     f"{d['parity_contrast']:.0f} | {d['spacing_px']:.1f} | "
                      f"{d['edge_width_px']:.2f} | {d['max_sb_vs_classic_px']:.2f} |" for d in r["detections"])
 
     def mrow(k):
         x = m[k]
         i, s = x["intrinsics"], x["sigma"]
-        return (f"| {k.replace('_', ' ')} | {x['rms_per_point_px']:.3f} | {x['rms_per_coordinate_px']:.3f} | "
+        label = k.replace("_auto", " classic (default)").replace("_sb", " SB").replace("_", " ")
+        return (f"| {label} | {x['rms_per_point_px']:.3f} | {x['rms_per_coordinate_px']:.3f} | "
                 f"{x['n_inliers']} ({x['n_rejected_points']} rej.) | {i['fx']:.2f} ± {s['fx']:.2f} | {i['fy']:.2f} ± {s['fy']:.2f} | "
                 f"{i['cx']:.2f} ± {s['cx']:.2f} | {i['cy']:.2f} ± {s['cy']:.2f} | {i['k1']:.4f} ± {s['k1']:.4f} | "
                 f"{i['k2']:.3f} ± {s['k2']:.3f} |")
@@ -160,45 +164,51 @@ def render_md(r: dict) -> str:
         x = st[k]
         used = f"{x['pairs_used']}/{x['pairs']}" if "pairs" in x else "13/13"
         epi = f"{x['epipolar_rms_px']:.3f}" if "epipolar_rms_px" in x else "-"
-        return (f"| {k.replace('_', ' ')} | {used} | {x['rms_per_point_px']:.3f} | {epi} | {x['baseline_squares']:.4f} | "
+        label = k.replace("auto_", "classic (default) ").replace("sb_", "SB ").replace("_", " ")
+        return (f"| {label} | {used} | {x['rms_per_point_px']:.3f} | {epi} | {x['baseline_squares']:.4f} | "
                 f"({', '.join(f'{v:.3f}' for v in x['t_squares'])}) |")
 
     return f"""# The chessboard path on real photographs (OpenCV stereo sample)
 
-Regenerate (about a minute on this machine): `.venv/bin/python scripts/exp_chessboard_real.py`
-(runecal {r['runecal']}; data `{r['data']}`; numbers also in `reports/chessboard_real.json`).
+Regenerate (a few minutes on this machine): `.venv/bin/python scripts/exp_chessboard_real.py`
+(runecal {r['runecal']}; data `{r['data']}`; numbers also in `reports/chessboard_real.json`; this run
+took {r['runtime_s']:.0f} s).
 
 Data: 26 real 640x480 photos, 13 stereo pairs, 9x6 inner corners. **Square size unknown: the unit
-length is 1 square** (intrinsics unaffected; translations and baseline in squares).
+length is 1 square** (intrinsics unaffected; translations and baseline in squares). The board frame
+has its origin at the outer corner of the top-left square, in either unit, so that a run with
+`--square` gives the same intrinsics and pairs, its lengths multiplied by the square size.
 RMS definitions (docs/conventions.md): *per point* = sqrt(mean |q - q_hat|^2) (OpenCV's
 `calibrateCamera` value); *per coordinate* = per point / sqrt(2) (mrcal's).
 
 ## Corners
 
-Found: **{n_auto}/26** with the default detector (`findChessboardCornersSB` + `CALIB_CB_ACCURACY`, classic
-fallback never needed), {n_cl}/26 with the classic detector + `cornerSubPix`.
+Found: **{n_auto}/26** with the default detector (classic `findChessboardCorners` + `cornerSubPix`
+with the half-window sized from the corner spacing, min(5, 0.45 x spacing) px; {n_cl} by the
+classic detector, {n_auto - n_cl} by the SB fallback), {n_sb}/26 with `findChessboardCornersSB` +
+`CALIB_CB_ACCURACY` forced.
 Without canonical ordering SB returns every photo in the exact reverse (180-degree) order of the
 classic detector (OpenCV issue #22083); runecal puts corner 0 next to the black corner square
-(colour parity, cols + rows = 15 odd), so "reversed" is always yes for SB and no for classic and
+(colour parity, cols + rows = 15 odd), so "reversed" is always no for classic and yes for SB and
 both give the same physical corners. `SB vs classic` is the largest corner disagreement in the image.
 
-| image | default (method) | classic | reversed SB / classic | parity contrast (grey) | min spacing (px) | edge width (px) | SB vs classic (px) |
+| image | default (method, window) | SB | reversed default / SB | black/white contrast (grey) | min spacing (px) | edge width (px) | SB vs classic (px) |
 |---|---|---|---|---|---|---|---|
 {rows}
 
-![corners](chessboard_real/left01_corners.png) (left01, corner 0 ringed in red)
+![corners](chessboard_real/left01_corners.png) (left01, default detector, corner 0 ringed in red)
 
-## Mono calibration (runecal machinery: Zhang, mrcal, 4-sigma rejection; opencv5)
+## Mono calibration (runecal machinery: Zhang, mrcal, 4-sigma rejection, sheet deformation auto; opencv5)
 
 | camera, detector | RMS/point px | RMS/coord px | corners used | fx | fy | cx | cy | k1 | k2 |
 |---|---|---|---|---|---|---|---|---|---|
 {mrow('left_auto')}
-{mrow('left_classic')}
+{mrow('left_sb')}
 {mrow('right_auto')}
-{mrow('right_classic')}
+{mrow('right_sb')}
 
 (± = 1-sigma from the calibration's covariance, noise estimated from the residuals.)
-HTML reports for the classic runs: `chessboard_real/mono_left_classic/`, `chessboard_real/mono_right_classic/`.
+HTML reports for the default runs: `chessboard_real/mono_left_auto/`, `chessboard_real/mono_right_auto/`.
 
 Plain OpenCV on the same photos (`findChessboardCorners` + `cornerSubPix(winSize=(w, w))` + `calibrateCamera`, per-point RMS):
 
@@ -209,19 +219,21 @@ Plain OpenCV on the same photos (`findChessboardCorners` + `cornerSubPix(winSize
 {crow('right_win5')}
 {crow('right_win11')}
 
-**Difference from the README (0.41 / 0.46 px).** The README's numbers are reproduced exactly by
+**Why classic + cornerSubPix is the default.** On rendered boards with known corners
+(tests/chessboard/test_detect.py) `cornerSubPix` is within 0.01-0.13 px of the truth while SB with
+`CALIB_CB_ACCURACY` errs by 0.2-0.45 px RMS (a bias that depends on the sub-pixel phase). On these
+photos SB's corners reach a similar RMS only after runecal's 4-sigma rejection has removed 30-50 of
+them (none of the classic corners are rejected). SB remains the fallback: it is the more robust
+finder (blur, clutter, low contrast); here the classic detector found every board.
+
+**Difference from the dataset README (0.41 / 0.46 px).** The README's numbers are reproduced exactly by
 `cornerSubPix` with half-window 11 (a 23x23 px window, OpenCV's sample setting): on these photos
 neighbouring corners are only 21-37 px apart, so the window takes in the next corners' edges and
-biases the corners (RMS 0.41 / 0.46 px, fx 536 / 542). runecal's classic path sizes the window
-from the spacing (half-window 5 px here) and gets **0.195 / 0.207 px**, with plain OpenCV and with
-runecal's calibration alike (same corners; both per point). SB's corners give a lower RMS after
-runecal's 4-sigma rejection (which removes 30-50 of SB's corners and none of classic's), but
-are *less* accurate: on rendered boards with known corners (tests/chessboard/test_detect.py) SB
-with `CALIB_CB_ACCURACY` errs by 0.2-0.45 px RMS against 0.01-0.1 px for `cornerSubPix`, and
-before rejection its RMS on these photos is 0.256 / 0.250 px (plain OpenCV) versus 0.195 / 0.207.
-**Recommendation: `--detector classic` for accuracy; SB stays the default only because the issue
-asks for it first** (it is the more robust finder; both found all 26 here).
-The remaining fx difference between left and right (533 vs 537) is real: two cameras.
+biases the corners (RMS 0.41 / 0.46 px, fx 536 / 542). runecal sizes the window from the spacing
+(half-window 5 px here) and gets the win5 rows. The remaining fx difference between left and right
+(533 vs 537) is real: two cameras. runecal's fx on the same classic corners differs from plain
+OpenCV's win5 value by under one sigma: runecal also estimates the sheet's deformation (a quadratic
+height field chosen by BIC here), which OpenCV takes as flat.
 
 ## Stereo (13 pairs)
 
@@ -229,17 +241,17 @@ The remaining fx difference between left and right (533 vs 537) is real: two cam
 |---|---|---|---|---|---|
 {srow('auto_free')}
 {srow('auto_fixed')}
-{srow('classic_free')}
-{srow('classic_fixed')}
+{srow('sb_free')}
+{srow('sb_fixed')}
 {srow('opencv_stereoCalibrate_fixed_win5')}
 {srow('opencv_stereoCalibrate_fixed_win11')}
 
 runecal.stereo's rig solve rejects pairs whose RMS is over 3x the median pair's (pair reasons in
-the JSON); OpenCV keeps all 13. The README's 0.45 px is `stereoCalibrate` with fixed intrinsics
-on the half-window-11 corners (reproduced above); with the spacing-sized window the same OpenCV
-call gives the win5 row. The baseline is almost purely horizontal, about 3.3 squares, as the README says.
+the JSON). The README's 0.45 px is `stereoCalibrate` with fixed intrinsics on the half-window-11
+corners (reproduced above); with the spacing-sized window the same OpenCV call gives the win5 row.
+The baseline is almost purely horizontal, about 3.3 squares, as the README says.
 
-## Compare: left camera, classic vs SB corners
+## Compare: left camera, classic (default) vs SB corners
 
 `runecal compare` of the two left calibrations (same photos, so not independent sessions: the
 "difference in sigmas" overstates agreement). Report: `chessboard_real/compare_left_classic_vs_sb/index.html`.
