@@ -4,6 +4,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from runecal.cli import main
 from runecal.targets import write_target
@@ -66,3 +67,33 @@ def test_detect_command_bad_arguments(tmp_path, tag129, capsys):
     img = tmp_path / "a.png"
     cv2.imwrite(str(img), np.full((50, 60), 200, np.uint8))
     assert main(["detect", "--target", str(tpath), "--focal", "-5", str(img), "-o", str(tmp_path / "o.json")]) == 2
+
+
+def test_detect_command_response_and_channel(tmp_path, camera, tag129, rng, capsys):
+    from runecal.camera import write_camera
+    from runecal.detect.response import encode
+
+    tpath = tmp_path / "t.json"
+    write_target(tpath, tag129)
+    cpath = tmp_path / "cam.yaml"
+    write_camera(cpath, camera)
+    rt = look_at_pose(tag129, 430, tilt_deg=20, center=tag129.tags[0].center)
+    img, _ = render(camera, [(tag129, rt)], rng, blur=1.0)
+    # a colour camera file: the linear render sRGB-encoded, three equal channels
+    e = np.clip(np.rint(255 * encode(img / 255.0, "srgb")), 0, 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "c.png"), np.dstack([e, e, e]))
+    out = tmp_path / "det.json"
+    assert main(["detect", "--target", str(tpath), "--camera", str(cpath), "--no-progress", "--response", "srgb",
+                 "--channel", "green", str(tmp_path / "c.png"), "-o", str(out)]) == 0
+    (im,) = json.loads(out.read_text())["images"]
+    assert im["response"] == "srgb" and im["channel"] == "green" and im["tags"]
+    assert im["blur_px"] is not None and 0.8 < im["blur_px"] < 1.4
+    assert json.loads(out.read_text())["params"]["response"] == "srgb"
+    capsys.readouterr()
+    rc = main(["detect", "--target", str(tpath), "--response", "gamma:x", str(tmp_path / "c.png"), "-o",
+               str(tmp_path / "o.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "response" in err[0]
+    with pytest.raises(SystemExit) as ex:  # argparse's own choice check: usage and one error line
+        main(["detect", "--target", str(tpath), "--channel", "alpha", str(tmp_path / "c.png"), "-o", "o.json"])
+    assert ex.value.code == 2 and "channel" in capsys.readouterr().err.strip().splitlines()[-1]
