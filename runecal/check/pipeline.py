@@ -282,6 +282,10 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
             ins = parse_inputs_field(calib_doc.get("inputs"))
             if ins is not None and isinstance(ins.get("target"), str):
                 tp = ins["target"]
+                # a relative path was relative to where the calibration ran; try the file's folder too
+                near = Path(camera_path or rig_path).parent / tp
+                if not Path(tp).is_file() and not Path(tp).is_absolute() and near.is_file():
+                    tp = str(near)
         if tp is None or not Path(tp).is_file():
             raise ValueError("give --target (the calibration does not name a readable target file)")
         target_path = tp

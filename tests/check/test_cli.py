@@ -79,3 +79,17 @@ def test_bad_input_exit_2_one_line(tmp_path, camera_file, target, capsys, args, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("runecal check: error:") and message in err[0], err
     assert not out_json.exists() and not list(tmp_path.glob(".never.json*"))
+
+
+def test_target_found_next_to_the_calibration(tmp_path, calibration, target, capsys, monkeypatch):
+    """camera.json names the target relative to where calibrate ran: found next to camera.yaml too."""
+    import shutil
+
+    d = tmp_path / "cal"
+    d.mkdir()
+    shutil.copy(ROOT / TARGET, d / "board.json")
+    write_outputs(calibration, d / "camera.yaml", inputs={"target": "board.json"})
+    dets = _detections(tmp_path / "g.json", session(true_camera(), target.points, target, 33, n_views=4))
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", str(d / "camera.yaml"), str(dets), "--no-recalibrate", "--quiet"]) == 0
+    assert "CONSISTENT" in capsys.readouterr().out
