@@ -383,7 +383,7 @@ def markdown(rep: dict) -> str:
               f"{zt['fx']:+.1f}, cx {zt['cx']:+.1f}, k1 {zt['k1']:+.1f} of its sigmas. Every session of this part "
               "is checked against this one calibration, so its false-alarm rate is conditional on that error "
               "(part S draws a new calibration for every 10 sessions).", "",
-              f"- unchanged camera: **{fa} false alarms in {len(good)} sessions**; noise ratio (residuals / the "
+              f"- unchanged camera: **{fa} false alarm{'s' if fa != 1 else ''} in {len(good)} sessions**; noise ratio (residuals / the "
               f"calibration's noise) median {np.median([r['noise_ratio'] for r in good]):.2f}, range "
               f"{min(r['noise_ratio'] for r in good):.2f}-{max(r['noise_ratio'] for r in good):.2f};",
               f"- centre error of the re-localised dots against the rendered truth: "
