@@ -41,14 +41,17 @@ def deformation_lines(result) -> list[str]:
     return lines
 
 
-def summary_text(result, truth=None) -> str:
-    """Plain-text summary of a calibration (optionally against a true camera)."""
+def summary_text(result, truth=None, points: str = "dots") -> str:
+    """Plain-text summary of a calibration (optionally against a true camera).
+
+    ``points`` names the calibration points ("dots" on RUNE targets, "corners" on chessboards).
+    """
     from .uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
 
     cam = result.camera
     lines = [f"runecal {__version__} mono calibration, lens model {result.lens_model} ({result.lensmodel_mrcal})",
              f"image {cam.size[0]}x{cam.size[1]}, views used {int(np.isfinite(result.rt_cam_board[:, 0]).sum())}"
-             f"/{result.observations.n_views}, dots used {result.n_inliers}",
+             f"/{result.observations.n_views}, {points} used {result.n_inliers}",
              f"RMS per point {result.rms_per_point_px:.4f} px (OpenCV's definition), "
              f"per coordinate {result.rms_per_coordinate_px:.4f} px (mrcal's; = per point / sqrt 2)",
              f"initialisation: {result.zhang.method}", ""]
@@ -64,14 +67,15 @@ def summary_text(result, truth=None) -> str:
             row += f" {tv[i]:>14.6f} {vec[i] - tv[i]:>+11.6f}"
         lines.append(row)
     lines.append("")
-    lines.append("refinement iterations (stage 3):")
+    lines.append("refinement passes (0: the first solve; each later pass re-measures every dot with the current "
+                 "model and solves again):" if len(result.history) > 1 else "solve:")
     for h in result.history:
         ch = "" if not np.isfinite(h.change_px) else f", change {h.change_px:.4f} px"
         err = ""
         if truth is not None:
             err = f", error vs truth {projection_error_vs_truth(h.camera, truth)[0]:.4f} px"
         lines.append(f"  {h.iteration}: fx {h.camera.fx:.3f} cx {h.camera.cx:.3f} cy {h.camera.cy:.3f} "
-                     f"k1 {h.camera.dist[0]:+.5f}, RMS/coord {h.rms_per_coordinate_px:.4f} px{ch}{err}")
+                     f"k1 {h.camera.dist[0]:+.5f}, RMS per coordinate {h.rms_per_coordinate_px:.4f} px{ch}{err}")
     lines.append(f"  converged: {result.converged}")
     if truth is not None:
         e = projection_error_vs_truth(result.mrcal_model if result.lens_model == "splined" else cam, truth)[0]
@@ -81,7 +85,7 @@ def summary_text(result, truth=None) -> str:
     lines.append(f"rejected views: {len(result.rejected_views)}")
     for r in result.rejected_views:
         lines.append(f"  {r.name}: {r.reason}")
-    lines.append(f"rejected dots: {len(result.rejected_points)}")
+    lines.append(f"rejected {points}: {len(result.rejected_points)}")
     for r in result.rejected_points[:20]:
         lines.append(f"  {r.name} point {r.point}: {r.reason}")
     if len(result.rejected_points) > 20:

@@ -238,7 +238,7 @@ def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str |
         for w in written:
             if Path(w).suffix.lower() in (".yaml", ".yml", ".json"):
                 _mm_keys_to_squares(Path(w))
-    summary = detections_summary(dets) + summary_text(result)
+    summary = detections_summary(dets) + summary_text(result, points="corners")
     return {"result": result, "detections": dets, "target": target, "summary": summary, "notes": notes,
             "written": written, "timings_s": {"total": t_det_cal}, "observations": obs}
 

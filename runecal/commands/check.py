@@ -59,7 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="accepted ratio of the photos' noise to the calibration's (default 1.5)")
     parser.add_argument("--no-recalibrate", action="store_true",
                         help="do not re-estimate the intrinsics from the photos (pose-only tests)")
-    parser.add_argument("-j", "--jobs", type=int, default=1, help="worker processes (default 1)")
+    from . import add_jobs_argument
+
+    add_jobs_argument(parser, "worker processes (detection)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, verdict line only")
 
 
@@ -104,8 +106,9 @@ def _inputs(args) -> tuple[str | None, dict]:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    if args.jobs < 1:
-        raise ValueError(f"-j must be >= 1, got {args.jobs}")
+    from . import resolve_jobs
+
+    args.jobs = resolve_jobs(args.jobs)
     from pathlib import Path
 
     for what, path in (("camera file", args.camera), ("rig file", args.rig), ("target", args.target)):

@@ -1,6 +1,6 @@
 """Run the whole pipeline on a built-in rendered session and compare with the truth.
 
-    runecal demo [-o DIR] [--views N] [--seed S] [--model opencv5] [-j N]
+    runecal demo [-o DIR] [--views N] [--seed S] [--model opencv5] [-j N] [--quiet]
 
 Renders a RUNE-129 A4 board seen by the built-in 'strong' camera (1280x960, f = 900 px,
 k1 = -0.35) in N views (default 20; blur 0.6 px, noise 2 grey levels), writes the images and
@@ -20,10 +20,13 @@ HELP = "render a built-in session, detect, calibrate, report; print errors vs th
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--output", default="runecal-demo", help="output folder (default runecal-demo)")
+    from ..calibrate.solve import LENS_MODEL_CHOICES
+
+    parser.add_argument("-o", "--output", default="runecal-demo", metavar="DIR",
+                        help="output folder (default runecal-demo): images/, target.json, camera.yaml, report/")
     parser.add_argument("--views", type=int, default=20, help="number of views (default 20)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of poses and noise (default 1)")
-    parser.add_argument("--model", default="opencv5", choices=("opencv5", "opencv8", "opencv12", "splined"),
+    parser.add_argument("--model", default="opencv5", choices=LENS_MODEL_CHOICES,
                         help="lens model (default opencv5)")
     parser.add_argument("--iterations", type=int, default=5, help="re-localisation iterations (default 5)")
     parser.add_argument("--look", default="plain", choices=("plain", "photo"),
@@ -34,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how the target was printed: flat (exact, flat) or laser (an office print taped to "
                              "a board: x/y scale +0.12 %% / -0.09 %%, bow 1.5 / 0.5 mm, toner spread 0.04 mm)")
     add_jobs_argument(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress output (none either when stderr is not "
+                                                                "a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,16 +80,18 @@ def run(args: argparse.Namespace) -> int:
 
     look = Look(blur_sigma_px=0.6, noise_sigma=2.0) if args.look == "plain" else Look.preset("photo")
     printed = Print.preset(args.print_, target.sheet_size)
-    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=False, printed=printed,
+    if not args.quiet:
+        print(f"demo: rendering {args.views} views -> {out / 'images'}", file=sys.stderr)
+    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=not args.quiet, printed=printed,
                   meta={"command": "runecal demo", "seed": args.seed, "look": args.look, "print": args.print_})
     # the truth is the camera the images' grey conversion sees (lateral colour moves it a little)
     cam = read_camera(out / "images" / "camera.yaml")
     t_render = time.perf_counter() - t0
     print(f"rendered {args.views} views of {target.name or 'RUNE-129 A4'} with builtin-strong in {t_render:.1f} s "
-          f"-> {out / 'images'}", file=sys.stderr)
+          f"-> {out / 'images'}; detecting and calibrating", file=sys.stderr)
     res = calibrate_inputs([str(out / "images")], str(out / "target.json"), str(out / "camera.yaml"),
                            model=args.model, iterations=args.iterations, jobs=args.jobs,
-                           report=str(out / "report"), progress=False, truth=cam,
+                           report=str(out / "report"), progress=not args.quiet, truth=cam,
                            argv=["runecal", "demo"] + sys.argv[2:])
     print(res["summary"], end="")
     if printed.sheet is not None:

@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, help="detections JSON to write")
     add_jobs_argument(p)
     p.add_argument("--draw", metavar="DIR", help="write overlays (dots, ids, slots) into DIR")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (none either when stderr is not a terminal)")
+    p.add_argument("--no-progress", action="store_true", help="deprecated spelling of --quiet (kept for one release)")
     p.add_argument("--verbose", "-v", action="store_true", help="one line per image")
     p.add_argument("--response", default="auto", metavar="R",
                    help="tone response undone before fitting edges: linear | srgb | gamma:<g> | auto "
@@ -74,6 +75,9 @@ def run(args) -> int:
     from ..targets import read_target
 
     args.jobs = resolve_jobs(args.jobs)
+    if args.no_progress:
+        print("runecal detect: note: --no-progress is deprecated, use --quiet", file=sys.stderr)
+        args.quiet = True
     if args.focal is not None and not (args.focal > 0 and args.focal < float("inf")):
         raise ValueError(f"--focal must be a positive number of pixels, got {args.focal}")
     set_max_pixels(args.max_pixels)
@@ -123,7 +127,7 @@ def run(args) -> int:
     with OutputSet() as out:
         out.add(args.output, lambda tmp: write_detections(
             tmp, iter_detect_paths(files, target, camera=camera, focal=args.focal, params=params,
-                                   jobs=args.jobs, progress=not args.no_progress),
+                                   jobs=args.jobs, progress=not args.quiet),
             target, params, on_image=on_image, target_path=args.target, camera=camera, command=cmd))
         for stream, line in lines:
             print(line, file=stream)
