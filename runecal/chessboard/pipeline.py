@@ -264,7 +264,7 @@ def _mm_keys_to_squares(path: Path) -> None:
 def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str | None, square: str | None,
                                 output: str | None, model: str = "opencv5", k_sigma: float = 4.0,
                                 det_params: ChessboardParams = ChessboardParams(),
-                                fix_intrinsics: bool = False, report: str | None = None,
+                                fix_intrinsics: bool | tuple = False, report: str | None = None,
                                 argv: list[str] | None = None, target=None, jobs: int = 1,
                                 progress: bool = False, exports: tuple[str, ...] = (),
                                 focal: float | None = None, alpha: float = 0.0) -> dict:
@@ -272,7 +272,10 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
 
     Each camera is first calibrated alone (:func:`calibrate_chessboard`'s stages); the rig is
     then solved jointly by :func:`runecal.stereo.calibrate_rig` (intrinsics free, seeded by the
-    mono results, or fixed to them with ``fix_intrinsics``). The canonical corner order makes
+    mono results, or fixed: ``fix_intrinsics=True`` holds them at the mono results,
+    ``fix_intrinsics=(camera_left, camera_right)`` (Camera objects or camera files) at those
+    cameras, without a mono calibration, as ``runecal stereo --fix-intrinsics CAM1 CAM2``). The
+    canonical corner order makes
     the corner indices of the two images of a pair refer to the same physical corners even
     when one camera falls back to the SB detector. The outputs are ``runecal stereo``'s:
     rig.yaml (with rectification), its report (rig table with sigmas, per-pair table with the
@@ -311,8 +314,27 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     if not pairs:
         raise ValueError("no left/right image pairs (pair by file name or give equally many images per camera)")
     lf, rf = [p[0] for p in pairs], [p[1] for p in pairs]
-    dl, ol, rl = _mono(lf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
-    dr, or_, rr = _mono(rf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
+    given = None
+    if isinstance(fix_intrinsics, (tuple, list)):
+        from ..camera import read_camera
+
+        if len(fix_intrinsics) != 2:
+            raise ValueError(f"fix_intrinsics needs two cameras (left, right), got {len(fix_intrinsics)}")
+        given = tuple(c if hasattr(c, "K") else read_camera(c) for c in fix_intrinsics)
+    if given is None:
+        dl, ol, rl = _mono(lf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
+        dr, or_, rr = _mono(rf, target, det_params, model, k_sigma, jobs=jobs, progress=progress, focal=focal)
+        cam_l, cam_r = rl.camera, rr.camera
+    else:
+        dl = detect_chessboard_files(lf, target.corners_shape, det_params, jobs=jobs, progress=progress)
+        dr = detect_chessboard_files(rf, target.corners_shape, det_params, jobs=jobs, progress=progress)
+        rl = rr = None
+        cam_l, cam_r = given
+        for side, cam, d in (("left", cam_l, dl), ("right", cam_r, dr)):
+            if tuple(cam.size) != tuple(d[0].image_size):
+                raise ValueError(f"the {side} camera file is for {cam.size[0]}x{cam.size[1]} images, the {side} "
+                                 f"images are {d[0].image_size[0]}x{d[0].image_size[1]}")
+    fixed = bool(fix_intrinsics) or given is not None
     # rig observations over all pairs (a camera that missed the board keeps an empty view)
     obs_l = chessboard_observations(dl)
     obs_r = chessboard_observations(dr)
@@ -331,9 +353,9 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     if amb:
         notes.append(f"{len(amb)} pair(s) with an ambiguous corner order (board with cols + rows even): OpenCV's "
                      "order kept; a 180-degree mismatch shows up as a rejected pair")
-    rp = RigParams(fix_intrinsics_left=fix_intrinsics, fix_intrinsics_right=fix_intrinsics, reject_k=k_sigma)
-    res = calibrate_rig(rig_obs, target.points, rl.camera.replace(name="left", extra={}),
-                        rr.camera.replace(name="right", extra={}), rp)
+    rp = RigParams(fix_intrinsics_left=fixed, fix_intrinsics_right=fixed, reject_k=k_sigma)
+    res = calibrate_rig(rig_obs, target.points, cam_l.replace(name="left", extra={}),
+                        cam_r.replace(name="right", extra={}), rp)
     if not res:
         raise CalibrationError(f"stereo calibration failed: {res.reason}")
     for v in np.flatnonzero(~res.pair_used):
@@ -356,7 +378,7 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     with OutputSet() as oset:
         if output:
             extra = unit_keys(rig_file_fields(res))
-            extra.update({"length_unit": unit, "baseline": res.baseline_mm, "fix_intrinsics": int(fix_intrinsics),
+            extra.update({"length_unit": unit, "baseline": res.baseline_mm, "fix_intrinsics": int(fixed),
                           "board": inputs["board"], "square": inputs["square"], "square_unit": inputs["square_unit"],
                           "parameters": {"rig": asdict(rp), "rectify": asdict(rect_params), "model": model,
                                          "detector": det_params.method},
@@ -398,10 +420,11 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     if squares:
         text = text.replace(" mm", " squares").replace(", mm:", ", squares:")
     summary = ("left:  " + detections_summary(dl) + "right: " + detections_summary(dr)
-               + f"mono RMS per point: left {rl.rms_per_point_px:.4f} px, right {rr.rms_per_point_px:.4f} px\n"
-               + f"stereo ({'intrinsics fixed' if fix_intrinsics else 'intrinsics free'}), lengths in {unit}:\n"
+               + (f"mono RMS per point: left {rl.rms_per_point_px:.4f} px, right {rr.rms_per_point_px:.4f} px\n"
+                  if given is None else "intrinsics from the given camera files\n")
+               + f"stereo ({'intrinsics fixed' if fixed else 'intrinsics free'}), lengths in {unit}:\n"
                + text)
-    for side, m in (("left", rl), ("right", rr)):
+    for side, m in (("left", rl), ("right", rr)) if given is None else ():
         notes += [f"{side}: {w}" for w in m.warnings]
     return {"rig_result": res, "mono": (rl, rr), "detections": (dl, dr), "pairs": pairs, "target": target,
             "summary": summary, "notes": notes, "written": written, "rectification": rect}

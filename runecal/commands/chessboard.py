@@ -6,7 +6,7 @@
                        [--camera-name NAME] [--focal F] [-j N] [--quiet]
     runecal chessboard --target chessboard.json IMAGES_OR_DIRS... -o camera.yaml ...
     runecal chessboard --board 9x6 [--square 25mm] --left L... --right R... -o rig.yaml
-                       [--fix-intrinsics] [--report DIR] [--export ros|kalibr]
+                       [--fix-intrinsics [CAM1 CAM2]] [--report DIR] [--export ros|kalibr]
 
 Corners (default --detector auto): OpenCV's classic findChessboardCorners + cornerSubPix with
 the window sized from the corner spacing (half-window min(5, 0.45 x spacing) px, so that it
@@ -68,9 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector", default="auto", choices=("auto", "classic", "sb"),
                         help="auto (default): classic + cornerSubPix, SB where it finds nothing")
     parser.add_argument("--focal", type=float, default=None, help="approximate focal length, pixels")
-    parser.add_argument("--fix-intrinsics", action="store_true",
-                        help="stereo: keep each camera's intrinsics fixed, at its own mono calibration, in the rig "
-                             "solve")
+    parser.add_argument("--fix-intrinsics", nargs="*", metavar="CAM", default=None,
+                        help="stereo: hold the intrinsics fixed in the rig solve: at the two camera files given "
+                             "(CAM1 CAM2, as runecal stereo), or with no file at each camera's mono calibration")
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report into this folder")
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
                         help="also write ROS camera_info / Kalibr camchain YAML (repeatable; refused when the "
@@ -125,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
         ros_camera_name(args.camera_name)
     target = chessboard_target(args.board, args.square, args.target)
     set_max_pixels(args.max_pixels)
+    if args.fix_intrinsics is not None and not stereo:
+        raise ValueError("--fix-intrinsics is for a stereo rig (--left/--right)")
     images = list(args.inputs) + list(args.left or []) + list(args.right or [])
     if stereo:
         stem = Path(args.output).with_suffix("")
@@ -132,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 Path(f"{stem}_ros") / "right.yaml"]
     else:
         outs = output_paths(args.output, exports)
-    check_outputs(outs, input_files(images + [args.target]))
+    check_outputs(outs, input_files(images + [args.target] + list(args.fix_intrinsics or [])))
     if not stereo:
         check_replaceable(outs[1], [CALIBRATION_FORMAT], args.force, what="calibration")
     det = ChessboardParams(method=args.detector)
@@ -140,8 +142,11 @@ def run(args: argparse.Namespace) -> int:
     common = dict(model=args.model, k_sigma=args.k_sigma, det_params=det, report=args.report, argv=argv,
                   target=target, jobs=jobs, progress=not args.quiet, exports=exports, focal=args.focal)
     if stereo:
+        fix = args.fix_intrinsics
+        if fix is not None and len(fix) not in (0, 2):
+            raise ValueError(f"--fix-intrinsics takes two camera files (left, right) or none, got {len(fix)}")
         out = calibrate_chessboard_stereo(args.left, args.right, None, None, args.output,
-                                          fix_intrinsics=args.fix_intrinsics, **common)
+                                          fix_intrinsics=tuple(fix) if fix else fix is not None, **common)
     else:
         out = calibrate_chessboard(args.inputs, None, None, args.output, camera_name=args.camera_name, **common)
         from ..calibrate.export import splined_note

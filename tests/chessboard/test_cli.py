@@ -36,3 +36,30 @@ def test_chessboard_cli_target_file_and_exports(tmp_path, capsys):
     assert 525 < kal["intrinsics"][0] < 540  # fx of the left camera (OpenCV: 532.8 px)
     ros = yaml.safe_load((tmp_path / "out" / "c_ros.yaml").read_text())
     assert ros["camera_name"] == "left_cam" and ros["distortion_model"] == "plumb_bob"
+
+
+def test_chessboard_stereo_fix_intrinsics_takes_camera_files_as_stereo_does(tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    from runecal.camera import read_camera
+    from runecal.cli import main
+
+    left = sorted(str(p) for p in DATA.glob("left*.jpg"))
+    right = sorted(str(p) for p in DATA.glob("right*.jpg"))
+    for side, files in (("l", left), ("r", right)):
+        assert main(["chessboard", "--board", "9x6", *files, "-o", str(tmp_path / f"{side}.yaml"), "--quiet"]) == 0
+    rc = main(["chessboard", "--board", "9x6", "--left", *left, "--right", *right, "-o", str(tmp_path / "rig.yaml"),
+               "--fix-intrinsics", str(tmp_path / "l.yaml"), str(tmp_path / "r.yaml"), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    fs = cv2.FileStorage(str(tmp_path / "rig.yaml"), cv2.FILE_STORAGE_READ)
+    np.testing.assert_array_equal(fs.getNode("K1").mat(), read_camera(tmp_path / "l.yaml").K)
+    np.testing.assert_array_equal(fs.getNode("D2").mat().ravel(), read_camera(tmp_path / "r.yaml").dist)
+    fs.release()
+    capsys.readouterr()
+    for bad in (["--fix-intrinsics", str(tmp_path / "l.yaml")], ):
+        rc = main(["chessboard", "--board", "9x6", "--left", *left, "--right", *right, "-o",
+                   str(tmp_path / "rig2.yaml"), *bad])
+        assert rc == 2 and "two camera files" in capsys.readouterr().err
+    rc = main(["chessboard", "--board", "9x6", *left, "-o", str(tmp_path / "m.yaml"), "--fix-intrinsics"])
+    assert rc == 2 and "stereo" in capsys.readouterr().err
