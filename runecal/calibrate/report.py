@@ -331,6 +331,7 @@ def write_report(result, folder: str | Path, truth=None, title: str = "runecal c
     for name, _, fig in figs:
         if fig is not None:
             _save(fig, folder / name)
+    views_html = _view_panels(result, folder, rms, names, rejected_views)
     text = summary_text(result, truth)
     write_text(folder / "summary.txt", text)
     body = "\n".join(f"<h2>{html.escape(cap)}</h2>" + (f'<img src="{name}" alt="{html.escape(cap)}">' if name else "")
@@ -342,9 +343,61 @@ def write_report(result, folder: str | Path, truth=None, title: str = "runecal c
             f"pre{{background:#f4f4f4;padding:8px;white-space:pre-wrap}}</style></head><body>"
             f"<h1>{html.escape(title)}</h1>{parameter_table_html(result, truth)}"
             + (f"<h2>Warnings</h2><ul>{warn}</ul>" if warn else "")
-            + f"{body}<h2>Full summary</h2><pre>{html.escape(text)}</pre></body></html>\n")
+            + f"{body}{views_html}<h2>Full summary</h2><pre>{html.escape(text)}</pre></body></html>\n")
     write_text(folder / "index.html", page)
     return folder / "index.html"
+
+
+def _view_panels(result, folder: Path, rms, names, rejected_views, width: int = 480, max_views: int = 60) -> str:
+    """One thumbnail per view (``views/<n>.jpg``): the image when readable (else white), the
+    points used (green), their residuals q_hat - q magnified (yellow, same factor in every
+    view), the rejected points (red x); returns the HTML section."""
+    import cv2
+
+    from ..fileio import write_bytes
+
+    V = min(result.observations.n_views, max_views)
+    if V == 0:
+        return ""
+    w, h = result.camera.size
+    k = width / w
+    e_all = [np.linalg.norm(result.residuals[v][result.inlier[v]], axis=1) for v in range(V)
+             if v not in rejected_views and result.inlier[v].any()]
+    e99 = np.percentile(np.concatenate(e_all), 99) if e_all else 1.0
+    mag = 0.03 * width / max(e99, 1e-9)  # thumbnail px per px of residual
+    cells = []
+    for v in range(V):
+        img = None
+        path = Path(result.observations.names[v])
+        if path.is_file():
+            img = cv2.imread(str(path), cv2.IMREAD_REDUCED_GRAYSCALE_2 if w >= 2 * width else cv2.IMREAD_GRAYSCALE)
+        if img is None or img.shape[1] < 8:
+            img = np.full((int(round(h * k)), width), 255, np.uint8)
+        img = cv2.cvtColor(cv2.resize(img, (width, int(round(h * k))), interpolation=cv2.INTER_AREA),
+                           cv2.COLOR_GRAY2BGR)
+        q = result.observations.q[v] * k
+        m = result.inlier[v]
+        r = result.residuals[v]
+        for (u0, v0), ok, (du, dv) in zip(q, m, np.nan_to_num(r)):
+            p0 = (int(round(u0)), int(round(v0)))
+            if ok and v not in rejected_views:
+                cv2.circle(img, p0, 2, (0, 200, 0), -1)
+                cv2.line(img, p0, (int(round(u0 + du * mag)), int(round(v0 + dv * mag))), (0, 220, 255), 1)
+            else:
+                cv2.drawMarker(img, p0, (0, 0, 255), cv2.MARKER_TILTED_CROSS, 7, 2)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        if not ok:
+            continue
+        write_bytes(folder / "views" / f"{v:03d}.jpg", buf.tobytes())
+        state = "rejected: " + next(rv.reason for rv in result.rejected_views if rv.view == v) \
+            if v in rejected_views else f"RMS {rms[v]:.3f} px/point, {int(m.sum())} used, {int((~m).sum())} rejected"
+        cells.append(f'<figure style="display:inline-block;margin:4px;width:{width}px">'
+                     f'<img src="views/{v:03d}.jpg" alt="{html.escape(names[v])}">'
+                     f"<figcaption><b>{html.escape(names[v])}</b>: {html.escape(state)}</figcaption></figure>")
+    more = (f"<p>(the first {V} of {result.observations.n_views} views)</p>"
+            if result.observations.n_views > V else "")
+    return (f"<h2>Views</h2><p>Green: points used; yellow: their residuals q_hat - q magnified {mag:.0f}x; red x: "
+            f"rejected points.</p>{more}" + "".join(cells))
 
 
 def _board_outline(result) -> np.ndarray | None:

@@ -59,3 +59,9 @@ def test_report_writes_every_figure(result, tmp_path):
         assert (tmp_path / f).stat().st_size > 5000, f
         assert f'src="{f}"' in page
     assert page.count("<table>") == 1 and "exclude systematic errors" in page
+    # one thumbnail per view, named; view 0 holds the five rejected points
+    V = res.observations.n_views
+    assert sorted(p.name for p in (tmp_path / "views").iterdir()) == [f"{v:03d}.jpg" for v in range(V)]
+    assert page.count("<figure") == V and f"<b>{res.observations.names[0]}</b>" in page
+    n0 = int((~res.inlier[0]).sum())
+    assert n0 >= 5 and f"{n0} rejected</figcaption>" in page
