@@ -101,7 +101,7 @@ def _views_from_detections(dets, name: str) -> _Views:
     return _Views(pi, q, sizes.pop(), [d.path for d in dets])
 
 
-def _mono(views: _Views, points: np.ndarray, model: str, name: str):
+def _mono(views: _Views, points: np.ndarray, model: str, name: str, sheet_size=None):
     from ..calibrate import CalibrationParams, Observations, calibrate
 
     keep = [i for i in range(len(views.q)) if len(views.q[i]) >= 12]
@@ -113,7 +113,8 @@ def _mono(views: _Views, points: np.ndarray, model: str, name: str):
     # the mono stage has no opencv4: its opencv5 start is truncated to k1 k2 p1 p2 by the rig
     # solve (lens_model), which then refines the four coefficients jointly
     try:
-        return calibrate(obs, points, CalibrationParams(model="opencv5" if model == "opencv4" else model))
+        return calibrate(obs, points, CalibrationParams(model="opencv5" if model == "opencv4" else model),
+                         sheet_size=sheet_size)
     except CalibrationError as e:
         raise CalibrationError(f"camera {name}: {e}") from None
 
@@ -254,6 +255,7 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
     t1 = time.perf_counter()
     cams = []
     mono_rms = {}
+    monos = {}
     for c, (n, _) in enumerate(cameras):
         if n in fixed_cams:
             cam = fixed_cams[n]
@@ -261,10 +263,20 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
                 raise InputFileError(f"--fix {n}: the camera file is for {cam.size[0]}x{cam.size[1]} images, "
                                      f"camera {n}'s images are {obs.sizes[c][0]}x{obs.sizes[c][1]}")
         else:
-            m = _mono(views[c], points, model, n)
+            m = _mono(views[c], points, model, n, target.sheet_size)
             cam = m.camera
             mono_rms[n] = m.rms_per_point_px
+            monos[n] = m
         cams.append(cam.replace(name=n, extra={}))
+    if monos:
+        # every camera saw the same physical sheet: the rig uses the best-determined estimate of
+        # its print scale and shape (the mono calibration that kept the most dots)
+        best_name, best = max(monos.items(), key=lambda kv: kv[1].n_inliers)
+        if getattr(best, "deformation", None) is not None:
+            points = best.deformation.deformation.apply(points)
+            notes.append(f"target deformation from camera {best_name}'s calibration: model "
+                         f"{best.deformation.model.name}, bow "
+                         + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
     timings["mono"] = time.perf_counter() - t1
 
     # -- 4: rig --------------------------------------------------------------------------

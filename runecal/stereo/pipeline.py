@@ -89,8 +89,11 @@ def _mono(views: _Views, points: np.ndarray, model: str, side: str, sheet_size=N
                                "mono calibration needs at least 3 (or give --fix-intrinsics)")
     obs = Observations(point_index=tuple(views.point_index[i] for i in keep), q=tuple(views.q[i] for i in keep),
                        image_size=views.image_size, names=tuple(views.names[i] for i in keep))
+    # the mono stage has no opencv4: its opencv5 start is truncated to k1 k2 p1 p2 by the rig
+    # solve (lens_model), which then refines the four coefficients jointly
     try:
-        res = calibrate(obs, points, CalibrationParams(model=model), sheet_size=sheet_size)
+        res = calibrate(obs, points, CalibrationParams(model="opencv5" if model == "opencv4" else model),
+                        sheet_size=sheet_size)
     except CalibrationError as e:
         raise CalibrationError(f"{side} camera: {e}") from None
     return res
