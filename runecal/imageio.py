@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # numpy is imported where an image is decoded (the CLI's pars
     import numpy as np
 
 __all__ = ["DEFAULT_MAX_PIXELS", "MIN_SIDE", "ImageHeader", "read_header", "check_header", "read_image",
+           "declared_response", "png_with_response",
            "set_max_pixels", "get_max_pixels", "add_max_pixels_argument", "MAX_PIXELS_HELP"]
 
 #: Default pixel limit (250 MP: above every sensor in common use, 100-150 MP medium format;
@@ -406,3 +407,67 @@ def read_image(path: str | os.PathLike, flags: str = "unchanged", max_pixels: in
     if w < MIN_SIDE or h < MIN_SIDE:
         raise ImageFileError(f"{p}: image is {w} x {h} pixels, too small (at least {MIN_SIDE} x {MIN_SIDE})")
     return img
+
+
+def declared_response(path: str | os.PathLike) -> str | None:
+    """The tone response an image file declares, as a ``DetectParams.response`` string.
+
+    - JPEG: ``'srgb'``. A JPEG holds display-referred (tone-mapped) values: every camera and
+      phone writes its JPEGs in sRGB or a curve close to it.
+    - PNG: its colour chunks before the image data: ``sRGB`` or ``iCCP`` -> ``'srgb'``;
+      ``gAMA`` -> ``'linear'`` for an exponent of 1, else ``'gamma:<g>'`` (the chunk stores
+      the encoding exponent ``1/g`` times 100000).
+    - anything else, or a PNG without such chunks: None (the detector then estimates it).
+    """
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+            if head[:3] == b"\xff\xd8\xff":
+                return "srgb"
+            if head != b"\x89PNG\r\n\x1a\n":
+                return None
+            for _ in range(64):
+                hdr = f.read(8)
+                if len(hdr) < 8:
+                    return None
+                n, kind = struct.unpack(">I4s", hdr)
+                if kind in (b"IDAT", b"IEND"):
+                    return None
+                body = f.read(n)
+                f.read(4)  # CRC
+                if kind in (b"sRGB", b"iCCP"):
+                    return "srgb"
+                if kind == b"gAMA" and len(body) == 4:
+                    enc = struct.unpack(">I", body)[0]
+                    if enc <= 0:
+                        return None
+                    g = 100000.0 / enc
+                    return "linear" if abs(g - 1.0) < 1e-3 else f"gamma:{g:.4f}"
+    except OSError:
+        return None
+    return None
+
+
+def png_with_response(data: bytes, response: str | None) -> bytes:
+    """PNG bytes with a chunk declaring ``response`` (see :func:`declared_response`).
+
+    ``'linear'`` and ``'gamma:<g>'`` add a ``gAMA`` chunk, ``'srgb'`` an ``sRGB`` chunk
+    (perceptual intent); None returns ``data`` unchanged. The chunk goes right after IHDR.
+    """
+    import zlib
+
+    if response is None:
+        return data
+    if data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR":
+        raise ValueError("not a PNG")
+    if response == "srgb":
+        kind, body = b"sRGB", b"\x00"
+    elif response == "linear":
+        kind, body = b"gAMA", struct.pack(">I", 100000)
+    elif response.startswith("gamma:"):
+        kind, body = b"gAMA", struct.pack(">I", int(round(100000.0 / float(response[6:]))))
+    else:
+        raise ValueError(f"response must be 'linear', 'srgb' or 'gamma:<g>', got {response!r}")
+    chunk = struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+    end = 8 + 8 + 13 + 4  # signature, IHDR length + type, its 13 bytes, CRC
+    return data[:end] + chunk + data[end:]

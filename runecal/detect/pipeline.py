@@ -601,6 +601,13 @@ def _detect_one(path: str, target, camera, focal, params, ellipses=None) -> Imag
         img = checked_read(path)
     except ImageFileError as e:
         return ImageDetections(path=path, size=(0, 0), reason=str(e), skipped=True)
+    if params.response == "auto":
+        # a response the file declares (a JPEG's sRGB, a PNG's gAMA / sRGB chunk) beats an estimate
+        from ..imageio import declared_response
+
+        declared = declared_response(path)
+        if declared is not None:
+            params = replace(params, response=declared)
     try:
         return detect_image(img, target, camera=camera, focal=focal, params=params, path=path, ellipses=ellipses)
     except ValueError as e:

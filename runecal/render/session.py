@@ -62,14 +62,31 @@ def truth_from_dict(d: dict[str, Any]) -> ViewTruth:
                      camera=d.get("camera", ""))
 
 
-def _encode(img: np.ndarray) -> tuple[bytes, str]:
+def _declared_response(look: Look) -> str | None:
+    """What a PNG of ``look`` declares about its tone curve (None: a curve PNG cannot name)."""
+    if look.tone == "linear" or (look.tone == "gamma" and look.gamma == 1.0):
+        return "linear"
+    if look.tone == "gamma":
+        return f"gamma:{look.gamma:g}"
+    if look.tone == "srgb":
+        return "srgb"
+    return None
+
+
+def _encode(img: np.ndarray, look: Look | None = None) -> tuple[bytes, str]:
+    """Image bytes: TIFF for float32, else PNG declaring its tone response (gAMA / sRGB chunk)."""
     import cv2
+
+    from ..imageio import png_with_response
 
     ext = ".tiff" if img.dtype == np.float32 else ".png"
     ok, buf = cv2.imencode(ext, img)
     if not ok:  # pragma: no cover
         raise OSError(f"cannot encode a {img.dtype} image as {ext}")
-    return buf.tobytes(), ext
+    data = buf.tobytes()
+    if ext == ".png" and look is not None:
+        data = png_with_response(data, _declared_response(look))
+    return data, ext
 
 
 def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence[Camera], poses: np.ndarray,
@@ -148,7 +165,7 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         for name, cam in zip(names, cams):
             rt_c = rt if name != "right" else compose_rt(rt_rl, rt)
             img, truth = render_view(target, cam, rt_c, look, rng, printed=printed)
-            data, ext = _encode(img)
+            data, ext = _encode(img, look)
             rel = f"view_{i:03d}{ext}" if not stereo else f"{name}/view_{i:03d}{ext}"
             write_bytes(out / rel, data)
             truth = ViewTruth(**{**truth.__dict__, "image": rel, "camera": name})
