@@ -108,6 +108,14 @@ def render_session(folder: Path, target, cam, poses, look, printed, seed: int) -
                None if printed is None else printed.to_dict(), seed)
     stamp = folder / "KEY"
     if stamp.exists() and stamp.read_text() == key:
+        # sessions cached before the renderer's PNGs declared their tone curve get the chunk now
+        from runecal.imageio import declared_response, png_with_response
+        from runecal.render.session import _declared_response
+
+        want = _declared_response(look)
+        for f in sorted(folder.glob("view_*.png")):
+            if want is not None and declared_response(f) is None:
+                f.write_bytes(png_with_response(f.read_bytes(), want))
         return folder
     write_session(folder, target, cam, poses, look, rng=np.random.default_rng(seed), progress=False, printed=printed)
     stamp.write_text(key)
@@ -138,11 +146,16 @@ def chessboard_baseline(folder: Path, board, size):
 
 
 def _centre_errors(obs, truths):
-    """Per-coordinate errors of observed centres against the truth, and the gross ones."""
+    """Per-coordinate errors of observed centres against the truth, and the gross ones.
+
+    Observations hold only the images where the target was found: each view is matched to its
+    truth by the image's file name.
+    """
+    by_name = {Path(t.image).name: t for t in truths}
     errs = []
     wrong = 0
     for v in range(obs.n_views):
-        t = truths[v].dot_xy[obs.point_index[v]]
+        t = by_name[Path(obs.names[v]).name].dot_xy[obs.point_index[v]]
         e = obs.q[v] - t
         d = np.linalg.norm(e, axis=1)
         wrong += int(np.sum(~(d <= 2.0)))
