@@ -22,8 +22,9 @@ from ..fileio import atomic_path, write_text
 __all__ = ["summary_text", "write_report"]
 
 
-def deformation_lines(result) -> list[str]:
-    """Text lines on the target's estimated print scale and shape (with 1-sigma)."""
+def deformation_lines(result, length_unit: str = "mm") -> list[str]:
+    """Text lines on the target's estimated print scale and shape (with 1-sigma), heights in
+    ``length_unit`` (the target's unit: "squares" for a chessboard of unknown square size)."""
     fit = getattr(result, "deformation", None)
     if fit is None:
         asked = result.params.deformation
@@ -38,17 +39,19 @@ def deformation_lines(result) -> list[str]:
         k = 1
     names = fit.model.param_names
     for n, v, s in zip(names[k:], fit.theta[k:], fit.sigma[k:]):
-        lines.append(f"  height {n} (s^{n[1]} t^{n[2]}) {v:+.4f} +- {s:.4f} mm")
+        lines.append(f"  height {n} (s^{n[1]} t^{n[2]}) {v:+.4f} +- {s:.4f} {length_unit}")
     bx, by = d.bow_mm()
-    lines.append(f"  bow: middle {bx:+.3f} mm (x) / {by:+.3f} mm (y) nearer the camera than the edges")
+    lines.append(f"  bow: middle {bx:+.3f} {length_unit} (x) / {by:+.3f} {length_unit} (y) nearer the camera than "
+                 "the edges")
     lines.append("")
     return lines
 
 
-def summary_text(result, truth=None, points: str = "dots") -> str:
+def summary_text(result, truth=None, points: str = "dots", length_unit: str = "mm") -> str:
     """Plain-text summary of a calibration (optionally against a true camera).
 
-    ``points`` names the calibration points ("dots" on RUNE targets, "corners" on chessboards).
+    ``points`` names the calibration points ("dots" on RUNE targets, "corners" on chessboards);
+    ``length_unit`` is the target's length unit ("squares" for a chessboard of unknown square).
     """
     from .uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
 
@@ -85,7 +88,7 @@ def summary_text(result, truth=None, points: str = "dots") -> str:
         e = projection_error_vs_truth(result.mrcal_model if result.lens_model == "splined" else cam, truth)[0]
         lines.append(f"projection error vs truth (RMS over the image, after the rotation fit): {e:.4f} px")
     lines.append("")
-    lines.extend(deformation_lines(result))
+    lines.extend(deformation_lines(result, length_unit))
     lines.append(f"rejected views: {len(result.rejected_views)}")
     for r in result.rejected_views:
         lines.append(f"  {r.name}: {r.reason}")

@@ -238,7 +238,8 @@ def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str |
         for w in written:
             if Path(w).suffix.lower() in (".yaml", ".yml", ".json"):
                 _mm_keys_to_squares(Path(w))
-    summary = detections_summary(dets) + summary_text(result, points="corners")
+    summary = detections_summary(dets) + summary_text(
+        result, points="corners", length_unit="squares" if target.meta.get("square_unit") == "square" else "mm")
     return {"result": result, "detections": dets, "target": target, "summary": summary, "notes": notes,
             "written": written, "timings_s": {"total": t_det_cal}, "observations": obs}
 

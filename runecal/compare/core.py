@@ -404,7 +404,8 @@ def summary_text(c: Comparison) -> str:
     for u in (c.unc_a, c.unc_b):
         if u:
             L.append(f"  projection uncertainty {u.label}: median {np.nanmedian(u.sigma):.4f} px, "
-                     f"max {np.nanmax(u.sigma):.4f} px (rms-stdev per coordinate)")
+                     f"max {np.nanmax(u.sigma):.4f} px (1-sigma per coordinate: mrcal's rms-stdev, the RMS of the u and v "
+                     f"standard deviations)")
         else:
             L.append(f"  projection uncertainty {u.label}: {u.reason}")
     sig = c.significance()

@@ -146,7 +146,7 @@ def write_report(c: Comparison, out_dir: str | Path) -> Path:
     fig, axs = plt.subplots(1, 2, figsize=(11, 4.8 * size[1] / size[0] + 0.8))
     for ax, u in zip(axs, (c.unc_a, c.unc_b)):
         if u:
-            im = _map(ax, p.q, u.sigma, size, f"{u.label}: projection uncertainty (px, rms-stdev)", "magma", vmax)
+            im = _map(ax, p.q, u.sigma, size, f"{u.label}: projection uncertainty (px, 1-sigma per coordinate)", "magma", vmax)
             fig.colorbar(im, ax=ax, label="px")
         else:
             ax.text(0.5, 0.5, "\n".join(_wrap(u.reason, 40)), ha="center", va="center", transform=ax.transAxes,
@@ -154,7 +154,7 @@ def write_report(c: Comparison, out_dir: str | Path) -> Path:
             ax.set_title(f"{u.label}: projection uncertainty", fontsize=9)
             ax.set_axis_off()
     save(fig, "uncertainty.png", "Each model's projection uncertainty on the same grid and colour scale as the "
-                                 f"difference, distance {dist_txt} (mrcal rms-stdev per coordinate).")
+                                 f"difference, distance {dist_txt} (1-sigma per coordinate: mrcal's rms-stdev, the RMS of the u and v standard deviations).")
 
     sig = c.significance()
     if sig is not None:
