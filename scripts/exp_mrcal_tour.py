@@ -32,7 +32,7 @@ DATA = ROOT.parent / "shared" / "data" / "mrcal-tour-real-board" / "opencv8-0.ca
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--models", default="bow@50,none,bow,auto",
+    ap.add_argument("--models", default="none@50,bow@50,quadratic@50,auto@50,none,bow,auto",
                     help="runecal deformation models, each optionally @K: its k-sigma rejection threshold "
                          "(default 4; 50 keeps every corner, as mrcal's solve did with its 3 outliers)")
     ap.add_argument("--data", default=str(DATA))
