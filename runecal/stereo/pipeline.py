@@ -154,6 +154,9 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     for e in exports:
         if e not in ("ros", "kalibr"):
             raise ValueError(f"unknown export format {e!r} (have: ros, kalibr)")
+    if "kalibr" in exports and fix_intrinsics is None and model != "opencv4":
+        raise ValueError(f"--export kalibr: Kalibr's pinhole-radtan holds k1 k2 p1 p2 only and --model {model} "
+                         "solves more: calibrate with --model opencv4")
     rect_params = RectifyParams(alpha=alpha)
     target = read_target(target_path)
     if target.kind != "rune":
@@ -283,8 +286,8 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
             written.append(str(p))
             if note:
                 notes.append(f"Kalibr export: {note}")
-        except ValueError as e:
-            notes.append(f"Kalibr export skipped: {e}")
+        except ValueError as e:  # fixed intrinsics that radtan cannot hold
+            raise ValueError(f"Kalibr export refused: {e}") from None
     if maps and rect is not None:
         from ..fileio import atomic_path
 

@@ -317,28 +317,25 @@ def _k3_shift_px(cam: Camera, d4: np.ndarray) -> float:
 
 
 def _kalibr_cam(cam: Camera, label: str) -> tuple[list[str], str]:
-    d = np.asarray(cam.dist, float)
-    if len(d) > 5 and np.any(d[5:]):
-        raise ValueError(f"Kalibr's radtan model has k1 k2 p1 p2 only; the {label} camera's {cam.lens_model} "
-                         f"terms past k3 are non-zero (calibrate with opencv5 for Kalibr)")
-    d4 = np.r_[d, np.zeros(4)][:4]
-    note = ""
-    if len(d) == 5 and d[4] != 0:
-        note = (f"# {label}: k3 = {d[4]:.6g} dropped (radtan has 4 coefficients): projection moves by up to "
-                f"{_k3_shift_px(cam, d4):.3f} px")
+    from ..calibrate.export import export_refusal
+
+    why = export_refusal(cam, "kalibr")
+    if why:
+        raise ValueError(f"{label}: {why}")
+    d4 = np.r_[np.asarray(cam.dist, float), np.zeros(4)][:4]
     fmt = lambda a: "[" + ", ".join(f"{float(v):.12g}" for v in a) + "]"  # noqa: E731
     return (["  camera_model: pinhole", f"  intrinsics: {fmt([cam.fx, cam.fy, cam.cx, cam.cy])}",
              "  distortion_model: radtan", f"  distortion_coeffs: {fmt(d4)}",
-             f"  resolution: [{cam.size[0]}, {cam.size[1]}]"], note)
+             f"  resolution: [{cam.size[0]}, {cam.size[1]}]"], "")
 
 
 def kalibr_camchain(rig: Rig, topics: tuple[str, str] = ("/cam0/image_raw", "/cam1/image_raw")) -> tuple[str, str]:
     """Kalibr ``camchain.yaml`` text: ``cam0`` left, ``cam1`` right with ``T_cn_cnm1`` (metres).
 
     ``T_cn_cnm1`` of ``cam1`` is the 4x4 ``T_cam1_cam0``: it maps left-camera coordinates to the
-    right camera, i.e. ``[R T; 0 1]`` with ``T`` in metres. As in the mono export, a non-zero
-    ``k3`` is dropped (``radtan`` holds k1 k2 p1 p2) and the file says how far that moves the
-    projection.
+    right camera, i.e. ``[R T; 0 1]`` with ``T`` in metres. As in the mono export, a camera
+    that ``radtan`` (k1 k2 p1 p2) cannot represent exactly is refused, naming the model to
+    calibrate with; ``cam_overlaps`` lists the other camera (both see the board together).
 
     Returns
     -------
@@ -349,21 +346,21 @@ def kalibr_camchain(rig: Rig, topics: tuple[str, str] = ("/cam0/image_raw", "/ca
     Raises
     ------
     ValueError
-        If a camera's distortion has terms past k3 (opencv8/12 with non-zero extras).
+        If a camera's distortion has any term past p2 (k3 of opencv5 included).
     """
     from .. import __version__
 
     l0, n0 = _kalibr_cam(rig.camera_left, "cam0")
     l1, n1 = _kalibr_cam(rig.camera_right, "cam1")
     notes = [n for n in (n0, n1) if n]
-    lines = [f"# written by runecal {__version__}"] + notes + ["cam0:"] + l0 + [f"  rostopic: {topics[0]}",
-                                                                                 "cam1:", "  T_cn_cnm1:"]
+    lines = [f"# written by runecal {__version__}"] + notes + ["cam0:"] + l0 + [
+        "  cam_overlaps: [1]", f"  rostopic: {topics[0]}", "cam1:", "  T_cn_cnm1:"]
     T = np.eye(4)
     T[:3, :3] = rig.R
     T[:3, 3] = rig.T / 1000.0
     for row in T:
         lines.append("  - [" + ", ".join(f"{float(v):.15g}" for v in row) + "]")
-    lines += l1 + [f"  rostopic: {topics[1]}"]
+    lines += l1 + ["  cam_overlaps: [0]", f"  rostopic: {topics[1]}"]
     return "\n".join(lines) + "\n", "; ".join(n.lstrip("# ") for n in notes)
 
 

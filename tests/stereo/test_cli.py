@@ -67,7 +67,7 @@ def test_cli_full_run(session, capsys):
     d, (cl, cr, rt_rl) = session
     rc = main(["stereo", "--target", str(d / "target.json"), "--left", str(d / "left.json"),
                "--right", str(d / "right.json"), "-o", str(d / "rig.yaml"), "--report", str(d / "report"),
-               "--export", "ros", "--export", "kalibr", "--maps"])
+               "--export", "ros", "--export", "kalibr", "--model", "opencv4", "--maps"])
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "baseline" in out and "per point" in out and "per coordinate" in out
@@ -94,8 +94,16 @@ def test_cli_full_run(session, capsys):
     chain = yaml.safe_load((d / "rig_kalibr_camchain.yaml").read_text())
     T = np.array(chain["cam1"]["T_cn_cnm1"])
     assert np.allclose(T[:3, :3], rig.R) and np.allclose(T[:3, 3] * 1000, rig.T)
-    # the mono stage estimates a small k3, which radtan cannot hold: the CLI says so
-    assert "Kalibr export: cam0: k3 =" in out
+    assert chain["cam0"]["cam_overlaps"] == [1]
+
+
+def test_cli_kalibr_needs_a_model_radtan_holds(session, capsys):
+    d, _ = session
+    rc = main(["stereo", "--target", str(d / "target.json"), "--left", str(d / "left.json"),
+               "--right", str(d / "right.json"), "-o", str(d / "rig5.yaml"), "--export", "kalibr"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--model opencv4" in err
+    assert not (d / "rig5.yaml").exists()
 
 
 def test_cli_fixed_intrinsics(session, capsys):

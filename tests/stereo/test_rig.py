@@ -94,11 +94,13 @@ def test_kalibr_camchain(tmp_path, rig):
     assert d["cam0"]["intrinsics"] == pytest.approx([four.camera_left.fx, four.camera_left.fy,
                                                      four.camera_left.cx, four.camera_left.cy])
     assert d["cam1"]["resolution"] == [1280, 960] and d["cam0"]["distortion_model"] == "radtan"
-    # a non-zero k3 is dropped with a note saying how far the projection moves
-    text, note = kalibr_camchain(Rig(rig.camera_left.replace(dist=np.r_[rig.camera_left.dist[:4], 0.02]),
-                                     rig.camera_right, rig.rt_right_left))
-    assert "k3 = 0.02 dropped" in note and "# cam0: k3" in text
-    moved = float(note.split("up to ")[1].split(" px")[0])
+    assert d["cam0"]["cam_overlaps"] == [1] and d["cam1"]["cam_overlaps"] == [0]
+    # radtan holds k1 k2 p1 p2 only: a non-zero k3 is refused, naming the model to use and how
+    # far dropping it would move the projection
+    with pytest.raises(ValueError, match="opencv4") as e:
+        kalibr_camchain(Rig(rig.camera_left.replace(dist=np.r_[rig.camera_left.dist[:4], 0.02]),
+                            rig.camera_right, rig.rt_right_left))
+    moved = float(str(e.value).split("up to ")[1].split(" px")[0])
     assert 2 < moved < 8  # k3 r^6 r f at the corner (r ~ 0.8 normalized): 0.02 * 0.26 * 0.8 * 1000 ~ 4 px
     with pytest.raises(ValueError, match="radtan"):
         kalibr_camchain(Rig(rig.camera_left.replace(dist=np.r_[rig.camera_left.dist, 0.1, 0, 0]),
