@@ -85,7 +85,8 @@ LOOK_PRESETS = ("default", "photo")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", required=True, help="target JSON file (from `runecal target`)")
     parser.add_argument("--camera", default="builtin:mild", help="camera file or builtin:mild|strong|small (default: builtin:mild)")
-    parser.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("-o", "--output", "--out", dest="out", required=True, metavar="DIR",
+                        help="output folder (the session: images, camera.yaml, target.json, truth.json)")
     parser.add_argument("--views", type=int, default=10, help="number of views (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--distance-mm", type=float, nargs=2, metavar=("LO", "HI"), default=None,
