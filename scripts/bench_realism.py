@@ -285,6 +285,8 @@ def main(argv=None) -> int:
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--workdir", default="/tmp/runecal-realism")
     ap.add_argument("--no-chessboard", action="store_true")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the rows reports/realism.json already holds (same camera, effect, seed, views)")
     ap.add_argument("--render-only", action="store_true",
                     help="only render (and cache) the sessions, last row first; no report")
     ap.add_argument("--headline-views", type=int, default=30,
@@ -299,6 +301,10 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rows = []
     jobs = []
+    done = {}
+    if args.resume and (ROOT / "reports" / "realism.json").exists():
+        for r in json.loads((ROOT / "reports" / "realism.json").read_text())["rows"]:
+            done[(r["camera"], r["effect"], r["seed"], r["views"])] = r
     for cam in args.cameras.split(","):
         for e in effects if cam == "strong" else [e for e in args.mild_effects.split(",") if e in effects]:
             for s in (int(x) for x in args.seeds.split(",")):
@@ -323,6 +329,9 @@ def main(argv=None) -> int:
                                printed, s + 1000)
         return 0
     for i, (cam, e, s, nv) in enumerate(jobs):
+        if (cam, e, s, nv) in done:
+            rows.append(done[(cam, e, s, nv)])
+            continue
         print(f"[{i + 1}/{len(jobs)}] {cam} {e} seed {s}, {nv} views", file=sys.stderr, flush=True)
         row = run_row(cam, e, nv, s, args.jobs, Path(args.workdir),
                       chess=not args.no_chessboard and e in CHESS_ROWS)

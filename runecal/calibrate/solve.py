@@ -614,8 +614,9 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     if def_fit is not None:
         bx, by = def_fit.deformation.bow_mm()
         extra.update({"target_scale_ratio_x_over_y": def_fit.deformation.scale_x / def_fit.deformation.scale_y,
-                      "target_bow_x_mm": bx, "target_bow_y_mm": by,
-                      "target_height_terms_mm": [[i, j, c] for (i, j), c in def_fit.deformation.height]})
+                      "target_bow_x_mm": bx, "target_bow_y_mm": by})
+        if def_fit.deformation.height:
+            extra["target_height_terms_mm"] = [[i, j, c] for (i, j), c in def_fit.deformation.height]
         extra.update({f"sigma_target_{n}": float(v) for n, v in zip(def_fit.model.param_names, def_fit.sigma)})
     if free_fit is not None:
         extra["target_deformation_model"] += " + free points"

@@ -148,3 +148,14 @@ def test_free_points_absorb_what_no_smooth_sheet_explains():
     coef, *_ = np.linalg.lstsq(A, tru, rcond=None)  # best affine map absorbs the gauge
     resid = tru - A @ coef
     assert np.sqrt(np.mean(resid[:, :2] ** 2)) < 0.5 * 0.08
+
+
+def test_a_scale_only_model_writes_its_files(tmp_path):
+    from runecal.calibrate.export import write_outputs
+    from runecal.camera import read_camera
+
+    pts, obs = _session(SheetDeformation(SHEET, 1.0012, 0.9991), 13, views=8)
+    res = calibrate(obs, pts, CalibrationParams(deformation="scale", max_iterations=0), sheet_size=SHEET)
+    write_outputs(res, tmp_path / "camera.yaml")
+    cam = read_camera(tmp_path / "camera.yaml")
+    assert abs(cam.fx - CAM.fx) < 4 * res.sigma["fx"]
