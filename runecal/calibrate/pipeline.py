@@ -286,8 +286,12 @@ def _status(text: str, enabled: bool) -> None:
 
 
 def calibrate_detections(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
-                         jobs: int = 1, progress: bool = False) -> tuple[CalibrationResult, list[str]]:
+                         jobs: int = 1, progress: bool = False,
+                         responses: Sequence[str] | None = None) -> tuple[CalibrationResult, list[str]]:
     """Calibrate, with the image re-localisation loop when the images are readable.
+
+    ``responses``: each view's tone response as its detection chose it (undone by the loop's
+    fit); default linear.
 
     ``progress``: on a terminal, a status line for the solves and a bar per loop pass.
 
@@ -310,7 +314,8 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
         if image_paths is not None and all(Path(p).is_file() for p in image_paths):
             from .relocalize import image_relocalizer
 
-            reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs, progress=progress)
+            reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs, progress=progress,
+                                      responses=responses)
         else:
             notes.append("images not readable: re-localisation loop skipped (calibrated on the detected centres)")
     _status(f"calibrate: solving ({obs.n_views} views, {params.model})", progress)
@@ -361,6 +366,7 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     t0 = time.perf_counter()
     jsons = [p for p in inputs if str(p).lower().endswith(".json")]
     notes: list[str] = []
+    responses = None
     if jsons:
         if len(jsons) != len(inputs) or len(jsons) > 1:
             raise ValueError("give either one detections.json or images/folders, not both")
@@ -377,6 +383,10 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         obs = obs.select([np.ones(len(a), bool) for a in obs.q], views=keep)
         base = Path(jsons[0]).parent
         paths = [p if Path(p).is_absolute() or Path(p).is_file() else str(base / p) for p in obs.names]
+        # the tone response each image was detected with (older files: linear)
+        images = d.get("images", []) if isinstance(d, dict) else []
+        by_name = {str(im.get("path")): im.get("response") or "linear" for im in images if isinstance(im, dict)}
+        responses = [by_name.get(str(n), "linear") for n in obs.names]
     else:
         from ..detect.pipeline import detect_paths, list_images
 
@@ -391,8 +401,11 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
             dets = detect_paths(files, target, camera=None, focal=focal, jobs=jobs, progress=progress)
         obs, paths, n2 = observations_from_image_detections(dets, target)
         notes += n2
+        by_path = {str(d.path): getattr(d, "response", "linear") for d in dets}
+        responses = [by_path.get(str(p), "linear") for p in paths]
     t_det = time.perf_counter() - t0
-    result, n3 = calibrate_detections(obs, target, params, paths, jobs=jobs, progress=progress)
+    result, n3 = calibrate_detections(obs, target, params, paths, jobs=jobs, progress=progress,
+                                      responses=responses)
     notes += n3
     t_cal = time.perf_counter() - t0 - t_det
     inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": notes}

@@ -50,7 +50,8 @@ def _refine_task(args):
 
 def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], target, initial: Observations,
                       jobs: int = 1, params=None, method: str = "model",
-                      weighted: bool = False, progress: bool = False) -> Callable[[Camera, np.ndarray], Observations]:
+                      weighted: bool = False, progress: bool = False,
+                      responses: Sequence[str] | None = None) -> Callable[[Camera, np.ndarray], Observations]:
     """Build the re-localisation hook for a set of images.
 
     Parameters
@@ -74,6 +75,10 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         crowded dots count less. Off by default (the robust stage assumes one noise level).
     progress : bool
         On a terminal, a bar over the views for each call (one per loop pass).
+    responses : sequence of V str, optional
+        ``model`` only: each view's tone response as its detection chose it
+        (``ImageDetections.response``: ``'linear'``, ``'srgb'``, ``'gamma:<g>'``), undone before
+        the fit (the blurred-disc model is in linear light). Default: every view linear.
 
     Returns
     -------
@@ -100,11 +105,18 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         rp = RefineParams() if params is None else params
         if not isinstance(rp, RefineParams):
             raise TypeError(f"method 'model' needs RefineParams, got {type(rp).__name__}")
+        if responses is not None and len(responses) != initial.n_views:
+            raise ValueError(f"{len(responses)} responses for {initial.n_views} views")
+        from dataclasses import replace as _replace
+
+        rps = [rp if responses is None or responses[v] in (None, "", rp.response) else
+               _replace(rp, response=responses[v]) for v in range(initial.n_views)]
 
         def one(args):
             v, camera, rt = args
             idx = initial.point_index[v]
-            return finish(v, _refine_view(lambda: load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx], rp))
+            return finish(v, _refine_view(lambda: load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx],
+                                          rps[v]))
 
         def finish(v, r):
             idx = initial.point_index[v]
@@ -158,7 +170,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
 
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
             ptasks = [(str(images[v]), camera, rt, target.dot_xyz[initial.point_index[v]],
-                       target.dot_radius[initial.point_index[v]], rp) for v, camera, rt in tasks]
+                       target.dot_radius[initial.point_index[v]], rps[v]) for v, camera, rt in tasks]
             try:
                 with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
                     refined = list(ticked(ex.map(_refine_task, ptasks)))
