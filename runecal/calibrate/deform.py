@@ -213,6 +213,48 @@ def _gather(obs, inlier, view_active):
     return views, [(obs.point_index[v][inlier[v]], obs.q[v][inlier[v]], obs.weight[v][inlier[v]]) for v in views]
 
 
+def _levenberg_marquardt(x: np.ndarray, cost_of, normal_of, max_iterations: int, tol: float, tries: int = 10):
+    """Minimise a sum of squares by Levenberg-Marquardt.
+
+    ``cost_of(x)`` is the sum of squares, ``normal_of(x)`` the Gauss-Newton normal equations
+    ``(J^T J, J^T r)`` at ``x``. The columns are scaled by ``sqrt(diag(J^T J))`` so that the
+    damping ``lam`` treats every parameter alike; a step is taken only when it lowers the cost.
+    Stops when the relative decrease falls below ``tol`` or no damping gives a decrease.
+
+    Returns
+    -------
+    x : (n,) float
+    cost : float
+    """
+    cost = cost_of(x)
+    lam = 1e-3
+    for _ in range(max_iterations):
+        A, b = normal_of(x)
+        d = np.sqrt(np.maximum(np.diag(A), 1e-30))
+        An = A / np.outer(d, d)
+        bn = b / d
+        eye = np.eye(len(b))
+        for _try in range(tries):
+            try:
+                step = -np.linalg.solve(An + lam * eye, bn) / d
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            x_n = x + step
+            cost_n = cost_of(x_n)
+            if np.isfinite(cost_n) and cost_n < cost:
+                rel = (cost - cost_n) / max(cost, 1e-300)
+                x, cost = x_n, cost_n
+                lam = max(lam / 10, 1e-12)
+                break
+            lam *= 10
+        else:
+            break
+        if rel < tol:
+            break
+    return x, cost
+
+
 def fit_deformation(obs, points: np.ndarray, inlier, view_active, intrinsics: np.ndarray, rt_cam_board: np.ndarray,
                     n_dist: int, model: DeformationModel | str, sheet_size: tuple[float, float],
                     start: SheetDeformation | None = None, max_iterations: int = 20,
@@ -276,12 +318,14 @@ def fit_deformation(obs, points: np.ndarray, inlier, view_active, intrinsics: np
                 blocks.append((r, np.c_[J_intr, J_th] * wr, J_pose * wr))
         return cost, blocks
 
-    cost, blocks = evaluate(intr, theta, rt, True)
-    lam = 1e-3
     n_res = 2 * sum(len(d[0]) for d in data)
-    A = None
-    for _ in range(max_iterations):
+
+    def unpack(x):
+        return x[:I], x[I:G], x[G:].reshape(V, 6)
+
+    def normal_of(x):
         # normal equations, global block (intrinsics + deformation) first, then 6 per view
+        _, blocks = evaluate(*unpack(x), True)
         n = G + 6 * V
         A = np.zeros((n, n))
         b = np.zeros(n)
@@ -293,33 +337,11 @@ def fit_deformation(obs, points: np.ndarray, inlier, view_active, intrinsics: np
             A[sl, sl] = Jp.T @ Jp
             b[:G] += Jg.T @ r
             b[sl] = Jp.T @ r
-        # scale the columns so that the damping treats every parameter alike
-        d = np.sqrt(np.maximum(np.diag(A), 1e-30))
-        An = A / np.outer(d, d)
-        bn = b / d
-        improved = False
-        for _try in range(10):
-            try:
-                step = -np.linalg.solve(An + lam * np.eye(n), bn) / d
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            intr_n = intr + step[:I]
-            theta_n = theta + step[I:G]
-            rt_n = rt + step[G:].reshape(V, 6)
-            cost_n, _ = evaluate(intr_n, theta_n, rt_n, False)
-            if np.isfinite(cost_n) and cost_n < cost:
-                rel = (cost - cost_n) / max(cost, 1e-300)
-                intr, theta, rt, cost = intr_n, theta_n, rt_n, cost_n
-                lam = max(lam / 10, 1e-12)
-                improved = True
-                break
-            lam *= 10
-        if not improved:
-            break
-        cost, blocks = evaluate(intr, theta, rt, True)
-        if rel < tol:
-            break
+        return A, b
+
+    x, _ = _levenberg_marquardt(np.r_[intr, theta, rt.ravel()], lambda x: evaluate(*unpack(x), False)[0],
+                                normal_of, max_iterations, tol)
+    intr, theta, rt = unpack(x)
     # covariance of the global block with the poses marginalised (Schur complement)
     cost, blocks = evaluate(intr, theta, rt, True)
     S = np.zeros((G, G))
@@ -467,36 +489,17 @@ def fit_free_points(obs, points: np.ndarray, inlier, view_active, base: Deformat
         A[I + 3 * P:, :I] = A[:I, I + 3 * P:].T  # the intrinsics-pose blocks were filled on one side
         return A, b
 
+    def unpack(x):
+        return x[:I], x[op:op + 3 * P].reshape(P, 3), x[I + 3 * P:].reshape(V, 6)
+
+    def normal_of(x):
+        i, o, r = unpack(x)
+        return normal(evaluate(i, o, r, True)[1], o)
+
+    x, _ = _levenberg_marquardt(np.r_[intr, off.ravel(), rt.ravel()], lambda x: evaluate(*unpack(x), False)[0],
+                                normal_of, max_iterations, tol, tries=8)
+    intr, off, rt = unpack(x)
     cost, parts = evaluate(intr, off, rt, True)
-    lam = 1e-3
-    for _ in range(max_iterations):
-        A, b = normal(parts, off)
-        d = np.sqrt(np.maximum(np.diag(A), 1e-30))
-        An = A / np.outer(d, d)
-        bn = b / d
-        improved = False
-        for _try in range(8):
-            try:
-                step = -np.linalg.solve(An + lam * np.eye(n), bn) / d
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            intr_n = intr + step[:I]
-            off_n = off + step[op:op + 3 * P].reshape(P, 3)
-            rt_n = rt + step[I + 3 * P:].reshape(V, 6)
-            cost_n, _ = evaluate(intr_n, off_n, rt_n, False)
-            if np.isfinite(cost_n) and cost_n < cost:
-                rel = (cost - cost_n) / max(cost, 1e-300)
-                intr, off, rt, cost = intr_n, off_n, rt_n, cost_n
-                lam = max(lam / 10, 1e-12)
-                improved = True
-                break
-            lam *= 10
-        if not improved:
-            break
-        cost, parts = evaluate(intr, off, rt, True)
-        if rel < tol:
-            break
     A, _ = normal(parts, off)
     sigma2 = cost / max(n_res - (I + 6 * V), 1)
     try:
