@@ -528,7 +528,12 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
 
     # -- stage 3: re-localise with the current model, re-calibrate, until it stops moving --
     converged = relocalize is None or params.max_iterations == 0
+    loop_note = ""
+    final = 0  # the history entry whose camera is the result
     if relocalize is not None:
+        import copy
+
+        before = (copy.deepcopy(st), obs, def_fit, free_fit, points)
         for it in range(1, params.max_iterations + 1):
             rt_in = st.rt.copy()
             rt_in[~st.view_active] = np.nan
@@ -555,9 +560,21 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             points = free_fit.points(points_design)
         if def_fit is not None:
             st = _robust_solve(obs, points, st, params, regularization=False)
+        final = len(history) - 1
+        # The loop removes the ellipse-centre bias, so it lowers the misfit on images the
+        # re-localisation models well. Where it does not (its blurred-disc model meets what it
+        # does not describe: demosaicing, JPEG, strong lateral colour), the detector's
+        # bias-corrected centres stay the better measurement: judged on the residuals alone.
+        r0, r1 = history[0].rms_per_coordinate_px, _rms(st)[0]
+        if not r1 < r0:
+            st, obs, def_fit, free_fit, points = before
+            final = 0
+            converged = True
+            loop_note = (f"the re-localisation loop did not lower the residuals (RMS per coordinate {r0:.4f} -> "
+                         f"{r1:.4f} px): the detector's bias-corrected centres are kept")
 
     # -- stage 5: final model -------------------------------------------------------------
-    cam_cv = history[-1].camera
+    cam_cv = history[final].camera
     if params.model == "splined":
         st = _splined_solve(obs, points, st, params, cam_cv)
     rms, n = _rms(st)
@@ -594,6 +611,8 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     q_in = np.concatenate([obs.q[v][st.inlier[v]] for v in act])
     sig_for_warn = dict(sigma, fx_value=cam_cv.fx) if sigma else None
     warns = session_warnings(q_in, st.rt[act], size, params.model, params, sig_for_warn)
+    if loop_note:
+        warns.append(loop_note)
     if not converged:
         warns.append(f"refinement loop did not converge in {params.max_iterations} iterations "
                      f"(last change {history[-1].change_px:.4f} px > {params.tol_px:g} px)")
@@ -607,7 +626,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                                "= rms_per_point_px / sqrt(2)",
              "noise_sigma_px": sigma_noise, "n_views": int(st.view_active.sum()), "n_points": int(n),
              "n_rejected_views": len(rejected_views), "n_rejected_points": len(rejected_points),
-             "iterations": len(history) - 1}
+             "iterations": len(history) - 1, "loop_kept": final > 0}
     extra.update({f"sigma_{k}": v for k, v in sigma.items()})
     extra["target_deformation_model"] = def_fit.model.name if def_fit is not None else (
         "none (asked)" if params.deformation == "none" else "none (chosen)")
