@@ -104,6 +104,11 @@ class CalibrationParams:
         ``quadratic``, ``cubic``, ``quartic``). Ordinary prints on paper or foam board are off
         by 0.05-0.3 % in scale and bow by 0.5-3 mm, which without a model moves the
         projection by pixels.
+    loop_min_gain : float
+        The re-localisation loop's result is kept only when it lowers the inlier RMS by this
+        fraction (and keeps 90 % of the dots); otherwise the first solve on the detector's
+        bias-corrected centres is the result. The loop lowers it by ~40 % where its model fits
+        the pixels (linear images); on demosaiced JPEGs it gains under 1 %.
     measured_scale : float or None
         Printed length / designed length of the target's scale bar (along the sheet's x), as
         measured by the user: scales the whole target (the x/y ratio is estimated from the
@@ -129,6 +134,7 @@ class CalibrationParams:
     spline_coverage: float = 0.8
     deformation: str = "auto"
     measured_scale: float | None = None
+    loop_min_gain: float = 0.05
 
     def __post_init__(self) -> None:
         if self.model not in LENS_MODEL_CHOICES:
@@ -561,17 +567,22 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         if def_fit is not None:
             st = _robust_solve(obs, points, st, params, regularization=False)
         final = len(history) - 1
-        # The loop removes the ellipse-centre bias, so it lowers the misfit on images the
-        # re-localisation models well. Where it does not (its blurred-disc model meets what it
-        # does not describe: demosaicing, JPEG, strong lateral colour), the detector's
-        # bias-corrected centres stay the better measurement: judged on the residuals alone.
-        r0, r1 = history[0].rms_per_coordinate_px, _rms(st)[0]
-        if not r1 < r0:
+        # The loop removes the ellipse-centre bias, so it lowers the misfit clearly on images the
+        # re-localisation models well (the plain renders: by 40 %). Where it does not (its
+        # blurred-disc model meets what it does not describe: demosaicing, JPEG, lateral
+        # colour) it gains under 1 % or loses, and drops the dots it cannot fit: the detector's
+        # bias-corrected centres stay the better measurement. Judged on the residuals alone:
+        # the loop is kept when it lowers the RMS by params.loop_min_gain and keeps 90 % of
+        # the dots.
+        r0, (r1, n1) = history[0].rms_per_coordinate_px, _rms(st)
+        n0 = history[0].n_inliers
+        if not (r1 < (1.0 - params.loop_min_gain) * r0 and n1 >= 0.9 * n0):
             st, obs, def_fit, free_fit, points = before
             final = 0
             converged = True
-            loop_note = (f"the re-localisation loop did not lower the residuals (RMS per coordinate {r0:.4f} -> "
-                         f"{r1:.4f} px): the detector's bias-corrected centres are kept")
+            loop_note = (f"the re-localisation loop did not clearly lower the residuals (RMS per coordinate "
+                         f"{r0:.4f} -> {r1:.4f} px, {n0} -> {n1} dots): the detector's bias-corrected centres "
+                         "are kept")
 
     # -- stage 5: final model -------------------------------------------------------------
     cam_cv = history[final].camera
