@@ -45,3 +45,12 @@ def test_no_progress_still_works_with_a_deprecation_note(tmp_path, capsys):
                "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and "--no-progress is deprecated, use --quiet" in err and "error" in err
+
+
+@pytest.mark.parametrize("command", ["detect", "calibrate", "stereo", "rig"])
+def test_focal_wherever_detection_runs_without_a_camera(command, capsys):
+    from runecal.cli import main
+
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    assert "--focal" in capsys.readouterr().out

@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", metavar="DIR", default=None, help="write an HTML report with figures here")
     parser.add_argument("--export", action="append", choices=("kalibr", "ros"), default=[],
                         help="also write a Kalibr camchain / ROS camera_info per camera (repeatable)")
+    parser.add_argument("--focal", type=float, default=None, metavar="F",
+                        help="approximate focal length in pixels, for detection without a camera file "
+                             "(default: estimated per image)")
     add_jobs_argument(parser, "detection worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -75,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     from ..rig.solve import MultiRigParams
 
     out = rig_inputs(cams, args.target, args.output, fix=fix, reference=args.reference, model=args.model,
-                     report=args.report, exports=tuple(dict.fromkeys(args.export)), jobs=args.jobs,
+                     report=args.report, exports=tuple(dict.fromkeys(args.export)), jobs=args.jobs, focal=args.focal,
                      progress=not args.quiet, params=MultiRigParams(reject_k=args.k_sigma),
                      argv=["runecal", "rig"] + sys.argv[2:])
     print(out["summary"], end="")

@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--export", action="append", choices=("ros", "kalibr"), default=[],
                         help="also write a ROS camera_info pair / a Kalibr camchain (repeatable)")
     parser.add_argument("--maps", action="store_true", help="also write the rectification maps (<stem>_maps.npz)")
+    parser.add_argument("--focal", type=float, default=None, metavar="F",
+                        help="approximate focal length in pixels, for detection without a camera file "
+                             "(default: estimated per image)")
     add_jobs_argument(parser, "detection worker processes")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     from ..imageio import add_max_pixels_argument
@@ -90,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     out = stereo_inputs(args.left, args.right, args.target, args.output,
                         fix_intrinsics=tuple(args.fix_intrinsics) if args.fix_intrinsics else None,
                         model=args.model, pair_by=args.pair_by, report=args.report, exports=tuple(args.export),
-                        maps=args.maps, alpha=args.alpha, jobs=args.jobs, progress=not args.quiet,
+                        maps=args.maps, alpha=args.alpha, jobs=args.jobs, progress=not args.quiet, focal=args.focal,
                         rig_params=RigParams(reject_k=args.k_sigma), argv=["runecal", "stereo"] + sys.argv[2:])
     print(out["summary"], end="")
     for n in out["notes"]:

@@ -134,7 +134,7 @@ def _kalibr_check(model: str, free: Sequence[str], fixed: Mapping[str, Any]) -> 
 def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
                fix: Mapping[str, str] | None = None, reference: str | None = None, model: str = "opencv5",
                report: str | None = None, exports: Sequence[str] = (), jobs: int = 1, progress: bool = True,
-               params=None, argv: Sequence[str] | None = None) -> dict:
+               params=None, argv: Sequence[str] | None = None, focal: float | None = None) -> dict:
     """Run the whole rig pipeline (see the module docstring).
 
     Parameters
@@ -162,6 +162,8 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
         arguments).
     argv : sequence of str, optional
         The command line, recorded in the files.
+    focal : float, optional, pixels
+        Approximate focal length for detecting the cameras that have no ``fix`` camera file.
 
     Returns
     -------
@@ -235,7 +237,9 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
                 raise InputFileError(f"camera {n}: no images in {p}")
             if progress:
                 print(f"camera {n}: {len(files)} images")
-            dets = detect_paths(files, target, camera=fixed_cams.get(n), jobs=jobs, progress=progress)
+            cam_n = fixed_cams.get(n)
+            dets = detect_paths(files, target, camera=cam_n, jobs=jobs, progress=progress,
+                                focal=focal if cam_n is None else None)
             for d in dets:
                 if not d:
                     notes.append(f"{d.path}: {d.reason or 'no tag found'}")

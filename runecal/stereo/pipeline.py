@@ -103,7 +103,7 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
                   fix_intrinsics: tuple[str, str] | None = None, model: str = "opencv5", pair_by: str = "auto",
                   report: str | None = None, exports: tuple[str, ...] = (), maps: bool = False,
                   alpha: float = 0.0, jobs: int = 1, progress: bool = True, rig_params=None,
-                  argv: list[str] | None = None) -> dict:
+                  argv: list[str] | None = None, focal: float | None = None) -> dict:
     """Run the whole stereo pipeline (see the module docstring).
 
     Parameters
@@ -129,6 +129,8 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     rig_params : RigParams, optional
         Overrides for the rig solve (``fix_intrinsics_*``/``lens_model`` are set from the
         arguments).
+    focal : float, optional, pixels
+        Approximate focal length for the detection when no camera files are given.
 
     Returns
     -------
@@ -190,10 +192,11 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
         pairs, unpaired = pair_paths(fl, fr, pair_by)
         if not pairs:
             raise InputFileError("no left/right image pairs (check the names, or use --pair-by order)")
+        f = focal if cams is None else None  # a camera file gives the focal length itself
         dl = detect_paths([a for a, _ in pairs], target, camera=None if cams is None else cams[0], jobs=jobs,
-                          progress=progress)
+                          progress=progress, focal=f)
         dr = detect_paths([b for _, b in pairs], target, camera=None if cams is None else cams[1], jobs=jobs,
-                          progress=progress)
+                          progress=progress, focal=f)
         for d in dl + dr:
             if not d:
                 notes.append(f"{d.path}: {d.reason or 'no tag found'}")
