@@ -50,9 +50,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--chessboard", metavar="DIR", default=None, help="chessboard photos (folder)")
     g.add_argument("--board", default=None, help="chessboard inner corners, e.g. 9x6")
     g.add_argument("--square", default=None, help="chessboard square size (default: 1 square)")
-    g.add_argument("--model", default="opencv5", choices=("opencv5", "opencv8", "opencv12", "splined"),
+    from ..calibrate.solve import LENS_MODEL_CHOICES
+    from . import add_jobs_argument
+
+    g.add_argument("--model", default="opencv5", choices=LENS_MODEL_CHOICES,
                    help="lens model for both calibrations (default opencv5)")
-    g.add_argument("--out", default=None, help="folder for the two calibrations' files")
+    g.add_argument("-o", "--output", "--out", dest="out", default=None, metavar="DIR",
+                   help="folder for the two calibrations' files")
+    add_jobs_argument(g, "worker processes of the two calibrations")
+    g.add_argument("--quiet", action="store_true", help="no progress while the two calibrations run")
 
 
 def _check_session(s) -> None:
@@ -102,10 +108,14 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out or args.report or "compare_out")
         check_outputs([out / f"{n}.{e}" for n in ("rune", "chessboard") for e in ("yaml", "json", "cameramodel")],
                       input_files([args.rune, args.chessboard, args.target]))
-        r = calibrate_inputs([args.rune], args.target, str(out / "rune.yaml"), model=args.model, progress=False,
-                             report=str(out / "rune_report"))
+        from . import resolve_jobs
+
+        jobs = resolve_jobs(args.jobs)
+        r = calibrate_inputs([args.rune], args.target, str(out / "rune.yaml"), model=args.model,
+                             progress=not args.quiet, jobs=jobs, report=str(out / "rune_report"))
         c = calibrate_chessboard([args.chessboard], args.board, args.square, str(out / "chessboard.yaml"),
-                                 model=args.model, report=str(out / "chessboard_report"))
+                                 model=args.model, report=str(out / "chessboard_report"), jobs=jobs,
+                                 progress=not args.quiet)
         la, lb = args.labels or ("rune", "chessboard")
         a = session_from_result(r["result"], la, source=str(out / "rune.cameramodel"))
         b = session_from_result(c["result"], lb, source=str(out / "chessboard.cameramodel"))
