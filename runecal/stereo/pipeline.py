@@ -269,6 +269,13 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     write_rig(output, rig, rect, extra=extra)
     written.append(str(output))
     stem = Path(output).with_suffix("")
+    # one mrcal model per camera, extrinsics rt_cam_ref with the left camera as the reference,
+    # so that mrcal-stereo and mrcal-show-geometry work on the rig as it is
+    from ..rig.files import MultiRig, write_cameramodels
+
+    pair = MultiRig(cameras=(rig.camera_left, rig.camera_right), names=("left", "right"),
+                    rt_cam_ref=np.vstack([np.zeros(6), rig.rt_right_left]), reference=0)
+    written += [str(p) for p in write_cameramodels(Path(str(stem) + "_mrcal"), pair, note="runecal stereo rig")]
     if "ros" in exports:
         if rect is None:
             notes.append("ROS export skipped: no rectification")

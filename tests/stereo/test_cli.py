@@ -95,6 +95,13 @@ def test_cli_full_run(session, capsys):
     T = np.array(chain["cam1"]["T_cn_cnm1"])
     assert np.allclose(T[:3, :3], rig.R) and np.allclose(T[:3, 3] * 1000, rig.T)
     assert chain["cam0"]["cam_overlaps"] == [1]
+    # one mrcal model per camera; composing their extrinsics gives the rig's transform
+    import mrcal
+
+    ml = mrcal.cameramodel(str(d / "rig_mrcal" / "left.cameramodel"))
+    mr = mrcal.cameramodel(str(d / "rig_mrcal" / "right.cameramodel"))
+    rt_rl_files = mrcal.compose_rt(mr.rt_cam_ref(), mrcal.invert_rt(ml.rt_cam_ref()))
+    np.testing.assert_allclose(rt_rl_files, rig.rt_right_left, atol=1e-9)
 
 
 def test_cli_kalibr_needs_a_model_radtan_holds(session, capsys):
