@@ -391,6 +391,15 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
 
             written.append(str(oset.add(Path(output), rig_writer)))
             stem = Path(output).with_suffix("")
+            # one mrcal model per camera (rt_cam_ref, left camera as reference), as runecal stereo
+            from ..rig.files import cameramodel
+
+            for name, cam, rt in (("left", rig.camera_left, np.zeros(6)), ("right", rig.camera_right,
+                                                                          rig.rt_right_left)):
+                def model_writer(tmp, cam=cam, rt=rt, name=name):
+                    cameramodel(cam, rt).write(str(tmp), note=f"runecal chessboard stereo: {name} camera, "
+                                                               f"extrinsics in {unit}")
+                written.append(str(oset.add(Path(f"{stem}_mrcal") / f"{name}.cameramodel", model_writer)))
             if "ros" in exports:
                 if rect is None:
                     raise ValueError("--export ros: the two cameras have different image sizes (no rectification)")

@@ -65,3 +65,10 @@ def test_stereo_real_does_not_depend_on_the_unit(tmp_path):
     fs.release()
     assert (tmp_path / "rep" / "rectified_pair.png").is_file() and (tmp_path / "rep" / "per_pair.png").is_file()
     assert '_mm"' not in (tmp_path / "rep" / "report.json").read_text()
+    # one mrcal model per camera whose extrinsics give the rig's transform
+    import mrcal
+
+    ml = mrcal.cameramodel(str(tmp_path / "rig_mrcal" / "left.cameramodel"))
+    mr = mrcal.cameramodel(str(tmp_path / "rig_mrcal" / "right.cameramodel"))
+    assert np.linalg.norm(mrcal.compose_rt(mr.rt_cam_ref(), mrcal.invert_rt(ml.rt_cam_ref()))[3:]) == \
+        pytest.approx(np.linalg.norm(t))
