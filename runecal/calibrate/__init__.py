@@ -1,4 +1,4 @@
-"""Mono camera calibration from RUNE-Tag dot observations (runecal issue 4).
+"""Mono camera calibration from RUNE-Tag dot observations.
 
 Public API::
 

@@ -1,4 +1,4 @@
-"""Observations: what a calibration consumes (stage 1 of issue 4).
+"""Observations: what a calibration consumes (its first stage).
 
 Per view (image) the target points seen and their measured pixel positions. Stages exchange
 them as the frozen :class:`Observations`; nothing downstream looks at detector internals.

@@ -1,6 +1,6 @@
 """Mono calibration: Zhang -> robust non-linear refinement -> re-localisation loop -> final solve.
 
-The pipeline of issue 4, stages numbered as there:
+The pipeline, stages numbered in the order they run:
 
 1. observations (:mod:`.observations`);
 2. Zhang initialisation (:mod:`.zhang`) then non-linear refinement with the chosen lens model

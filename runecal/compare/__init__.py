@@ -1,4 +1,4 @@
-"""Comparing two calibrations of one camera (runecal issue 6).
+"""Comparing two calibrations of one camera.
 
 Public API::
 

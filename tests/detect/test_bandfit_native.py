@@ -142,9 +142,6 @@ def _native_pass(gray, C, center, axes, polarity, params=P):
     return None if out[0] == 0 else out[1:]
 
 
-MEASURED = {"conic": 0.0, "center": 0.0, "residual": 0.0}
-
-
 def assert_same_pass(ref, out, center_tol=1e-9, conic_tol=1e-12, rel=1e-7, axes_rel=1e-6):
     """Native pass ``out`` equals the numpy ``ref`` (conic, residual, contrast, n_edge, centre,
     axes) up to rounding. The semi-axes are the worst conditioned: from ``k = F + d . q0``,
@@ -163,21 +160,16 @@ def assert_same_pass(ref, out, center_tol=1e-9, conic_tol=1e-12, rel=1e-7, axes_
     assert np.all(np.isnan(Co[~fin]))
     if fin.any():
         d = np.abs(Co[fin] - Cr[fin]).max()
-        MEASURED["conic"] = max(MEASURED["conic"], d)
         assert d <= conic_tol, d
     np.testing.assert_array_equal(np.isfinite(cto), np.isfinite(ctr), err_msg="centre NaN")
     np.testing.assert_array_equal(np.isfinite(axo), np.isfinite(axr), err_msg="axes NaN")
     f = np.isfinite(ctr)
     if f.any():
         d = np.abs(cto[f] - ctr[f]).max()
-        MEASURED["center"] = max(MEASURED["center"], d)
         assert d <= center_tol, d
     f = np.isfinite(axr)
     np.testing.assert_allclose(axo[f], axr[f], rtol=axes_rel, atol=0, err_msg="axes")
     np.testing.assert_array_equal(np.isnan(ro), np.isnan(rr), err_msg="residual NaN")
-    f = np.isfinite(rr)
-    if f.any():
-        MEASURED["residual"] = max(MEASURED["residual"], np.abs(ro[f] - rr[f]).max())
     np.testing.assert_allclose(ro, rr, rtol=rel, atol=1e-12, err_msg="residual")
     # same samples, same order, same operations: the contrast sums are equal
     np.testing.assert_allclose(co, cr, rtol=1e-13, atol=1e-13, err_msg="contrast")
@@ -351,7 +343,6 @@ def _same_ellipses(En, Ep, center_tol=1e-9, rel=1e-7):
     np.testing.assert_array_equal(np.isfinite(En.center), np.isfinite(Ep.center))
     f = np.isfinite(Ep.center)
     d = np.abs(En.center[f] - Ep.center[f]).max() if f.any() else 0.0
-    MEASURED["center"] = max(MEASURED["center"], d)
     assert d <= center_tol, d
     np.testing.assert_allclose(En.axes, Ep.axes, rtol=rel, atol=0)
     np.testing.assert_allclose(En.residual, Ep.residual, rtol=rel, atol=1e-12)
@@ -555,9 +546,3 @@ def test_ellipses_of_conics_match_numpy(native_on):
     np.testing.assert_array_equal(ax, axr)
     np.testing.assert_allclose(an, anr, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(np.isnan(an), np.isnan(anr))
-
-
-def test_report_measured_differences():
-    """(Prints the largest native-vs-numpy differences seen by the tests above; run with -s.)"""
-    print("\nmax |native - numpy|: conic entries %.2g, centres %.2g px, residual %.2g px"
-          % (MEASURED["conic"], MEASURED["center"], MEASURED["residual"]))

@@ -1,6 +1,6 @@
 """Occlusion (paper Table 2 protocol, via ``runecal.render``): a wedge occluder hides a fraction
 of one tag's dots. The paper's detector loses RUNE-129 at 70% (67%) and RUNE-43 from 10%; ours
-must keep both at the issue's targets, which rests on two things tested here: the paper level is
+must keep both (RUNE-129 to 70 % and beyond, RUNE-43 well past 10 %), which rests on two things tested here: the paper level is
 measured between the layers of visible sectors (not in the empty slots, which a large occluder
 mostly hides), and a RUNE-129 word with more erasures than the code corrects is matched against
 the target's codewords (``TagParams.match_min_known``)."""

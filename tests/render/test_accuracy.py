@@ -37,7 +37,7 @@ def test_pixels_match_exact_disc_areas(pinhole_small, r_px):
 
 @pytest.mark.parametrize("r_px", [8.0, 12.0, 20.0])
 def test_fronto_centroid_is_projected_centre(pinhole_small, r_px):
-    """Intensity centroid == projected centre within 0.002 px (issue 2), no blur, no distortion.
+    """Intensity centroid == projected centre within 0.002 px (a fifth of the 0.01 px the detector resolves), no blur, no distortion.
 
     Below ~6 px of radius this cannot hold for *any* area-sampled image: exact pixel areas of
     a sharp disc (see ``exact_disc_image``) alias, moving the pixel centroid by up to ~0.005 px
@@ -80,7 +80,7 @@ def test_tilted_centroid_is_ellipse_centre_not_projected_centre(pinhole_small):
 
 def test_distorted_centroids_converge_when_sampling_step_halves(distorted_small):
     """Strong distortion, tilted board, dots towards the corner: supersample 4 -> 8 moves
-    centroids by < 0.002 px (issue 2), measured on the unblurred linear image."""
+    centroids by < 0.002 px (a fifth of the detector's 0.01 px), measured on the unblurred linear image."""
     cs = [[x, y] for x in (20.0, 45.0, 70.0) for y in (20.0, 45.0)]
     tgt = dots_target(cs, [4.0] * len(cs), sheet=(90.0, 65.0))
     rt = np.array([0.35, -0.45, 0.2, 0.0, 0.0, 0.0])

@@ -13,7 +13,7 @@ from runecal.targets.model import read_target, write_target
 from runecal.targets.pdf import MM_PER_PT, bezier_circle_error, read_pdf, target_pdf, write_pdf
 from runecal.targets.svg import read_svg, write_svg
 
-TOL = 1e-6  # mm, the bound
+TOL = 1e-6  # mm: far below a printer's 0.01 mm resolution, far above float round-off
 
 
 def _targets():

@@ -11,7 +11,7 @@ FAMS = ["rune43", "rune129"]
 
 
 def _expected_dots(fam, word, center, R):
-    """The issue's geometry written out sector by sector (independent of tag_dots' vectorisation)."""
+    """The tag geometry of docs/conventions.md written out sector by sector (independent of tag_dots' vectorisation)."""
     out = []
     for s, x in enumerate(word):
         th = 2 * np.pi * s / 43
