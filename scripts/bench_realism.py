@@ -235,9 +235,10 @@ def write_report(rows: list[dict], args, elapsed: float) -> None:
     from runecal import __version__
     from runecal.fileio import write_json, write_text
 
-    cmd = "scripts/bench_realism.py " + " ".join(sys.argv[1:])
+    cmd = "scripts/bench_realism.py " + " ".join(a for a in sys.argv[1:] if a != "--resume")
     lines = [f"# What real cameras and prints cost (runecal {__version__})", "",
-             f"Regenerate: `.venv/bin/python {cmd}` ({elapsed / 60:.1f} min here). Every row is one rendered "
+             f"Regenerate: `.venv/bin/python {cmd}` ({elapsed / 60:.1f} min here for the rows this run computed; "
+             "`--resume` keeps the rows of an earlier run). Every row is one rendered "
              "session of the RUNE-129 A4 board calibrated by `runecal calibrate`'s own workflow with its defaults "
              "(camera-less two-pass detection, the target's deformation estimated, the loop); see the script's "
              "docstring for the effects and the metrics. Centre RMS and projection errors are per coordinate / "
