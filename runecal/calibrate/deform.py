@@ -46,7 +46,7 @@ import numpy as np
 from ..targets.deform import SheetDeformation, height_terms
 
 __all__ = ["DEFORMATION_CHOICES", "DeformationModel", "DeformationFit", "fit_deformation",
-           "choose_deformation", "FreePointsFit", "fit_free_points"]
+           "choose_deformation", "auto_deformation", "undetermined_reason", "FreePointsFit", "fit_free_points"]
 
 #: Names accepted by ``CalibrationParams.deformation`` / ``--deformation``.
 DEFORMATION_CHOICES = ("auto", "none", "scale", "bow", "quadratic", "cubic", "quartic", "free")
@@ -514,8 +514,17 @@ def fit_free_points(obs, points: np.ndarray, inlier, view_active, base: Deformat
                          rms_per_coordinate_px=float(np.sqrt(max(r_only, 0.0) / n_res)), prior_mm=float(prior_mm))
 
 
-def _determined(fit: DeformationFit, max_aniso_sigma: float, max_height_sigma_mm: float,
-                max_correlation: float) -> str | None:
+#: What a session must give for a deformation model to count as determined: the largest
+#: 1-sigma of the x/y scale ratio (2e-4 = 0.06 mm over A4), of a height coefficient (mm), and
+#: the largest |correlation| of a deformation parameter with an intrinsic.
+MAX_ANISO_SIGMA = 2e-4
+MAX_HEIGHT_SIGMA_MM = 0.1
+MAX_CORRELATION = 0.995
+
+
+def undetermined_reason(fit: DeformationFit, max_aniso_sigma: float = MAX_ANISO_SIGMA,
+                        max_height_sigma_mm: float = MAX_HEIGHT_SIGMA_MM,
+                        max_correlation: float = MAX_CORRELATION) -> str | None:
     """Why the session does not determine ``fit``'s deformation, or None when it does."""
     if fit.model.n_params == 0:
         return None
@@ -535,8 +544,9 @@ def _determined(fit: DeformationFit, max_aniso_sigma: float, max_height_sigma_mm
     return None
 
 
-def choose_deformation(fits: dict, max_aniso_sigma: float = 2e-4, max_height_sigma_mm: float = 0.1,
-                       max_correlation: float = 0.995) -> tuple[str, list[str]]:
+def choose_deformation(fits: dict, max_aniso_sigma: float = MAX_ANISO_SIGMA,
+                       max_height_sigma_mm: float = MAX_HEIGHT_SIGMA_MM,
+                       max_correlation: float = MAX_CORRELATION) -> tuple[str, list[str]]:
     """Pick the model ``auto`` uses among fitted candidates.
 
     The richest candidate (in the order none < scale < quadratic < cubic < quartic) that the
@@ -547,11 +557,8 @@ def choose_deformation(fits: dict, max_aniso_sigma: float = 2e-4, max_height_sig
     Parameters
     ----------
     fits : dict of str -> DeformationFit
-    max_aniso_sigma : float
-        Largest acceptable 1-sigma of the x/y scale ratio (2e-4 = 0.06 mm over A4).
-    max_height_sigma_mm : float, mm
-        Largest acceptable 1-sigma of a height coefficient.
-    max_correlation : float
+    max_aniso_sigma, max_height_sigma_mm, max_correlation : float
+        The bounds of :func:`undetermined_reason` (module constants by default).
 
     Returns
     -------
@@ -564,7 +571,7 @@ def choose_deformation(fits: dict, max_aniso_sigma: float = 2e-4, max_height_sig
     for name in _AUTO_LADDER[1:]:
         if name not in fits:
             continue
-        why = _determined(fits[name], max_aniso_sigma, max_height_sigma_mm, max_correlation)
+        why = undetermined_reason(fits[name], max_aniso_sigma, max_height_sigma_mm, max_correlation)
         if why is not None:
             notes.append(f"{name}: not determined by this session ({why})")
             continue
@@ -573,3 +580,27 @@ def choose_deformation(fits: dict, max_aniso_sigma: float = 2e-4, max_height_sig
             continue
         chosen = name
     return chosen, notes
+
+
+def auto_deformation(fit_model) -> tuple[DeformationFit, list[str]]:
+    """The ``auto`` model: fit candidates up the ladder, keep what :func:`choose_deformation` picks.
+
+    ``fit_model(name) -> DeformationFit`` fits one candidate. The ladder stops once two richer
+    models in a row are not taken (a session that rejects cubic and quartic has no use for more).
+
+    Returns
+    -------
+    fit : DeformationFit
+        The chosen candidate's fit.
+    notes : list of str
+        Why the richer candidates fitted were not taken.
+    """
+    fits, chosen, misses, notes = {}, "none", 0, []
+    for m in _AUTO_LADDER:
+        fits[m] = fit_model(m)
+        new, notes = choose_deformation(fits)
+        misses = 0 if new != chosen or m == "none" else misses + 1
+        chosen = new
+        if misses == 2:
+            break
+    return fits[chosen], notes

@@ -29,8 +29,8 @@ import numpy as np
 from ..camera import Camera
 from ..errors import CalibrationError
 from .checks import session_warnings
-from .deform import (DEFORMATION_CHOICES, DeformationFit, FreePointsFit, choose_deformation, fit_deformation,
-                     fit_free_points)
+from .deform import (DEFORMATION_CHOICES, DeformationFit, FreePointsFit, auto_deformation, fit_deformation,
+                     fit_free_points, undetermined_reason)
 from .mrcal_solve import MrcalSolution, build_cameramodel, mrcal_lensmodel, project_points, solve_mrcal
 from .observations import Observations
 from .robust import RejectedPoint, RejectedView, classify_observations
@@ -408,28 +408,17 @@ def _fit_target(obs: Observations, points: np.ndarray, st: _State, params: Calib
                 sheet_size: tuple[float, float], model: str, start=None) -> tuple[DeformationFit, list[str]]:
     """Stage 2c: the target's deformation, jointly with the camera, on the current inliers.
 
-    ``model='auto'`` fits every candidate and keeps the one :func:`choose_deformation` picks;
+    ``model='auto'`` walks the candidates (:func:`~runecal.calibrate.deform.auto_deformation`);
     a named model that the session does not determine is kept, with a warning in the notes.
     """
-    from .deform import _AUTO_LADDER, _determined
-
     def fit(m):
         return fit_deformation(obs, points, st.inlier, st.view_active, st.intr, st.rt, n_dist, m, sheet_size,
                                start=start)
 
     if model == "auto":
-        # up the ladder until two richer models in a row are not taken
-        fits, chosen, misses = {}, "none", 0
-        for m in _AUTO_LADDER:
-            fits[m] = fit(m)
-            new, notes = choose_deformation(fits)
-            misses = 0 if new != chosen or m == "none" else misses + 1
-            chosen = new
-            if misses == 2:
-                break
-        return fits[chosen], notes
+        return auto_deformation(fit)
     one = fit(model)
-    why = _determined(one, 2e-4, 0.1, 0.995)
+    why = undetermined_reason(one)
     notes = [] if why is None else [f"target deformation '{model}' is poorly determined by this session ({why}); "
                                      "use more tilted views or --deformation none"]
     return one, notes
