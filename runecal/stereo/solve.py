@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import LENS_MODELS, Camera
+from ..camera import Camera
 from ..rig.observations import FrameObservations
 from ..rig.solve import MultiRigParams, calibrate_multi_rig, initial_multi_rig
 from .geometry import compose_rt, epipolar_distances
@@ -101,23 +101,12 @@ class RigParams:
     noise_px: float | None = None
 
     def __post_init__(self) -> None:
-        if self.lens_model is not None and self.lens_model not in LENS_MODELS:
-            raise ValueError(f"lens_model must be one of {sorted(LENS_MODELS)} or None, got {self.lens_model!r}")
-        if not self.reject_k > 0:
-            raise ValueError(f"reject_k must be > 0, got {self.reject_k}")
-        if not (self.min_outlier_px >= 0 and self.min_pair_rms_px >= 0):
-            raise ValueError(f"min_outlier_px and min_pair_rms_px must be >= 0, got "
-                             f"{self.min_outlier_px}, {self.min_pair_rms_px}")
-        if not self.reject_pair_ratio > 1:
-            raise ValueError(f"reject_pair_ratio must be > 1, got {self.reject_pair_ratio}")
-        if not 0 <= self.min_inlier_fraction < 1:
-            raise ValueError(f"min_inlier_fraction must be in [0, 1), got {self.min_inlier_fraction}")
-        if self.max_rounds < 1 or self.max_iterations < 1:
-            raise ValueError("max_rounds and max_iterations must be >= 1")
-        if self.min_points < 4:
-            raise ValueError(f"min_points must be >= 4 (PnP), got {self.min_points}")
-        if self.noise_px is not None and not self.noise_px > 0:
-            raise ValueError(f"noise_px must be > 0 or None, got {self.noise_px}")
+        # the same rules as the N-camera solve's parameters, named in this class's words
+        try:
+            _multi_params(self)
+        except ValueError as e:
+            raise ValueError(str(e).replace("min_frame_rms_px", "min_pair_rms_px")
+                             .replace("reject_frame_ratio", "reject_pair_ratio")) from None
 
 
 @dataclass(frozen=True)
