@@ -123,26 +123,15 @@ def render_session(folder: Path, target, cam, poses, look, printed, seed: int) -
 
 
 def chessboard_baseline(folder: Path, board, size):
-    """OpenCV's best chessboard pipeline on a rendered session: SB + ACCURACY, calibrateCamera."""
+    """OpenCV's best chessboard pipeline (bench_calibrate's: SB + ACCURACY, calibrateCamera) on a
+    rendered session's images, read as grey."""
     import cv2
 
-    from runecal.camera import Camera
+    from bench_calibrate import chessboard_baseline as opencv_chessboard
 
-    cols, rows = board.corners_shape
-    obj = board.corner_xyz.astype(np.float32)
-    objs, imgs = [], []
-    flags = cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
     files = sorted(folder.glob("view_*.png"))
-    for f in files:
-        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        ok, corners = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-        if ok:
-            objs.append(obj)
-            imgs.append(corners.reshape(-1, 1, 2).astype(np.float32))
-    if len(objs) < 3:
-        return None, len(objs), len(files)
-    rms, K, dist, _, _ = cv2.calibrateCamera(objs, imgs, size, None, None)
-    return Camera(K=K, dist=dist.ravel()[:5], size=size, extra={"rms_per_point_px": rms}), len(objs), len(files)
+    cam, n_ok = opencv_chessboard([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files], board, size)
+    return cam, n_ok, len(files)
 
 
 def _centre_errors(obs, truths):
