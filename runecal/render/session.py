@@ -201,6 +201,17 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     return out
 
 
+def _read_truth_doc(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """``(truth.json path, its document)`` of a session folder or truth file, checked to be one."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "truth.json"
+    doc = read_json(p, what="truth file")
+    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
+        raise InputFileError(f"{p}: not a runecal truth file (format {TRUTH_FORMAT!r} expected)")
+    return p, doc
+
+
 def read_truth(path: str | Path) -> tuple[list[ViewTruth], dict[str, Any]]:
     """Read a session's truth.
 
@@ -222,12 +233,7 @@ def read_truth(path: str | Path) -> tuple[list[ViewTruth], dict[str, Any]]:
     InputFileError
         If the file is missing or is not a runecal truth file.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / "truth.json"
-    doc = read_json(p, what="truth file")
-    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
-        raise InputFileError(f"{p}: not a runecal truth file (format {TRUTH_FORMAT!r} expected)")
+    p, doc = _read_truth_doc(path)
     try:
         truths = [truth_from_dict(d) for d in doc["images"]]
     except (KeyError, TypeError, ValueError) as e:
@@ -257,12 +263,7 @@ def read_print(path: str | Path) -> Print:
     InputFileError
         Missing or not a runecal truth file, or a malformed deformation.
     """
-    p = Path(path)
-    if p.is_dir():
-        p = p / "truth.json"
-    doc = read_json(p, what="truth file")
-    if not isinstance(doc, dict) or doc.get("format") != TRUTH_FORMAT:
-        raise InputFileError(f"{p}: not a runecal truth file (format {TRUTH_FORMAT!r} expected)")
+    p, doc = _read_truth_doc(path)
     try:
         return Print.from_dict({"deformation": doc.get("deformation"), "dot_gain_mm": doc.get("dot_gain_mm", 0.0)})
     except (TypeError, ValueError) as e:
