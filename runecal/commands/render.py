@@ -36,6 +36,8 @@ import argparse
 import shlex
 import sys
 
+from . import add_jobs_argument, resolve_jobs
+
 HELP = "render synthetic images of a target with exact ground truth (truth.json)"
 
 #: Look fields exposed as options: name -> (type, metavar, default, help). A static table so
@@ -100,6 +102,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-right", default=None, help="right camera (default: same as --camera)")
     parser.add_argument("--baseline-mm", type=float, default=120.0, help="stereo baseline (default 120)")
     parser.add_argument("--quiet", action="store_true", help="no per-image progress lines")
+    add_jobs_argument(parser, "processes rendering views in parallel (the images are the same for any -j)")
     parser.add_argument("--force", action="store_true",
                         help="render into a non-empty folder that holds no earlier session (an earlier "
                              "session's view_* images and truth are always replaced)")
@@ -212,23 +215,25 @@ def run(args: argparse.Namespace) -> int:
     _prepare_folder(args)
     printed = _print(args, target)
     cam = _camera(args.camera)
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(args.seed)  # poses; each view's noise has its own stream from the seed
+    jobs = resolve_jobs(args.jobs)
     kw = dict(distance=tuple(args.distance_mm) if args.distance_mm else None, tilt_deg=tuple(args.tilt_deg),
               coverage=args.coverage, out_of_frame_fraction=args.out_of_frame)
     meta = {"command": "runecal render " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
-            "seed": args.seed, "views": args.views, "camera_spec": args.camera, "target_file": args.target,
+            "seed": args.seed, "noise_streams": "numpy SeedSequence(seed).spawn(views): one per view",
+            "views": args.views, "camera_spec": args.camera, "target_file": args.target,
             "pose_sampler": {k: (list(v) if isinstance(v, tuple) else v) for k, v in kw.items()}}
     if args.stereo:
         cam_r = _camera(args.camera_right) if args.camera_right else cam.replace(name=(cam.name or "camera") + "-right")
         rt_rl = sample_stereo_rig(args.baseline_mm, rng)
         poses = sample_stereo_poses(cam, cam_r, rt_rl, target, args.views, rng, **kw)
         meta.update(stereo=True, baseline_mm=args.baseline_mm, camera_right_spec=args.camera_right)
-        out = write_session(args.out, target, (cam, cam_r), poses, look, rng, progress=not args.quiet,
-                            rt_right_left=rt_rl, meta=meta, printed=printed)
+        out = write_session(args.out, target, (cam, cam_r), poses, look, progress=not args.quiet,
+                            rt_right_left=rt_rl, meta=meta, printed=printed, seed=args.seed, jobs=jobs)
     else:
         poses = sample_poses(cam, target, args.views, rng, **kw)
-        out = write_session(args.out, target, cam, poses, look, rng, progress=not args.quiet, meta=meta,
-                            printed=printed)
+        out = write_session(args.out, target, cam, poses, look, progress=not args.quiet, meta=meta,
+                            printed=printed, seed=args.seed, jobs=jobs)
     from runecal.render import read_truth
 
     truths, _ = read_truth(out)

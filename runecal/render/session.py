@@ -89,10 +89,45 @@ def _encode(img: np.ndarray, look: Look | None = None) -> tuple[bytes, str]:
     return data, ext
 
 
+def _view_streams(seed: int, n_views: int) -> list[np.random.Generator]:
+    """One independent generator per view, spawned from ``seed`` (the same for any number of jobs)."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(int(n_views))]
+
+
+def _render_one(task) -> list[tuple[np.ndarray, ViewTruth]]:
+    """Render view ``i`` in every camera: the images and truths of one task of :func:`write_session`."""
+    target, cams, names, rt, rt_rl, look, rng, printed = task
+    out = []
+    for name, cam in zip(names, cams):
+        rt_c = rt if name != "right" else compose_rt(rt_rl, rt)
+        img, truth = render_view(target, cam, rt_c, look, rng, printed=printed)
+        out.append((_encode(img, look), truth))
+    return out
+
+
+def _map_views(tasks: list, jobs: int):
+    """:func:`_render_one` of each task in order, in ``jobs`` forked processes when ``jobs > 1``."""
+    if int(jobs) <= 1 or len(tasks) < 2:
+        yield from (_render_one(t) for t in tasks)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
+        ahead = 2 * int(jobs)  # few finished images wait for their turn: memory stays flat
+        pending = [ex.submit(_render_one, t) for t in tasks[:ahead]]
+        for k in range(len(tasks)):
+            r = pending.pop(0).result()
+            if k + ahead < len(tasks):
+                pending.append(ex.submit(_render_one, tasks[k + ahead]))
+            yield r
+
+
 def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence[Camera], poses: np.ndarray,
                   look: Look = Look(), rng: np.random.Generator | None = None, progress: bool = True, *,
                   rt_right_left: np.ndarray | None = None, meta: dict[str, Any] | None = None,
-                  printed: Print | None = None) -> Path:
+                  printed: Print | None = None, seed: int | None = None, jobs: int = 1) -> Path:
     """Render every pose and write the session folder.
 
     Parameters
@@ -110,7 +145,8 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         ``rt_cam_board`` per view (the left camera's for stereo).
     look : Look
     rng : numpy.random.Generator, optional
-        Drawn from in view order (left then right image of each view). None: ``default_rng(0)``.
+        One stream drawn from in view order (left then right image of each view); rendering is
+        then sequential. None (and no ``seed``): ``default_rng(0)``.
     progress : bool
         Print one line per image to stderr.
     rt_right_left : (6,) float, stereo only
@@ -121,6 +157,12 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         view shows the same physical sheet. Recorded in truth.json as ``"deformation"``
         (``SheetDeformation.to_dict()``, or null when flat) and ``"dot_gain_mm"``; read it
         back with :func:`read_print`.
+    seed : int, optional
+        Instead of ``rng``: every view draws from its own stream, spawned from ``seed``
+        (``numpy.random.SeedSequence(seed).spawn``), so the images are the same for any ``jobs``.
+    jobs : int
+        Worker processes rendering views in parallel (``seed`` only; images are written, and
+        progress printed, in view order).
 
     Returns
     -------
@@ -144,7 +186,13 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
         cams = [camera]
         names = ["camera"]
         rt_rl = None
-    rng = np.random.default_rng(0) if rng is None else rng
+    if seed is not None and rng is not None:
+        raise TypeError("pass rng or seed, not both")
+    if int(jobs) < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    if seed is None and int(jobs) > 1:
+        raise ValueError("rendering in parallel needs a seed (one stream per view); a shared rng is sequential")
+    rng = np.random.default_rng(0) if rng is None and seed is None else rng
     if printed is not None and not isinstance(printed, Print):
         raise TypeError(f"printed must be a Print or None, got {type(printed).__name__}")
     out.mkdir(parents=True, exist_ok=True)
@@ -161,11 +209,10 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
                                       "left": cam_files["left"], "right": cam_files["right"]})
     images = []
     n_img = len(poses) * len(cams)
-    for i, rt in enumerate(poses):
-        for name, cam in zip(names, cams):
-            rt_c = rt if name != "right" else compose_rt(rt_rl, rt)
-            img, truth = render_view(target, cam, rt_c, look, rng, printed=printed)
-            data, ext = _encode(img, look)
+    streams = _view_streams(seed, len(poses)) if seed is not None else [rng] * len(poses)
+    tasks = [(target, cams, names, rt, rt_rl, look, streams[i], printed) for i, rt in enumerate(poses)]
+    for i, rendered in enumerate(_map_views(tasks, jobs if seed is not None else 1)):
+        for name, ((data, ext), truth) in zip(names, rendered):
             rel = f"view_{i:03d}{ext}" if not stereo else f"{name}/view_{i:03d}{ext}"
             write_bytes(out / rel, data)
             truth = ViewTruth(**{**truth.__dict__, "image": rel, "camera": name})

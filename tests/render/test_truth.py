@@ -148,3 +148,27 @@ def test_bad_arguments(distorted_small, rune_target):
         Look(jpeg_quality=80, dtype="uint16")
     with pytest.raises(ValueError, match="coverage"):
         sample_poses(distorted_small, rune_target, 2, np.random.default_rng(0), coverage="corners")
+
+
+def test_seeded_session_is_the_same_for_any_jobs_and_each_view_has_its_own_noise(tmp_path, distorted_small,
+                                                                                  rune_target):
+    import cv2
+
+    poses = sample_poses(distorted_small, rune_target, 3, np.random.default_rng(2))
+    look = Look(supersample=2, noise_sigma=3.0)
+    a = write_session(tmp_path / "a", rune_target, distorted_small, poses, look, progress=False, seed=9, jobs=1)
+    b = write_session(tmp_path / "b", rune_target, distorted_small, poses, look, progress=False, seed=9, jobs=2)
+    c = write_session(tmp_path / "c", rune_target, distorted_small, poses, look, progress=False, seed=10, jobs=2)
+    for i in range(3):
+        ia, ib, ic = (cv2.imread(str(d / f"view_{i:03d}.png"), cv2.IMREAD_UNCHANGED) for d in (a, b, c))
+        assert np.array_equal(ia, ib)
+        # another seed: the same scene, other noise (sigma 3 grey: the images differ almost everywhere)
+        diff = ia.astype(float) - ic.astype(float)
+        assert np.mean(diff != 0) > 0.5 and abs(np.std(diff) - 3.0 * np.sqrt(2)) < 1.0
+    # a view's noise depends on the seed and the view's index only, not on how many views follow
+    one = write_session(tmp_path / "d", rune_target, distorted_small, poses[:2], look, progress=False, seed=9)
+    assert np.array_equal(cv2.imread(str(one / "view_001.png"), cv2.IMREAD_UNCHANGED),
+                          cv2.imread(str(a / "view_001.png"), cv2.IMREAD_UNCHANGED))
+    with pytest.raises(ValueError, match="seed"):
+        write_session(tmp_path / "e", rune_target, distorted_small, poses, look, np.random.default_rng(0),
+                      progress=False, jobs=2)
