@@ -34,15 +34,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import align
+from .decode import Decoding, DecodeParams, decode
 from .gf import GF, poly_divmod, poly_is_irreducible, poly_mul
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .decode import Decoding, DecodeParams
 
 __all__ = ["CodeFamily", "RUNE43", "RUNE129", "FAMILY_NAMES", "get_family"]
 
@@ -392,12 +389,10 @@ class CodeFamily:
 
     def decode(self, observed, params: DecodeParams | None = None) -> Decoding:
         """Decode symbols read around a ring; see :func:`runecal.coding.decode.decode`."""
-        from .decode import decode
         return decode(self, observed, params)
 
     def decode_many(self, observed, params: DecodeParams | None = None) -> list[Decoding]:
         """Decode a (B, 43) batch; a list of B :class:`~runecal.coding.decode.Decoding`."""
-        from .decode import decode
         obs = np.asarray(observed)
         if obs.ndim != 2 or obs.shape[1] != N:
             raise ValueError(f"decode_many expects a (B, 43) array, got shape {obs.shape}")

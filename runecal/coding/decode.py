@@ -63,11 +63,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import align
-from .codes import CodeFamily
+
+if TYPE_CHECKING:  # annotations only: codes.py imports this module
+    from .codes import CodeFamily
 
 __all__ = ["DecodeParams", "Decoding", "decode", "nearest_codewords"]
 
