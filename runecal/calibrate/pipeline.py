@@ -388,7 +388,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         by_name = {str(im.get("path")): im.get("response") or "linear" for im in images if isinstance(im, dict)}
         responses = [by_name.get(str(n), "linear") for n in obs.names]
     else:
-        from ..detect.pipeline import detect_paths, list_images
+        from ..detect.pipeline import detect_paths
+        from ..workflows.files import list_images
 
         files = list_images(list(inputs))
         if not files:

@@ -57,7 +57,7 @@ def detections_summary(dets: Sequence[ChessboardDetection]) -> str:
 
 
 def _list(inputs: Sequence[str]) -> list[str]:
-    from ..detect.pipeline import list_images
+    from ..workflows.files import list_images
 
     files = list_images(list(inputs))
     if not files:

@@ -68,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _inputs(args) -> tuple[str | None, dict]:
     from pathlib import Path
 
-    from ..detect.pipeline import list_images
+    from ..workflows.files import list_images
 
     def files(paths):
         if len(paths) == 1 and str(paths[0]).lower().endswith(".json"):

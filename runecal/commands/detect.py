@@ -68,7 +68,8 @@ def run(args) -> int:
     from dataclasses import replace
 
     from ..detect.io import FORMAT, draw_detections, write_detections
-    from ..detect.pipeline import DetectParams, iter_detect_paths, list_images, read_image
+    from ..detect.pipeline import DetectParams, iter_detect_paths, read_image
+    from ..workflows.files import list_images
     from ..errors import DetectionError
     from ..fileio import OutputSet, check_outputs, check_replaceable, input_files
     from ..imageio import set_max_pixels

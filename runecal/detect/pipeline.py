@@ -15,7 +15,6 @@ import math
 import os
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -28,17 +27,12 @@ from .rings import RingParams, dot_planes, find_rings
 from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
 
 __all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "iter_detect_paths",
-           "list_images",
-           "redetect_paths",
-           "IMAGE_EXTENSIONS"]
+           "redetect_paths"]
 
 #: Clock of ``ImageDetections.timings_ms`` (wall time). Benchmarks on a shared machine set it
 #: to ``time.process_time`` (CPU time of the process; single-threaded OpenCV) for stage times
 #: that other jobs do not inflate.
 _clock = time.perf_counter
-
-#: File extensions taken from a folder (case-insensitive).
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".pnm", ".webp")
 
 
 @dataclass(frozen=True)
@@ -557,27 +551,6 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
 # Batches
 # ------------------------------------------------------------------------------------------
 
-def list_images(paths: Sequence[str | os.PathLike]) -> list[str]:
-    """Expand files and folders (non-recursive, sorted, by :data:`IMAGE_EXTENSIONS`).
-
-    Raises
-    ------
-    ValueError
-        If a path does not exist.
-    """
-    out: list[str] = []
-    for p in paths:
-        p = Path(p)
-        if p.is_dir():
-            out.extend(str(q) for q in sorted(p.iterdir())
-                       if q.is_file() and q.suffix.lower() in IMAGE_EXTENSIONS)
-        elif p.exists():
-            out.append(str(p))
-        else:
-            raise ValueError(f"no such image file or folder: {p}")
-    return out
-
-
 def read_image(path: str) -> np.ndarray | None:
     """Read an image file unchanged (8/16-bit, grey or colour); None when unreadable.
 
@@ -671,12 +644,12 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
 def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | None = None,
                  focal: float | None = None, params: DetectParams = DetectParams(), jobs: int = 1,
                  progress: bool = True) -> list[ImageDetections]:
-    """Detect in many images (files or folders); results in input order.
+    """Detect in many image files; results in input order.
 
     Parameters
     ----------
     paths : sequence of str or Path
-        Image files and folders (folders: their image files, sorted).
+        Image files (:func:`runecal.workflows.files.list_images` expands folders).
     target, camera, focal, params
         As for :func:`detect_image`.
     jobs : int, default 1
@@ -715,7 +688,7 @@ def iter_detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    files = list_images(paths)
+    files = [str(p) for p in paths]
     bar = progress_bar(len(files), desc, enabled=progress)
     try:
         for r in _map_detect([(f, target, camera, focal, params) for f in files], jobs):

@@ -230,7 +230,8 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
         if p.lower().endswith(".json"):
             views.append(_views_from_json(p, target, n))
         else:
-            from ..detect.pipeline import detect_paths, list_images
+            from ..detect.pipeline import detect_paths
+            from ..workflows.files import list_images
 
             files = list_images([p])
             if not files:

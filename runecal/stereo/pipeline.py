@@ -184,7 +184,8 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
         vl = _subset(vl, [il[a] for a, _ in pairs])
         vr = _subset(vr, [ir[b] for _, b in pairs])
     else:
-        from ..detect.pipeline import detect_paths, list_images
+        from ..detect.pipeline import detect_paths
+        from ..workflows.files import list_images
 
         fl, fr = list_images(list(left)), list_images(list(right))
         if not fl or not fr:
