@@ -5,7 +5,7 @@ PYTEST_ARGS ?= -q
 
 .PHONY: setup demo test bench clean
 
-$(VENV)/.installed: pyproject.toml setup.py $(wildcard runecal/detect/*.c) scripts/setup_venv.sh scripts/find_python.sh
+$(VENV)/.installed: pyproject.toml setup.py $(wildcard runecal/_native/*.c runecal/_native/*.h) scripts/setup_venv.sh scripts/find_python.sh
 	@bash scripts/setup_venv.sh $(VENV)
 
 setup: $(VENV)/.installed

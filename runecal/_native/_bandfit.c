@@ -39,9 +39,11 @@
  * Image types: uint8 (the Scharr sums in integers, as numpy's int32), float32 (as_gray's) and
  * float64. Per-pixel loops run row by row over whole boxes in loops the compiler vectorises; on
  * x86 the pass and the enumerator are compiled twice (baseline and AVX2+FMA, target attributes,
- * run-time dispatch). Called through ctypes (runecal/detect/_bandnative.py); the Python module
- * part at the end only lets setuptools build this file as an extension module. No shared state:
- * every call allocates its own work arrays (thread-safe).
+ * run-time dispatch). Python owner: runecal.detect.ellipses (find_ellipses' stages 1 and 2),
+ * through the ctypes wrapper runecal/_native/bandfit.py (library BANDFIT of
+ * runecal/_native/loader.py); the Python module part at the end (module.h) only lets
+ * setuptools build this file as an extension module. No shared state: every call allocates its
+ * own work arrays (thread-safe).
  */
 
 #include <float.h>
@@ -1058,18 +1060,6 @@ int64_t runecal_bandfit_contour_residual(int64_t n, const int64_t *lens, const i
 
 int64_t runecal_bandfit_abi(void) { return BANDFIT_ABI_VERSION; }
 
-/* ------------------------------------------------------------------------------------------ */
-/* extension-module shell (no methods): lets setuptools build and place the shared library   */
-/* ------------------------------------------------------------------------------------------ */
+#include "module.h"
 
-#ifndef BANDFIT_NO_PYTHON
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-
-static struct PyModuleDef bandfit_module = {
-    PyModuleDef_HEAD_INIT, "_bandfit",
-    "Compiled dual-conic pass of runecal.detect.ellipses (called through ctypes).", -1,
-    NULL, NULL, NULL, NULL, NULL};
-
-PyMODINIT_FUNC PyInit__bandfit(void) { return PyModule_Create(&bandfit_module); }
-#endif
+RUNECAL_KERNEL_MODULE(_bandfit, "Compiled dual-conic pass of runecal.detect.ellipses (called through ctypes).")

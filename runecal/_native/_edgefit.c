@@ -23,10 +23,12 @@
  * (tests/detect/test_edgefit_native.py checks it). -fno-math-errno and -fno-trapping-math
  * (setup.py) let sqrt and the selects vectorise; they change no result.
  *
- * Called through ctypes (runecal/detect/_native.py): ``runecal_edgefit`` takes raw pointers.
- * C99 plus GCC/clang vector extensions and target attributes where available (plain scalar
- * C otherwise). No -ffast-math: NaN tests must work. The Python module part at the end exists
- * only so that setuptools builds this file as an extension module; it has no methods.
+ * Python owner: runecal.detect.ellipses (fit_edge_model), through the ctypes wrapper
+ * runecal/_native/edgefit.py (library EDGEFIT of runecal/_native/loader.py):
+ * ``runecal_edgefit`` takes raw pointers. C99 plus GCC/clang vector extensions and target
+ * attributes where available (plain scalar C otherwise). No -ffast-math: NaN tests must work.
+ * The Python module part at the end (module.h) exists only so that setuptools builds this file
+ * as an extension module; it has no methods.
  */
 
 #include <math.h>
@@ -975,18 +977,6 @@ int64_t runecal_edgefit(FIT_ARGS, int64_t isa) {
 
 int64_t runecal_edgefit_abi(void) { return EDGEFIT_ABI_VERSION; }
 
-/* ------------------------------------------------------------------------------------------ */
-/* extension-module shell (no methods): lets setuptools build and place the shared library   */
-/* ------------------------------------------------------------------------------------------ */
+#include "module.h"
 
-#ifndef EDGEFIT_NO_PYTHON
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-
-static struct PyModuleDef edgefit_module = {
-    PyModuleDef_HEAD_INIT, "_edgefit",
-    "Compiled kernel of runecal.detect.ellipses.fit_edge_model (called through ctypes).", -1,
-    NULL, NULL, NULL, NULL, NULL};
-
-PyMODINIT_FUNC PyInit__edgefit(void) { return PyModule_Create(&edgefit_module); }
-#endif
+RUNECAL_KERNEL_MODULE(_edgefit, "Compiled kernel of runecal.detect.ellipses.fit_edge_model (called through ctypes).")
