@@ -88,12 +88,14 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
 
 
 def _distort_lib():
+    """The compiled distortion (``runecal_distort`` in ``runecal/_native/_camera.c``) or None
+    (not built, or ``RUNECAL_NATIVE=0``)."""
     import ctypes
 
-    from .kernels import symbol
+    from ._native.loader import CAMERA
 
     dp = ctypes.POINTER(ctypes.c_double)
-    return symbol("runecal.detect._chordink", "runecal_distort", [ctypes.c_int64, dp, dp, dp, dp])
+    return CAMERA.function("runecal_distort", [ctypes.c_int64, dp, dp, dp, dp])
 
 
 def _distort_numpy(xy: np.ndarray, d12: np.ndarray, jacobian: bool):
@@ -125,15 +127,15 @@ def _distort_numpy(xy: np.ndarray, d12: np.ndarray, jacobian: bool):
 
 
 def _undistort_lib():
-    """The compiled Newton inverse (``runecal_undistort`` in ``runecal/detect/_chordink.c``, built
-    with the detector's kernels) or None (not built, or ``RUNECAL_NATIVE=0``)."""
+    """The compiled Newton inverse (``runecal_undistort`` in ``runecal/_native/_camera.c``) or
+    None (not built, or ``RUNECAL_NATIVE=0``)."""
     import ctypes
 
-    from .kernels import symbol
+    from ._native.loader import CAMERA
 
     dp = ctypes.POINTER(ctypes.c_double)
-    return symbol("runecal.detect._chordink", "runecal_undistort",
-                  [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp])
+    return CAMERA.function("runecal_undistort",
+                           [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp])
 
 
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20,
