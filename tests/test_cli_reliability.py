@@ -68,8 +68,8 @@ def session(tmp_path_factory):
 @pytest.fixture(scope="module")
 def board_dets(tmp_path_factory):
     """A RUNE-129 A4 board and a detections.json of 10 synthetic views (noise 0.05 px)."""
-    from runecal.calibrate import synthetic_observations
-    from runecal.calibrate.synthetic import sample_views
+    from runecal.observations import synthetic_observations
+    from runecal.testing.synthetic import sample_views
 
     d = tmp_path_factory.mktemp("reldet")
     target = rune_board("rune129", "A4")

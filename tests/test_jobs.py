@@ -45,7 +45,8 @@ def test_detect_gives_the_same_numbers_with_one_or_two_workers(tmp_path, capsys)
     from runecal.targets import write_target
     from runecal.targets.layout import rune_tag
 
-    from .detect.detect_synth import look_at_pose, render
+    from runecal.render import look_at_pose
+    from runecal.testing.images import render_dot_scene
 
     cam = builtin_camera("small")
     tag = rune_tag("rune129", radius=50.0)
@@ -55,8 +56,8 @@ def test_detect_gives_the_same_numbers_with_one_or_two_workers(tmp_path, capsys)
     imgs = tmp_path / "imgs"
     imgs.mkdir()
     for k, (tilt, axis) in enumerate(((5.0, 0.0), (35.0, 60.0), (50.0, 200.0))):
-        rt = look_at_pose(tag, 450, tilt_deg=tilt, tilt_axis_deg=axis, center=tag.tags[0].center)
-        img, _ = render(cam, [(tag, rt)], rng)
+        rt = look_at_pose((0.0, 0.0, 450), tag.tags[0].center, np.radians(tilt), np.radians(axis))
+        img, _ = render_dot_scene(cam, [(tag, rt)], rng)
         cv2.imwrite(str(imgs / f"v{k}.png"), img)
     out = {}
     for j in (1, 2):
@@ -69,8 +70,8 @@ def test_detect_gives_the_same_numbers_with_one_or_two_workers(tmp_path, capsys)
 
 
 def test_relocalizer_gives_the_same_centres_with_one_or_two_workers(tmp_path):
-    from runecal.calibrate.observations import Observations
-    from runecal.calibrate.relocalize import image_relocalizer
+    from runecal.observations import Observations
+    from runecal.loop.relocalize import image_relocalizer
     from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
     from runecal.render import Look, render_view
     from runecal.targets.layout import rune_tag

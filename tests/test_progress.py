@@ -6,8 +6,8 @@ import sys
 
 import numpy as np
 
-from runecal.calibrate.pipeline import _status
 from runecal.detect.pipeline import progress_bar
+from runecal.workflows.mono import status_line
 
 
 class _Terminal(io.StringIO):
@@ -24,7 +24,7 @@ def test_nothing_is_drawn_into_a_log(monkeypatch):
     log = _Log()
     monkeypatch.setattr(sys, "stderr", log)
     assert progress_bar(10, "detect") is None
-    _status("calibrate: solving", True)
+    status_line("calibrate: solving", True)
     assert log.getvalue() == ""
 
 
@@ -37,13 +37,13 @@ def test_bars_and_status_on_a_terminal(monkeypatch):
     bar.close()
     assert "detect (pass 2)" in term.getvalue() and "0/3" in term.getvalue()
     assert progress_bar(1, "one image") is None and progress_bar(5, "off", enabled=False) is None
-    _status("calibrate: solving (12 views, opencv5)", True)
+    status_line("calibrate: solving (12 views, opencv5)", True)
     assert term.getvalue().endswith("calibrate: solving (12 views, opencv5)")
 
 
 def test_each_loop_pass_has_its_bar(monkeypatch):
-    from runecal.calibrate.observations import Observations
-    from runecal.calibrate.relocalize import image_relocalizer
+    from runecal.observations import Observations
+    from runecal.loop.relocalize import image_relocalizer
     from runecal.camera import Camera, builtin_camera, r_from_R
     from runecal.render import Look, render_view
     from runecal.targets.layout import rune_tag

@@ -10,8 +10,8 @@ The pipeline, stages numbered in the order they run:
    (undistorted), remove the perspective bias of the ellipse centre with the current pose, map
    back through the distortion, re-calibrate; repeat until the model stops moving. The image
    work is a callable hook ``relocalize(camera, rt_cam_board) -> Observations`` so the loop is
-   independent of the detector (``runecal.detect.centers.relocalize`` plugs in through
-   :func:`runecal.calibrate.relocalize.image_relocalizer`);
+   independent of the detector (:mod:`runecal.loop` plugs the images in through
+   :func:`runecal.loop.relocalize.image_relocalizer`);
 4. robust rejection of dots and whole views (:mod:`.robust`), every rejection with its reason;
 5. final solve and uncertainty from mrcal (projection uncertainty) and from the Jacobian
    (per-parameter sigma, :mod:`.uncertainty`).
@@ -32,7 +32,7 @@ from .checks import session_warnings
 from .deform import (DEFORMATION_CHOICES, DeformationFit, FreePointsFit, auto_deformation, fit_deformation,
                      fit_free_points, undetermined_reason)
 from .mrcal_solve import MrcalSolution, build_cameramodel, mrcal_lensmodel, project_points, solve_mrcal
-from .observations import Observations
+from ..observations import Observations
 from .robust import RejectedPoint, RejectedView, classify_observations
 from .uncertainty import (INTRINSIC_NAMES, camera_from_intrinsics, intrinsics_covariance,
                           projection_error_vs_truth)
@@ -201,7 +201,8 @@ class CalibrationResult:
     rt_cam_board : (V, 6) float
         Board -> camera pose of every input view; NaN rows for rejected views.
     observations : Observations
-        The final observations (after the last re-localisation), all input views.
+        The final observations (after the last re-localisation), all input views, with the
+        input's detection evidence; weight 0 for every point the robust stage rejected.
     inlier : tuple of V (N_i,) bool
     residuals : tuple of V (N_i, 2) float, pixels
         ``q_hat - q`` of every final observation (NaN for rejected views).
@@ -649,7 +650,8 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     camera = cam_cv.replace(name="runecal-" + params.model, extra=extra)
     return CalibrationResult(
         camera=camera, lens_model=params.model, lensmodel_mrcal=st.lensmodel, intrinsics=st.intr.copy(),
-        rt_cam_board=rt_out, observations=obs, inlier=tuple(st.inlier), residuals=residuals,
+        rt_cam_board=rt_out, observations=obs.with_evidence(observations).with_robust_weight(st.inlier),
+        inlier=tuple(st.inlier), residuals=residuals,
         rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2), noise_sigma_px=st.sigma_hat,
         sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
         history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..camera import Camera
-from ..calibrate.observations import Observations
+from ..observations import Observations
 from ..calibrate.robust import classify_observations
 from ..calibrate.uncertainty import INTRINSIC_NAMES, intrinsics_vector
 

@@ -1,8 +1,10 @@
-"""The chessboard path: detect chessboard corners and calibrate with runecal's machinery.
+"""Chessboard detection: images -> ordered inner corners with their evidence -> observations.
 
 ``detect`` turns images into ordered inner corners with their evidence
-(:class:`ChessboardDetection`) and those into :class:`~runecal.calibrate.observations.Observations`
-for the same calibration, outlier rejection, uncertainty and report as the RUNE path.
+(:class:`ChessboardDetection`) and those into :class:`~runecal.observations.Observations`, the
+type every calibration stage reads; ``mrcal_inputs`` reads the chessboard observations stored
+in a mrcal ``.cameramodel``. Calibrating from them (mono and stereo) is
+:mod:`runecal.workflows.chessboard`.
 """
 
 from .detect import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,

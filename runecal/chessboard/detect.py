@@ -531,7 +531,7 @@ def chessboard_observations(detections: Sequence[ChessboardDetection]):
 
     Returns
     -------
-    runecal.calibrate.observations.Observations
+    runecal.observations.Observations
         One view per detection (empty views for images without a board, so view indices match
         images; the calibration's robust stage drops them with a reason); ``point_index`` into
         the target's ``corner_xyz``.
@@ -541,7 +541,7 @@ def chessboard_observations(detections: Sequence[ChessboardDetection]):
     ValueError
         If there are no detections, or images differ in size or pattern.
     """
-    from ..calibrate.observations import Observations
+    from ..observations import Observations
 
     dets = list(detections)
     if not dets:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibrate.observations import Observations
+from ..observations import Observations
 from ..errors import InputFileError
 
 __all__ = ["MrcalBoardSession", "read_mrcal_board_session"]

@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from ..calibrate.pipeline import calibrate_inputs
+    from ..workflows.mono import run_mono
 
     if args.iterations < 0:
         raise ValueError(f"--iterations must be >= 0, got {args.iterations}")
@@ -116,17 +116,17 @@ def run(args: argparse.Namespace) -> int:
     outs = output_paths(args.output, tuple(args.export))
     check_outputs(outs, input_files([args.target, *args.inputs]))
     check_replaceable(outs[1], [CALIBRATION_FORMAT], args.force, what="calibration")
-    out = calibrate_inputs(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
-                           focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
-                           deformation=args.deformation, measured_scale=args.measured_scale,
-                           exports=tuple(dict.fromkeys(args.export)), progress=not args.quiet,
-                           camera_name=args.camera_name,
-                           argv=["runecal", "calibrate"] + sys.argv[2:])
-    print(out["summary"], end="")
-    note = splined_note(out["result"])
+    mono = run_mono(args.inputs, args.target, args.output, model=args.model, iterations=args.iterations,
+                    focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
+                    deformation=args.deformation, measured_scale=args.measured_scale,
+                    exports=tuple(dict.fromkeys(args.export)), progress=not args.quiet,
+                    camera_name=args.camera_name, argv=["runecal", "calibrate"] + sys.argv[2:])
+    print(mono.summary, end="")
+    note = splined_note(mono.result)
     if note:
         print(f"runecal calibrate: {note}", file=sys.stderr)
-    for w in out["notes"]:
+    for w in mono.notes:
         print(f"note: {w}")
-    print("wrote " + ", ".join(out["written"]))
+    print(mono.weights.text())
+    print("wrote " + ", ".join(mono.written))
     return 0

@@ -120,19 +120,18 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"no images found for {k}")
 
     from ..check.core import CheckParams
-    from ..check.pipeline import check_inputs
+    from ..workflows.check import run_check
 
     params = CheckParams(alpha=args.alpha, noise_tolerance=args.noise_tolerance)
-    out = check_inputs(camera, inputs, target_path=args.target, rig_path=args.rig, params=params,
-                       report=args.report, json_out=args.json, jobs=args.jobs, progress=not args.quiet,
-                       recalibrate=not args.no_recalibrate,
-                       argv=["runecal", "check"] + sys.argv[2:])
+    out = run_check(camera, inputs, target_path=args.target, rig_path=args.rig, params=params,
+                    report=args.report, json_out=args.json, jobs=args.jobs, progress=not args.quiet,
+                    recalibrate=not args.no_recalibrate, argv=["runecal", "check"] + sys.argv[2:])
     if args.quiet:
-        print(out["summary"].splitlines()[-1])
+        print(out.summary.splitlines()[-1])
     else:
-        print(out["summary"], end="")
-        for n in out["notes"]:
+        print(out.summary, end="")
+        for n in out.notes:
             print(f"note: {n}")
-        if out["written"]:
-            print("wrote " + ", ".join(out["written"]))
-    return out["exit_code"]
+        if out.written:
+            print("wrote " + ", ".join(out.written))
+    return out.exit_code

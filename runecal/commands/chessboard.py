@@ -90,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from ..chessboard.detect import ChessboardParams, parse_board, parse_square
-    from ..chessboard.pipeline import calibrate_chessboard, calibrate_chessboard_stereo, chessboard_target
+    from ..chessboard import ChessboardParams, parse_board, parse_square
+    from ..workflows.chessboard import chessboard_target, run_chessboard, run_chessboard_stereo
 
     if args.board is None and args.target is None:
         raise ValueError("give --board COLSxROWS (and --square) or --target chessboard.json")
@@ -145,17 +145,19 @@ def run(args: argparse.Namespace) -> int:
         fix = args.fix_intrinsics
         if fix is not None and len(fix) not in (0, 2):
             raise ValueError(f"--fix-intrinsics takes two camera files (left, right) or none, got {len(fix)}")
-        out = calibrate_chessboard_stereo(args.left, args.right, None, None, args.output,
-                                          fix_intrinsics=tuple(fix) if fix else fix is not None, **common)
+        out = run_chessboard_stereo(args.left, args.right, None, None, args.output,
+                                    fix_intrinsics=tuple(fix) if fix else fix is not None, **common)
     else:
-        out = calibrate_chessboard(args.inputs, None, None, args.output, camera_name=args.camera_name, **common)
+        out = run_chessboard(args.inputs, None, None, args.output, camera_name=args.camera_name, **common)
         from ..calibrate.export import splined_note
 
-        note = splined_note(out["result"])
+        note = splined_note(out.result)
         if note:
             print(f"runecal chessboard: {note}", file=sys.stderr)
-    print(out["summary"], end="")
-    for n in out["notes"]:
+    print(out.summary, end="")
+    for n in out.notes:
         print(f"note: {n}")
-    print("wrote " + ", ".join(out["written"]))
+    if not stereo:
+        print(out.weights.text())
+    print("wrote " + ", ".join(out.written))
     return 0

@@ -97,9 +97,9 @@ def run(args: argparse.Namespace) -> int:
     params = CompareParams(gridn_width=args.gridn, distance=args.distance, focus_radius_px=args.focus_radius,
                            use_uncertainties=False if args.no_uncertainties else "auto")
     if one_go:
-        from ..calibrate.pipeline import calibrate_inputs
-        from ..chessboard.detect import parse_board, parse_square
-        from ..chessboard.pipeline import calibrate_chessboard
+        from ..chessboard import parse_board, parse_square
+        from ..workflows.chessboard import run_chessboard
+        from ..workflows.mono import run_mono
 
         parse_board(args.board)
         parse_square(args.square)
@@ -111,15 +111,15 @@ def run(args: argparse.Namespace) -> int:
         from . import resolve_jobs
 
         jobs = resolve_jobs(args.jobs)
-        r = calibrate_inputs([args.rune], args.target, str(out / "rune.yaml"), model=args.model,
-                             progress=not args.quiet, jobs=jobs, report=str(out / "rune_report"))
-        c = calibrate_chessboard([args.chessboard], args.board, args.square, str(out / "chessboard.yaml"),
-                                 model=args.model, report=str(out / "chessboard_report"), jobs=jobs,
-                                 progress=not args.quiet)
+        r = run_mono([args.rune], args.target, str(out / "rune.yaml"), model=args.model,
+                     progress=not args.quiet, jobs=jobs, report=str(out / "rune_report"))
+        c = run_chessboard([args.chessboard], args.board, args.square, str(out / "chessboard.yaml"),
+                           model=args.model, report=str(out / "chessboard_report"), jobs=jobs,
+                           progress=not args.quiet)
         la, lb = args.labels or ("rune", "chessboard")
-        a = session_from_result(r["result"], la, source=str(out / "rune.cameramodel"))
-        b = session_from_result(c["result"], lb, source=str(out / "chessboard.cameramodel"))
-        for n in c["notes"][:1]:
+        a = session_from_result(r.result, la, source=str(out / "rune.cameramodel"))
+        b = session_from_result(c.result, lb, source=str(out / "chessboard.cameramodel"))
+        for n in c.notes[:1]:
             print(f"note: chessboard: {n}")
     else:
         la, lb = args.labels or (None, None)

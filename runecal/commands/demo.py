@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from ..calibrate.pipeline import calibrate_inputs
+    from ..workflows.mono import run_mono
     from ..camera import builtin_camera
     from ..render import Look, sample_poses, write_session
     from ..targets.layout import rune_board
@@ -89,18 +89,19 @@ def run(args: argparse.Namespace) -> int:
     t_render = time.perf_counter() - t0
     print(f"rendered {args.views} views of {target.name or 'RUNE-129 A4'} with builtin-strong in {t_render:.1f} s "
           f"-> {out / 'images'}; detecting and calibrating", file=sys.stderr)
-    res = calibrate_inputs([str(out / "images")], str(out / "target.json"), str(out / "camera.yaml"),
-                           model=args.model, iterations=args.iterations, jobs=args.jobs,
-                           report=str(out / "report"), progress=not args.quiet, truth=cam,
-                           argv=["runecal", "demo"] + sys.argv[2:])
-    print(res["summary"], end="")
+    res = run_mono([str(out / "images")], str(out / "target.json"), str(out / "camera.yaml"),
+                   model=args.model, iterations=args.iterations, jobs=args.jobs,
+                   report=str(out / "report"), progress=not args.quiet, truth=cam,
+                   argv=["runecal", "demo"] + sys.argv[2:])
+    print(res.summary, end="")
     if printed.sheet is not None:
         d = printed.sheet
         print(f"true print: x/y scale {d.scale_x / d.scale_y:.6f}, bow "
               + " / ".join(f"{b:+.3f}" for b in d.bow_mm()) + " mm (x / y)")
-    for n in res["notes"]:
+    for n in res.notes:
         print(f"note: {n}")
-    t = res["timings_s"]
+    print(res.weights.text())
+    t = res.timings_s
     print(f"time: render {t_render:.1f} s, detect {t['detect']:.1f} s, calibrate + refine {t['calibrate']:.1f} s")
-    print("wrote " + ", ".join(res["written"]))
+    print("wrote " + ", ".join(res.written))
     return 0

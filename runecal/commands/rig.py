@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..rig.pipeline import parse_camera_args
+    from ..workflows.rig import parse_camera_args
 
     cams = parse_camera_args(args.cam, "--cam")
     fix = dict(parse_camera_args(args.fix, "--fix"))
@@ -74,15 +74,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.k_sigma > 0:
         raise ValueError(f"--k-sigma must be > 0, got {args.k_sigma}")
 
-    from ..rig.pipeline import rig_inputs
     from ..rig.solve import MultiRigParams
+    from ..workflows.rig import run_rig
 
-    out = rig_inputs(cams, args.target, args.output, fix=fix, reference=args.reference, model=args.model,
-                     report=args.report, exports=tuple(dict.fromkeys(args.export)), jobs=args.jobs, focal=args.focal,
-                     progress=not args.quiet, params=MultiRigParams(reject_k=args.k_sigma),
-                     argv=["runecal", "rig"] + sys.argv[2:])
-    print(out["summary"], end="")
-    for n in out["notes"]:
+    out = run_rig(cams, args.target, args.output, fix=fix, reference=args.reference, model=args.model,
+                  report=args.report, exports=tuple(dict.fromkeys(args.export)), jobs=args.jobs, focal=args.focal,
+                  progress=not args.quiet, params=MultiRigParams(reject_k=args.k_sigma),
+                  argv=["runecal", "rig"] + sys.argv[2:])
+    print(out.summary, end="")
+    for n in out.notes:
         print(f"note: {n}")
-    print("wrote " + ", ".join(out["written"]))
+    print("wrote " + ", ".join(out.written))
     return 0

@@ -85,18 +85,18 @@ def run(args: argparse.Namespace) -> int:
             stem + "_ros/right.yaml"]
     check_outputs(outs, input_files([args.target, *args.left, *args.right, *(args.fix_intrinsics or [])]))
 
-    from ..stereo.pipeline import stereo_inputs
     from ..stereo.geometry import RectifyParams
     from ..stereo.solve import RigParams
+    from ..workflows.stereo import run_stereo
 
     RectifyParams(alpha=args.alpha)  # validate before the slow part
-    out = stereo_inputs(args.left, args.right, args.target, args.output,
-                        fix_intrinsics=tuple(args.fix_intrinsics) if args.fix_intrinsics else None,
-                        model=args.model, pair_by=args.pair_by, report=args.report, exports=tuple(args.export),
-                        maps=args.maps, alpha=args.alpha, jobs=args.jobs, progress=not args.quiet, focal=args.focal,
-                        rig_params=RigParams(reject_k=args.k_sigma), argv=["runecal", "stereo"] + sys.argv[2:])
-    print(out["summary"], end="")
-    for n in out["notes"]:
+    out = run_stereo(args.left, args.right, args.target, args.output,
+                     fix_intrinsics=tuple(args.fix_intrinsics) if args.fix_intrinsics else None,
+                     model=args.model, pair_by=args.pair_by, report=args.report, exports=tuple(args.export),
+                     maps=args.maps, alpha=args.alpha, jobs=args.jobs, progress=not args.quiet, focal=args.focal,
+                     rig_params=RigParams(reject_k=args.k_sigma), argv=["runecal", "stereo"] + sys.argv[2:])
+    print(out.summary, end="")
+    for n in out.notes:
         print(f"note: {n}")
-    print("wrote " + ", ".join(out["written"]))
+    print("wrote " + ", ".join(out.written))
     return 0

@@ -11,7 +11,8 @@ Stages
    rejection of dots and frames, covariance of every extrinsic and of every camera pair.
 4. :mod:`.files` -- :class:`MultiRig`, ``rig.yaml`` (OpenCV FileStorage), mrcal
    ``.cameramodel`` per camera, Kalibr ``camchain.yaml``, ROS ``camera_info`` per camera.
-5. :mod:`.report` -- the HTML report; :mod:`.pipeline` -- the ``runecal rig`` workflow.
+5. :mod:`.report` -- the HTML report; :mod:`.results` -- the ``rig.yaml`` fields and the
+   printed summary of a result. The ``runecal rig`` workflow is :mod:`runecal.workflows.rig`.
 
 The stereo solve (:func:`runecal.stereo.calibrate_rig`) is :func:`calibrate_multi_rig` with two
 cameras, the left one the reference.

@@ -9,6 +9,9 @@ Stages
    sigmas of the baseline and of the relative rotation.
 3. :mod:`.geometry` -- rectification (``cv2.stereoRectify``), epipolar error, triangulation.
 4. :mod:`.rig` -- :class:`Rig`, ``rig.yaml`` (OpenCV FileStorage), ROS / Kalibr exports.
+5. :mod:`.results` -- the ``rig.yaml`` evidence fields and the printed summary of a result.
+
+The ``runecal stereo`` workflow is :mod:`runecal.workflows.stereo`.
 
 Conventions: ``rt_right_left`` maps left-camera coordinates to the right camera
 (``p_right = R p_left + t``; OpenCV ``stereoCalibrate``'s ``R, T``); board poses

@@ -7,8 +7,9 @@ import pytest
 
 from runecal.camera import builtin_camera, read_camera
 from runecal.cli import main
-from runecal.calibrate import projection_error_vs_truth, synthetic_observations
-from runecal.calibrate.synthetic import sample_views
+from runecal.calibrate import projection_error_vs_truth
+from runecal.observations import synthetic_observations
+from runecal.testing.synthetic import sample_views
 from runecal.fileio import write_json
 from runecal.targets.model import TagPlacement, Target, write_target
 

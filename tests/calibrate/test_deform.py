@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from runecal.calibrate.deform import DeformationModel, choose_deformation, fit_deformation
-from runecal.calibrate.observations import synthetic_observations
+from runecal.observations import synthetic_observations
 from runecal.calibrate.solve import CalibrationParams, calibrate
-from runecal.calibrate.synthetic import planar_dot_grid, sample_views
+from runecal.testing.synthetic import planar_dot_grid, sample_views
 from runecal.calibrate.uncertainty import projection_error_vs_truth
 from runecal.camera import Camera
 from runecal.targets.deform import SheetDeformation

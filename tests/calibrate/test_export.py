@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from runecal.camera import builtin_camera, read_camera
-from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth, synthetic_observations
+from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+from runecal.observations import synthetic_observations
 from runecal.calibrate.export import (default_ros_camera_name, export_refusal, kalibr_camchain, model_export_refusal,
                                       ros_camera_info, ros_camera_name, splined_approximation_px, splined_note,
                                       write_outputs)
-from runecal.calibrate.synthetic import sample_views
+from runecal.testing.synthetic import sample_views
 
 
 @pytest.fixture(scope="module")

@@ -4,18 +4,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from runecal.calibrate.pipeline import read_fully
+from runecal.workflows.mono import read_fully
 from runecal.camera import builtin_camera
 from runecal.detect.pipeline import ImageDetections, detect_image
 from runecal.targets.layout import rune_tag
 
-from ..detect.detect_synth import look_at_pose, render
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dot_scene
 
 
 def test_read_fully_means_every_tag_with_every_expected_dot():
     cam = builtin_camera("small")
     tag = rune_tag("rune129", radius=50.0)
-    img, _ = render(cam, [(tag, look_at_pose(tag, 450, tilt_deg=20.0, center=tag.tags[0].center))],
+    img, _ = render_dot_scene(cam, [(tag, look_at_pose((0.0, 0.0, 450), tag.tags[0].center, np.radians(20.0)))],
                     np.random.default_rng(2))
     det = detect_image(img, tag, path="whole.png")
     (t,) = det.tags

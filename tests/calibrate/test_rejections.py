@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from runecal.camera import builtin_camera
-from runecal.calibrate import CalibrationParams, calibrate, synthetic_observations
+from runecal.calibrate import CalibrationParams, calibrate
+from runecal.observations import synthetic_observations
 from runecal.calibrate.rejections import rejection_cluster_warnings, rejection_clusters
-from runecal.calibrate.synthetic import sample_views
+from runecal.testing.synthetic import sample_views
 
 
 @pytest.fixture(scope="module")

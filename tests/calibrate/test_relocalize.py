@@ -1,4 +1,4 @@
-"""The calibration loop's image hook (runecal.calibrate.relocalize.image_relocalizer).
+"""The calibration loop's image hook (runecal.loop.relocalize.image_relocalizer).
 
 Small rendered views (a 320x240 crop of the strong camera's corner region) so the test stays
 fast; the hook must return Observations of the same views whose centres, given the true camera
@@ -8,8 +8,8 @@ and pose, are at the noise floor, and keep views with NaN poses as they were.
 import numpy as np
 import pytest
 
-from runecal.calibrate.observations import Observations
-from runecal.calibrate.relocalize import image_relocalizer
+from runecal.observations import Observations
+from runecal.loop.relocalize import image_relocalizer
 from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
 from runecal.render import Look, render_view
 from runecal.targets.layout import rune_tag

@@ -18,9 +18,10 @@ def test_report_screenshot(grid, tmp_path):
     import cv2
 
     from runecal.camera import builtin_camera
-    from runecal.calibrate import CalibrationParams, calibrate, synthetic_observations
+    from runecal.calibrate import CalibrationParams, calibrate
+    from runecal.observations import synthetic_observations
     from runecal.calibrate.report import write_report
-    from runecal.calibrate.synthetic import sample_views
+    from runecal.testing.synthetic import sample_views
 
     cam = builtin_camera("mild")
     obs = synthetic_observations(cam, grid[0], sample_views(cam, (297.0, 210.0), 8, np.random.default_rng(5)), 0.1,

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from runecal.camera import builtin_camera
-from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth, synthetic_observations
+from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+from runecal.observations import synthetic_observations
 from runecal.calibrate.robust import classify_observations, robust_sigma
-from runecal.calibrate.synthetic import sample_views
+from runecal.testing.synthetic import sample_views
 
 
 def test_robust_sigma_ignores_outliers():

@@ -5,9 +5,9 @@ import pytest
 
 from runecal.camera import Camera, builtin_camera
 from runecal.calibrate import (CalibrationParams, calibrate, intrinsics_covariance, intrinsics_vector,
-                               projection_error_vs_truth, synthetic_observations)
-from runecal.calibrate.observations import Observations
-from runecal.calibrate.synthetic import sample_views
+                               projection_error_vs_truth)
+from runecal.observations import Observations, synthetic_observations
+from runecal.testing.synthetic import sample_views
 from runecal.errors import CalibrationError
 
 

@@ -3,8 +3,9 @@
 import numpy as np
 
 from runecal.camera import builtin_camera
-from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth, synthetic_observations
-from runecal.calibrate.synthetic import sample_views
+from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
+from runecal.observations import synthetic_observations
+from runecal.testing.synthetic import sample_views
 
 
 def test_splined_fits_and_warns_on_coverage(grid):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from runecal.calibrate.pipeline import detect_two_pass, observations_from_image_detections
+from runecal.workflows.mono import detect_two_pass, detections_observations
 from runecal.calibrate.solve import CalibrationParams
 from runecal.camera import builtin_camera
 from runecal.detect import detect_paths
@@ -52,7 +52,7 @@ def test_second_pass_adds_dots_and_they_are_right(strong_session):
         # the right dots (neighbouring slots are >= 5 px apart even in the squeezed corners);
         # tiny corner dots are biased up to ~0.3 px here (the loop's re-localisation fixes them)
         assert np.median(e) < 0.05 and np.max(e) < 1.0
-    obs, _, _ = observations_from_image_detections(two, board)
+    obs, _ = detections_observations(two, board)
     assert obs.n_views >= 8
 
 
@@ -71,7 +71,7 @@ def large_tag_session(tmp_path_factory):
 def test_lens_scan_reads_large_tags_the_pinhole_pass_cannot(large_tag_session):
     from dataclasses import replace
 
-    from runecal.calibrate.pipeline import lens_scan
+    from runecal.workflows.mono import lens_scan
     from runecal.detect.pipeline import DetectParams
 
     cam, tag, files, truths = large_tag_session

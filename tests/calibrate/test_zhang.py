@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from runecal.camera import Camera, builtin_camera
-from runecal.calibrate import synthetic_observations, zhang_init
+from runecal.calibrate import zhang_init
+from runecal.observations import synthetic_observations
 from runecal.calibrate.zhang import homography_dlt, intrinsics_from_homographies, pose_from_homography
-from runecal.calibrate.synthetic import sample_views
+from runecal.testing.synthetic import sample_views
 
 
 def _pinhole(cam):

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from runecal.calibrate import CalibrationParams, calibrate, synthetic_observations
+from runecal.calibrate import CalibrationParams, calibrate
+from runecal.observations import synthetic_observations
 from runecal.camera import Camera
 from runecal.render import sample_poses
 from runecal.targets.model import read_target

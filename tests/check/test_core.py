@@ -30,7 +30,7 @@ def test_reference_fields(calibration):
 def test_pose_fit_recovers_truth(target):
     cam = true_camera()
     rng = np.random.default_rng(3)
-    from runecal.calibrate import synthetic_observations
+    from runecal.observations import synthetic_observations
     from runecal.render import sample_poses
 
     rt = sample_poses(cam, target, 4, rng)

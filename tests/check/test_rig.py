@@ -6,14 +6,14 @@ import pytest
 from runecal.cli import main
 from runecal.render import sample_stereo_poses, sample_stereo_rig
 from runecal.stereo import RigParams, calibrate_rig, synthetic_rig_observations, write_rig
-from runecal.stereo.pipeline import rig_file_fields
+from runecal.stereo.results import rig_file_fields
 
 from .conftest import SIGMA, true_camera
 from .test_cli import ROOT, TARGET, _detections
 
 
 def _sides(cl, cr, rt_rl, target, seed, n=10):
-    from runecal.calibrate import Observations
+    from runecal.observations import Observations
 
     rng = np.random.default_rng(seed)
     poses = sample_stereo_poses(cl, cr, rt_rl, target, n, rng)
@@ -68,10 +68,10 @@ def test_rig_consistent_and_baseline_change(tmp_path, rig_file, target, capsys):
 
 def test_three_camera_rig_names_the_moved_camera(tmp_path, target, capsys):
     """A runecal rig file of 3 cameras; cam2 moved by 10 of its baseline sigmas -> exit 3, cam2 named."""
-    from runecal.calibrate import Observations
+    from runecal.observations import Observations
     from runecal.render import sample_poses
     from runecal.rig import MultiRig, MultiRigParams, calibrate_multi_rig, synthetic_frame_observations, write_multi_rig
-    from runecal.rig.pipeline import rig_file_fields as multi_fields
+    from runecal.rig.results import rig_file_fields as multi_fields
 
     cams = [true_camera().replace(name=n) for n in ("cam0", "cam1", "cam2")]
     rt = np.array([[0, 0, 0, 0, 0, 0], [0, 0.02, 0, -60.0, 0, 0], [0, -0.02, 0, 60.0, 0, 0]], float)

@@ -21,13 +21,13 @@ pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="real chessboard photo
 def test_mono_real(side, fx_cv, tmp_path):
     from runecal.camera import read_camera
     from runecal.chessboard.detect import ChessboardParams
-    from runecal.chessboard.pipeline import calibrate_chessboard
+    from runecal.workflows.chessboard import run_chessboard
 
     files = sorted(str(p) for p in DATA.glob(f"{side}*.jpg"))
-    out = calibrate_chessboard(files, "9x6", None, str(tmp_path / "cam.yaml"),
-                               det_params=ChessboardParams(method="classic"))
-    r = out["result"]
-    assert sum(bool(d) for d in out["detections"]) == 13
+    out = run_chessboard(files, "9x6", None, str(tmp_path / "cam.yaml"),
+                         det_params=ChessboardParams(method="classic"))
+    r = out.result
+    assert sum(bool(d) for d in out.detections) == 13
     assert 0.15 < r.rms_per_point_px < 0.30
     assert abs(r.rms_per_coordinate_px * np.sqrt(2) - r.rms_per_point_px) < 1e-12
     assert abs(r.camera.fx - fx_cv) < 2.0
@@ -35,21 +35,21 @@ def test_mono_real(side, fx_cv, tmp_path):
     cam = read_camera(tmp_path / "cam.yaml")
     assert np.allclose(cam.K, r.camera.K) and cam.extra["sigma_fx"] == pytest.approx(r.sigma["fx"])
     assert (tmp_path / "cam.cameramodel").is_file()
-    assert "1 square" in out["notes"][0]
+    assert "1 square" in out.notes[0]
 
 
 def test_stereo_real_does_not_depend_on_the_unit(tmp_path):
     """The same pairs and intrinsics with and without --square; lengths scale by the square."""
     import cv2
 
-    from runecal.chessboard.pipeline import calibrate_chessboard_stereo
+    from runecal.workflows.chessboard import run_chessboard_stereo
 
     L = sorted(str(p) for p in DATA.glob("left*.jpg"))
     R = sorted(str(p) for p in DATA.glob("right*.jpg"))
-    out = calibrate_chessboard_stereo(L, R, "9x6", None, str(tmp_path / "rig.yaml"), report=str(tmp_path / "rep"))
-    mm = calibrate_chessboard_stereo(L, R, "9x6", "25mm", None)
-    res, res_mm = out["rig_result"], mm["rig_result"]
-    assert res and len(out["pairs"]) == 13
+    out = run_chessboard_stereo(L, R, "9x6", None, str(tmp_path / "rig.yaml"), report=str(tmp_path / "rep"))
+    mm = run_chessboard_stereo(L, R, "9x6", "25mm", None)
+    res, res_mm = out.result, mm.result
+    assert res and len(out.pairs) == 13
     assert res.pair_used.sum() == res_mm.pair_used.sum() == 13
     np.testing.assert_allclose(res.rig.camera_left.K, res_mm.rig.camera_left.K, rtol=1e-7)
     np.testing.assert_allclose(res.rig.rt_right_left[3:] * 25.0, res_mm.rig.rt_right_left[3:], rtol=1e-6)

@@ -13,7 +13,7 @@ import pytest
 from runecal.camera import Camera, R_from_r, write_camera
 from runecal.render import Look, sample_stereo_poses, sample_stereo_rig, write_session
 from runecal.stereo import rotation_angle_deg
-from runecal.stereo.pipeline import stereo_inputs
+from runecal.workflows.stereo import run_stereo
 from runecal.targets import rune_board, write_target
 
 N_PAIRS = 6
@@ -46,12 +46,12 @@ def rendered(tmp_path_factory):
 
 def test_rendered_rig_recovers_truth_within_its_sigma(rendered):
     d, cl, cr, rt_rl = rendered
-    out = stereo_inputs([str(d / "left")], [str(d / "right")], str(d / "target.json"), str(d / "rig.yaml"),
-                        fix_intrinsics=(str(d / "left.yaml"), str(d / "right.yaml")), progress=False)
-    res = out["result"]
+    out = run_stereo([str(d / "left")], [str(d / "right")], str(d / "target.json"), str(d / "rig.yaml"),
+                     fix_intrinsics=(str(d / "left.yaml"), str(d / "right.yaml")), progress=False)
+    res = out.result
     assert res, res.reason
     # the pair the right camera missed still contributes its left dots
-    obs = out["observations"]
+    obs = out.observations
     assert len(obs.q_right[-1]) == 0 and len(obs.q_left[-1]) > 100
     assert res.pair_used[-1]
     b_true = float(np.linalg.norm(rt_rl[3:]))

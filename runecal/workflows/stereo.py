@@ -1,109 +1,103 @@
-"""The ``runecal stereo`` pipeline: pair images, detect, mono intrinsics, rig solve, files, report.
+"""The stereo workflow: pair images, detect, mono intrinsics, rig solve, files, report.
 
 Stages
 ------
 1. Pair the left and right images by name or order (:func:`runecal.stereo.pair_paths`), or
    read two ``detections.json`` files and pair their images the same way.
 2. Detect the target in every image (:func:`runecal.detect.detect_paths`; with the given
-   cameras when the intrinsics are fixed).
-3. Per-camera intrinsics: the mono stage (:func:`runecal.calibrate.calibrate`) on each
-   camera's views, or the given camera files (``--fix-intrinsics``).
+   cameras when the intrinsics are fixed) and read each camera's
+   :class:`~runecal.observations.Observations` (:func:`camera_observations`).
+3. Per-camera intrinsics: the mono stage (:func:`.mono.mono_stage`) on each camera's views, or
+   the given camera files (``--fix-intrinsics``).
 4. Joint rig solve (:func:`runecal.stereo.calibrate_rig`) over every dot seen by either camera.
-5. Rectification, ``rig.yaml``, exports, optional rectification maps and report.
+5. Rectification, ``rig.yaml``, mrcal models, exports, optional rectification maps and report.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..errors import CalibrationError, InputFileError
-from .observations import RigObservations, pair_paths
+from ..observations import Observations, observations_from_detections
+from ..stereo.observations import RigObservations, pair_paths
+from .mono import mono_stage
 
-__all__ = ["stereo_inputs", "views_from_detections"]
-
-
-class _Views:
-    """Per-camera observations in the shape ``calibrate``/``RigObservations.from_mono`` read."""
-
-    def __init__(self, point_index, q, image_size, names):
-        self.point_index = tuple(np.asarray(a, int).reshape(-1) for a in point_index)
-        self.q = tuple(np.asarray(a, float).reshape(-1, 2) for a in q)
-        self.image_size = tuple(int(v) for v in image_size)
-        self.names = tuple(str(n) for n in names)
+__all__ = ["StereoRun", "run_stereo", "camera_observations"]
 
 
-def views_from_detections(dets: Sequence[Any], side: str) -> _Views:
-    """Per-image dots from ``ImageDetections`` (one camera), in input order.
+@dataclass(frozen=True)
+class StereoRun:
+    """What one stereo calibration run did.
+
+    Attributes
+    ----------
+    result : RigResult
+    observations : RigObservations
+        Every pair's dots, both cameras.
+    cameras : (Observations, Observations)
+        Each camera's observations, one view per pair (empty where it saw nothing), with the
+        detection evidence.
+    mono : (CalibrationResult or None, CalibrationResult or None)
+        The mono stage of each camera (None with fixed intrinsics).
+    rectification : Rectification or None
+        None when the two image sizes differ.
+    summary : str
+    notes : tuple of str
+    written : tuple of str
+    timings_s : mapping str -> float, seconds
+        ``detect``, ``mono``, ``rig``, ``total``.
+    """
+
+    result: Any
+    observations: RigObservations
+    cameras: tuple
+    mono: tuple
+    rectification: Any
+    summary: str
+    notes: tuple
+    written: tuple
+    timings_s: Mapping[str, float]
+
+
+def camera_observations(dets: Sequence[Any], target, what: str) -> Observations:
+    """One camera's observations from its ``ImageDetections``, one view per image (empty when
+    the target was not found), in input order.
 
     Raises
     ------
     InputFileError
-        If no image could be read, or the images have different sizes.
+        If no image could be read, or the images have different sizes (``what`` names them).
     """
-    sizes = {tuple(d.size) for d in dets if not d.skipped and tuple(d.size) != (0, 0)}
-    if not sizes:
-        raise InputFileError(f"no readable {side} image")
-    if len(sizes) > 1:
-        raise InputFileError(f"the {side} images have different sizes: {sorted(sizes)}")
-    pi, q, names = [], [], []
-    for d in dets:
-        b = d.board
-        if b is None or not len(b):
-            pi.append(np.zeros(0, int))
-            q.append(np.zeros((0, 2)))
-        else:
-            pi.append(b.point_index)
-            q.append(b.xy)
-        names.append(d.path)
-    return _Views(pi, q, sizes.pop(), names)
+    try:
+        return observations_from_detections(dets, target, keep_empty=True)[0]
+    except InputFileError as e:
+        raise InputFileError(f"{what}: {e}") from None
 
 
-def _views_from_json(path: str, target, side: str) -> _Views:
-    from ..calibrate.observations import observations_from_detections
-    from ..detect.io import read_detections
+def _camera_from_json(path: str, target) -> Observations:
+    """One camera's observations from its ``detections.json``, views named by image path
+    (relative paths taken next to the file when they do not exist as given)."""
+    from ..detect import read_detections
 
     d = read_detections(path)
     try:
-        obs = observations_from_detections(d, target)
+        obs, _ = observations_from_detections(d, target)
     except ValueError as e:
         raise InputFileError(f"{path}: {e}") from None
     base = Path(path).parent
-    names = [n if Path(n).is_absolute() or Path(n).is_file() else str(base / n) for n in obs.names]
-    return _Views(obs.point_index, obs.q, obs.image_size, names)
+    return obs.with_names([n if Path(n).is_absolute() or Path(n).is_file() else str(base / n) for n in obs.names])
 
 
-def _subset(v: _Views, idx: Sequence[int]) -> _Views:
-    return _Views([v.point_index[i] for i in idx], [v.q[i] for i in idx], v.image_size, [v.names[i] for i in idx])
-
-
-def _mono(views: _Views, points: np.ndarray, model: str, side: str, sheet_size=None):
-    from ..calibrate import CalibrationParams, Observations, calibrate
-
-    keep = [i for i in range(len(views.q)) if len(views.q[i]) >= 12]
-    if len(keep) < 3:
-        raise CalibrationError(f"{side} camera: only {len(keep)} images with 12 or more dots; "
-                               "mono calibration needs at least 3 (or give --fix-intrinsics)")
-    obs = Observations(point_index=tuple(views.point_index[i] for i in keep), q=tuple(views.q[i] for i in keep),
-                       image_size=views.image_size, names=tuple(views.names[i] for i in keep))
-    # the mono stage has no opencv4: its opencv5 start is truncated to k1 k2 p1 p2 by the rig
-    # solve (lens_model), which then refines the four coefficients jointly
-    try:
-        res = calibrate(obs, points, CalibrationParams(model="opencv5" if model == "opencv4" else model),
-                        sheet_size=sheet_size)
-    except CalibrationError as e:
-        raise CalibrationError(f"{side} camera: {e}") from None
-    return res
-
-
-def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, output: str,
-                  fix_intrinsics: tuple[str, str] | None = None, model: str = "opencv5", pair_by: str = "auto",
-                  report: str | None = None, exports: tuple[str, ...] = (), maps: bool = False,
-                  alpha: float = 0.0, jobs: int = 1, progress: bool = True, rig_params=None,
-                  argv: list[str] | None = None, focal: float | None = None) -> dict:
+def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, output: str,
+               fix_intrinsics: tuple[str, str] | None = None, model: str = "opencv5", pair_by: str = "auto",
+               report: str | None = None, exports: tuple[str, ...] = (), maps: bool = False,
+               alpha: float = 0.0, jobs: int = 1, progress: bool = True, rig_params=None,
+               argv: list[str] | None = None, focal: float | None = None) -> StereoRun:
     """Run the whole stereo pipeline (see the module docstring).
 
     Parameters
@@ -134,8 +128,7 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
 
     Returns
     -------
-    dict with ``result`` (RigResult), ``observations`` (RigObservations), ``rectification``,
-    ``summary`` (str), ``notes`` (list of str), ``written`` (list of str), ``timings_s``.
+    StereoRun
 
     Raises
     ------
@@ -148,10 +141,11 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
 
     from .. import __version__
     from ..camera import read_camera
+    from ..stereo.geometry import RectifyParams, rectify, rectify_maps
+    from ..stereo.results import rig_file_fields, summary_text
+    from ..stereo.rig import write_rig, write_ros_camera_info_pair
+    from ..stereo.solve import RigParams, calibrate_rig
     from ..targets.model import read_target
-    from .geometry import RectifyParams, rectify, rectify_maps
-    from .rig import write_rig, write_ros_camera_info_pair
-    from .solve import RigParams, calibrate_rig
 
     for e in exports:
         if e not in ("ros", "kalibr"):
@@ -177,15 +171,15 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     if jl or jr:
         if not (len(jl) == len(left) == 1 and len(jr) == len(right) == 1):
             raise ValueError("give one detections.json per camera, or images/folders for both")
-        vl, vr = _views_from_json(jl[0], target, "left"), _views_from_json(jr[0], target, "right")
+        vl, vr = _camera_from_json(jl[0], target), _camera_from_json(jr[0], target)
         pairs, unpaired = pair_paths(vl.names, vr.names, pair_by)
         il = {n: i for i, n in enumerate(vl.names)}
         ir = {n: i for i, n in enumerate(vr.names)}
-        vl = _subset(vl, [il[a] for a, _ in pairs])
-        vr = _subset(vr, [ir[b] for _, b in pairs])
+        vl = vl.select_views([il[a] for a, _ in pairs])
+        vr = vr.select_views([ir[b] for _, b in pairs])
     else:
-        from ..detect.pipeline import detect_paths
-        from ..workflows.files import list_images
+        from ..detect import detect_paths
+        from .files import list_images
 
         fl, fr = list_images(list(left)), list_images(list(right))
         if not fl or not fr:
@@ -201,7 +195,7 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
         for d in dl + dr:
             if not d:
                 notes.append(f"{d.path}: {d.reason or 'no tag found'}")
-        vl, vr = views_from_detections(dl, "left"), views_from_detections(dr, "right")
+        vl, vr = camera_observations(dl, target, "the left images"), camera_observations(dr, target, "the right images")
     notes += [f"{u}: no partner image, ignored" for u in unpaired]
     if not pairs:
         raise InputFileError("no left/right image pairs")
@@ -219,8 +213,9 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
     t1 = time.perf_counter()
     mono = [None, None]
     if cams is None:
-        mono = [_mono(vl, points, model, "left", target.sheet_size),
-                _mono(vr, points, model, "right", target.sheet_size)]
+        hint = "(or give --fix-intrinsics)"
+        mono = [mono_stage(vl, points, model, "left camera", hint, target.sheet_size),
+                mono_stage(vr, points, model, "right camera", hint, target.sheet_size)]
         cams = (mono[0].camera, mono[1].camera)
         # both cameras saw the same physical sheet: the rig uses the better-determined estimate
         # of its print scale and shape (the camera that kept more dots)
@@ -287,8 +282,8 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
             except ValueError as e:
                 notes.append(f"ROS export skipped: {e}")
     if "kalibr" in exports:
-        from .rig import kalibr_camchain
         from ..fileio import write_text
+        from ..stereo.rig import kalibr_camchain
 
         try:
             text, note = kalibr_camchain(rig)
@@ -310,59 +305,12 @@ def stereo_inputs(left: Sequence[str], right: Sequence[str], target_path: str, o
                                     size=np.array(rect.size), runecal=__version__)
         written.append(str(p))
     if report:
-        from .report import write_report
+        from ..stereo.report import write_report
 
         written.append(str(write_report(report, res, obs, rect, pairs=pairs, points=points, mono=mono,
                                         inputs=extra["inputs"])))
     timings["total"] = time.perf_counter() - t0
-    return {"result": res, "observations": obs, "rectification": rect, "summary": summary_text(res, obs),
-            "notes": notes, "written": written, "timings_s": timings}
+    return StereoRun(result=res, observations=obs, cameras=(vl, vr), mono=tuple(mono), rectification=rect,
+                     summary=summary_text(res, obs), notes=tuple(notes), written=tuple(written), timings_s=timings)
 
 
-def rig_file_fields(res) -> dict[str, Any]:
-    """The RMS, sigma and evidence fields ``rig.yaml`` records for a :class:`RigResult`."""
-    return {
-        "rms_per_point_px": res.rms_per_point_px,
-        "rms_per_coordinate_px": res.rms_per_coordinate_px,
-        "rms_definition": "per point: sqrt(mean |q - q_hat|^2) over inlier dots of both cameras (OpenCV's); "
-                          "per coordinate: that / sqrt(2) (mrcal's)",
-        "rms_per_point_px_1": res.rms_per_point_left_px,
-        "rms_per_point_px_2": res.rms_per_point_right_px,
-        "epipolar_rms_px": res.epipolar_rms_px,
-        "epipolar_definition": "RMS over inlier dots seen by both cameras of the distance to the epipolar line "
-                               "of the match, in both images, distortion removed",
-        "noise_sigma_px": res.sigma_px,
-        "sigma_baseline_mm": res.sigma_baseline_mm,
-        "sigma_T_mm": res.sigma_translation_mm.reshape(3, 1),
-        "sigma_rotation_deg": res.sigma_rotation_deg,
-        "sigma_rotation_axes_deg": res.sigma_rotation_axes_deg.reshape(3, 1),
-        "sigma_intrinsics_1": res.sigma_intrinsics_left.reshape(-1, 1),
-        "sigma_intrinsics_2": res.sigma_intrinsics_right.reshape(-1, 1),
-        "sigma_intrinsics_order": "fx fy cx cy then the distortion coefficients (OpenCV order); 0 when fixed",
-        "n_pairs": int(len(res.pair_used)),
-        "n_pairs_used": int(res.pair_used.sum()),
-        "n_dots_rejected": int(res.rejected_dots),
-    }
-
-
-def summary_text(res, obs: RigObservations) -> str:
-    """Human-readable summary printed by the CLI."""
-    cl, cr = res.camera_left, res.camera_right
-    sl, sr = res.sigma_intrinsics_left, res.sigma_intrinsics_right
-    lines = [res.summary()]
-    for side, cam, s in (("left ", cl, sl), ("right", cr, sr)):
-        lines.append(f"{side}: fx {cam.fx:.3f} +- {s[0]:.3f}  fy {cam.fy:.3f} +- {s[1]:.3f}  "
-                     f"cx {cam.cx:.3f} +- {s[2]:.3f}  cy {cam.cy:.3f} +- {s[3]:.3f}  dist "
-                     + " ".join(f"{d:.5f}" for d in cam.dist))
-    t = res.rt_right_left
-    lines.append("R (left -> right), Rodrigues deg: " + " ".join(f"{np.degrees(v):.5f}" for v in t[:3])
-                 + "  +- " + " ".join(f"{v:.5f}" for v in res.sigma_rotation_axes_deg))
-    lines.append("T (left -> right), mm: " + " ".join(f"{v:.4f}" for v in t[3:])
-                 + "  +- " + " ".join(f"{v:.4f}" for v in res.sigma_translation_mm))
-    lines.append("pair                                   used  dots L/R  RMS L/R px/point  epipolar px")
-    for v in range(obs.n_pairs):
-        c = obs.counts()[v]
-        rl, rr = res.pair_rms_per_point_px[v]
-        lines.append(f"{obs.names[v][:38]:38s} {'yes' if res.pair_used[v] else 'no ':4s} {c[0]:4d}/{c[1]:<4d} "
-                     f"{rl:7.3f}/{rr:<7.3f} {res.pair_epipolar_rms_px[v]:8.3f}")
-    return "\n".join(lines) + "\n"

@@ -1,112 +1,92 @@
-"""End to end: images (or detections.json) -> observations -> calibration -> files and report.
+"""The mono workflow: images (or detections.json) -> observations -> calibration -> files.
 
-The thin ``runecal calibrate`` and ``runecal demo`` commands call :func:`calibrate_inputs` /
-:func:`calibrate_detections`.
+Stages
+------
+1. Inputs: one ``detections.json`` (:func:`runecal.detect.read_detections`), or images and
+   folders (:func:`.files.list_images`) detected twice (:func:`detect_two_pass`: without a
+   camera, with a lens scan when that reads too little, then again with the first pass's rough
+   calibration).
+2. Observations: :func:`runecal.observations.observations_from_detections`, doubtful tags
+   verified by :func:`runecal.calibrate.checks.tags_to_drop`.
+3. Calibration: :func:`calibrate_observations` (degeneracy checks,
+   :func:`runecal.calibrate.calibrate` with the image re-localisation loop of
+   :mod:`runecal.loop` when the images are readable, rejection clusters).
+4. Outputs, written together (:class:`runecal.fileio.OutputSet`): camera.yaml / .json /
+   .cameramodel, the exports and the HTML report (:mod:`runecal.calibrate.export`,
+   :mod:`runecal.calibrate.report`).
+
+:func:`run_mono` chains them and returns a :class:`MonoRun`; ``runecal calibrate`` and
+``runecal demo`` print it.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..calibrate.solve import CalibrationParams, CalibrationResult, calibrate
 from ..errors import CalibrationError, InputFileError
-from .observations import Observations, observations_from_detections
-from .solve import CalibrationParams, CalibrationResult, calibrate
+from ..observations import Observations, WeightSummary, observations_from_detections
 
-__all__ = ["observations_from_image_detections", "detect_two_pass", "read_fully", "second_pass_better", "calibrate_detections",
-           "calibrate_inputs"]
+__all__ = ["MonoRun", "run_mono", "detect_two_pass", "lens_scan", "read_fully", "second_pass_better",
+           "detections_observations", "calibrate_observations", "mono_stage", "status_line", "LENS_SCAN_KAPPA",
+           "LENS_SCAN_MIN_VIEWS"]
 
 
-def observations_from_image_detections(dets: Sequence, target) -> tuple[Observations, list[str], list[str]]:
-    """Observations from ``runecal.detect`` results (one per image).
+@dataclass(frozen=True)
+class MonoRun:
+    """What one mono calibration run did.
 
-    Returns
-    -------
+    Attributes
+    ----------
+    result : CalibrationResult
+        Its ``observations`` carry the detection evidence and the robust stage's weights.
     observations : Observations
-        Only images where the target was found.
-    paths : list of str
-        Their paths, in the same order.
-    notes : list of str
-        One line per image left out, with the detector's reason.
+        The observations calibrated (detector's centres, before re-localisation).
+    target : runecal.targets.model.Target
+    image_paths : tuple of str
+        The image of each view (resolved next to a detections.json).
+    weights : WeightSummary
+        Points the robust stage down-weighted or rejected (from ``result.observations``).
+    summary : str
+        The printed summary (estimate with sigmas, RMS, iterations, rejections, warnings).
+    notes : tuple of str
+        Images or tags left out and stages skipped, with the reason.
+    written : tuple of str
+        Files and folders written.
+    timings_s : mapping str -> float, seconds
+        ``detect``, ``calibrate``, ``total``.
     """
-    from .checks import tags_to_drop
 
-    pi, qs, qe, names, notes, sizes = [], [], [], [], [], set()
-    for d in dets:
-        b = getattr(d, "board", None)
-        if not d or b is None or len(b) == 0:
-            notes.append(f"{d.path}: no target found ({d.reason or 'no dots'})")
-            continue
-        ok = np.all(np.isfinite(b.xy), axis=1)
-        # RUNE-43 tags read with many corrected errors only when the geometry confirms them
-        evid = [(t.family, t.id, t.errors, getattr(t, "guided", False), t.dot_index, t.xy) for t in d.tags]
-        for k, why in tags_to_drop(evid, target.points, getattr(d, "camera", None)):
-            ok &= ~np.isin(np.asarray(b.point_index), np.asarray(d.tags[k].dot_index))
-            notes.append(f"{d.path}: {why}")
-        if not ok.any():
-            notes.append(f"{d.path}: no target dots left")
-            continue
-        idx = np.asarray(b.point_index)[ok]
-        _, first = np.unique(idx, return_index=True)
-        pi.append(idx[first])
-        qs.append(np.asarray(b.xy)[ok][first])
-        qe.append(np.asarray(b.xy_ellipse)[ok][first])
-        names.append(d.path)
-        sizes.add(tuple(d.size))
-    if not names:
-        raise CalibrationError("the target was found in no image" + (f" ({notes[0]})" if notes else ""))
-    if len(sizes) > 1:
-        raise InputFileError(f"images of one calibration must share one size, got {sorted(sizes)}")
-    obs = Observations(point_index=tuple(pi), q=tuple(qs), image_size=sizes.pop(), names=tuple(names),
-                       q_ellipse=tuple(qe))
-    return obs, names, notes
+    result: CalibrationResult
+    observations: Observations
+    target: object
+    image_paths: tuple
+    weights: WeightSummary
+    summary: str
+    notes: tuple
+    written: tuple
+    timings_s: Mapping[str, float]
 
 
-def _drop_unverified_tags(doc: dict, target) -> list[str]:
-    """Remove from a detections.json document (in place) the dots of tags that
-    :func:`.checks.tags_to_drop` rejects; one note per tag removed."""
-    from ..camera import Camera
-    from .checks import tags_to_drop
+def detections_observations(dets: Sequence, target) -> tuple[Observations, list[str]]:
+    """Observations of the images where the target was found, from ``runecal.detect``
+    results (one per image), doubtful tags verified; one note per image or tag left out.
 
-    notes = []
-    for im in doc.get("images", []):
-        evid, keep = [], []
-        for tag in im.get("tags", []):
-            ti = target.tag_index(tag.get("family"), int(tag.get("id", -1)))
-            dots = tag.get("dots", [])
-            if ti is None:
-                continue
-            k = [target.dot_index(ti, int(x["layer"]), int(x["sector"])) for x in dots]
-            xy = [x["xy"] if x.get("xy") is not None else [np.nan, np.nan] for x in dots]
-            m = [j for j, v in enumerate(k) if v is not None]
-            evid.append((tag["family"], int(tag["id"]), int(tag.get("errors", 0)), bool(tag.get("guided", False)),
-                         np.array([k[j] for j in m], int), np.array([xy[j] for j in m], float).reshape(-1, 2)))
-            keep.append(tag)
-        cam = None
-        c = im.get("camera")
-        if isinstance(c, dict) and c.get("K") is not None:
-            try:
-                cam = Camera(K=np.array(c["K"], float), dist=np.array(c.get("dist", []), float), size=tuple(c["size"]))
-            except (KeyError, TypeError, ValueError):
-                cam = None
-        drop = tags_to_drop(evid, target.points, cam)
-        if not drop:
-            continue
-        gone = set()
-        for k, why in drop:
-            gone |= set(evid[k][4].tolist())
-            notes.append(f"{im.get('path', '?')}: {why}")
-            keep[k]["dots"] = []
-        b = im.get("board")
-        if isinstance(b, dict) and b.get("point_index") is not None:
-            sel = [j for j, p in enumerate(b["point_index"]) if int(p) not in gone]
-            for key in ("point_index", "xy", "xy_ellipse"):
-                if b.get(key) is not None:
-                    b[key] = [b[key][j] for j in sel]
-    return notes
+    Raises
+    ------
+    CalibrationError
+        If the target was found in no image.
+    InputFileError
+        If the images have different sizes.
+    """
+    from ..calibrate.checks import tags_to_drop
+
+    return observations_from_detections(dets, target, drop_tags=tags_to_drop, keep_empty=False)
 
 
 def second_pass_better(n_tags_1: int, n_dots_1: int, n_tags_2: int, n_dots_2: int) -> bool:
@@ -129,9 +109,9 @@ def _trial_camera(focal: float, size, kappa: float):
     """The detector's camera-less pinhole guess with a radial k1 of ``kappa`` half-width units."""
     from dataclasses import replace
 
-    from ..detect.pipeline import _pinhole
+    from ..detect.s05_focal import pinhole_camera
 
-    return replace(_pinhole(focal, size), dist=np.array([kappa * (focal / (size[0] / 2.0)) ** 2, 0, 0, 0, 0]),
+    return replace(pinhole_camera(focal, size), dist=np.array([kappa * (focal / (size[0] / 2.0)) ** 2, 0, 0, 0, 0]),
                    name=f"lens scan k1 = {kappa:+.2f} (half-width units)")
 
 
@@ -226,7 +206,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     """
     from dataclasses import replace
 
-    from ..detect.pipeline import DetectParams, detect_paths, redetect_paths
+    from ..detect import DetectParams, detect_paths
+    from ..detect.pipeline import redetect_paths
 
     dp = DetectParams()
     fast = replace(dp, rings=replace(dp.rings, max_failures=2))
@@ -243,14 +224,14 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     if not todo:
         return dets, notes
     try:
-        obs, _, _ = observations_from_image_detections(dets, target)
-        _status(f"calibrate: rough solve for the second detection pass ({obs.n_views} views)", progress)
+        obs, _ = detections_observations(dets, target)
+        status_line(f"calibrate: rough solve for the second detection pass ({obs.n_views} views)", progress)
         rough = calibrate(obs, target.points, replace(params, max_iterations=0), sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
         return dets, notes
     finally:
-        _status("", progress)
+        status_line("", progress)
     cam = rough.camera
     n_full = len(todo)
     if skip_full:
@@ -276,7 +257,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     return dets, notes
 
 
-def _status(text: str, enabled: bool) -> None:
+def status_line(text: str, enabled: bool) -> None:
     """One transient status line on stderr when it is a terminal ('' clears it)."""
     import sys
 
@@ -285,9 +266,9 @@ def _status(text: str, enabled: bool) -> None:
         sys.stderr.flush()
 
 
-def calibrate_detections(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
-                         jobs: int = 1, progress: bool = False,
-                         responses: Sequence[str] | None = None) -> tuple[CalibrationResult, list[str]]:
+def calibrate_observations(obs: Observations, target, params: CalibrationParams, image_paths: Sequence[str] | None,
+                           jobs: int = 1, progress: bool = False,
+                           responses: Sequence[str] | None = None) -> tuple[CalibrationResult, list[str]]:
     """Calibrate, with the image re-localisation loop when the images are readable.
 
     ``responses``: each view's tone response as its detection chose it (undone by the loop's
@@ -298,12 +279,13 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
     Raises
     ------
     DegenerateSessionError
-        When the views cannot determine the model (:func:`.checks.session_degeneracy` before
-        the solve, :func:`.checks.solution_degeneracy` after it): identical views, a
+        When the views cannot determine the model
+        (:func:`runecal.calibrate.checks.session_degeneracy` before the solve,
+        :func:`runecal.calibrate.checks.solution_degeneracy` after it): identical views, a
         rank-deficient problem, a focal length whose sigma exceeds 10 % of itself.
     """
+    from ..calibrate.checks import session_degeneracy, solution_degeneracy
     from ..errors import DegenerateSessionError
-    from .checks import session_degeneracy, solution_degeneracy
 
     why = session_degeneracy(obs, target.points, focal_given=params.focal is not None)
     if why:
@@ -312,21 +294,21 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
     reloc = None
     if params.max_iterations > 0:
         if image_paths is not None and all(Path(p).is_file() for p in image_paths):
-            from .relocalize import image_relocalizer
+            from ..loop import image_relocalizer
 
             reloc = image_relocalizer(list(image_paths), target, obs, jobs=jobs, progress=progress,
                                       responses=responses)
         else:
             notes.append("images not readable: re-localisation loop skipped (calibrated on the detected centres)")
-    _status(f"calibrate: solving ({obs.n_views} views, {params.model})", progress)
+    status_line(f"calibrate: solving ({obs.n_views} views, {params.model})", progress)
     try:
         result = calibrate(obs, target.points, params, relocalize=reloc, sheet_size=target.sheet_size)
     finally:
-        _status("", progress)
+        status_line("", progress)
     why = solution_degeneracy(result.sigma, result.camera)
     if why:
         raise DegenerateSessionError(f"degenerate session: {why}")
-    from .rejections import rejection_cluster_warnings
+    from ..calibrate.rejections import rejection_cluster_warnings
 
     clustered = rejection_cluster_warnings(result, target.points)
     if clustered:  # rejections piled up in one region: a systematic misfit, said as a warning
@@ -336,27 +318,62 @@ def calibrate_detections(obs: Observations, target, params: CalibrationParams, i
     return result, notes
 
 
-def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model: str = "opencv5",
-                     iterations: int = 5, focal: float | None = None, jobs: int = 1, k_sigma: float = 4.0,
-                     deformation: str = "auto", measured_scale: float | None = None,
-                     report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
-                     argv: list[str] | None = None, truth=None, two_pass: bool = True,
-                     camera_name: str | None = None) -> dict:
-    """The ``runecal calibrate`` pipeline.
+def mono_stage(obs: Observations, points: np.ndarray, model: str, who: str, hint: str,
+               sheet_size=None) -> CalibrationResult:
+    """One camera of a rig calibrated alone (no re-localisation loop): the start of a rig solve.
+
+    Views with fewer than 12 points are left out; ``opencv4`` is solved as ``opencv5``, whose
+    start the rig solve truncates to k1 k2 p1 p2 and refines jointly.
+
+    Parameters
+    ----------
+    obs : Observations
+        The camera's views (empty ones allowed).
+    points : (P, 3) float, mm, board frame
+    model : str
+    who, hint : str
+        Error texts: the camera (``"left camera"``) and what else the user can do.
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 3 usable views, or the solve fails (the message names ``who``).
+    """
+    keep = [i for i in range(obs.n_views) if len(obs.q[i]) >= 12]
+    if len(keep) < 3:
+        raise CalibrationError(f"{who}: only {len(keep)} images with 12 or more dots; mono calibration needs at "
+                               f"least 3 {hint}")
+    try:
+        return calibrate(obs.select_views(keep), points,
+                         CalibrationParams(model="opencv5" if model == "opencv4" else model), sheet_size=sheet_size)
+    except CalibrationError as e:
+        raise CalibrationError(f"{who}: {e}") from None
+
+
+def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = "opencv5",
+             iterations: int = 5, focal: float | None = None, jobs: int = 1, k_sigma: float = 4.0,
+             deformation: str = "auto", measured_scale: float | None = None,
+             report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
+             argv: list[str] | None = None, truth=None, two_pass: bool = True,
+             camera_name: str | None = None) -> MonoRun:
+    """The ``runecal calibrate`` workflow (see the module docstring).
 
     With ``two_pass`` (default) and images as input, detection runs twice (see
     :func:`detect_two_pass`): once without a camera, then again, in every image, with the camera
     calibrated from the first pass.
 
-    Returns
-    -------
-    dict with ``result`` (CalibrationResult), ``summary`` (str), ``notes`` (list of str),
-    ``written`` (list of paths) and ``timings_s`` (dict).
+    Raises
+    ------
+    InputFileError, ValueError
+        Bad inputs (not a RUNE target, no images, a malformed detections file).
+    CalibrationError
+        When the views cannot determine the camera.
     """
+    from ..calibrate.checks import tags_to_drop
+    from ..calibrate.export import write_outputs
+    from ..calibrate.report import summary_text, write_report
     from ..fileio import OutputSet
     from ..targets.model import read_target
-    from .export import write_outputs
-    from .report import summary_text, write_report
 
     target = read_target(target_path)
     if target.kind != "rune":
@@ -370,17 +387,17 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
     if jsons:
         if len(jsons) != len(inputs) or len(jsons) > 1:
             raise ValueError("give either one detections.json or images/folders, not both")
-        from ..detect.io import read_detections
+        from ..detect import read_detections
 
         d = read_detections(jsons[0])
         try:
-            notes += _drop_unverified_tags(d, target)
-            obs = observations_from_detections(d, target)
+            obs, n0 = observations_from_detections(d, target, drop_tags=tags_to_drop)
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise InputFileError(f"{jsons[0]}: malformed detections file ({type(e).__name__}: {e})") from None
+        notes += n0
         keep = [v for v in range(obs.n_views) if len(obs.q[v])]
         notes += [f"{obs.names[v]}: no target dots in detections" for v in range(obs.n_views) if not len(obs.q[v])]
-        obs = obs.select([np.ones(len(a), bool) for a in obs.q], views=keep)
+        obs = obs.select_views(keep)
         base = Path(jsons[0]).parent
         paths = [p if Path(p).is_absolute() or Path(p).is_file() else str(base / p) for p in obs.names]
         # the tone response each image was detected with (older files: linear)
@@ -388,8 +405,8 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         by_name = {str(im.get("path")): im.get("response") or "linear" for im in images if isinstance(im, dict)}
         responses = [by_name.get(str(n), "linear") for n in obs.names]
     else:
-        from ..detect.pipeline import detect_paths
-        from ..workflows.files import list_images
+        from ..detect import detect_paths
+        from .files import list_images
 
         files = list_images(list(inputs))
         if not files:
@@ -400,16 +417,17 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
             notes += n1
         else:
             dets = detect_paths(files, target, camera=None, focal=focal, jobs=jobs, progress=progress)
-        obs, paths, n2 = observations_from_image_detections(dets, target)
+        obs, n2 = detections_observations(dets, target)
+        paths = list(obs.names)
         notes += n2
         by_path = {str(d.path): getattr(d, "response", "linear") for d in dets}
         responses = [by_path.get(str(p), "linear") for p in paths]
     t_det = time.perf_counter() - t0
-    result, n3 = calibrate_detections(obs, target, params, paths, jobs=jobs, progress=progress,
-                                      responses=responses)
+    result, n3 = calibrate_observations(obs, target, params, paths, jobs=jobs, progress=progress,
+                                        responses=responses)
     notes += n3
     t_cal = time.perf_counter() - t0 - t_det
-    inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": notes}
+    inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": list(notes)}
     # every output (camera files, exports, report) is one set: written to temporaries, then
     # renamed together; a failure anywhere leaves the previous outputs as they were
     with OutputSet() as oset:
@@ -419,6 +437,7 @@ def calibrate_inputs(inputs: Sequence[str], target_path: str, output: str, model
         oset.commit()
     notes += [f"--export {k} skipped: {v}" for k, v in out["skipped"].items()]
     written = list(out["written"]) + ([str(index)] if index else [])
-    return {"result": result, "summary": summary_text(result, truth), "notes": notes, "written": written,
-            "timings_s": {"detect": t_det, "calibrate": t_cal, "total": time.perf_counter() - t0},
-            "observations": obs, "target": target}
+    return MonoRun(result=result, observations=obs, target=target, image_paths=tuple(paths),
+                   weights=result.observations.weight_summary(), summary=summary_text(result, truth),
+                   notes=tuple(notes), written=tuple(written),
+                   timings_s={"detect": t_det, "calibrate": t_cal, "total": time.perf_counter() - t0})

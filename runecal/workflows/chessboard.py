@@ -1,29 +1,97 @@
-"""The chessboard path end to end: images -> corners -> runecal's calibration -> files and report.
+"""The chessboard workflows: images -> corners -> runecal's calibration -> files and report.
 
-Stages: 1. :func:`~runecal.chessboard.detect.detect_chessboard_files` (SB with the accuracy flag,
-classic + ``cornerSubPix`` as fallback, canonical corner order); 2.
-:func:`~runecal.chessboard.detect.chessboard_observations`; 3. the RUNE path's own
-:func:`runecal.calibrate.calibrate` (Zhang, mrcal refinement, k-sigma rejection, covariance),
-without its re-localisation stage (that re-measures RUNE dots; chessboard corners are already
-refined by the detector); 4. its writers (camera.yaml / .json / .cameramodel) and HTML report.
-Stereo pairs go on to :func:`runecal.stereo.calibrate_rig` seeded with the two mono results.
+Stages: 1. :func:`runecal.chessboard.detect_chessboard_files` (classic + ``cornerSubPix``, SB
+with the accuracy flag where it finds nothing, canonical corner order); 2.
+:func:`runecal.chessboard.chessboard_observations` (:class:`~runecal.observations.Observations`
+without detection evidence); 3. the RUNE path's own :func:`runecal.calibrate.calibrate` (Zhang,
+mrcal refinement, k-sigma rejection, covariance), without its re-localisation stage (that
+re-measures RUNE dots; chessboard corners are already refined by the detector); 4. its writers
+(camera.yaml / .json / .cameramodel) and HTML report (:func:`run_chessboard`). Stereo pairs go
+on to :func:`runecal.stereo.calibrate_rig` seeded with the two mono results and ``runecal
+stereo``'s writers (:func:`run_chessboard_stereo`).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
-
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..chessboard import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,
+                          detect_chessboard_files)
 from ..errors import CalibrationError, DetectionError
-from .detect import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,
-                     detect_chessboard_files)
+from ..observations import Observations, WeightSummary
 
-__all__ = ["detections_summary", "calibrate_chessboard", "calibrate_chessboard_stereo", "square_note",
-           "chessboard_target", "with_rejection_warnings"]
+__all__ = ["ChessboardRun", "ChessboardStereoRun", "run_chessboard", "run_chessboard_stereo", "detections_summary",
+           "square_note", "chessboard_target", "with_rejection_warnings"]
+
+
+@dataclass(frozen=True)
+class ChessboardRun:
+    """What one mono chessboard calibration run did.
+
+    Attributes
+    ----------
+    result : CalibrationResult
+    observations : Observations
+        The corners of the images where the board was found (no detection evidence: NaN / -1).
+    detections : tuple of ChessboardDetection
+        One per image, found or not (with the reason).
+    target : Target
+        The chessboard (its length unit in ``meta["square_unit"]``).
+    weights : WeightSummary
+        Corners the robust stage down-weighted or rejected.
+    summary : str
+    notes : tuple of str
+    written : tuple of str
+    timings_s : mapping str -> float, seconds
+        ``total``.
+    """
+
+    result: Any
+    observations: Observations
+    detections: tuple
+    target: Any
+    weights: WeightSummary
+    summary: str
+    notes: tuple
+    written: tuple
+    timings_s: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class ChessboardStereoRun:
+    """What one stereo chessboard calibration run did.
+
+    Attributes
+    ----------
+    result : RigResult
+    observations : RigObservations
+    mono : (CalibrationResult or None, CalibrationResult or None)
+        Each camera's mono calibration (None with given camera files).
+    detections : (tuple, tuple) of ChessboardDetection
+        Left and right, one per paired image.
+    pairs : tuple of (str, str)
+    target : Target
+    rectification : Rectification or None
+    summary : str
+    notes : tuple of str
+    written : tuple of str
+    """
+
+    result: Any
+    observations: Any
+    mono: tuple
+    detections: tuple
+    pairs: tuple
+    target: Any
+    rectification: Any
+    summary: str
+    notes: tuple
+    written: tuple
 
 
 def square_note(target) -> str:
@@ -57,7 +125,7 @@ def detections_summary(dets: Sequence[ChessboardDetection]) -> str:
 
 
 def _list(inputs: Sequence[str]) -> list[str]:
-    from ..workflows.files import list_images
+    from .files import list_images
 
     files = list_images(list(inputs))
     if not files:
@@ -80,8 +148,8 @@ def chessboard_target(board: str | None = None, square: str | None = None, targe
     TargetFileError
         A target file that is not a chessboard.
     """
+    from ..chessboard import parse_board
     from ..errors import TargetFileError
-    from .detect import parse_board
 
     if target is None:
         if board is None:
@@ -124,14 +192,14 @@ def _mono(files, target, det_params, model, k_sigma, jobs=1, progress=False, foc
     if why:
         raise DegenerateSessionError(f"degenerate session: {why}")
     if progress:
-        from ..calibrate.pipeline import _status
+        from .mono import status_line
 
-        _status(f"chessboard: solving ({obs.n_views} views, {model})", progress)
+        status_line(f"chessboard: solving ({obs.n_views} views, {model})", progress)
     try:
         result = calibrate(obs, target.points, params, sheet_size=target.sheet_size)
     finally:
         if progress:
-            _status("", progress)
+            status_line("", progress)
     return dets, obs, with_rejection_warnings(result, target.points)
 
 
@@ -146,12 +214,12 @@ def with_rejection_warnings(result, points):
     return dataclasses.replace(result, warnings=tuple(result.warnings) + tuple(extra)) if extra else result
 
 
-def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str | None, output: str | None,
-                         model: str = "opencv5", k_sigma: float = 4.0,
-                         det_params: ChessboardParams = ChessboardParams(), report: str | None = None,
-                         argv: list[str] | None = None, target=None, jobs: int = 1, progress: bool = False,
-                         exports: tuple[str, ...] = (), camera_name: str | None = None,
-                         focal: float | None = None) -> dict:
+def run_chessboard(inputs: Sequence[str], board: str | None, square: str | None, output: str | None,
+                   model: str = "opencv5", k_sigma: float = 4.0,
+                   det_params: ChessboardParams = ChessboardParams(), report: str | None = None,
+                   argv: list[str] | None = None, target=None, jobs: int = 1, progress: bool = False,
+                   exports: tuple[str, ...] = (), camera_name: str | None = None,
+                   focal: float | None = None) -> ChessboardRun:
     """Mono calibration from chessboard images (the ``runecal chessboard`` pipeline).
 
     Parameters
@@ -185,8 +253,7 @@ def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str |
 
     Returns
     -------
-    dict with ``result`` (CalibrationResult), ``detections``, ``target``, ``summary`` (str),
-    ``notes`` (list of str), ``written`` (list of str), ``timings_s``.
+    ChessboardRun
 
     Raises
     ------
@@ -195,10 +262,8 @@ def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str |
     CalibrationError
         If the calibration cannot be done (too few views, ...).
     """
-    from ..calibrate.export import write_outputs
+    from ..calibrate.export import model_export_refusal, write_outputs
     from ..calibrate.report import summary_text, write_report
-
-    from ..calibrate.export import model_export_refusal
 
     for e in exports:
         why = model_export_refusal(model, e)
@@ -240,8 +305,9 @@ def calibrate_chessboard(inputs: Sequence[str], board: str | None, square: str |
                 _mm_keys_to_squares(Path(w))
     summary = detections_summary(dets) + summary_text(
         result, points="corners", length_unit="squares" if target.meta.get("square_unit") == "square" else "mm")
-    return {"result": result, "detections": dets, "target": target, "summary": summary, "notes": notes,
-            "written": written, "timings_s": {"total": t_det_cal}, "observations": obs}
+    return ChessboardRun(result=result, observations=obs, detections=tuple(dets), target=target,
+                         weights=result.observations.weight_summary(), summary=summary, notes=tuple(notes),
+                         written=tuple(written), timings_s={"total": t_det_cal})
 
 
 def _mm_keys_to_squares(path: Path) -> None:
@@ -262,16 +328,16 @@ def _mm_keys_to_squares(path: Path) -> None:
     write_text(path, text)
 
 
-def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str | None, square: str | None,
-                                output: str | None, model: str = "opencv5", k_sigma: float = 4.0,
-                                det_params: ChessboardParams = ChessboardParams(),
-                                fix_intrinsics: bool | tuple = False, report: str | None = None,
-                                argv: list[str] | None = None, target=None, jobs: int = 1,
-                                progress: bool = False, exports: tuple[str, ...] = (),
-                                focal: float | None = None, alpha: float = 0.0) -> dict:
+def run_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str | None, square: str | None,
+                          output: str | None, model: str = "opencv5", k_sigma: float = 4.0,
+                          det_params: ChessboardParams = ChessboardParams(),
+                          fix_intrinsics: bool | tuple = False, report: str | None = None,
+                          argv: list[str] | None = None, target=None, jobs: int = 1,
+                          progress: bool = False, exports: tuple[str, ...] = (),
+                          focal: float | None = None, alpha: float = 0.0) -> ChessboardStereoRun:
     """Stereo rig calibration from chessboard image pairs.
 
-    Each camera is first calibrated alone (:func:`calibrate_chessboard`'s stages); the rig is
+    Each camera is first calibrated alone (:func:`run_chessboard`'s stages); the rig is
     then solved jointly by :func:`runecal.stereo.calibrate_rig` (intrinsics free, seeded by the
     mono results, or fixed: ``fix_intrinsics=True`` holds them at the mono results,
     ``fix_intrinsics=(camera_left, camera_right)`` (Camera objects or camera files) at those
@@ -285,8 +351,7 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
 
     Returns
     -------
-    dict with ``rig_result`` (RigResult), ``mono`` (left, right CalibrationResult),
-    ``detections`` (left, right lists), ``pairs``, ``summary``, ``notes``, ``written``.
+    ChessboardStereoRun
 
     Raises
     ------
@@ -301,7 +366,7 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
     from ..fileio import OutputSet
     from ..stereo import RigObservations, RigParams, calibrate_rig, pair_paths, write_rig
     from ..stereo.geometry import RectifyParams, rectify
-    from ..stereo.pipeline import rig_file_fields, summary_text as rig_summary
+    from ..stereo.results import rig_file_fields, summary_text as rig_summary
 
     for e in exports:
         if e not in ("ros", "kalibr"):
@@ -436,5 +501,6 @@ def calibrate_chessboard_stereo(left: Sequence[str], right: Sequence[str], board
                + text)
     for side, m in (("left", rl), ("right", rr)) if given is None else ():
         notes += [f"{side}: {w}" for w in m.warnings]
-    return {"rig_result": res, "mono": (rl, rr), "detections": (dl, dr), "pairs": pairs, "target": target,
-            "summary": summary, "notes": notes, "written": written, "rectification": rect}
+    return ChessboardStereoRun(result=res, observations=rig_obs, mono=(rl, rr), detections=(tuple(dl), tuple(dr)),
+                               pairs=tuple(pairs), target=target, rectification=rect, summary=summary,
+                               notes=tuple(notes), written=tuple(written))

@@ -1,4 +1,4 @@
-"""The ``runecal check`` workflow: camera file(s) + photos -> detections -> check -> outputs.
+"""The check workflow: camera file(s) + photos -> detections -> check -> outputs.
 
 Stages
 ------
@@ -8,28 +8,65 @@ Stages
 2. Detect the target in the given image files with the calibration's camera
    (:func:`runecal.detect.detect_paths`), or read a ``detections.json``.
 3. Check (:func:`runecal.check.check_observations`): pose-only fit, global and spatial tests.
-4. When the photos suffice, re-estimate the intrinsics (:func:`runecal.calibrate.pipeline.
-   calibrate_detections`, the same lens model and the re-localisation loop when the images are
-   readable), the parameter test, and the projection difference (:mod:`runecal.compare`).
+4. When the photos suffice, re-estimate the intrinsics (:func:`.mono.calibrate_observations`,
+   the same lens model and the re-localisation loop when the images are readable), the
+   parameter test, and the projection difference (:mod:`runecal.compare`).
 5. Rig: every camera's transform to the reference re-estimated with the intrinsics fixed
    (:mod:`runecal.check.rig`).
 6. Outputs: ``--json``, ``--report``, written atomically; the verdict decides the exit status.
 
-The file lists come from the caller (the command expands folders); nothing here globs.
+The file lists come from the caller (the command expands folders with :func:`.files.list_images`).
+:func:`run_check` chains the stages and returns a :class:`CheckRun`.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..check.core import (EXIT_CODES, VERDICTS, CheckParams, ParamTest, Reference, check_observations,
+                          reference_from_camera)
 from ..errors import CalibrationError, InputFileError
-from .core import EXIT_CODES, VERDICTS, CheckParams, ParamTest, Reference, check_observations, reference_from_camera
 
-__all__ = ["read_reference", "observations_for_check", "relocalized", "check_camera", "check_inputs", "worst_verdict"]
+__all__ = ["CheckRun", "run_check", "read_reference", "observations_for_check", "relocalized", "check_camera",
+           "worst_verdict"]
+
+
+@dataclass(frozen=True)
+class CheckRun:
+    """What one check run found.
+
+    Attributes
+    ----------
+    verdict : str
+        The worst of every camera's (and the rig transforms') verdict.
+    exit_code : int
+        The command's exit status for it (:data:`runecal.check.EXIT_CODES`).
+    results : mapping camera name -> CheckResult
+    rig : RigCheck or None
+        The rig transforms' test (``--rig``).
+    recalibrations : mapping camera name -> CalibrationResult or None
+        The intrinsics re-estimated from the photos, where they sufficed.
+    summary : str
+    document : dict
+        Every number, as written with ``--json``.
+    notes : tuple of str
+    written : tuple of str
+    """
+
+    verdict: str
+    exit_code: int
+    results: Mapping[str, Any]
+    rig: Any
+    recalibrations: Mapping[str, Any]
+    summary: str
+    document: dict
+    notes: tuple
+    written: tuple
 
 
 def worst_verdict(verdicts: Sequence[str]) -> str:
@@ -79,36 +116,37 @@ def observations_for_check(inputs: Sequence[str], target, camera, jobs: int = 1,
         One per image without the target.
     n_images : int
     """
-    from ..calibrate.observations import Observations, observations_from_detections
-    from ..calibrate.pipeline import observations_from_image_detections
+    from ..observations import Observations, observations_from_detections
+    from .mono import detections_observations
 
     jsons = [p for p in inputs if str(p).lower().endswith(".json")]
     notes: list[str] = []
     if jsons:
         if len(jsons) != len(inputs) or len(jsons) > 1:
             raise ValueError("give either one detections.json or images, not both")
-        from ..detect.io import read_detections
+        from ..detect import read_detections
 
         d = read_detections(jsons[0])
         try:
-            obs = observations_from_detections(d, target)
+            obs, _ = observations_from_detections(d, target)
         except ValueError as e:
             raise InputFileError(f"{jsons[0]}: {e}") from None
         keep = [v for v in range(obs.n_views) if len(obs.q[v])]
         notes += [f"{obs.names[v]}: no target dots in detections" for v in range(obs.n_views) if not len(obs.q[v])]
         n_images = obs.n_views
-        obs = obs.select([np.ones(len(a), bool) for a in obs.q], views=keep)
+        obs = obs.select_views(keep)
         base = Path(jsons[0]).parent
         paths = [p if Path(p).is_absolute() or Path(p).is_file() else str(base / p) for p in obs.names]
         return obs, paths, notes, n_images
-    from ..detect.pipeline import detect_paths
+    from ..detect import detect_paths
 
     dets = detect_paths(list(inputs), target, camera=camera, jobs=jobs, progress=progress)
     unread = [d for d in dets if d.skipped]
     if unread and len(unread) == len(dets):
         raise InputFileError(f"no readable image ({unread[0].path}: {unread[0].reason})")
     try:
-        obs, paths, notes = observations_from_image_detections(dets, target)
+        obs, notes = detections_observations(dets, target)
+        paths = list(obs.names)
     except CalibrationError:
         notes = [f"{d.path}: no target found ({d.reason or 'no dots'})" for d in dets]
         obs, paths = Observations(point_index=(), q=(), image_size=camera.size), []
@@ -119,8 +157,8 @@ def _recalibrate(ref: Reference, obs, target, paths, jobs: int, k_sigma: float, 
     """Stage 4's calibration of the new photos, or a falsy ParamTest saying why there is none."""
     from dataclasses import replace
 
-    from ..calibrate.pipeline import calibrate_detections
     from ..calibrate.solve import CalibrationParams
+    from .mono import calibrate_observations
 
     model = ref.camera.extra.get("lens_model")
     model = model if model in ("opencv5", "opencv8", "opencv12") else ref.camera.lens_model
@@ -133,7 +171,7 @@ def _recalibrate(ref: Reference, obs, target, paths, jobs: int, k_sigma: float, 
     if not relocalize:
         cp = replace(cp, max_iterations=0)
     try:
-        result, _ = calibrate_detections(obs, target, cp, paths if relocalize else None, jobs=jobs)
+        result, _ = calibrate_observations(obs, target, cp, paths if relocalize else None, jobs=jobs)
     except (CalibrationError, ValueError) as e:
         return ParamTest(reason=f"the new photos do not suffice to re-estimate the intrinsics: {e}")
     return result
@@ -181,7 +219,7 @@ def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: Check
     re-localisation loop), which are more accurate than the detector's centres; testing the
     detector's centres against that noise would flag every session. So the dots of the new
     photos are re-localised once with the calibration's camera and the poses of a first
-    pose-only fit (:func:`runecal.calibrate.relocalize.image_relocalizer`).
+    pose-only fit (:func:`runecal.loop.relocalize.image_relocalizer`).
 
     Returns
     -------
@@ -189,8 +227,8 @@ def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: Check
         Same views; dots that did not re-localise dropped.
     notes : list of str
     """
-    from ..calibrate.relocalize import image_relocalizer
-    from .core import fit_poses
+    from ..loop import image_relocalizer
+    from ..check.core import fit_poses
 
     if not all(Path(p).is_file() for p in paths):
         return obs, ["images not readable: dots not re-localised (the detector's centres are tested against "
@@ -219,10 +257,10 @@ def _comparison_summary(comp) -> dict:
     return out
 
 
-def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], target_path: str | None = None,
-                 rig_path: str | None = None, params: CheckParams = CheckParams(), report: str | None = None,
-                 json_out: str | None = None, jobs: int = 1, progress: bool = True, recalibrate: bool = True,
-                 relocalize: bool = True, argv: list[str] | None = None) -> dict:
+def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_path: str | None = None,
+              rig_path: str | None = None, params: CheckParams = CheckParams(), report: str | None = None,
+              json_out: str | None = None, jobs: int = 1, progress: bool = True, recalibrate: bool = True,
+              relocalize: bool = True, argv: list[str] | None = None) -> CheckRun:
     """The whole ``runecal check`` (see the module docstring).
 
     Parameters
@@ -240,9 +278,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
 
     Returns
     -------
-    dict with ``verdict``, ``exit_code``, ``results`` (name -> CheckResult), ``rig``
-    (:class:`runecal.check.rig.RigCheck` or None), ``summary`` (str), ``document`` (dict, as written with --json),
-    ``written`` (list of str).
+    CheckRun
 
     Raises
     ------
@@ -251,7 +287,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
     """
     from .. import __version__
     from ..targets.model import read_target
-    from .report import result_to_dict, summary_text, write_report
+    from ..check.report import result_to_dict, summary_text, write_report
 
     t0 = time.perf_counter()
     if (camera_path is None) == (rig_path is None):
@@ -260,7 +296,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
     calib_doc = None
     rig_a = None
     if rig_path is not None:
-        from .rig import load_rig, references_from_rig
+        from ..check.rig import load_rig, references_from_rig
 
         rig_a = load_rig(rig_path)
         refs = {k: (v, None) for k, v in references_from_rig(rig_a).items()}
@@ -277,7 +313,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
     if target_path is None:
         tp = None
         if isinstance(calib_doc, dict):
-            from .rig import parse_inputs_field
+            from ..check.rig import parse_inputs_field
 
             ins = parse_inputs_field(calib_doc.get("inputs"))
             if ins is not None and isinstance(ins.get("target"), str):
@@ -309,7 +345,7 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
         recals[name] = recal
     rig_check = None
     if rig_a is not None:
-        from .rig import check_rig_transforms
+        from ..check.rig import check_rig_transforms
 
         rig_check = check_rig_transforms(rig_a, obs_all, paths_all, target.points, params)
     verdicts = [r.verdict for r in results.values()] + ([rig_check.verdict] if rig_check is not None else [])
@@ -350,5 +386,5 @@ def check_inputs(camera_path: str | None, inputs: dict[str, Sequence[str]], targ
         write_json(json_out, doc)
         written.append(str(json_out))
     doc["time_s"] = time.perf_counter() - t0
-    return {"verdict": verdict, "exit_code": EXIT_CODES[verdict], "results": results, "rig": rig_check,
-            "summary": text, "document": doc, "written": written, "notes": notes, "recalibrations": recals}
+    return CheckRun(verdict=verdict, exit_code=EXIT_CODES[verdict], results=results, rig=rig_check,
+                    recalibrations=recals, summary=text, document=doc, notes=tuple(notes), written=tuple(written))

@@ -1,4 +1,4 @@
-"""The ``runecal rig`` workflow: cameras' folders -> frames -> detect -> intrinsics -> rig solve -> files.
+"""The rig workflow: cameras' folders -> frames -> detect -> intrinsics -> rig solve -> files.
 
 Stages
 ------
@@ -7,9 +7,10 @@ Stages
    and words shared by all its files are ignored, so ``cam0_0001.png`` / ``cam1_0001.png`` or
    ``a/img_7.png`` / ``b/img_7.png`` are one frame). A camera may miss any frame.
 2. Detect the target in every image (:func:`runecal.detect.detect_paths`, with the given
-   camera when its intrinsics are fixed).
-3. Per-camera intrinsics: the mono stage (:func:`runecal.calibrate.calibrate`) on each free
-   camera's views; the given camera file for a fixed one.
+   camera when its intrinsics are fixed) and read each camera's
+   :class:`~runecal.observations.Observations` (:func:`.stereo.camera_observations`).
+3. Per-camera intrinsics: the mono stage (:func:`.mono.mono_stage`) on each free camera's
+   views; the given camera file for a fixed one.
 4. Joint rig solve (:func:`runecal.rig.calibrate_multi_rig`) over every dot of every camera.
 5. Files, written together (:class:`runecal.fileio.OutputSet`: all or nothing): ``rig.yaml``,
    ``<stem>_mrcal/<camera>.cameramodel``, and on request the Kalibr camchain, the ROS
@@ -20,16 +21,51 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..errors import CalibrationError, InputFileError
-from .observations import FrameObservations, match_frames
+from ..observations import Observations, observations_from_detections
+from ..rig.observations import FrameObservations, match_frames
+from .mono import mono_stage
+from .stereo import camera_observations
 
-__all__ = ["rig_inputs", "parse_camera_args", "EXPORT_FORMATS"]
+__all__ = ["RigRun", "run_rig", "parse_camera_args", "EXPORT_FORMATS"]
+
+
+@dataclass(frozen=True)
+class RigRun:
+    """What one N-camera rig calibration run did.
+
+    Attributes
+    ----------
+    result : MultiRigResult
+    observations : FrameObservations
+        Every frame's dots, every camera.
+    cameras : tuple of C Observations
+        Each camera's observations, one view per image of that camera, with the detection
+        evidence.
+    mono : dict camera name -> CalibrationResult
+        The mono stage of each free camera.
+    summary : str
+    notes : tuple of str
+    written : tuple of str
+    timings_s : mapping str -> float, seconds
+        ``detect``, ``mono``, ``rig``, ``total``.
+    """
+
+    result: Any
+    observations: FrameObservations
+    cameras: tuple
+    mono: Mapping[str, Any]
+    summary: str
+    notes: tuple
+    written: tuple
+    timings_s: Mapping[str, float]
+
 
 EXPORT_FORMATS = ("ros", "kalibr")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
@@ -57,66 +93,20 @@ def parse_camera_args(items: Sequence[str], what: str = "--cam") -> list[tuple[s
     return out
 
 
-class _Views:
-    """One camera's per-image dots: ``point_index``, ``q``, ``image_size``, ``names`` (paths)."""
-
-    def __init__(self, point_index, q, image_size, names):
-        self.point_index = tuple(np.asarray(a, int).reshape(-1) for a in point_index)
-        self.q = tuple(np.asarray(a, float).reshape(-1, 2) for a in q)
-        self.image_size = tuple(int(v) for v in image_size)
-        self.names = tuple(str(n) for n in names)
-
-
-def _views_from_json(path: str, target, name: str) -> _Views:
-    from ..calibrate.observations import observations_from_detections
-    from ..detect.io import read_detections
+def _camera_from_json(path: str, target, name: str) -> Observations:
+    """Camera ``name``'s observations from its ``detections.json``, views named by image path
+    (relative paths taken next to the file when they do not exist as given)."""
+    from ..detect import read_detections
 
     d = read_detections(path)
     try:
-        obs = observations_from_detections(d, target)
+        obs, _ = observations_from_detections(d, target)
     except ValueError as e:
         raise InputFileError(f"{path}: {e}") from None
-    if not len(obs.q):
+    if not obs.n_views:
         raise InputFileError(f"{path}: no images (camera {name})")
     base = Path(path).parent
-    names = [n if Path(n).is_absolute() or Path(n).is_file() else str(base / n) for n in obs.names]
-    return _Views(obs.point_index, obs.q, obs.image_size, names)
-
-
-def _views_from_detections(dets, name: str) -> _Views:
-    sizes = {tuple(d.size) for d in dets if not d.skipped and tuple(d.size) != (0, 0)}
-    if not sizes:
-        raise InputFileError(f"camera {name}: no readable image")
-    if len(sizes) > 1:
-        raise InputFileError(f"camera {name}: the images have different sizes: {sorted(sizes)}")
-    pi, q = [], []
-    for d in dets:
-        b = d.board
-        if b is None or not len(b):
-            pi.append(np.zeros(0, int))
-            q.append(np.zeros((0, 2)))
-        else:
-            pi.append(b.point_index)
-            q.append(b.xy)
-    return _Views(pi, q, sizes.pop(), [d.path for d in dets])
-
-
-def _mono(views: _Views, points: np.ndarray, model: str, name: str, sheet_size=None):
-    from ..calibrate import CalibrationParams, Observations, calibrate
-
-    keep = [i for i in range(len(views.q)) if len(views.q[i]) >= 12]
-    if len(keep) < 3:
-        raise CalibrationError(f"camera {name}: only {len(keep)} images with 12 or more dots; mono calibration "
-                               f"needs at least 3 (or give --fix {name}=camera.yaml)")
-    obs = Observations(point_index=tuple(views.point_index[i] for i in keep), q=tuple(views.q[i] for i in keep),
-                       image_size=views.image_size, names=tuple(views.names[i] for i in keep))
-    # the mono stage has no opencv4: its opencv5 start is truncated to k1 k2 p1 p2 by the rig
-    # solve (lens_model), which then refines the four coefficients jointly
-    try:
-        return calibrate(obs, points, CalibrationParams(model="opencv5" if model == "opencv4" else model),
-                         sheet_size=sheet_size)
-    except CalibrationError as e:
-        raise CalibrationError(f"camera {name}: {e}") from None
+    return obs.with_names([n if Path(n).is_absolute() or Path(n).is_file() else str(base / n) for n in obs.names])
 
 
 def _kalibr_check(model: str, free: Sequence[str], fixed: Mapping[str, Any]) -> None:
@@ -131,10 +121,10 @@ def _kalibr_check(model: str, free: Sequence[str], fixed: Mapping[str, Any]) -> 
                              "which Kalibr's pinhole-radtan cannot hold: use an opencv4 calibration (--model opencv4)")
 
 
-def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
-               fix: Mapping[str, str] | None = None, reference: str | None = None, model: str = "opencv5",
-               report: str | None = None, exports: Sequence[str] = (), jobs: int = 1, progress: bool = True,
-               params=None, argv: Sequence[str] | None = None, focal: float | None = None) -> dict:
+def run_rig(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
+            fix: Mapping[str, str] | None = None, reference: str | None = None, model: str = "opencv5",
+            report: str | None = None, exports: Sequence[str] = (), jobs: int = 1, progress: bool = True,
+            params=None, argv: Sequence[str] | None = None, focal: float | None = None) -> RigRun:
     """Run the whole rig pipeline (see the module docstring).
 
     Parameters
@@ -167,8 +157,7 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
 
     Returns
     -------
-    dict with ``result`` (MultiRigResult), ``observations`` (FrameObservations), ``summary``
-    (str), ``notes`` (list of str), ``written`` (list of str), ``timings_s``.
+    RigRun
 
     Raises
     ------
@@ -181,9 +170,10 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
     from .. import __version__
     from ..camera import read_camera
     from ..fileio import OutputSet, check_outputs
+    from ..rig.files import MultiRig, kalibr_camchain_multi, ros_camera_info_multi, write_cameramodels, write_multi_rig
+    from ..rig.results import rig_file_fields, summary_text
+    from ..rig.solve import MultiRigParams, calibrate_multi_rig
     from ..targets.model import read_target
-    from .files import MultiRig, kalibr_camchain_multi, ros_camera_info_multi, write_cameramodels, write_multi_rig
-    from .solve import MultiRigParams, calibrate_multi_rig
 
     # -- arguments ---------------------------------------------------------------------
     cameras = [(str(n), str(p)) for n, p in cameras]
@@ -225,13 +215,13 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
     t0 = time.perf_counter()
 
     # -- 1-2: frames and detection -----------------------------------------------------
-    views: list[_Views] = []
+    views: list[Observations] = []
     for n, p in cameras:
         if p.lower().endswith(".json"):
-            views.append(_views_from_json(p, target, n))
+            views.append(_camera_from_json(p, target, n))
         else:
-            from ..detect.pipeline import detect_paths
-            from ..workflows.files import list_images
+            from ..detect import detect_paths
+            from .files import list_images
 
             files = list_images([p])
             if not files:
@@ -244,7 +234,7 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
             for d in dets:
                 if not d:
                     notes.append(f"{d.path}: {d.reason or 'no tag found'}")
-            views.append(_views_from_detections(dets, n))
+            views.append(camera_observations(dets, target, f"camera {n}"))
     keys, index = match_frames([v.names for v in views], names)
     if not keys:
         raise InputFileError("no frames")
@@ -268,7 +258,8 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
                 raise InputFileError(f"--fix {n}: the camera file is for {cam.size[0]}x{cam.size[1]} images, "
                                      f"camera {n}'s images are {obs.sizes[c][0]}x{obs.sizes[c][1]}")
         else:
-            m = _mono(views[c], points, model, n, target.sheet_size)
+            m = mono_stage(views[c], points, model, f"camera {n}", f"(or give --fix {n}=camera.yaml)",
+                           target.sheet_size)
             cam = m.camera
             mono_rms[n] = m.rms_per_point_px
             monos[n] = m
@@ -313,62 +304,14 @@ def rig_inputs(cameras: Sequence[tuple[str, str]], target_path: str, output: str
             texts = ros_camera_info_multi(rig)
             outset.add_folder(Path(f"{stem}_ros"), lambda d: [Path(d, f"{rn}.yaml").write_text(t) for rn, t in texts])
         if report:
-            from .report import write_report
+            from ..rig.report import write_report
 
             doc = {"runecal": __version__, "inputs": inputs, "parameters": parameters}
             outset.add_folder(Path(report), lambda d: write_report(d, res, obs, provenance=doc))
         written = [str(p) for p in outset.commit()]
     timings["total"] = time.perf_counter() - t0
-    return {"result": res, "observations": obs, "summary": summary_text(res, obs, mono_rms), "notes": notes,
-            "written": written, "timings_s": timings}
+    return RigRun(result=res, observations=obs, cameras=tuple(views), mono=dict(monos),
+                  summary=summary_text(res, obs, mono_rms), notes=tuple(notes), written=tuple(written),
+                  timings_s=timings)
 
 
-def rig_file_fields(res) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
-    """Top-level, per-camera and per-pair fields ``rig.yaml`` records for a :class:`MultiRigResult`."""
-    top = {
-        "rms_per_point_px": res.rms_per_point_px,
-        "rms_per_coordinate_px": res.rms_per_coordinate_px,
-        "rms_definition": "per point: sqrt(mean |q - q_hat|^2) over inlier dots of every camera (OpenCV's); "
-                          "per coordinate: that / sqrt(2) (mrcal's)",
-        "noise_sigma_px": res.sigma_px,
-        "n_frames": int(len(res.frame_used)),
-        "n_frames_used": int(res.frame_used.sum()),
-        "n_dots_rejected": int(res.rejected_dots),
-        "sigma_intrinsics_order": "fx fy cx cy then the distortion coefficients (OpenCV order); 0 when fixed",
-        "sigma_rotation_definition": "RMS of the rotation-error angle (deg), sqrt(trace) of its axis-angle covariance",
-    }
-    per_cam = []
-    for c in range(len(res.cameras)):
-        per_cam.append({
-            "rms_per_point_px": float(res.camera_rms_per_point_px[c]),
-            "baseline_mm": float(res.baseline_mm[c]), "sigma_baseline_mm": float(res.sigma_baseline_mm[c]),
-            "sigma_T_mm": res.sigma_translation_mm[c].reshape(3, 1),
-            "sigma_rotation_deg": float(res.sigma_rotation_deg[c]),
-            "sigma_rotation_axes_deg": res.sigma_rotation_axes_deg[c].reshape(3, 1),
-            "sigma_intrinsics": res.sigma_intrinsics[c].reshape(-1, 1),
-            "intrinsics_fixed": int(res.camera_names[c] in res.params.fix_intrinsics),
-            "n_frames_seen": int(sum(len(res.inlier[f][c]) > 0 for f in range(len(res.frame_used)))),
-        })
-    pairs = []
-    for p in res.pairs:
-        pairs.append({"a": p.names[0], "b": p.names[1], "rt_b_a": p.rt_b_a.reshape(6, 1),
-                      "baseline_mm": p.baseline_mm, "sigma_baseline_mm": p.sigma_baseline_mm,
-                      "sigma_T_mm": p.sigma_translation_mm.reshape(3, 1), "sigma_rotation_deg": p.sigma_rotation_deg,
-                      "shared_frames": p.shared_frames})
-    return top, per_cam, pairs
-
-
-def summary_text(res, obs: FrameObservations, mono_rms: Mapping[str, float] | None = None) -> str:
-    """Human-readable summary printed by the CLI."""
-    lines = [res.summary(), "", "camera        fx          fy          cx          cy       RMS px/point  frames"]
-    counts = obs.counts()
-    for c, (name, cam) in enumerate(zip(res.camera_names, res.cameras)):
-        s = res.sigma_intrinsics[c]
-        lines.append(f"{name[:10]:10s} {cam.fx:9.3f}+-{s[0]:<6.3f} {cam.fy:9.3f}+-{s[1]:<6.3f} "
-                     f"{cam.cx:8.3f}+-{s[2]:<6.3f} {cam.cy:8.3f}+-{s[3]:<6.3f} {res.camera_rms_per_point_px[c]:8.4f}"
-                     f"  {int((counts[:, c] > 0).sum()):4d}")
-    lines += ["", "pair (a -> b)          baseline mm          rotation sigma deg  shared frames"]
-    for p in res.pairs:
-        lines.append(f"{p.names[0][:10]:>10s} -> {p.names[1][:10]:10s} {p.baseline_mm:10.4f} +- {p.sigma_baseline_mm:<8.4f}"
-                     f" {p.sigma_rotation_deg:10.5f}  {p.shared_frames:8d}" + ("  (bridged)" if p.shared_frames == 0 else ""))
-    return "\n".join(lines) + "\n"
