@@ -18,11 +18,12 @@ import os
 
 from setuptools import Extension, setup
 
-#: Flags of every kernel; the vectorised ones (edge model, band fit) add VECTOR_FLAGS.
+#: Flags of every kernel; the vectorised ones (VECTORISED) add VECTOR_FLAGS.
 BASE_FLAGS = ["-O3", "-ffp-contract=off"]
 VECTOR_FLAGS = ["-fno-math-errno", "-fno-trapping-math"]
-#: Kernels built with VECTOR_FLAGS.
-VECTORISED = ("_edgefit", "_bandfit")
+#: Kernels built with VECTOR_FLAGS: the per-sample loops of the edge model and the band fit, the
+#: per-vertex sums of the contours.
+VECTORISED = ("_edgefit", "_bandfit", "_contours")
 HEADERS = sorted(glob.glob("runecal/_native/*.h"))
 
 

@@ -1,5 +1,5 @@
 /*
- * Compiled kernel of stage 2's dual-conic pass (and of two loops of stage 1) of
+ * Compiled kernel of stage 2's dual-conic pass of
  * runecal.detect.ellipses. The numpy code in ellipses.py is the reference and the
  * specification; read it first:
  *
@@ -16,12 +16,10 @@
  *                             cap < 0 for an upper bound of the count (the pixels of all boxes),
  *                             then with buffers of that size.
  *   runecal_bandfit_ellipses  conics.normalize_conic + ellipse_from_conic (Ellipses.from_conics).
- *   runecal_bandfit_moments, runecal_bandfit_contour_residual
- *                             _contour_moments and the contour residual of _candidates_from.
  *
  * Same formulas in the same order of operations as numpy (-ffp-contract=off: no implicit FMA),
- * samples in numpy's order (conic, then row-major in the box). Band samples, contrast and the
- * stage-1 sums are therefore equal to numpy's bit for bit; the fit differs by rounding only:
+ * samples in numpy's order (conic, then row-major in the box). Band samples and contrast are
+ * therefore equal to numpy's bit for bit; the fit differs by rounding only:
  *   - the Gram matrix of the design rows is summed in sample order with one fused multiply-add
  *     per sample in the AVX2/FMA copy (what numpy's matmul, OpenBLAS syrk, computes on such
  *     CPUs: bit-identical up to 512 samples), with a multiply and an add in the baseline copy;
@@ -52,7 +50,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define BANDFIT_ABI_VERSION 1
+#define BANDFIT_ABI_VERSION 2
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -989,71 +987,6 @@ int64_t runecal_bandfit_ellipses(int64_t n, const double *conic, double *out_con
             memcpy(C, conic + 9 * c, sizeof C);
         }
         ellipse_from_conic(C, out_ell + 5 * c);
-    }
-    return 0;
-}
-
-/* ------------------------------------------------------------------------------------------ */
-/* stage 1: contour moments and contour residuals (_candidates_from)                          */
-/* ------------------------------------------------------------------------------------------ */
-
-/* _contour_moments: m00, m10, m01, m20, m11, m02 (out (n, 6)) of the closed polygons of
- * lens[c] consecutive vertices of pts ((P, 2) int32, as cv2 contours), by Green's theorem,
- * sign made positive; the sums in vertex order, as numpy's bincount. */
-int64_t runecal_bandfit_moments(int64_t n, const int64_t *lens, const int32_t *pts, double *out)
-{
-    int64_t o = 0;
-    for (int64_t c = 0; c < n; c++) {
-        const int64_t L = lens[c];
-        double s00 = 0.0, s10 = 0.0, s01 = 0.0, s20 = 0.0, s11 = 0.0, s02 = 0.0;
-        for (int64_t k = 0; k < L; k++) {
-            int64_t kn = k + 1 < L ? o + k + 1 : o;
-            double x = (double)pts[2 * (o + k)], y = (double)pts[2 * (o + k) + 1];
-            double x1 = (double)pts[2 * kn], y1 = (double)pts[2 * kn + 1];
-            double a = x * y1 - x1 * y;
-            double xs = x + x1, ys = y + y1;
-            s00 += a;
-            s10 += a * xs;
-            s01 += a * ys;
-            s20 += a * ((x * x + x * x1) + x1 * x1);
-            s11 += a * ((xs * ys + x * y) + x1 * y1);
-            s02 += a * ((y * y + y * y1) + y1 * y1);
-        }
-        double m00 = s00 / 2, sg = m00 < 0 ? -1.0 : 1.0;
-        double *r = out + 6 * c;
-        r[0] = m00 * sg;
-        r[1] = s10 / 6 * sg;
-        r[2] = s01 / 6 * sg;
-        r[3] = s20 / 12 * sg;
-        r[4] = s11 / 24 * sg;
-        r[5] = s02 / 12 * sg;
-        o += L;
-    }
-    return 0;
-}
-
-/* The contour residual of _candidates_from: RMS over each contour's vertices of the Sampson
- * distance to the centred ellipse q^T M q = 1 (M00, M01, M11 per contour; centre cu, cv),
- * |d| capped at 1e6 and non-finite d taken as 1e6; out (n,). */
-int64_t runecal_bandfit_contour_residual(int64_t n, const int64_t *lens, const int32_t *pts,
-                                         const double *cu, const double *cv, const double *M00,
-                                         const double *M01, const double *M11, double *out)
-{
-    int64_t o = 0;
-    for (int64_t c = 0; c < n; c++) {
-        const int64_t L = lens[c];
-        const double m00 = M00[c], m01 = M01[c], m11 = M11[c], u = cu[c], v = cv[c];
-        double ss = 0.0;
-        for (int64_t k = 0; k < L; k++) {
-            double x = (double)pts[2 * (o + k)] - u, y = (double)pts[2 * (o + k) + 1] - v;
-            double mx = m00 * x + m01 * y;
-            double my = m01 * x + m11 * y;
-            double d = ((x * mx + y * my) - 1.0) / np_max(2 * sqrt(mx * mx + my * my), 1e-300);
-            d = isfinite(d) ? (fabs(d) <= 1e6 ? fabs(d) : 1e6) : 1e6;
-            ss += d * d;
-        }
-        out[c] = sqrt(ss / (double)L);
-        o += L;
     }
     return 0;
 }

@@ -11,8 +11,7 @@
 
 #define INIMAGE_ABI_VERSION 1
 
-/* ---- slot readability (runecal.detect.pipeline._in_image_fn) ----------------------------
- * For m slots: x (m x 2) the normalized image of the slot centre, t (m x 2) its reference
+/* For m slots: x (m x 2) the normalized image of the slot centre, t (m x 2) its reference
  * coordinates, dot_r (m) the dot radius there, H (3x3) reference -> normalized; K (3x3, only
  * its first two rows used), dist (12), image w x h. out (m): whole dot (+ 1 px) inside. */
 int runecal_in_image(int64_t m, const double *x, const double *H, const double *t, const double *dot_r,

@@ -9,8 +9,7 @@ code of :mod:`runecal.detect.ellipses` computes, which is the reference:
   n_edge) + ``ellipse_from_conic`` of the fitted conics, one conic at a time;
 - :func:`band_samples`: the band-pixel enumeration of ``_band_samples_numpy`` (same samples,
   same order, same values), plus the pixel values and the ellipses of the conics on request;
-- :func:`ellipses`: ``normalize_conic`` + ``ellipse_from_conic``;
-- :func:`contour_moments`, :func:`contour_residual`: stage 1's per-vertex sums.
+- :func:`ellipses`: ``normalize_conic`` + ``ellipse_from_conic``.
 
 Results equal numpy's up to floating-point rounding (see the .c file). Every function returns
 None (the caller then runs numpy) when the kernel is not available (see
@@ -26,8 +25,7 @@ import numpy as np
 
 from .loader import BANDFIT, Workspace
 
-__all__ = ["isa", "refine_pass", "band_samples", "ellipses", "contour_moments",
-           "contour_residual"]
+__all__ = ["isa", "refine_pass", "band_samples", "ellipses"]
 
 _VP, _I64, _DBL = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
 _REFINE_ARGS = [_VP, _I64, _I64, _I64, _I64, _VP, _VP, _VP, _VP, _DBL, _DBL,
@@ -122,34 +120,6 @@ def ellipses(conic, normalize: bool = True):
     ell = np.empty((n, 5))
     fn(n, conic.ctypes.data, Cn.ctypes.data if normalize else None, ell.ctypes.data)
     return Cn, ell[:, 0:2], ell[:, 2:4], ell[:, 4]
-
-
-def contour_moments(lens, pts):
-    """``_contour_moments`` of the polygons of ``lens`` (n,) consecutive vertices of ``pts``
-    ((P, 2) int32, concatenated cv2 contours): the six moments as an (n, 6) array, or None
-    when the kernel cannot run."""
-    fn = _fn("runecal_bandfit_moments", [_I64, _VP, _VP, _VP])
-    if fn is None:
-        return None
-    lens = np.ascontiguousarray(lens, np.int64)
-    pts = np.ascontiguousarray(pts, np.int32)
-    out = np.empty((len(lens), 6))
-    fn(len(lens), lens.ctypes.data, pts.ctypes.data, out.ctypes.data)
-    return out
-
-
-def contour_residual(lens, pts, cu, cv, M00, M01, M11):
-    """The contour residual of ``_candidates_from`` (see the .c file), or None."""
-    fn = _fn("runecal_bandfit_contour_residual", [_I64] + [_VP] * 8)
-    if fn is None:
-        return None
-    n = len(lens)
-    lens = np.ascontiguousarray(lens, np.int64)
-    pts = np.ascontiguousarray(pts, np.int32)
-    a = [_f64(v, (n,)) for v in (cu, cv, M00, M01, M11)]
-    out = np.empty(n)
-    fn(n, lens.ctypes.data, pts.ctypes.data, *(v.ctypes.data for v in a), out.ctypes.data)
-    return out
 
 
 def band_samples(gray, conic, band: float, value: bool = False, gradient: bool = True,

@@ -6,17 +6,21 @@ shared library, loads it once (thread-safe), checks its ABI version (``runecal_<
 so that a stale build is not called with another signature) and hands out its C functions
 with their ctypes signatures. The libraries, one per owning Python module:
 
-========== ============================ ==================================================
-library    C file                       Python owner
-========== ============================ ==================================================
-EDGEFIT    ``_edgefit.c``               ``runecal.detect.ellipses`` (edge model)
-BANDFIT    ``_bandfit.c``               ``runecal.detect.ellipses`` (stage 1-2 band pass)
-CAMERA     ``_camera.c``                ``runecal.camera`` (distortion and its inverse)
-CHORDINK   ``_chordink.c``              ``runecal.detect.refine`` (chord-ink model)
-CENTERS    ``_centers.c``               ``runecal.detect.centers`` (dot centres)
-INIMAGE    ``_inimage.c``               ``runecal.detect.pipeline`` (slot readability)
-RINGS      ``_rings.c``                 ``runecal.detect.rings`` (dot index, normals)
-========== ============================ ==================================================
+========== ================ ==================================================================
+library    C file           Python owner
+========== ================ ==================================================================
+EDGEFIT    ``_edgefit.c``   the edge model (wrapper ``edgefit.py``)
+BANDFIT    ``_bandfit.c``   the dual-conic pass (wrapper ``bandfit.py``)
+CONTOURS   ``_contours.c``  the candidates' contour sums (wrapper ``contours.py``)
+CAMERA     ``_camera.c``    ``runecal.camera`` (distortion and its inverse)
+CHORDINK   ``_chordink.c``  the calibration loop's chord-ink model
+CENTERS    ``_centers.c``   the dot-centre chain
+INIMAGE    ``_inimage.c``   the slot readability test
+DOTINDEX   ``_dotindex.c``  the grid dot index and slot association
+NORMALS    ``_normals.c``   the plane normals of circle cones
+========== ================ ==================================================================
+
+Each C file's header comment names its Python owner and the numpy reference it matches.
 
 ``RUNECAL_NATIVE=0`` in the environment disables them all; it is read at every call, so tests
 can switch it. Nothing here raises: a library that is not built, does not load or has another
@@ -34,8 +38,8 @@ import threading
 
 import numpy as np
 
-__all__ = ["Library", "Workspace", "LIBRARIES", "EDGEFIT", "BANDFIT", "CAMERA", "CHORDINK",
-           "CENTERS", "INIMAGE", "RINGS", "enabled"]
+__all__ = ["Library", "Workspace", "LIBRARIES", "EDGEFIT", "BANDFIT", "CONTOURS", "CAMERA",
+           "CHORDINK", "CENTERS", "INIMAGE", "DOTINDEX", "NORMALS", "enabled"]
 
 
 def enabled() -> bool:
@@ -193,19 +197,23 @@ class Workspace:
         return buf
 
 
-#: ``runecal.detect.ellipses.fit_edge_model`` (wrapper: runecal/_native/edgefit.py).
+#: The edge model (wrapper: runecal/_native/edgefit.py).
 EDGEFIT = Library("_edgefit", abi=4, isa_names={1: "baseline", 2: "avx2", 3: "avx512"})
-#: Stages 1-2 of ``runecal.detect.ellipses`` (wrapper: runecal/_native/bandfit.py).
-BANDFIT = Library("_bandfit", abi=1, isa_names={1: "baseline", 2: "avx2-fma"})
+#: The dual-conic pass (wrapper: runecal/_native/bandfit.py).
+BANDFIT = Library("_bandfit", abi=2, isa_names={1: "baseline", 2: "avx2-fma"})
+#: The candidates' contour moments and residuals (wrapper: runecal/_native/contours.py).
+CONTOURS = Library("_contours", abi=1)
 #: ``runecal.camera``'s distortion and its Newton inverse.
 CAMERA = Library("_camera", abi=1)
-#: ``runecal.detect.refine``'s chord-ink forward model.
+#: The calibration loop's chord-ink forward model.
 CHORDINK = Library("_chordink", abi=1)
-#: ``runecal.detect.centers``' dot-centre chain.
+#: The dot-centre chain (ellipse -> undistorted conic -> circle centre -> distorted pixel).
 CENTERS = Library("_centers", abi=1)
-#: ``runecal.detect.pipeline``'s slot readability test.
+#: The slot readability test (the whole dot inside the image).
 INIMAGE = Library("_inimage", abi=1)
-#: ``runecal.detect.rings``' grid dot index, slot association and plane normals.
-RINGS = Library("_rings", abi=1)
+#: The grid nearest-dot index and the slot association over it.
+DOTINDEX = Library("_dotindex", abi=1)
+#: The plane normals of circle cones.
+NORMALS = Library("_normals", abi=1)
 #: Every compiled kernel library (one per C file of runecal/_native/).
-LIBRARIES = (EDGEFIT, BANDFIT, CAMERA, CHORDINK, CENTERS, INIMAGE, RINGS)
+LIBRARIES = (EDGEFIT, BANDFIT, CONTOURS, CAMERA, CHORDINK, CENTERS, INIMAGE, DOTINDEX, NORMALS)
