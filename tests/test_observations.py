@@ -29,8 +29,8 @@ def _tag(target, ti, errors, erasures, margin, rng):
     n = len(dots)
     t = target.tags[ti]
     return TagDetection(family=t.family, id=t.id, original_id=t.id, rotation=0, errors=errors, erasures=erasures,
-                        margin=margin, tag_index=ti, dot_layer=target.dot_layer[dots], dot_sector=target.dot_sector[dots],
-                        dot_index=dots, dot_index_image=np.arange(n), xy=xy, xy_ellipse=xy + 0.01,
+                        margin=margin, tag_index=ti, dot_layer=target.dot_layer[dots],
+                        dot_sector=target.dot_sector[dots], dot_index=dots, dot_index_image=np.arange(n), xy=xy, xy_ellipse=xy + 0.01,
                         conic=np.zeros((n, 3, 3)), residual=residual, fit_residual=np.zeros(n),
                         homography=np.eye(3), rms_px=0.01, n_expected=n, n_spurious=0)
 
