@@ -2,7 +2,7 @@
 
 The kernel is built as the extension module ``runecal.detect._edgefit`` (``setup.py``,
 optional: without a C compiler it is simply missing) and called through ctypes; it computes
-exactly what :func:`runecal.detect.ellipses._fit_edge_model_numpy` computes (same algorithm and
+exactly what :func:`runecal.detect.s04_edgemodel._fit_edge_model_numpy` computes (same algorithm and
 order of operations; results equal up to floating-point rounding).
 
 ``RUNECAL_NATIVE=0`` in the environment disables it (read at every call, so tests can switch
@@ -149,7 +149,7 @@ def _addr(a: np.ndarray) -> int:
 
 def fit_edge_model_native(group, xy, value, n, center, axes, angle, polarity, pixel=None,
                           iterations: int = 3, sigma0: float = 0.8, tol_px: float = 1e-3):
-    """:func:`runecal.detect.ellipses.fit_edge_model` by the compiled kernel.
+    """:func:`runecal.detect.s04_edgemodel.fit_edge_model` by the compiled kernel.
 
     Same arguments and return values. Returns None (the caller then runs the numpy version)
     when the kernel is not available or the input is outside what it handles: ``group`` not
@@ -157,7 +157,7 @@ def fit_edge_model_native(group, xy, value, n, center, axes, angle, polarity, pi
     """
     if not available():
         return None
-    from .ellipses import _FREEZE_FROM, _NP, _ROBUST_FROM
+    from .s04_edgemodel import FREEZE_FROM as _FREEZE_FROM, N_UNKNOWNS as _NP, ROBUST_FROM as _ROBUST_FROM
 
     try:
         group = np.ascontiguousarray(np.asarray(group).astype(np.int64, copy=False).reshape(-1))

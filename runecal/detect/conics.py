@@ -1,4 +1,5 @@
-"""Conic algebra for the dot stages: ellipse <-> conic, projected circles, dual-conic fits.
+"""Conic and plane geometry shared by the detector's stages: ellipse <-> conic, projected
+circles, dual-conic fits, the two plane orientations of a circle's cone, homographies.
 
 A conic is a symmetric ``(3, 3)`` matrix ``C`` with ``q_h^T C q_h = 0`` for the homogeneous pixel
 ``q_h = (u, v, 1)`` (pixels, (0, 0) the centre of the top-left pixel, docs/conventions.md).
@@ -21,6 +22,8 @@ References
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
 from ..camera import R_from_r
@@ -34,6 +37,11 @@ __all__ = [
     "conic_point_distance",
     "sample_ellipse",
     "fit_dual_conics",
+    "ellipse_perimeter",
+    "conic_center_shape",
+    "plane_normals",
+    "fit_homography",
+    "apply_h",
 ]
 
 
@@ -432,3 +440,122 @@ def fit_dual_conics(group: np.ndarray, xy: np.ndarray, normal: np.ndarray, weigh
     C[~ok] = np.nan
     dist[~ok[g]] = np.nan
     return C, dist
+
+
+def ellipse_perimeter(axes: np.ndarray) -> np.ndarray:
+    """Ramanujan's approximation of the ellipse perimeter, pixels."""
+    a, b = axes[:, 0], axes[:, 1]
+    hh = ((a - b) / np.maximum(a + b, 1e-12)) ** 2
+    return np.pi * (a + b) * (1 + 3 * hh / (10 + np.sqrt(4 - 3 * hh)))
+
+
+def conic_center_shape(C: np.ndarray):
+    """Centre (N, 2) and shape matrix S (N, 2, 2) with ``(q - q0)^T S (q - q0) = 1``."""
+    A = C[:, :2, :2]
+    b = C[:, :2, 2]
+    with np.errstate(all="ignore"):
+        q0 = -np.linalg.solve(A, b[..., None])[..., 0]
+        k = np.einsum("ni,ni->n", b, -q0) - C[:, 2, 2]  # b^T A^-1 b - c
+        S = A / k[:, None, None]
+    return q0, S
+
+
+def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two feasible plane orientations of each circle's cone (eq. (2)).
+
+    With the cone ``X^T Q X = 0`` scaled to eigenvalues ``l1 >= l2 > 0 > l3`` and eigenvectors
+    ``v1, v2, v3``, the supporting plane's normal is ``h v1 +/- g v3`` with
+    ``h = sqrt((l1 - l2)/(l1 - l3))``, ``g = sqrt((l2 - l3)/(l1 - l3))`` (eq. (2), third column of
+    ``R_Q``; the two back-facing solutions are dropped).
+
+    Parameters
+    ----------
+    Q : (N, 3, 3) float
+        Conics in undistorted normalized coordinates.
+
+    Returns
+    -------
+    m : (N, 2, 3) float
+        Unit normals, camera frame, oriented as the board's ``z`` axis (into the print, away
+        from the camera: ``m_z > 0``).
+    ok : (N,) bool
+        False where the conic is not a real ellipse (signature not ``(+, +, -)``).
+    """
+    Q = np.asarray(Q, float)
+    fn = _normals_lib()
+    if fn is not None and Q.ndim == 3 and Q.shape[1:] == (3, 3):
+        # the same per conic, compiled (3x3 Jacobi eigen-decomposition instead of LAPACK's;
+        # tests/detect/test_rings.py compares them); the two normals may come in either order
+        Qc = np.ascontiguousarray(Q)
+        m = np.empty((len(Q), 2, 3))
+        ok = np.empty(len(Q), np.bool_)
+        fn(len(Q), Qc.ctypes.data, m.ctypes.data, ok.ctypes.data)
+        return m, ok
+    return _plane_normals_numpy(Q)
+
+
+def _normals_lib():
+    from ..kernels import symbol
+
+    vp = ctypes.c_void_p
+    return symbol("runecal.detect._chordink", "runecal_plane_normals", [ctypes.c_int64, vp, vp, vp])
+
+
+def _plane_normals_numpy(Q: np.ndarray):
+    """numpy implementation of :func:`plane_normals` (the reference)."""
+    fin = np.all(np.isfinite(Q), axis=(1, 2))
+    if not fin.all():  # LAPACK raises on NaN: those conics are no ellipses (ok False)
+        Q = np.where(fin[:, None, None], Q, np.eye(3))
+    with np.errstate(all="ignore"):
+        lam, V = np.linalg.eigh(Q)  # ascending
+    # make the signature (+, +, -): flip when two eigenvalues are negative
+    flip = (lam[:, 1] < 0)
+    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
+    V = np.where(flip[:, None, None], V[:, :, ::-1], V)
+    # now lam ascending: l3 = lam[:,0] < 0 < l2 = lam[:,1] <= l1 = lam[:,2]
+    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
+    ok = (l3 < 0) & (l2 > 0) & np.isfinite(l1) & fin
+    den = np.where(ok, l1 - l3, 1.0)
+    h = np.sqrt(np.clip((l1 - l2) / den, 0, 1))
+    g = np.sqrt(np.clip((l2 - l3) / den, 0, 1))
+    v1 = V[:, :, 2]
+    v3 = V[:, :, 0]
+    m = np.stack([h[:, None] * v1 + g[:, None] * v3, -h[:, None] * v1 + g[:, None] * v3], axis=1)
+    m *= np.where(m[..., 2:3] < 0, -1.0, 1.0)
+    with np.errstate(all="ignore"):
+        m /= np.linalg.norm(m, axis=-1, keepdims=True)
+    ok &= np.all(np.isfinite(m), axis=(1, 2))
+    return m, ok
+
+
+def fit_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """Least-squares homography ``dst ~ H src`` over all points (OpenCV's normalized DLT + LM).
+
+    Parameters
+    ----------
+    src, dst : (M, 2) float, M >= 4
+
+    Returns
+    -------
+    H : (3, 3) float with ``H[2, 2] = 1``, or None when degenerate.
+    """
+    import cv2
+
+    src = np.ascontiguousarray(src, np.float64).reshape(-1, 2)
+    dst = np.ascontiguousarray(dst, np.float64).reshape(-1, 2)
+    if len(src) < 4 or not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        return None
+    try:
+        H, _ = cv2.findHomography(src, dst, 0)
+    except cv2.error:
+        return None
+    if H is None or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-300:
+        return None
+    return H / H[2, 2]
+
+
+def apply_h(H: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Apply a homography (3, 3) to points (M, 2)."""
+    ph = p @ H[:, :2].T + H[:, 2]
+    with np.errstate(all="ignore"):
+        return ph[:, :2] / ph[:, 2:3]

@@ -183,8 +183,9 @@ def draw_detections(image: np.ndarray, det, target=None) -> np.ndarray:
     import cv2
 
     from ..camera import distort_normalized
-    from .ellipses import as_gray
-    from .rings import apply_h, layer_radii
+    from .conics import apply_h
+    from .layout import layer_radii
+    from .s01_image import as_gray
 
     g = as_gray(image, max_pixels=10 ** 9)
     vis = cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)

@@ -1,17 +1,16 @@
-"""The detection pipeline: image -> tags -> board observation (stages 1-6, each timed by name).
+"""The detection pipeline: image -> tags -> board observation, one stage after the other.
 
-``detect_image`` runs, on one image: ``ellipses`` (stages 1-2), ``focal`` (stage 4, only without
-a camera or focal length), ``planes`` (per-dot cones, eq. (1)-(2)), ``rings`` (stage 3, which
-calls stage 5 on each new reading; the time spent there is reported as ``tags``), ``pose`` and
-``centers`` (stage 6). ``detect_paths`` runs it over files and folders with a worker pool; a bad
-image becomes an :class:`ImageDetections` carrying the reason, never an exception.
+:func:`detect_image` calls, on one image, the stages of :mod:`runecal.detect` in their order
+(``image``, ``candidates``, ``dualconic``, ``edgemodel``, ``focal``, ``planes``, ``rings`` with
+``decode_verify`` and ``board`` as its callbacks, ``pose``, ``centers``) and assembles the
+:class:`BoardObservation`. ``detect_paths`` runs it over files and folders with a worker pool; a
+bad image becomes an :class:`ImageDetections` carrying the reason, never an exception.
 
 Symbols: ``T`` detected tags, ``P`` board points observed.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import dataclass, field, replace
@@ -19,12 +18,18 @@ from typing import Sequence
 
 import numpy as np
 
-from ..camera import Camera, distort_normalized
-from .ellipses import EllipseParams, Ellipses, find_ellipses
+from ..camera import Camera
+from .dots import EllipseParams, Ellipses
+from .ellipses import find_ellipses
 from .response import ResponseEstimate
-from .focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies
-from .rings import RingParams, dot_planes, find_rings
-from .tags import TagDetection, TagParams, TagVerifier, pose_from_points
+from .s01_image import gray_native, prepare_image
+from .s05_focal import FocalEstimate, FocalParams, estimate_focal, pinhole_camera
+from .s06_planes import dot_planes
+from .s07_rings import RingParams, find_rings, slot_in_image
+from .s08_decode_verify import TagDetection, TagParams, TagVerifier
+from .s09_board import BoardCompleter
+from .s10_pose import refine_focal, tag_poses
+from .s11_centers import corrected_tags
 
 __all__ = ["BoardObservation", "DetectParams", "ImageDetections", "detect_image", "detect_paths", "iter_detect_paths",
            "redetect_paths"]
@@ -42,22 +47,22 @@ class DetectParams:
     Attributes
     ----------
     ellipses : EllipseParams
-        Stages 1-2.
+        Stages ``candidates``, ``dualconic``, ``edgemodel``.
     rings : RingParams
-        Stage 3.
+        Stage ``rings``.
     tags : TagParams
-        Stage 5.
+        Stages ``decode_verify`` and ``board``.
     focal : FocalParams
-        Stage 4.
+        Stage ``focal``.
     correct_centres : bool, default True
-        Stage 6: report bias-corrected projected centres in ``xy`` when a pose is known. Turn it
+        Stage ``centers``: report bias-corrected projected centres in ``xy`` when a pose is known. Turn it
         off to get ellipse centres in ``xy`` too (e.g. to compare with other detectors).
     refine_focal : bool, default True
         Without a camera, refine the voted focal length from the decoded tags' homographies.
     uncalibrated_normal_tol_deg : float, default 20, degrees
         Normal tolerance of the ring search when the focal length is only estimated.
     denoise_above : float, grey levels, default 60
-        When the image's white-noise sigma (:func:`runecal.detect.ellipses.estimate_noise_sigma`)
+        When the image's white-noise sigma (:func:`runecal.detect.s01_image.estimate_noise_sigma`)
         is at least this, every stage runs on the image smoothed by a Gaussian of
         ``denoise_sigma_px``: at such noise levels thresholding breaks the dots into noise
         blobs (a 400 px RUNE-129 at noise 80: found in 0 of 12 views raw, 12 of 12 smoothed).
@@ -66,12 +71,12 @@ class DetectParams:
         0 switches it off.
     denoise_sigma_px : float, pixels, default 1.0
     response : str, default 'auto'
-        The camera's tone response, undone before stages 1-2 (the edge model assumes linear
+        The camera's tone response, undone before stage ``candidates`` (the edge model assumes linear
         light; :mod:`runecal.detect.response`): ``'linear'`` (raw sensor data, linear renders),
         ``'srgb'`` (JPEGs and most 8-bit camera files), ``'gamma:<g>'`` (``E = I ** (1 / g)``)
         or ``'auto'``: the exponent is estimated from the dots' blurred-edge profiles
         (:func:`runecal.detect.response.estimate_response`); when it is determined and at least
-        ``auto_min_gamma``, stages 1-2 run again on the image linearised with it, otherwise
+        ``auto_min_gamma``, stages ``candidates`` to ``edgemodel`` run again on the image linearised with it, otherwise
         the image is taken as linear (``ImageDetections.response`` says which, and why).
     auto_min_gamma : float, default 1.3
         Smallest estimated exponent that ``'auto'`` applies. Cameras encode with compressive
@@ -122,7 +127,7 @@ class BoardObservation:
     """The detected dots of one target, as calibration points.
 
     Only dots whose sub-pixel fit succeeded (residual <= ``EllipseParams.max_residual_px``);
-    the tags' own dot lists also hold the stage-1 fallbacks used to read the code.
+    the tags' own dot lists also hold the stage-``candidates`` fallbacks used to read the code.
 
     Attributes
     ----------
@@ -162,17 +167,20 @@ class ImageDetections:
     camera : Camera or None
         The camera used (for ``estimated``: pinhole, principal point at the image centre).
     focal : FocalEstimate or None
-        Stage 4's result when it ran.
+        Stage ``focal``'s result when it ran.
     n_ellipses : int
         Dot candidates found.
     timings_ms : dict str -> float, milliseconds of wall-clock time
-        Per stage: ``ellipses``, ``focal``, ``planes``, ``rings``, ``tags``, ``pose``,
-        ``centers``, ``total`` (other jobs on the machine lengthen them).
+        Per stage (the keys of detections.json's ``timings_ms``): ``ellipses`` (stages
+        ``image``, ``candidates``, ``dualconic``, ``edgemodel`` and the tone response),
+        ``focal`` (only when it ran), ``planes``, ``rings`` (the ring search alone), ``tags``
+        (its callbacks, stages ``decode_verify`` and ``board``), ``pose``, ``centers``, and
+        ``total`` (other jobs on the machine lengthen them).
     cpu_ms : dict str -> float, milliseconds of CPU time
         ``total``: CPU time of the process (all its threads) during :func:`detect_image`,
         what the detection cost whatever else runs on the machine.
     rejections : dict str -> int
-        Stage-5 verdicts on rejected readings (diagnostics).
+        Stage ``decode_verify``'s (and ``board``'s) verdicts on rejected readings (diagnostics).
     centre_kind : str
         ``"projected"`` when ``xy`` are bias-corrected projected centres, else ``"ellipse"``.
     noise_sigma : float, grey levels
@@ -180,7 +188,7 @@ class ImageDetections:
     denoised : bool
         Whether the stages ran on the smoothed image (``DetectParams.denoise_above``).
     response : str
-        The tone response undone before stages 1-2 (``'linear'``, ``'srgb'``,
+        The tone response undone before stage ``candidates`` (``'linear'``, ``'srgb'``,
         ``'gamma:<g>'``); with ``DetectParams.response = 'auto'`` the one chosen.
     response_estimate : ResponseEstimate or None
         What ``'auto'`` measured (exponent, its sigma, whether determined, why not).
@@ -194,7 +202,7 @@ class ImageDetections:
     skipped : bool
         True when the image could not be processed at all (unreadable, bad size, ...).
     ellipses : Ellipses or None
-        The image's dot candidates (stages 1-2); pass them back to :func:`detect_image` to
+        The image's dot candidates (stages ``candidates`` to ``edgemodel``); pass them back to :func:`detect_image` to
         detect again with another camera without refitting them (:func:`redetect_paths`).
     """
 
@@ -225,82 +233,9 @@ class ImageDetections:
         return len(self.tags) > 0
 
 
-def _in_image_lib():
-    import ctypes
-
-    from ..kernels import symbol
-
-    vp, f64 = ctypes.c_void_p, ctypes.c_double
-    return symbol("runecal.detect._chordink", "runecal_in_image",
-                  [ctypes.c_int64, vp, vp, vp, vp, vp, vp, f64, f64, vp])
-
-
-def _in_image_fn(camera: Camera):
-    """Slot readability test: the whole expected dot lies inside the image (see find_rings).
-
-    Compiled (``runecal_in_image`` in ``_chordink.c``, the same formulas) when available:
-    tests/detect/test_pipeline.py compares the two."""
-    w, h = camera.size
-    fn = _in_image_lib()
-    if fn is not None and len(camera.dist) <= 12:
-        from ..camera import _full_dist
-
-        K = np.ascontiguousarray(camera.K, float)
-        d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
-        kp, dp = K.ctypes.data, d12.ctypes.data
-
-        def in_image_native(x, H, t, dot_r):
-            x = np.ascontiguousarray(x, float)
-            out = np.empty(len(x), np.bool_)
-            fn(len(x), x.ctypes.data, np.ascontiguousarray(H, float).ctypes.data,
-               np.ascontiguousarray(t, float).ctypes.data, np.ascontiguousarray(dot_r, float).ctypes.data,
-               kp, dp, float(w), float(h), out.ctypes.data)
-            return out
-
-        in_image_native.keep = (K, d12)  # the addresses above stay valid
-        return in_image_native
-
-    def in_image(x, H, t, dot_r):
-        q = camera.normalized_to_pixel(distort_normalized(x, camera.dist))
-        t2 = t + np.column_stack([dot_r, np.zeros_like(dot_r)])
-        x2h = t2 @ H[:, :2].T + H[:, 2]
-        with np.errstate(all="ignore"):
-            x2 = x2h[:, :2] / x2h[:, 2:3]
-        q2 = camera.normalized_to_pixel(distort_normalized(x2, camera.dist))
-        r = np.linalg.norm(q2 - q, axis=1) + 1.0  # + blur margin, px
-        with np.errstate(invalid="ignore"):
-            return ((q[:, 0] - r >= -0.5) & (q[:, 0] + r <= w - 0.5)
-                    & (q[:, 1] - r >= -0.5) & (q[:, 1] + r <= h - 0.5) & (x2h[:, 2] > 0))
-
-    return in_image
-
-
-def _denoise(image, params: DetectParams):
-    """``(image to detect in, ImageDetections noise fields)``: the image smoothed when its
-    white-noise sigma reaches ``params.denoise_above`` (see :class:`DetectParams`)."""
-    if not params.denoise_above > 0:
-        return image, {}
-    import cv2
-
-    from .ellipses import _gray_native, estimate_noise_sigma
-
-    sigma = estimate_noise_sigma(image)
-    if not sigma >= params.denoise_above:
-        return image, {"noise_sigma": sigma}
-    gray = _gray_native(image, params.ellipses.max_image_pixels)
-    smooth = cv2.GaussianBlur(gray.astype(np.float32, copy=False), (0, 0), float(params.denoise_sigma_px))
-    # back to uint8 grey levels (the rounding adds 0.3 grey levels to a noise of >= denoise_above)
-    return np.clip(np.rint(smooth), 0, 255).astype(np.uint8), {"noise_sigma": sigma, "denoised": True}
-
-
-def _select_channel(image, channel: str):
-    from .response import select_channel
-
-    return select_channel(image, channel)
-
-
 def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, record: dict):
-    """Stages 1-2 on the image in linear light: ``(image to read, Ellipses)``.
+    """Stages ``candidates`` to ``edgemodel`` on the image in linear light: ``(image to read,
+    Ellipses)``.
 
     Undoes ``params.response`` (``'auto'``: estimated from the edges of a first pass; see
     :class:`DetectParams`) and fills ``record`` with the ``ImageDetections`` fields
@@ -310,7 +245,6 @@ def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, rec
     """
     from dataclasses import replace as _replace
 
-    from .ellipses import _gray_native
     from .response import estimate_response, linearize, parse_response
 
     if ellipses is not None:
@@ -323,7 +257,7 @@ def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, rec
         ell = find_ellipses(lin, params.ellipses)
         record["response"] = resp.name
         if params.measure_blur and ell:
-            est = estimate_response(_gray_native(lin, params.ellipses.max_image_pixels), ell, max_dots=30,
+            est = estimate_response(gray_native(lin, params.ellipses.max_image_pixels), ell, max_dots=30,
                                     gamma=1.0)
             record["blur_px"] = est.blur_px
         return lin, _replace(ell, response=resp.name)
@@ -331,7 +265,7 @@ def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, rec
     if not ell:
         record["response"] = "linear"
         return image, ell
-    est = estimate_response(_gray_native(image, params.ellipses.max_image_pixels), ell)
+    est = estimate_response(gray_native(image, params.ellipses.max_image_pixels), ell)
     record["response_estimate"] = est
     record["blur_px"] = est.blur_px
     if not (est.determined and est.gamma >= params.auto_min_gamma):
@@ -345,12 +279,6 @@ def _linear_ellipses(image, params: DetectParams, ellipses: Ellipses | None, rec
         return image, _replace(ell, response="linear")
     record["response"] = chosen.name
     return lin, _replace(ell2, response=chosen.name)
-
-
-def _pinhole(focal: float, size) -> Camera:
-    w, h = size
-    K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
-    return Camera(K=K, dist=np.zeros(0), size=(w, h), name="estimated")
 
 
 def _image_shape(image) -> tuple[int, int]:
@@ -368,7 +296,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     Parameters
     ----------
     image : (H, W) or (H, W, 3|4) array
-        Grey or BGR(A), uint8 / uint16 / float (see :func:`runecal.detect.ellipses.as_gray`).
+        Grey or BGR(A), uint8 / uint16 / float (see :func:`runecal.detect.s01_image.as_gray`).
     target : runecal.targets.Target
         A RUNE target (its tags' families are searched; only its ids are accepted).
     camera : Camera, optional
@@ -380,8 +308,9 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     path : str
         Recorded in the result.
     ellipses : Ellipses, optional
-        Stages 1-2 already run on this image (``ImageDetections.ellipses`` of an earlier
-        detection with the same ``params.ellipses``): skipped, only stages 3-6 run.
+        Stages ``candidates`` to ``edgemodel`` already run on this image
+        (``ImageDetections.ellipses`` of an earlier detection with the same ``params.ellipses``):
+        not run again.
 
     Returns
     -------
@@ -401,82 +330,85 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         raise ValueError(f"focal must be a positive number of pixels, got {focal}")
     size = _image_shape(image)
     timings: dict[str, float] = {}
-
-    noise: dict = {}
+    record: dict = {}  # ImageDetections fields of the image stage and the tone response
 
     def done(**kw):
         timings["total"] = (_clock() - t_all) * 1e3
         return ImageDetections(path=path, size=size, timings_ms=timings,
-                               cpu_ms={"total": (time.process_time() - c_all) * 1e3}, **noise, **kw)
+                               cpu_ms={"total": (time.process_time() - c_all) * 1e3}, **record, **kw)
 
     if size[0] == 0 or size[1] == 0:
         return done(reason="empty image", skipped=True)
     if camera is not None and tuple(camera.size) != size:
         return done(reason=f"image is {size[0]}x{size[1]} but the camera is "
                            f"{camera.size[0]}x{camera.size[1]}", skipped=True)
+
+    # image, candidates, dualconic, edgemodel (timed together as 'ellipses')
     t = _clock()
-    noise["channel"] = params.channel
+    record["channel"] = params.channel
     try:
-        image = _select_channel(image, params.channel)
         # the same decision as when given ``ellipses`` were found (same image, same params)
-        image, nz = _denoise(image, params)
-        noise.update(nz)
+        image, rec = prepare_image(image, params.channel, params.denoise_above, params.denoise_sigma_px,
+                                   params.ellipses.max_image_pixels)
+        record.update(rec)
     except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
         return done(reason=str(e), skipped=True)
     if ellipses is not None and not isinstance(ellipses, Ellipses):
         raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
     try:
-        image, ell = _linear_ellipses(image, params, ellipses, noise)
+        image, ell = _linear_ellipses(image, params, ellipses, record)
     except ValueError as e:
         return done(reason=str(e), skipped=True)
     timings["ellipses"] = (_clock() - t) * 1e3
     if not ell:
         return done(reason=ell.reason or "no dot candidates", n_ellipses=0, ellipses=ell)
 
+    # focal: the camera the ring search assumes
     fest = None
     rparams = params.rings
     if camera is not None:
         cam, source = camera, "camera"
     elif focal is not None:
-        cam, source = _pinhole(float(focal), size), "focal"
+        cam, source = pinhole_camera(float(focal), size), "focal"
     else:
         t = _clock()
         fest = estimate_focal(ell.conic, size, params.focal)
         timings["focal"] = (_clock() - t) * 1e3
         f0 = fest.focal if fest else params.focal.fallback * max(size)
-        cam, source = _pinhole(f0, size), "estimated"
+        cam, source = pinhole_camera(f0, size), "estimated"
         rparams = replace(rparams, normal_tol_deg=max(rparams.normal_tol_deg,
                                                       params.uncalibrated_normal_tol_deg),
                           sector_tol=max(rparams.sector_tol, 0.35))
 
+    # planes
     t = _clock()
     planes = dot_planes(ell.conic, cam)
     planes_cam = cam
     timings["planes"] = (_clock() - t) * 1e3
-    in_image = _in_image_fn(cam)
+
+    # rings, calling decode_verify on each new reading and board after each accepted tag
+    in_image = slot_in_image(cam)
     verifier = TagVerifier(target, planes, ell, cam, in_image, params.tags, gray=image)
-    t_verify = [0.0]
+    t_tags = [0.0]
 
     def timed(fn):
-        """``fn`` with its time added to stage 5's (``tags``) instead of the ring search's."""
+        """``fn`` with its time added to ``tags`` (decode_verify, board) instead of ``rings``."""
         def call(arg):
             t0 = _clock()
             try:
                 return fn(arg)
             finally:
-                t_verify[0] += _clock() - t0
+                t_tags[0] += _clock() - t0
         return call
 
-    verify, complete = timed(verifier), timed(verifier.complete)
-
     families = sorted({tg.family for tg in target.tags}, key=lambda f: -len(f))  # rune129 first
+    n_tags = {f: sum(tg.family == f for tg in target.tags) for f in families}
     t = _clock()
     stats: dict = {}
-    n_tags = {f: sum(tg.family == f for tg in target.tags) for f in families}
-    tags = find_rings(planes, families, verify, in_image, rparams, stats=stats, max_tags=n_tags,
-                      complete=complete if len(target.tags) > 1 else None)
-    timings["rings"] = (_clock() - t - t_verify[0]) * 1e3
-    timings["tags"] = t_verify[0] * 1e3
+    tags = find_rings(planes, families, timed(verifier), in_image, rparams, stats=stats, max_tags=n_tags,
+                      complete=timed(BoardCompleter(verifier)) if len(target.tags) > 1 else None)
+    timings["rings"] = (_clock() - t - t_tags[0]) * 1e3
+    timings["tags"] = t_tags[0] * 1e3
     if not tags:
         reason = "no tag found"
         if verifier.rejections:
@@ -485,66 +417,43 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
         return done(reason=reason, n_ellipses=len(ell), camera_source=source, camera=cam, focal=fest,
                     rejections=dict(verifier.rejections), ellipses=ell)
 
-    # pose (board and per tag), focal refinement when uncalibrated
+    # pose (the focal length refined first when it was only estimated)
     t = _clock()
     if source == "estimated" and params.refine_focal:
-        f_ref = focal_from_homographies([d.homography for d in tags], cam.K[:2, 2])
-        if np.isfinite(f_ref) and 0.2 * max(size) < f_ref < 20 * max(size):
-            if fest is None or not fest:
-                fest = FocalEstimate(focal=math.nan, principal_point=cam.K[:2, 2].copy(),
-                                     reason=fest.reason if fest is not None else "")
-            fest = replace(fest, refined=float(f_ref))
-            cam2 = _pinhole(f_ref, size)
-            Kr = cam2.K @ np.linalg.inv(cam.K)
-            tags = [replace(d, homography=(Kr @ d.homography) / (Kr @ d.homography)[2, 2]) for d in tags]
-            cam = cam2
-    idx_img = np.concatenate([d.dot_index_image for d in tags])
-    idx_tgt = np.concatenate([d.dot_index for d in tags])
+        tags, cam, fest = refine_focal(tags, cam, fest, size)
     # undistorted normalized ellipse centres: the planes stage has them for its camera
     x_all = planes.x0 if cam is planes_cam else cam.unproject(ell.center)
-    rt_board = pose_from_points(target.dot_xyz[idx_tgt], x_all[idx_img])
-    new_tags = []
-    for d in tags:
-        if len(tags) == 1:  # the same points
-            rt_tag = None if rt_board is None else rt_board.copy()
-        else:
-            rt_tag = pose_from_points(target.dot_xyz[d.dot_index], x_all[d.dot_index_image])
-        new_tags.append(replace(d, rt_cam_tag=rt_tag))
-    tags = new_tags
+    rt_board, tags = tag_poses(tags, target.dot_xyz, x_all)
     timings["pose"] = (_clock() - t) * 1e3
 
-    # stage 6: bias-corrected projected centres
+    # centers
     t = _clock()
     kind = "ellipse"
     if params.correct_centres and rt_board is not None:
-        from .centers import correct_centers
-
-        xy_all = correct_centers(ell.subset(idx_img), cam, rt_board)
-        if np.all(np.isfinite(xy_all)):
-            kind = "projected"
-            out, k0 = [], 0
-            for d in tags:
-                n = len(d)
-                out.append(replace(d, xy=np.asarray(xy_all[k0:k0 + n], float), centre_kind=kind))
-                k0 += n
-            tags = out
-            # re-estimate the pose from the corrected centres (ellipse centres are biased)
-            rt2 = pose_from_points(target.dot_xyz[idx_tgt], cam.unproject(xy_all), rt0=rt_board)
-            if rt2 is not None:
-                rt_board = rt2
+        tags, rt_board, kind = corrected_tags(tags, ell, cam, rt_board, target.dot_xyz)
     timings["centers"] = (_clock() - t) * 1e3
-    # Calibration points: only dots whose sub-pixel fit succeeded. Stage 1-only fallbacks
-    # (EllipseParams.keep_unrefined; residual > max_residual_px, ~0.1-0.3 px accurate) helped read
-    # the code and stay in the tags' dot lists with their residual, but are no calibration points.
-    fitted = np.concatenate([np.asarray(d.residual) for d in tags]) <= params.ellipses.max_residual_px
-    keep = np.flatnonzero(fitted)
-    order = keep[np.argsort(idx_tgt[keep], kind="stable")]
-    board = BoardObservation(point_index=idx_tgt[order],
-                             xy=np.concatenate([d.xy for d in tags])[order],
-                             xy_ellipse=np.concatenate([d.xy_ellipse for d in tags])[order])
-    return done(tags=tuple(sorted(tags, key=lambda d: (d.tag_index, d.id))), board=board,
+
+    return done(tags=tuple(sorted(tags, key=lambda d: (d.tag_index, d.id))),
+                board=_board_observation(tags, params.ellipses.max_residual_px),
                 rt_cam_board=rt_board, camera_source=source, camera=cam, focal=fest,
                 n_ellipses=len(ell), rejections=dict(verifier.rejections), centre_kind=kind, ellipses=ell)
+
+
+def _board_observation(tags: list, max_residual_px: float) -> BoardObservation:
+    """The calibration points of the detected tags, in target-point order.
+
+    Only dots whose sub-pixel fit succeeded: stage-``candidates`` fallbacks
+    (``EllipseParams.keep_unrefined``; residual > ``max_residual_px``, ~0.1-0.3 px accurate)
+    helped read the code and stay in the tags' dot lists with their residual, but are no
+    calibration points.
+    """
+    idx_tgt = np.concatenate([d.dot_index for d in tags])
+    fitted = np.concatenate([np.asarray(d.residual) for d in tags]) <= max_residual_px
+    keep = np.flatnonzero(fitted)
+    order = keep[np.argsort(idx_tgt[keep], kind="stable")]
+    return BoardObservation(point_index=idx_tgt[order],
+                            xy=np.concatenate([d.xy for d in tags])[order],
+                            xy_ellipse=np.concatenate([d.xy_ellipse for d in tags])[order])
 
 
 # ------------------------------------------------------------------------------------------
@@ -619,8 +528,9 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
                    desc: str = "detect again") -> list[ImageDetections]:
     """Detect again, with ``camera``, in the images of earlier detections (their ``path``).
 
-    Stages 1-2 are not rerun where a detection holds its ``ellipses`` (same
-    ``params.ellipses`` assumed); the images are read again for stage 5's grey-level tests.
+    Stages ``candidates`` to ``edgemodel`` are not rerun where a detection holds its
+    ``ellipses`` (same ``params.ellipses`` assumed); the images are read again for stage
+    ``decode_verify``'s grey-level tests.
     Results in input order; entries without a path are returned unchanged. ``progress``: a
     bar labelled ``desc`` on a terminal.
     """

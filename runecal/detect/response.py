@@ -1,7 +1,7 @@
-"""Camera tone response and colour channel: what the edge model sees (before stages 1-2).
+"""Camera tone response and colour channel: what the edge model sees (before stage ``candidates``).
 
-The edge model of stage 2 (:func:`runecal.detect.ellipses.fit_edge_model`) and the per-dot
-refinement (:mod:`runecal.detect.refine`) describe a dot as a step of light blurred by the
+The edge model of stage ``edgemodel`` (:func:`runecal.detect.s04_edgemodel.fit_edge_model`) and the per-dot
+refinement (:mod:`runecal.loop.refine`) describe a dot as a step of light blurred by the
 lens: ``I(q) = P - A Phi(-d(q) / s)`` in *linear* light. A camera's JPEG is not linear: it is
 encoded by a tone curve ``E = f(I)`` (sRGB, about ``I ** (1 / 2.2)``), so the observed edge is
 ``f(P - A Phi(-d / s))``, skewed: the paper side of the edge is compressed, the ink side
@@ -129,7 +129,7 @@ def select_channel(image: np.ndarray, channel: str = "gray") -> np.ndarray:
     image : (H, W) or (H, W, 3|4) array
         Grey, or BGR(A) colour as from ``cv2.imread``; any dtype :func:`as_gray` accepts.
     channel : {'gray', 'green', 'red', 'blue'}
-        ``'gray'`` returns ``image`` unchanged (stages 1-2 convert colour with BT.601
+        ``'gray'`` returns ``image`` unchanged (the dot stages convert colour with BT.601
         luminance, ``cv2.COLOR_BGR2GRAY``); a colour name returns that channel, same dtype. A
         grey image has one channel, which every choice returns.
 
@@ -154,7 +154,7 @@ def linearize(image, resp, max_pixels: int = 100_000_000) -> np.ndarray:
     Parameters
     ----------
     image : (H, W) or (H, W, 3|4) array
-        As accepted by :func:`runecal.detect.ellipses.as_gray` (colour is first converted to
+        As accepted by :func:`runecal.detect.s01_image.as_gray` (colour is first converted to
         BT.601 grey: the curve is applied to the encoded grey, which for a neutral target,
         where R = G = B, is the same as linearising each channel).
     resp : Response or str
@@ -164,7 +164,7 @@ def linearize(image, resp, max_pixels: int = 100_000_000) -> np.ndarray:
     -------
     (H, W) float32 (or ``image`` itself for a linear response)
     """
-    from .ellipses import as_gray
+    from .s01_image import as_gray
 
     resp = parse_response(resp)
     if resp.kind == "auto":
@@ -357,10 +357,10 @@ def estimate_response(gray: np.ndarray, ellipses, max_dots: int = 60,
     ----------
     gray : (H, W) array, grey levels 0-255 (uint8 or float)
         The encoded image (as the camera wrote it), in which ``ellipses`` were found.
-    ellipses : runecal.detect.ellipses.Ellipses
-        Stage 1-2 dot candidates of that image; the ``max_dots`` most contrasted dots of
-        at least 2.5 px semi-minor axis and axis ratio 0.4, free of neighbours within 4 px of
-        their edge, are used.
+    ellipses : runecal.detect.dots.Ellipses
+        Dot candidates of that image (stages ``candidates`` to ``edgemodel``); the ``max_dots``
+        most contrasted dots of at least 2.5 px semi-minor axis and axis ratio 0.4, free of
+        neighbours within 4 px of their edge, are used.
     max_dots : int, default 60
     gamma : float, optional
         A known exponent: only the blur is measured, at that exponent.

@@ -1,7 +1,7 @@
-"""The compiled dual-conic kernel (runecal/detect/_bandfit.c) against the numpy reference.
+"""The compiled dual-conic kernel (runecal/_native/_bandfit.c) against the numpy reference.
 
 ``refine_ellipses_aligned`` runs one dual-conic pass per iteration through the kernel when it is
-built (``runecal.detect._bandnative.refine_pass``: band pixels, Scharr gradients, the dual-conic
+built (``runecal._native.bandfit.refine_pass``: band pixels, Scharr gradients, the dual-conic
 fit, residual, contrast, n_edge) and ``_band_samples`` enumerates band pixels through it; the
 numpy code (``_band_samples_numpy``, ``_refine_core``, ``conics.fit_dual_conics``) is the
 reference. The band samples are the same (positions, indices and gradients exactly; distances
@@ -12,7 +12,7 @@ candidates (ill-conditioned clutter fits included); after the edge model, which 
 differences at some dots, <= 6e-10 px. The tolerances (1e-12 on conic entries, 1e-9 px on
 centres, 1e-7 relative on residuals) leave room for other machines while any difference of
 algorithm (a missed sample, another weight, a wrong sector) is orders of magnitude larger.
-Stage 1's contour moments and residuals (also in the kernel) are compared bit for bit.
+Stage 1's contour moments and residuals (runecal/_native/_contours.c) are compared bit for bit.
 """
 
 import os
@@ -22,19 +22,23 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-import runecal.detect.ellipses as E
+import runecal.detect.conics as CN
+import runecal.detect.s01_image as S1
+import runecal.detect.s02_candidates as S2
+import runecal.detect.s03_dualconic as S3
 from runecal.camera import builtin_camera
-from runecal.detect import _bandnative
+from runecal._native import bandfit, contours
+from runecal._native.loader import BANDFIT, Library
 from runecal.detect.conics import conic_from_ellipse, ellipse_from_conic, normalize_conic
-from runecal.detect.ellipses import (EllipseParams, Ellipses, _edge_distance, find_ellipses,
-                                     refine_ellipses_aligned)
-from runecal.render import Look, render_view
+from runecal.detect.dots import EllipseParams, Ellipses
+from runecal.detect.ellipses import find_ellipses, refine_ellipses_aligned
+from runecal.detect.s04_edgemodel import _edge_distance
+from runecal.render import Look, look_at_pose, render_view
 from runecal.targets.layout import rune_board, rune_tag
 
-from .detect_synth import look_at_pose
 
-needs_lib = pytest.mark.skipif(not _bandnative.built(),
-                               reason=f"native band kernel not built: {_bandnative.load_error()}")
+needs_lib = pytest.mark.skipif(not BANDFIT.built(),
+                               reason=f"native band kernel not built: {BANDFIT.load_error()}")
 
 P = EllipseParams()
 COS_MAX = np.cos(np.radians(P.max_gradient_angle_deg))
@@ -44,12 +48,14 @@ COS_MAX = np.cos(np.radians(P.max_gradient_angle_deg))
 def native_on(monkeypatch):
     """The compiled kernels enabled whatever RUNECAL_NATIVE says (these tests are about them)."""
     monkeypatch.delenv("RUNECAL_NATIVE", raising=False)
-    assert _bandnative.available()
+    assert BANDFIT.available()
 
 
 def _no_band_kernel(monkeypatch):
-    """Only this kernel disabled (the edge-model kernel stays as it is)."""
-    monkeypatch.setattr(_bandnative, "_fn", lambda *a: None)
+    """Only these kernels (dual-conic pass, contour sums) disabled (the edge-model kernel stays
+    as it is)."""
+    monkeypatch.setattr(bandfit, "_fn", lambda *a: None)
+    monkeypatch.setattr(contours, "_fn", lambda *a: None)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -91,8 +97,8 @@ def _border_scene(rng):
 
 
 def _pose(target, distance, tilt_deg, axis_deg, roll_deg):
-    return look_at_pose(target, distance, tilt_deg, axis_deg, roll_deg,
-                        center=target.tags[0].center)
+    return look_at_pose((0.0, 0.0, distance), target.tags[0].center,
+                        np.radians(tilt_deg), np.radians(axis_deg), np.radians(roll_deg))
 
 
 @pytest.fixture(scope="module")
@@ -125,18 +131,18 @@ def rendered():
 
 def _numpy_pass(gray, C, center, axes, polarity, params=P):
     """One dual-conic pass by the numpy reference; None where _band_samples is None."""
-    smp = E._band_samples_numpy(gray, C, params.band_px)
+    smp = S3._band_samples_numpy(gray, C, params.band_px)
     if smp is None:
         return None
     grp, xy, grad, _, normal = smp
-    Cn, res, con, ne = E._refine_core(grp, xy, grad, normal, len(C), center, axes, polarity,
-                                      params, E._perimeter(axes))
+    Cn, res, con, ne = S3.dual_conic_pass(grp, xy, grad, normal, len(C), center, axes, polarity,
+                                      params, CN.ellipse_perimeter(axes))
     cn, ax, _ = ellipse_from_conic(Cn)
     return Cn, res, con, ne, cn, ax
 
 
 def _native_pass(gray, C, center, axes, polarity, params=P):
-    out = _bandnative.refine_pass(gray, C, center, axes, polarity, params.band_px,
+    out = bandfit.refine_pass(gray, C, center, axes, polarity, params.band_px,
                                   np.cos(np.radians(params.max_gradient_angle_deg)))
     assert out is not None, "the kernel declined the input"
     return None if out[0] == 0 else out[1:]
@@ -177,8 +183,8 @@ def assert_same_pass(ref, out, center_tol=1e-9, conic_tol=1e-12, rel=1e-7, axes_
 
 def assert_same_samples(gray, C, band=P.band_px, return_index=True, gradient=True):
     """Native _band_samples equals _band_samples_numpy (the samples exactly)."""
-    ref = E._band_samples_numpy(gray, C, band, return_index=return_index, gradient=gradient)
-    out = E._band_samples(gray, C, band, return_index=return_index, gradient=gradient)
+    ref = S3._band_samples_numpy(gray, C, band, return_index=return_index, gradient=gradient)
+    out = S3.band_samples(gray, C, band, return_index=return_index, gradient=gradient)
     if ref is None:
         assert out is None
         return None
@@ -197,9 +203,9 @@ def assert_same_samples(gray, C, band=P.band_px, return_index=True, gradient=Tru
 
 
 def _candidates(img, params=P):
-    gray = E._gray_native(img)
+    gray = S1.gray_native(img)
     sign = -1 if params.polarity == "light" else 1
-    return gray, E._candidates(gray, params, sign, E._LocalRange(gray, params))
+    return gray, S2._candidates(gray, params, sign, S2._LocalRange(gray, params))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -291,9 +297,9 @@ def test_empty_input_and_images_without_usable_pixels(native_on):
     gray = np.full((40, 50), 120, np.uint8)
     z = np.zeros((0, 3, 3))
     # no conics: _band_samples is None, the pass has nothing to do
-    assert E._band_samples_numpy(gray, z, 2.5) is None
-    assert E._band_samples(gray, z, 2.5) is None
-    assert _bandnative.refine_pass(gray, z, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+    assert S3._band_samples_numpy(gray, z, 2.5) is None
+    assert S3.band_samples(gray, z, 2.5) is None
+    assert bandfit.refine_pass(gray, z, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
                                    2.5, COS_MAX)[0] == 0
     # conics whose boxes hold no interior pixel
     C = np.stack([conic_from_ellipse([-30.0, 20.0], [4.0, 3.0], 0.0),
@@ -301,7 +307,7 @@ def test_empty_input_and_images_without_usable_pixels(native_on):
     c, ax, _ = ellipse_from_conic(C)
     assert _numpy_pass(gray, C, c, ax, np.ones(2, int)) is None
     assert _native_pass(gray, C, c, ax, np.ones(2, int)) is None
-    assert E._band_samples(gray, C, 2.5) is None
+    assert S3.band_samples(gray, C, 2.5) is None
     # a flat image: samples but no gradient -> no fit, contrast 0
     C1 = conic_from_ellipse([25.0, 20.0], [6.0, 4.0], 0.3)[None]
     c1, ax1, _ = ellipse_from_conic(C1)
@@ -325,11 +331,11 @@ def test_unsupported_image_type_falls_back_to_numpy(native_on):
     rng = np.random.default_rng(13)
     img, C = _border_scene(rng)
     g16 = np.clip(np.round(img * 100), 0, 65535).astype(np.uint16)
-    assert _bandnative.band_samples(g16, C, 2.5) is None
+    assert bandfit.band_samples(g16, C, 2.5) is None
     c, ax, _ = ellipse_from_conic(C)
-    assert _bandnative.refine_pass(g16, C, c, ax, np.ones(len(C)), 2.5, COS_MAX) is None
-    ref = E._band_samples_numpy(g16, C, 2.5, return_index=True)
-    out = E._band_samples(g16, C, 2.5, return_index=True)
+    assert bandfit.refine_pass(g16, C, c, ax, np.ones(len(C)), 2.5, COS_MAX) is None
+    ref = S3._band_samples_numpy(g16, C, 2.5, return_index=True)
+    out = S3.band_samples(g16, C, 2.5, return_index=True)
     for r, o in zip(ref, out):
         np.testing.assert_array_equal(r, o)
 
@@ -385,7 +391,7 @@ def test_find_ellipses_same_with_and_without_native(rendered, monkeypatch):
                 _same_ellipses(En, find_ellipses(im, params))
             if all_numpy:
                 monkeypatch.setenv("RUNECAL_NATIVE", "0")
-                assert not _bandnative.available()
+                assert not BANDFIT.available()
                 _same_ellipses(En, find_ellipses(im, params))
 
 
@@ -408,13 +414,13 @@ def test_stage1_contour_kernels_are_exact(rendered, native_on, monkeypatch):
     """Stage 1's contour moments and contour residuals (the same sums in the same order):
     the candidates are bit for bit those of numpy, both threshold levels, both polarities."""
     for name, img, params in rendered:
-        gray = E._gray_native(img)
-        rng = E._LocalRange(gray, params)
+        gray = S1.gray_native(img)
+        rng = S2._LocalRange(gray, params)
         for sign in (1, -1):
-            a = E._candidates(gray, params, sign, rng)
+            a = S2._candidates(gray, params, sign, rng)
             with monkeypatch.context() as m:
                 _no_band_kernel(m)
-                b = E._candidates(gray, params, sign, rng)
+                b = S2._candidates(gray, params, sign, rng)
             assert len(a) == len(b) and a.reason == b.reason, name
             for k in Ellipses._ARRAYS:
                 np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=f"{name} {k}")
@@ -424,14 +430,14 @@ def test_stage1_contour_kernels_are_exact(rendered, native_on, monkeypatch):
              np.array([[10, 10], [12, 9], [15, 11], [14, 16], [11, 15]])]
     lens = np.array([len(q) for q in polys])
     pts = np.concatenate(polys).astype(np.int32)
-    ref = np.stack(E._contour_moments(pts.astype(float), np.repeat(np.arange(len(lens)), lens),
+    ref = np.stack(S2._contour_moments(pts.astype(float), np.repeat(np.arange(len(lens)), lens),
                                       len(lens)), 1)
-    np.testing.assert_array_equal(_bandnative.contour_moments(lens, pts), ref)
+    np.testing.assert_array_equal(contours.contour_moments(lens, pts), ref)
     cu, cv, M00, M01, M11 = (np.linspace(0.5, 3.0, len(lens)) * f for f in (1, 2, 0.1, 0.01, 0.2))
     M00[0] = np.nan  # non-finite distances count as 1e6
     np.testing.assert_array_equal(
-        _bandnative.contour_residual(lens, pts, cu, cv, M00, M01, M11),
-        E._contour_residual_numpy(pts.astype(float), lens, cu, cv, M00, M01, M11))
+        contours.contour_residual(lens, pts, cu, cv, M00, M01, M11),
+        S2._contour_residual_numpy(pts.astype(float), lens, cu, cv, M00, M01, M11))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -449,14 +455,14 @@ def test_compiled_copies_agree(rendered, native_on, monkeypatch):
     ref = _numpy_pass(*args)
     outs = {}
     for mode in (0, 1):
-        monkeypatch.setattr(_bandnative, "_ISA", mode)
+        monkeypatch.setattr(bandfit, "_ISA", mode)
         outs[mode] = _native_pass(*args)
         assert_same_pass(ref, outs[mode])
         smp = assert_same_samples(gray, cand.conic)
         assert smp is not None
     np.testing.assert_array_equal(outs[0][3], outs[1][3])  # n_edge
     np.testing.assert_array_equal(outs[0][2], outs[1][2])  # contrast
-    assert _bandnative.isa(1) == "baseline" and _bandnative.isa(0) in ("baseline", "avx2-fma")
+    assert BANDFIT.isa(1) == "baseline" and BANDFIT.isa(0) in ("baseline", "avx2-fma")
 
 
 @needs_lib
@@ -481,16 +487,16 @@ def test_sample_buffers_are_not_reused_while_referenced(native_on):
     rng = np.random.default_rng(14)
     img, C = _border_scene(rng)
     gray = np.clip(np.round(img), 0, 255).astype(np.uint8)
-    a = E._band_samples(gray, C, 2.5, return_index=True)
+    a = S3.band_samples(gray, C, 2.5, return_index=True)
     keep = [x.copy() for x in a if x is not None]
-    b = E._band_samples(gray, C[::-1].copy(), 2.5, return_index=True)
-    c = E._band_samples(gray, C[:3], 1.0, return_index=True)
+    b = S3.band_samples(gray, C[::-1].copy(), 2.5, return_index=True)
+    c = S3.band_samples(gray, C[:3], 1.0, return_index=True)
     for x, y in zip([x for x in a if x is not None], keep):
         np.testing.assert_array_equal(x, y)
     assert b[1].base is not a[1].base and c[1].base is not b[1].base
     base = id(c[1].base)
     del a, b, c
-    d = E._band_samples(gray, C, 2.5)
+    d = S3.band_samples(gray, C, 2.5)
     assert id(d[1].base) == base  # free again: reused
 
 
@@ -500,36 +506,33 @@ def test_stale_build_falls_back_to_numpy(monkeypatch):
     img, C = _border_scene(rng)
     gray = np.clip(np.round(img), 0, 255).astype(np.uint8)
     monkeypatch.delenv("RUNECAL_NATIVE", raising=False)
-    monkeypatch.setattr(_bandnative, "_ABI", _bandnative._ABI + 1000)
-    monkeypatch.setattr(_bandnative, "_abi_ok", None)
-    monkeypatch.setattr(_bandnative, "_error", None)
-    assert not _bandnative.built() and not _bandnative.available()
-    assert _bandnative.refine_pass(gray, C, *ellipse_from_conic(C)[:2], np.ones(len(C)), 2.5,
-                                   COS_MAX) is None
-    if os.path.isfile(str(_bandnative._library_path())):
-        assert "ABI" in _bandnative.load_error()
-    ref = E._band_samples_numpy(gray, C, 2.5, return_index=True)
-    for r, o in zip(ref, E._band_samples(gray, C, 2.5, return_index=True)):
+    stale = Library(BANDFIT.module, BANDFIT.abi + 1000, BANDFIT.isa_names)
+    monkeypatch.setattr(bandfit, "BANDFIT", stale)
+    assert not stale.built() and not stale.available()
+    assert bandfit.refine_pass(gray, C, *ellipse_from_conic(C)[:2], np.ones(len(C)), 2.5,
+                               COS_MAX) is None
+    if os.path.isfile(str(stale.library_path())):
+        assert "ABI" in stale.load_error()
+    ref = S3._band_samples_numpy(gray, C, 2.5, return_index=True)
+    for r, o in zip(ref, S3.band_samples(gray, C, 2.5, return_index=True)):
         np.testing.assert_array_equal(r, o)
-    monkeypatch.undo()
-    _bandnative._abi_ok = None  # (re-check the real build for the other tests)
 
 
 def test_runecal_native_0_disables(monkeypatch):
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
-    assert not _bandnative.available()
+    assert not BANDFIT.available()
     rng = np.random.default_rng(16)
     img, C = _border_scene(rng)
     gray = np.clip(np.round(img), 0, 255).astype(np.uint8)
-    assert _bandnative.band_samples(gray, C, 2.5) is None
-    assert _bandnative.ellipses(C) is None
+    assert bandfit.band_samples(gray, C, 2.5) is None
+    assert bandfit.ellipses(C) is None
 
 
 def test_ellipses_of_conics_match_numpy(native_on):
     """_ellipse_of (Ellipses.from_conics' derivation, by the kernel) against numpy: conics,
     centres and axes bit for bit, angles to the last bit (arctan2 implementations)."""
-    if not _bandnative.built():
-        pytest.skip(f"native band kernel not built: {_bandnative.load_error()}")
+    if not BANDFIT.built():
+        pytest.skip(f"native band kernel not built: {BANDFIT.load_error()}")
     rng = np.random.default_rng(17)
     n = 2000
     C = conic_from_ellipse(rng.uniform(0, 1000, (n, 2)),
@@ -538,7 +541,7 @@ def test_ellipses_of_conics_match_numpy(native_on):
     C[:50] = rng.normal(size=(50, 3, 3))
     C[50] = np.nan
     C[51] = 0.0
-    Cn, c, ax, an = E._ellipse_of(C)
+    Cn, c, ax, an = S3.ellipse_of(C)
     Cr = normalize_conic(C)
     cr, axr, anr = ellipse_from_conic(Cr)
     np.testing.assert_array_equal(Cn, Cr)

@@ -1,4 +1,5 @@
-"""Tests of stage 6 (runecal.detect.centers): bias-corrected projected dot centres.
+"""Tests of stage ``centers`` (runecal.detect.s11_centers): bias-corrected projected dot centres,
+and of the loop's conic re-localisation (runecal.loop.conic) built on it.
 
 Ground truth is the projection (distortion included) of each rendered circle's 3-D centre.
 Rendering as in test_ellipses (6x6 area samples, blur 0.6 px, noise 2 grey levels): the noise
@@ -12,11 +13,12 @@ import pytest
 from scipy.spatial import cKDTree
 
 from runecal.camera import Camera, R_from_r, builtin_camera
-from runecal.detect.centers import circle_center_image, correct_centers, relocalize, undistort_conics
+from runecal.detect.s11_centers import circle_center_image, correct_centers, undistort_conics
 from runecal.detect.conics import conic_from_ellipse, ellipse_from_conic, project_circle_conic
-from runecal.detect.ellipses import Ellipses, find_ellipses
-
-from .dot_images import render_dots
+from runecal.detect.dots import Ellipses
+from runecal.detect.ellipses import find_ellipses
+from runecal.loop.conic import relocalize
+from runecal.testing.images import render_dots
 
 PINHOLE = Camera(K=np.array([[1100.0, 0, 319.5], [0, 1100.0, 239.5], [0, 0, 1]]),
                  dist=np.zeros(5), size=(640, 480))
@@ -136,7 +138,7 @@ def test_relocalize_and_correct_misuse_and_empty():
 def test_compiled_correct_centers_matches_numpy(monkeypatch):
     # the compiled chain (sample, exact undistortion from a guess, conic fit, pole, lens) gives
     # the numpy chain's centres to rounding, including NaN for an invalid conic
-    from runecal.detect import centers as CE
+    from runecal.detect import s11_centers as CE
 
     fn = CE._centres_lib()
     if fn is None:
@@ -156,7 +158,7 @@ def test_compiled_correct_centers_matches_numpy(monkeypatch):
         R = R_from_r(np.array([0.6, -0.4, 0.2]))
         got, Cu = CE._correct_centers_native(fn, conic, cam, R[:, 2], with_conics=True)
         Cu_ref = undistort_conics(conic, cam)
-        ref = CE._project_undistorted(cam, circle_center_image(Cu_ref, cam.K, R[:, 2]))
+        ref = CE.project_undistorted(cam, circle_center_image(Cu_ref, cam.K, R[:, 2]))
         assert np.array_equal(np.isnan(got), np.isnan(ref)) and np.isnan(got[7]).all()
         fin = np.isfinite(ref[:, 0])
         assert np.abs(got[fin] - ref[fin]).max() < 1e-9  # measured ~4e-11 px

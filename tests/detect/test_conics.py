@@ -8,7 +8,7 @@ from runecal.camera import R_from_r
 from runecal.detect.conics import (conic_from_ellipse, conic_point_distance, ellipse_from_conic,
                                    fit_conic_points, fit_dual_conics, normalize_conic,
                                    project_circle_conic, sample_ellipse)
-from runecal.detect.centers import circle_center_image
+from runecal.detect.s11_centers import circle_center_image
 
 K = np.array([[1100.0, 0, 511.5], [0, 1100.0, 383.5], [0, 0, 1]])
 

@@ -1,6 +1,6 @@
-"""The compiled edge-model kernel (runecal/detect/_edgefit.c) against the numpy reference.
+"""The compiled edge-model kernel (runecal/_native/_edgefit.c) against the numpy reference.
 
-``fit_edge_model`` runs the C kernel when it is built (``runecal.detect._native``) and the numpy
+``fit_edge_model`` runs the C kernel when it is built (``runecal._native.edgefit``) and the numpy
 implementation ``_fit_edge_model_numpy`` otherwise. Both implement the same algorithm with the
 same order of operations; they differ only by rounding (sequential vs pairwise/BLAS sums, LU
 implementation, exp/ndtr to 1-2 ulp), so on real samples centres agree to ~1e-12 px. The
@@ -18,43 +18,46 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-import runecal.detect.ellipses as E
+import runecal.detect.s04_edgemodel as S4
 from runecal.camera import builtin_camera
-from runecal.detect import _native
+from runecal._native import edgefit
+from runecal._native.loader import EDGEFIT
 from runecal.detect.conics import conic_from_ellipse, ellipse_from_conic
-from runecal.detect.ellipses import EllipseParams, _edge_distance, find_ellipses
-from runecal.render import Look, render_view
+from runecal.detect.dots import EllipseParams
+from runecal.detect.ellipses import find_ellipses
+from runecal.detect.s04_edgemodel import _edge_distance
+from runecal.render import Look, look_at_pose, render_view
 from runecal.targets.layout import rune_board, rune_tag
 
-from .detect_synth import look_at_pose
 
-needs_lib = pytest.mark.skipif(not _native.built(),
-                               reason=f"native edge-model kernel not built: {_native.load_error()}")
+needs_lib = pytest.mark.skipif(not EDGEFIT.built(),
+                               reason=f"native edge-model kernel not built: {EDGEFIT.load_error()}")
 
 
 @pytest.fixture
 def native_on(monkeypatch):
     """The compiled kernel enabled whatever RUNECAL_NATIVE says (these tests are about it)."""
     monkeypatch.delenv("RUNECAL_NATIVE", raising=False)
-    assert _native.available()
+    assert EDGEFIT.available()
 
 
 def _pose(target, distance, tilt_deg, axis_deg, roll_deg):
     """rt_cam_board looking at the first tag's centre (as scripts/bench_detect.py pose())."""
-    return look_at_pose(target, distance, tilt_deg, axis_deg, roll_deg, center=target.tags[0].center)
+    return look_at_pose((0.0, 0.0, distance), target.tags[0].center,
+                        np.radians(tilt_deg), np.radians(axis_deg), np.radians(roll_deg))
 
 
 def _recorded_calls(monkeypatch, img, params=EllipseParams()):
     """The (args, kwargs) of every fit_edge_model call of find_ellipses(img)."""
     calls = []
-    ref = E.fit_edge_model
+    ref = S4.fit_edge_model
 
     def rec(*a, **k):
         calls.append((a, k))
         return ref(*a, **k)
 
     with monkeypatch.context() as m:
-        m.setattr(E, "fit_edge_model", rec)
+        m.setattr(S4, "fit_edge_model", rec)
         find_ellipses(img, params)
     assert calls, "find_ellipses did not run the edge model"
     return calls
@@ -120,8 +123,13 @@ def assert_same(ref, out, center_tol=1e-9, rel=1e-7):
     assert np.all(np.abs(out[4] - ref[4]) <= 1), np.max(np.abs(out[4] - ref[4]))
 
 
+def _kernel_fit(*a, **k):
+    """The compiled kernel on fit_edge_model's arguments (None where it declines)."""
+    return edgefit.fit_edge_model(*a, robust_from=S4.ROBUST_FROM, freeze_from=S4.FREEZE_FROM, **k)
+
+
 def _native_fit(*a, **k):
-    out = _native.fit_edge_model_native(*a, **k)
+    out = _kernel_fit(*a, **k)
     assert out is not None, "the native kernel declined the input"
     return out
 
@@ -134,7 +142,7 @@ def _native_fit(*a, **k):
 def test_native_matches_numpy_on_detector_samples(detector_samples, native_on):
     names = set()
     for name, a, k in detector_samples:
-        assert_same(E._fit_edge_model_numpy(*a, **k), _native_fit(*a, **k))
+        assert_same(S4._fit_edge_model_numpy(*a, **k), _native_fit(*a, **k))
         names.add(name)
     assert len(names) == 5
 
@@ -150,7 +158,7 @@ def test_native_matches_numpy_variants_of_the_detector_samples(detector_samples,
     for v in variants:
         kw = dict(k)
         kw.update(v)
-        assert_same(E._fit_edge_model_numpy(*a, **kw), _native_fit(*a, **kw))
+        assert_same(S4._fit_edge_model_numpy(*a, **kw), _native_fit(*a, **kw))
 
 
 @needs_lib
@@ -159,14 +167,14 @@ def test_fit_edge_model_dispatches_to_native(detector_samples, native_on, monkey
     RUNECAL_NATIVE=0."""
     name, a, k = detector_samples[1]
     nat = _native_fit(*a, **k)
-    got = E.fit_edge_model(*a, **k)
+    got = S4.fit_edge_model(*a, **k)
     for x, y in zip(nat, got):
         np.testing.assert_array_equal(x, y)
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
-    assert not _native.available()
-    assert _native.fit_edge_model_native(*a, **k) is None
-    ref = E._fit_edge_model_numpy(*a, **k)
-    got = E.fit_edge_model(*a, **k)
+    assert not EDGEFIT.available()
+    assert _kernel_fit(*a, **k) is None
+    ref = S4._fit_edge_model_numpy(*a, **k)
+    got = S4.fit_edge_model(*a, **k)
     for x, y in zip(ref, got):
         np.testing.assert_array_equal(x, y)
 
@@ -190,17 +198,17 @@ def test_find_ellipses_same_with_and_without_native(monkeypatch):
 
 
 @needs_lib
-@pytest.mark.skipif(not _native.built() or _native.isa_of(0) == "baseline",
+@pytest.mark.skipif(not EDGEFIT.built() or EDGEFIT.isa(0) == "baseline",
                     reason="the CPU has neither AVX2 nor AVX-512: only the baseline copy runs")
 def test_compiled_copies_are_bit_identical(detector_samples, native_on, monkeypatch):
     """The baseline, AVX2 and AVX-512 copies do the same IEEE operations in the same order."""
     modes = (0, 1, 2)  # the best copy, the baseline one, at most AVX2
-    assert len({_native.isa_of(m) for m in modes}) >= 2
+    assert len({EDGEFIT.isa(m) for m in modes}) >= 2
     for name, a, k in detector_samples[:6]:
         outs = {}
         for m in modes:
-            monkeypatch.setattr(_native, "_ISA", m)
-            outs[_native.isa_of(m)] = _native_fit(*a, **k)
+            monkeypatch.setattr(edgefit, "_ISA", m)
+            outs[EDGEFIT.isa(m)] = _native_fit(*a, **k)
         ref = outs["baseline"]
         for isa, o in outs.items():
             for x, y in zip(ref, o):
@@ -264,7 +272,7 @@ def _start(c, ax, an, rng):
 
 
 def _both(*a, **k):
-    ref = E._fit_edge_model_numpy(*a, **k)
+    ref = S4._fit_edge_model_numpy(*a, **k)
     out = _native_fit(*a, **k)
     assert_same(ref, out)
     return ref, out
@@ -358,7 +366,7 @@ def test_edge_case_nested_rings(native_on):
     cen = np.array([c0 + 0.2, c0 - 0.1, c2 + 0.2])
     axs = np.array([[12.2, 11.9], [6.1, 5.9], [5.0, 5.0]])
     pol = np.array([1, -1, 1])
-    assert E._nested(cen, axs, pol).tolist() == [True, True, False]
+    assert S4._nested(cen, axs, pol).tolist() == [True, True, False]
     ref, out = _both(grp, xy, val, 3, cen, axs, np.zeros(3), pol, pixel=pix, iterations=4)
     cf = ellipse_from_conic(out[0])[0]
     assert np.abs(cf - [c0, c0, c2]).max() < 0.02
@@ -371,9 +379,9 @@ def test_unsorted_group_falls_back_to_numpy(native_on):
     cs, axs, ans = _start(c, ax, an, rng)
     order = rng.permutation(len(grp))
     args = (grp[order], xy[order], val[order], 3, cs, axs, ans, np.ones(3, int))
-    assert _native.fit_edge_model_native(*args, pixel=pix[order]) is None
-    ref = E._fit_edge_model_numpy(*args, pixel=pix[order])
-    got = E.fit_edge_model(*args, pixel=pix[order])
+    assert _kernel_fit(*args, pixel=pix[order]) is None
+    ref = S4._fit_edge_model_numpy(*args, pixel=pix[order])
+    got = S4.fit_edge_model(*args, pixel=pix[order])
     for x, y in zip(ref, got):
         np.testing.assert_array_equal(x, y)
 
@@ -414,5 +422,5 @@ def test_exact_model_is_recovered_by_native(native_on):
 
 def test_runecal_native_0_disables(monkeypatch):
     monkeypatch.setenv("RUNECAL_NATIVE", "0")
-    assert not _native.available()
-    assert _native.isa() is None
+    assert not EDGEFIT.available()
+    assert edgefit.isa() is None

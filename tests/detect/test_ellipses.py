@@ -1,4 +1,5 @@
-"""Tests of stages 1-2 (runecal.detect.ellipses) against exactly rendered dots.
+"""Tests of stages ``candidates``, ``dualconic`` and ``edgemodel`` (runecal.detect.ellipses) against
+exactly rendered dots.
 
 The renderer below area-samples each board circle through the camera (6x6 samples per pixel,
 distortion included), then blurs (Gaussian, 0.6 px) and adds Gaussian noise (2 grey levels) and
@@ -17,9 +18,12 @@ from scipy.spatial import cKDTree
 
 from runecal.camera import Camera
 from runecal.detect.conics import conic_from_ellipse, project_circle_conic, ellipse_from_conic
-from runecal.detect.ellipses import EllipseParams, Ellipses, as_gray, find_ellipses, refine_ellipses
+from runecal.detect.dots import EllipseParams, Ellipses
+from runecal.detect.ellipses import find_ellipses, refine_ellipses
+from runecal.detect.s01_image import as_gray
 
-from .dot_images import render_dots
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dots
 
 CAM = Camera(K=np.array([[1100.0, 0, 319.5], [0, 1100.0, 239.5], [0, 0, 1]]), dist=np.zeros(5),
              size=(640, 480))
@@ -235,15 +239,8 @@ def test_real_photos_yield_cctag_ring_edges(name):
 
 def _tag_pose(target, distance, tilt_deg, axis_deg, roll_deg):
     """rt_cam_board looking at the tag centre from ``distance`` mm (as bench_ellipses)."""
-    from runecal.camera import r_from_R
-    c = np.asarray(target.tags[0].center, float)
-    a, t = np.radians(axis_deg), np.radians(tilt_deg)
-    ax = np.array([np.cos(a), np.sin(a), 0.0])
-    Kx = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx
-    r = np.radians(roll_deg)
-    R = R @ np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    return np.concatenate([r_from_R(R), np.array([0.0, 0.0, distance]) - R @ np.array([c[0], c[1], 0])])
+    return look_at_pose((0.0, 0.0, distance), target.tags[0].center,
+                        np.radians(tilt_deg), np.radians(axis_deg), np.radians(roll_deg))
 
 
 def _crlb(conic, contrast, blur, noise):
@@ -267,7 +264,7 @@ def test_rune129_tag_every_dot_found_at_the_noise_floor(tag129, camera, tilt_deg
     (Cramer-Rao bound ~0.0055-0.0068 px, asserted below with 40 % margin), the renderer and
     the edge model ~0.003-0.009 px; the previous dual-conic fit measured 0.015-0.032 px and
     lost ~30 % of the dots at 60 deg."""
-    from runecal.detect.centers import correct_centers
+    from runecal.detect.s11_centers import correct_centers
     from runecal.render import Look, render_view
 
     rng = np.random.default_rng(100 + int(tilt_deg))
@@ -346,7 +343,7 @@ def test_fit_edge_model_recovers_an_exact_model():
     to 1e-6 px from a start 0.3 px and 0.3 px-in-axis off."""
     from scipy.special import ndtr
 
-    from runecal.detect.ellipses import _edge_distance, fit_edge_model
+    from runecal.detect.s04_edgemodel import _edge_distance, fit_edge_model
 
     rng = np.random.default_rng(3)
     n = 5

@@ -13,9 +13,10 @@ import pytest
 
 from runecal.camera import builtin_camera
 from runecal.detect import DetectParams, detect_image
-from runecal.detect.focal import estimate_focal
+from runecal.detect.s05_focal import estimate_focal
 
-from .detect_synth import look_at_pose, render
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dot_scene
 
 
 def _err(d, truth):
@@ -28,9 +29,9 @@ def _err(d, truth):
 @pytest.mark.parametrize("tilt", [0.0, 30.0, 55.0])
 def test_recall_id_and_centres(family, tilt, camera, tag129, tag43, rng):
     tg = tag129 if family == "rune129" else tag43
-    rt = look_at_pose(tg, 430, tilt_deg=tilt, tilt_axis_deg=rng.uniform(0, 180), roll_deg=rng.uniform(0, 360),
-                      center=tg.tags[0].center)
-    img, (truth,) = render(camera, [(tg, rt)], rng, blur=0.6, noise=2.0)
+    rt = look_at_pose((0.0, 0.0, 430), tg.tags[0].center,
+                      np.radians(tilt), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
+    img, (truth,) = render_dot_scene(camera, [(tg, rt)], rng, blur=0.6, noise=2.0)
     det = detect_image(img, tg, camera=camera)
     assert det, det.reason
     assert len(det.tags) == 1
@@ -60,8 +61,8 @@ def test_recall_id_and_centres(family, tilt, camera, tag129, tag43, rng):
 def test_several_tags_and_board_observation(camera, rng):
     from runecal.targets.layout import rune_board
     board = rune_board("rune129", sheet="A4")
-    rt = look_at_pose(board, 400, tilt_deg=25, tilt_axis_deg=60, roll_deg=5)
-    img, (truth,) = render(camera, [(board, rt)], rng)
+    rt = look_at_pose((0.0, 0.0, 400), np.array(board.sheet_size) / 2, np.radians(25), np.radians(60), np.radians(5))
+    img, (truth,) = render_dot_scene(camera, [(board, rt)], rng)
     det = detect_image(img, board, camera=camera)
     fully = [i for i in range(len(board.tags)) if truth["visible"][board.dot_tag == i].all()]
     assert len(fully) >= 4
@@ -76,9 +77,9 @@ def test_several_tags_and_board_observation(camera, rng):
 
 
 def test_two_targets_in_one_image_each_found(camera, tag129, tag43, rng):
-    rt1 = look_at_pose(tag129, 560, tilt_deg=20, offset=(-75, 0), center=tag129.tags[0].center)
-    rt2 = look_at_pose(tag43, 560, tilt_deg=20, offset=(85, 0), center=tag43.tags[0].center)
-    img, truths = render(camera, [(tag129, rt1), (tag43, rt2)], rng)
+    rt1 = look_at_pose((-75, 0, 560), tag129.tags[0].center, np.radians(20))
+    rt2 = look_at_pose((85, 0, 560), tag43.tags[0].center, np.radians(20))
+    img, truths = render_dot_scene(camera, [(tag129, rt1), (tag43, rt2)], rng)
     d1 = detect_image(img, tag129, camera=camera)
     d2 = detect_image(img, tag43, camera=camera)
     assert [t.id for t in d1.tags] == [tag129.tags[0].id]
@@ -87,7 +88,7 @@ def test_two_targets_in_one_image_each_found(camera, tag129, tag43, rng):
 
 @pytest.mark.parametrize("fraction", [0.3, 0.5])
 def test_occluded_rune129(fraction, camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=20, roll_deg=40, center=tag129.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(20), 0.0, np.radians(40))
     q = camera.project_board(rt, tag129.dot_xyz)
     # occluder: a half-plane through the tag hiding `fraction` of its dots
     d = np.array([np.cos(0.7), np.sin(0.7)])
@@ -96,7 +97,7 @@ def test_occluded_rune129(fraction, camera, tag129, rng):
     c0 = q.mean(0) + d * cut
     n = np.array([-d[1], d[0]])
     P = [c0 + 2000 * n, c0 + 2000 * n + 2000 * d, c0 - 2000 * n + 2000 * d, c0 - 2000 * n]
-    img, (truth,) = render(camera, [(tag129, rt)], rng, occluders=[P])
+    img, (truth,) = render_dot_scene(camera, [(tag129, rt)], rng, occluders=[P])
     det = detect_image(img, tag129, camera=camera)
     assert det, det.reason
     t = det.tags[0]
@@ -108,8 +109,8 @@ def test_occluded_rune129(fraction, camera, tag129, rng):
 
 
 def test_tag_partly_out_of_frame(camera, tag129, rng):
-    rt = look_at_pose(tag129, 380, tilt_deg=15, offset=(150, 0), center=tag129.tags[0].center)
-    img, (truth,) = render(camera, [(tag129, rt)], rng)
+    rt = look_at_pose((150, 0, 380), tag129.tags[0].center, np.radians(15))
+    img, (truth,) = render_dot_scene(camera, [(tag129, rt)], rng)
     assert 0.3 < truth["visible"].mean() < 0.9
     det = detect_image(img, tag129, camera=camera)
     assert det, det.reason
@@ -120,8 +121,8 @@ def test_tag_partly_out_of_frame(camera, tag129, rng):
 
 @pytest.mark.parametrize("tilt", [35.0, 55.0])
 def test_uncalibrated_focal_estimate(tilt, camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=tilt, tilt_axis_deg=10, center=tag129.tags[0].center)
-    img, (truth,) = render(camera, [(tag129, rt)], rng)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(tilt), np.radians(10))
+    img, (truth,) = render_dot_scene(camera, [(tag129, rt)], rng)
     det = detect_image(img, tag129)  # no camera, no focal
     assert det, det.reason
     assert det.camera_source == "estimated"
@@ -133,8 +134,8 @@ def test_uncalibrated_focal_estimate(tilt, camera, tag129, rng):
 
 
 def test_focal_vote_falsy_when_frontal(camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=0, center=tag129.tags[0].center)
-    img, _ = render(camera, [(tag129, rt)], rng)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(0))
+    img, _ = render_dot_scene(camera, [(tag129, rt)], rng)
     from runecal.detect.ellipses import find_ellipses
     est = estimate_focal(find_ellipses(img).conic, camera.size)
     assert not est and "frontal" in est.reason
@@ -143,8 +144,8 @@ def test_focal_vote_falsy_when_frontal(camera, tag129, rng):
 
 
 def test_given_focal_is_used(camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=30, center=tag129.tags[0].center)
-    img, _ = render(camera, [(tag129, rt)], rng)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(30))
+    img, _ = render_dot_scene(camera, [(tag129, rt)], rng)
     det = detect_image(img, tag129, focal=1100.0)
     assert det and det.camera_source == "focal" and det.focal is None
 
@@ -180,8 +181,8 @@ def test_bad_images_are_reported_not_raised(camera, tag129, rng):
 
 
 def test_sixteen_bit_and_colour_images(camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=30, center=tag129.tags[0].center)
-    img, _ = render(camera, [(tag129, rt)], rng)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(30))
+    img, _ = render_dot_scene(camera, [(tag129, rt)], rng)
     d8 = detect_image(img, tag129, camera=camera)
     d16 = detect_image(img.astype(np.uint16) * 257, tag129, camera=camera)
     dc = detect_image(np.dstack([img, img, img]), tag129, camera=camera)
@@ -224,16 +225,16 @@ def test_board_observation_holds_only_sub_pixel_fitted_dots():
 
 def test_compiled_in_image_equals_numpy(monkeypatch):
     # the slot readability test, compiled and numpy, on slots across and beyond the image border
-    from runecal.detect import pipeline as P
+    from runecal.detect import s07_rings as RI
 
-    if P._in_image_lib() is None:
+    if RI._in_image_lib() is None:
         pytest.skip("runecal.detect._chordink is not built")
     rng = np.random.default_rng(8)
     for name in ("small", "strong"):
         cam = builtin_camera(name)
-        native = P._in_image_fn(cam)
+        native = RI.slot_in_image(cam)
         monkeypatch.setenv("RUNECAL_NATIVE", "0")
-        ref = P._in_image_fn(cam)
+        ref = RI.slot_in_image(cam)
         monkeypatch.delenv("RUNECAL_NATIVE")
         for _ in range(20):
             H = np.eye(3) + rng.normal(0, 0.05, (3, 3))
@@ -249,7 +250,7 @@ def test_compiled_in_image_equals_numpy(monkeypatch):
 
 @pytest.mark.parametrize("sigma", [0.0, 2.0, 25.0, 60.0])
 def test_noise_sigma_estimate(sigma):
-    from runecal.detect.ellipses import estimate_noise_sigma
+    from runecal.detect.s01_image import estimate_noise_sigma
 
     rng = np.random.default_rng(3)
     h, w = 480, 640
@@ -265,9 +266,9 @@ def test_noise_sigma_estimate(sigma):
 def test_very_noisy_images_are_smoothed_and_read(family, camera, tag129, tag43, rng):
     """At noise 80 grey levels thresholding shatters the dots; the smoothed image reads."""
     tg = tag129 if family == "rune129" else tag43
-    rt = look_at_pose(tg, 430, tilt_deg=20, tilt_axis_deg=rng.uniform(0, 180), roll_deg=rng.uniform(0, 360),
-                      center=tg.tags[0].center)
-    img, (truth,) = render(camera, [(tg, rt)], rng, blur=0.6, noise=80.0)
+    rt = look_at_pose((0.0, 0.0, 430), tg.tags[0].center,
+                      np.radians(20), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
+    img, (truth,) = render_dot_scene(camera, [(tg, rt)], rng, blur=0.6, noise=80.0)
     raw = detect_image(img, tg, camera=camera, params=DetectParams(denoise_above=0))
     assert not raw.denoised and not np.isfinite(raw.noise_sigma)
     assert not raw.tags  # why the smoothing exists (if the raw image reads one day, drop this line)
@@ -283,7 +284,7 @@ def test_very_noisy_images_are_smoothed_and_read(family, camera, tag129, tag43, 
 
 
 def test_clean_images_are_not_smoothed(camera, tag129, rng):
-    rt = look_at_pose(tag129, 430, tilt_deg=20, center=tag129.tags[0].center)
-    img, _ = render(camera, [(tag129, rt)], rng, blur=0.6, noise=2.0)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(20))
+    img, _ = render_dot_scene(camera, [(tag129, rt)], rng, blur=0.6, noise=2.0)
     det = detect_image(img, tag129, camera=camera)
     assert det and not det.denoised and 1.0 < det.noise_sigma < 4.0

@@ -1,4 +1,4 @@
-"""Tests of runecal.detect.refine.refine_dots on rendered images with known truth.
+"""Tests of runecal.loop.refine.refine_dots on rendered images with known truth.
 
 Images are small crops of the built-in cameras (the crop is exact: a camera whose principal
 point is shifted by the crop origin), rendered with ``Look(psf='continuous')`` (blur before
@@ -10,10 +10,11 @@ radius 3-6 px).
 import numpy as np
 import pytest
 
-from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
-from runecal.detect.refine import RefineParams, RefinedDots, board_plane_map, refine_dots
-from runecal.render import Look, render_view
+from runecal.camera import Camera, builtin_camera
+from runecal.loop.refine import RefineParams, RefinedDots, board_plane_map, refine_dots
+from runecal.render import Look, look_at_pose, render_view
 from runecal.targets.layout import rune_tag
+from runecal.testing.references import crop_camera
 
 LOOK = Look(blur_sigma_px=0.6, noise_sigma=2.0, psf="continuous")
 
@@ -23,28 +24,17 @@ def tag():
     return rune_tag("rune129", radius=50.0)
 
 
-def crop(camera: Camera, u0: int, v0: int, w: int, h: int) -> Camera:
-    """The camera seeing only pixels [u0, u0 + w) x [v0, v0 + h) of ``camera``."""
-    K = camera.K.copy()
-    K[0, 2] -= u0
-    K[1, 2] -= v0
-    return Camera(K=K, dist=camera.dist, size=(w, h))
-
-
 def pose_at(camera: Camera, target, q_target, tilt_deg, azimuth_deg=30.0, depth=550.0):
     """Pose putting the tag centre on pixel ``q_target``, tilted about an axis at ``azimuth``."""
-    a, t = np.deg2rad(azimuth_deg), np.deg2rad(tilt_deg)
-    R = R_from_r(np.array([np.cos(a), np.sin(a), 0.0]) * t) @ R_from_r([0, 0, 0.4])
     ray = np.r_[camera.unproject(np.asarray(q_target, float)[None])[0], 1.0]
-    c = np.r_[target.tags[0].center, 0.0]
-    return np.r_[r_from_R(R), ray * depth - R @ c]
+    return look_at_pose(ray * depth, target.tags[0].center, np.deg2rad(tilt_deg), np.deg2rad(azimuth_deg), 0.4)
 
 
 def render_crop(camera, target, rt, look, seed, size=(240, 240)):
     q = camera.project_board(rt, np.r_[target.tags[0].center, 0.0][None])[0]
     u0 = int(np.clip(q[0] - size[0] / 2, 0, camera.size[0] - size[0]))
     v0 = int(np.clip(q[1] - size[1] / 2, 0, camera.size[1] - size[1]))
-    cam = crop(camera, u0, v0, *size)
+    cam = crop_camera(camera, u0, v0, size)
     img, truth = render_view(target, cam, rt, look, np.random.default_rng(seed))
     return cam, img, truth
 
@@ -159,7 +149,7 @@ def test_falsy_and_errors(tag):
 
 
 def test_compiled_chord_ink_matches_numpy(monkeypatch):
-    from runecal.detect import refine as R
+    from runecal.loop import refine as R
 
     if R._chord_lib() is None:
         pytest.skip("runecal.detect._chordink is not built")
@@ -185,7 +175,7 @@ def test_compiled_chord_ink_matches_numpy(monkeypatch):
 
 
 def test_refine_dots_same_with_and_without_compiled_kernel(tag, monkeypatch):
-    from runecal.detect import refine as R
+    from runecal.loop import refine as R
 
     if R._chord_lib() is None:
         pytest.skip("runecal.detect._chordink is not built")

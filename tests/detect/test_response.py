@@ -12,9 +12,8 @@ from runecal.detect import DetectParams, detect_image
 from runecal.detect.ellipses import find_ellipses
 from runecal.detect.response import (encode, estimate_response, linearize, parse_response,
                                      select_channel)
-from runecal.render import Look, render_view
+from runecal.render import Look, look_at_pose, render_view
 
-from .detect_synth import look_at_pose
 
 NOISE = 1.5  # grey levels, linear light
 
@@ -32,8 +31,8 @@ def _linear_view(tg, camera, blur, seed, tilt=30.0):
 
 def _render_linear(tg, camera, blur, seed, tilt):
     rng = np.random.default_rng(seed)
-    rt = look_at_pose(tg, 420, tilt_deg=tilt, tilt_axis_deg=rng.uniform(0, 180), roll_deg=rng.uniform(0, 360),
-                      center=tg.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 420), tg.tags[0].center,
+                      np.radians(tilt), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
     img, truth = render_view(tg, camera, rt, Look(dtype="float32", blur_sigma_px=blur, noise_sigma=0.0,
                                                   psf="continuous"), rng)
     return np.clip(img + rng.normal(0, NOISE / 255, img.shape), 0, 1), truth
@@ -169,7 +168,7 @@ def test_dot_gain_does_not_bias_centres(camera, tag129):
         printed = replace(tag129, dot_radius=tag129.dot_radius + g)
         e = []
         for k in range(2):
-            rt = look_at_pose(tag129, 420, tilt_deg=40, tilt_axis_deg=30 + 90 * k, center=tag129.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, 420), tag129.tags[0].center, np.radians(40), np.radians(30 + 90 * k))
             img, truth = render_view(printed, camera, rt, Look(), np.random.default_rng(k))
             d = detect_image(img, tag129, camera=camera, params=DetectParams(response="linear"))
             assert d and d.centre_kind == "projected"
@@ -185,7 +184,7 @@ def test_dot_gain_does_not_bias_centres(camera, tag129):
 
 def test_pole_of_a_concentric_circle_is_the_same_centre():
     from runecal.camera import R_from_r
-    from runecal.detect.centers import circle_center_image
+    from runecal.detect.s11_centers import circle_center_image
 
     K = np.array([[1100.0, 0, 511.5], [0, 1100.0, 383.5], [0, 0, 1]])
     R = R_from_r(np.array([0.5, -0.3, 0.2]))
@@ -203,7 +202,7 @@ def test_pole_of_a_concentric_circle_is_the_same_centre():
 
 def test_refine_dots_undoes_the_response(camera, tag129):
     """The calibration loop's blurred-disc fit (refine_dots) is in linear light too."""
-    from runecal.detect.refine import RefineParams, refine_dots
+    from runecal.loop.refine import RefineParams, refine_dots
 
     lin, truth = _linear_view(tag129, camera, 1.0, seed=3)
     jpg = _file(lin, "srgb")

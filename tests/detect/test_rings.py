@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from runecal.camera import Camera, R_from_r, builtin_camera
-from runecal.detect.rings import (RingParams, dot_planes, find_rings, plane_normals, rectify_conics,
-                                  rotation_with_axis, slot_coordinates, normalized_conics)
+from runecal.detect.conics import plane_normals
+from runecal.detect.layout import slot_coordinates
+from runecal.detect.s06_planes import dot_planes, normalized_conics
+from runecal.detect.s07_rings import RingParams, find_rings, rectify_conics, rotation_with_axis
 
-from .detect_synth import look_at_pose
+from runecal.render import look_at_pose
 
 
 def circle_conic(K, R, t, c, rho):
@@ -98,10 +100,10 @@ def exact_dots(target, camera, rt, extra=0, rng=None):
 @pytest.mark.parametrize("family", ["rune129", "rune43"])
 @pytest.mark.parametrize("tilt", [0.0, 35.0, 60.0])
 def test_ring_search_finds_and_reads_the_tag(family, tilt, tag129, tag43, rng):
-    from runecal.detect.tags import TagVerifier
+    from runecal.detect.s08_decode_verify import TagVerifier
     target = tag129 if family == "rune129" else tag43
     cam = Camera(K=builtin_camera("small").K, dist=[], size=(1024, 768))
-    rt = look_at_pose(target, 420, tilt_deg=tilt, tilt_axis_deg=30, roll_deg=17, center=target.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 420), target.tags[0].center, np.radians(tilt), np.radians(30), np.radians(17))
     C, ctr = exact_dots(target, cam, rt, extra=40, rng=rng)
     planes = dot_planes(C, cam)
     ell = _Ell(C, ctr)
@@ -146,7 +148,7 @@ def test_params_validate():
 
 
 def _planes_of(x0, size, ok):
-    from runecal.detect.rings import DotPlanes
+    from runecal.detect.s06_planes import DotPlanes
 
     n = len(x0)
     return DotPlanes(Q=np.zeros((n, 3, 3)), x0=x0, normals=np.zeros((n, 2, 3)), size=size, ok=ok)
@@ -157,7 +159,8 @@ def test_compiled_dot_index_and_match_slots_equal_the_kdtree_versions(monkeypatc
     # slots, dots and distances (including used dots, the size test, far and non-finite queries)
     from scipy.spatial import cKDTree
 
-    from runecal.detect.rings import DotIndex, apply_h, match_slots
+    from runecal.detect.conics import apply_h
+    from runecal.detect.s06_planes import DotIndex, match_slots
 
     hits = 0
     for trial in range(40):
@@ -200,9 +203,9 @@ def test_compiled_dot_index_and_match_slots_equal_the_kdtree_versions(monkeypatc
 def test_compiled_plane_normals_match_numpy(monkeypatch, rng):
     # Jacobi (compiled) and LAPACK (numpy) give the same two normals, in either order; a NaN
     # conic and a conic with the wrong signature are not ok in both
-    from runecal.detect import rings as RI
+    from runecal.detect import conics as CN
 
-    if RI._normals_lib() is None:
+    if CN._normals_lib() is None:
         pytest.skip("runecal.detect._chordink is not built")
     K = builtin_camera("small").K
     Q = []
@@ -217,7 +220,7 @@ def test_compiled_plane_normals_match_numpy(monkeypatch, rng):
     Q[3] = np.nan
     Q[4] = np.eye(3)
     m1, ok1 = plane_normals(Q)
-    m2, ok2 = RI._plane_normals_numpy(Q)
+    m2, ok2 = CN._plane_normals_numpy(Q)
     assert np.array_equal(ok1, ok2) and ok1.sum() == len(Q) - 2
     d = np.minimum(np.abs(m1 - m2).max((1, 2)), np.abs(m1[:, ::-1] - m2).max((1, 2)))
     assert d[ok1].max() < 1e-10
@@ -231,7 +234,7 @@ def test_dot_index_k_nearest_equals_the_kdtree(rng):
     # same dots but where two are equally far (a duplicated dot)
     from scipy.spatial import cKDTree
 
-    from runecal.detect.rings import DotIndex
+    from runecal.detect.s06_planes import DotIndex
 
     for trial in range(30):
         n = int(rng.integers(2, 500))

@@ -14,13 +14,13 @@ import pytest
 from runecal.camera import R_from_r
 from runecal.detect import DetectParams, TagParams, detect_image
 from runecal.detect.ellipses import find_ellipses
-from runecal.detect.pipeline import _in_image_fn
-from runecal.detect.rings import RingCandidate, dot_planes, layer_radii, slot_coordinates
-from runecal.detect.tags import TagVerifier
-from runecal.render import Look, render_view
+from runecal.detect.layout import layer_radii, slot_coordinates
+from runecal.detect.s06_planes import dot_planes
+from runecal.detect.s07_rings import RingCandidate, slot_in_image
+from runecal.detect.s08_decode_verify import TagVerifier
+from runecal.render import Look, look_at_pose, render_view
 from runecal.targets.model import RING_TO_DOT
 
-from .detect_synth import look_at_pose
 
 PAPER = 0.85 * 255
 
@@ -74,12 +74,12 @@ def _slot_px(tg, camera, rt):
 
 def _verifier(tg, camera, img):
     ell = find_ellipses(img)
-    return TagVerifier(tg, dot_planes(ell.conic, camera), ell, camera, _in_image_fn(camera), TagParams(), gray=img)
+    return TagVerifier(tg, dot_planes(ell.conic, camera), ell, camera, slot_in_image(camera), TagParams(), gray=img)
 
 
 @pytest.fixture(scope="module")
 def view(camera, tag129):
-    rt = look_at_pose(tag129, 420, tilt_deg=25, tilt_axis_deg=40, roll_deg=15, center=tag129.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 420), tag129.tags[0].center, np.radians(25), np.radians(40), np.radians(15))
     img, truth = render_view(tag129, camera, rt, Look(), np.random.default_rng(11))
     return rt, img, truth
 
@@ -118,7 +118,7 @@ def test_slots_under_a_card_are_erased(camera, tag129, view, level):
 
 
 def test_slots_outside_the_image_are_erased(camera, tag129):
-    rt = look_at_pose(tag129, 420, tilt_deg=10, offset=(-200.0, 0.0), center=tag129.tags[0].center)
+    rt = look_at_pose((-200.0, 0.0, 420), tag129.tags[0].center, np.radians(10))
     img, _ = render_view(tag129, camera, rt, Look(), np.random.default_rng(12))
     q = _slot_px(tag129, camera, rt)
     w, h = camera.size
@@ -135,8 +135,8 @@ def test_slots_outside_the_image_are_erased(camera, tag129):
 def _card_view(tg, camera, seed, fraction, level):
     """A render of tag 0 with a card over ``fraction`` of its dots (by their centres)."""
     rng = np.random.default_rng(seed)
-    rt = look_at_pose(tg, rng.uniform(350, 450), tilt_deg=rng.uniform(0, 40), tilt_axis_deg=rng.uniform(0, 180),
-                      roll_deg=rng.uniform(0, 360), center=tg.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, rng.uniform(350, 450)), tg.tags[0].center,
+                      np.radians(rng.uniform(0, 40)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
     img, truth = render_view(tg, camera, rt, Look(), rng)
     ang = rng.uniform(0, 2 * np.pi)
     nrm = np.array([np.cos(ang), np.sin(ang)])
@@ -168,8 +168,8 @@ def test_no_wrong_ids_under_cards_and_blobs(camera, tag129):
                                          level=[0.1, 0.4, 0.6, 0.75, 0.9][k // 2])
         else:
             rng = np.random.default_rng(100 + k)
-            rt = look_at_pose(tag129, rng.uniform(350, 450), tilt_deg=rng.uniform(0, 40),
-                              tilt_axis_deg=rng.uniform(0, 180), center=tag129.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(350, 450)), tag129.tags[0].center,
+                              np.radians(rng.uniform(0, 40)), np.radians(rng.uniform(0, 180)))
             img, truth = render_view(tag129, camera, rt, Look(background="texture"), rng)
             c = truth.dot_xy.mean(axis=0) + rng.uniform(-20, 20, 2)
             th = np.linspace(0, 2 * np.pi, 60, endpoint=False)

@@ -1,9 +1,11 @@
-"""Stage 5: decode, align and verify ring readings (Bergamasco et al. 2016, section 2.3).
+"""Detector stage ``decode_verify``: decode, align and verify ring readings (Bergamasco et al.
+2016, section 2.3).
 
-A :class:`~runecal.detect.rings.RingCandidate` (slots read present / empty / unreadable) becomes
-a word of 43 symbols (sectors with an unreadable slot, and empty RUNE-129 sectors, are erasures),
-which the family's cyclic-code decoder corrects (errors + erasures, ``2t + e <= d - 1``) and
-aligns (the rotation: observed position ``j`` is printed sector ``(j + rotation) % 43``).
+A :class:`~runecal.detect.s07_rings.RingCandidate` (slots read present / empty / unreadable)
+becomes a word of 43 symbols (sectors with an unreadable slot, and empty RUNE-129 sectors, are
+erasures), which the family's cyclic-code decoder corrects (errors + erasures,
+``2t + e <= d - 1``) and aligns (the rotation: observed position ``j`` is printed sector
+``(j + rotation) % 43``).
 
 A decoded word is then *verified* against the target: a homography board (mm) -> undistorted
 normalized image is fitted to the dots read where the codeword has a dot, every dot of the tag
@@ -19,12 +21,15 @@ Symbols: ``D`` dots of one detection, ``N`` image dots, ``L`` layers, ``S = 43``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..targets.model import FAMILIES, RING_TO_DOT
-from .rings import SECTORS, RingCandidate, apply_h, fit_homography, match_slots
+from .conics import apply_h, fit_homography
+from .layout import SECTORS, layer_radii, slot_coordinates
+from .s06_planes import match_slots
+from .s07_rings import RingCandidate
 
 __all__ = ["TagParams", "TagDetection", "TagVerifier"]
 
@@ -35,7 +40,8 @@ _MATCH_MIN_KNOWN = {"rune43": 16, "rune129": 8}
 
 @dataclass(frozen=True)
 class TagParams:
-    """Parameters of decoding and verification (stage 5).
+    """Parameters of decoding and verification (stage ``decode_verify``) and of the board-guided
+    search (stage ``board``: ``board_guided``, ``guide_tol``).
 
     Attributes
     ----------
@@ -63,7 +69,8 @@ class TagParams:
         Largest number of detected dots in slots the codeword leaves empty, as a fraction of the
         associated dots.
     min_margin : int, default 1, symbols
-        Smallest decision margin (decoder's ``margin``) accepted.
+        Smallest decision margin accepted (:attr:`TagDetection.margin` of a decoded or
+        target-matched reading).
     infer_occlusion : bool, default True
         A slot read as empty is taken for an erasure (not a 0 symbol) unless the image there
         looks like paper: brightness within ``paper_tol`` of the tag's paper level and little
@@ -165,10 +172,22 @@ class TagDetection:
         The original implementation's numbering.
     rotation : int
         Observed position ``j`` of the reading is printed sector ``(j + rotation) % 43``.
-    errors, erasures : int
-        Symbols corrected and erased by the decoder.
-    margin : int
-        Decoder's decision margin (distance to the capability bound, symbols).
+    errors : int
+        Read symbols that disagree with the accepted codeword: those the cyclic-code decoder
+        corrected, or (``TagParams.target_match``) those of the best target match (a partly
+        read sector counts when a read slot disagrees). For a ``guided`` tag: its dots found
+        in slots the codeword leaves empty (equal to ``n_spurious``).
+    erasures : int
+        Sectors not read: erased symbols of the decoded word (a slot unreadable, or inferred
+        occluded). For a ``guided`` tag: sectors of the tag with none of its dots associated,
+        ``43 - (sectors with an associated dot)``.
+    margin : int, symbols
+        Decision margin ``D2 - D1`` (:attr:`runecal.coding.Decoding.margin`): ``D1`` the
+        disagreements (non-erased symbols) with the accepted codeword, ``D2`` with the
+        nearest *other* codeword of the family over all rotations; exact when the decoder
+        searched exhaustively (RUNE-43 by default), else its lower bound ``d - e - 2 D1``
+        (RUNE-129). For a target match, ``D2`` is over the target's codewords only (the second
+        best of the two best rotations of each of its tags). 0 for a ``guided`` tag.
     tag_index : int
         Index into ``target.tags``.
     dot_layer, dot_sector : (D,) int
@@ -185,7 +204,7 @@ class TagDetection:
     conic : (D, 3, 3) float
         Pixel conics of the dots.
     residual : (D,) float, pixels
-        Ellipse-fit residuals (stage 2).
+        Ellipse-fit residuals (:attr:`runecal.detect.dots.Ellipses.residual`).
     fit_residual : (D,) float, dot radii
         Distance of each dot from the fitted homography's prediction, on the board.
     homography : (3, 3) float
@@ -202,9 +221,10 @@ class TagDetection:
     centre_kind : str
         ``"ellipse"`` (xy = ellipse centres) or ``"projected"`` (bias-corrected).
     guided : bool
-        Found from the board layout and a decoded neighbour (``TagParams.board_guided``), not
-        decoded on its own: ``rotation`` is then 0 (board orientation), ``errors`` the dots in
-        empty slots, ``erasures`` the sectors with no dot found, ``margin`` 0.
+        Found by stage ``board`` from the board layout and a decoded neighbour
+        (``TagParams.board_guided``), not decoded on its own: ``rotation`` is then 0 (board
+        orientation) and ``errors``, ``erasures`` and ``margin`` have the meanings given above
+        for guided tags (no word was read).
     """
 
     family: str
@@ -236,23 +256,17 @@ class TagDetection:
         return len(self.dot_index)
 
 
-def _conic_radius(C: np.ndarray) -> np.ndarray:
-    """Geometric-mean semi-axis of conics (M, 3, 3)."""
-    A = C[:, :2, :2]
-    b = C[:, :2, 2]
-    with np.errstate(all="ignore"):
-        q0 = -np.linalg.solve(A, b[..., None])[..., 0]
-        k = np.einsum("ni,ni->n", b, -q0) - C[:, 2, 2]
-        return (np.linalg.det(A / k[:, None, None])) ** -0.25
-
-
 class TagVerifier:
-    """Stage 5 for one image: callable on ring candidates (``verify`` of :func:`find_rings`).
+    """Stage ``decode_verify`` for one image: callable on ring candidates (``verify`` of
+    :func:`runecal.detect.s07_rings.find_rings`); a :class:`TagDetection` or None.
+
+    Also the checks that stage ``board`` (:class:`runecal.detect.s09_board.BoardCompleter`)
+    applies to predicted tags: :meth:`associate`, :meth:`finish`, :meth:`reject`.
 
     Parameters
     ----------
     target : runecal.targets.Target
-    planes : runecal.detect.rings.DotPlanes
+    planes : runecal.detect.s06_planes.DotPlanes
         The image's dots in normalized coordinates.
     ellipses : Ellipses
         The image's dots (pixel centres, conics, residuals).
@@ -286,7 +300,6 @@ class TagVerifier:
         self.good = self.tree.good if self.tree is not None else np.zeros(0, np.int64)
         self.used = np.zeros(len(planes), bool)
         self.rejections: dict[str, int] = {}
-        self._guide_tried: set = set()  # (missing tag, guide tag) pairs complete() has tried
         # tag index -> its empty slots (_empty_slots): geometry of the target, kept with it
         self._empty_cache = target.__dict__.setdefault("_runecal_empty_slots", {})
         self._gray_src = gray
@@ -297,7 +310,7 @@ class TagVerifier:
         import cv2
 
         if self._gray is None:
-            from .ellipses import as_gray
+            from .s01_image import as_gray
 
             self._gray = as_gray(self._gray_src)
         m = q.astype(np.float32).reshape(-1, 1, 2)
@@ -320,7 +333,6 @@ class TagVerifier:
         is visible, whatever the codeword, and are at least ~0.8 dot radii from any dot edge. The
         empty slots themselves are no good under a large occluder, which hides most of them.
         """
-        from .rings import layer_radii
 
         if len(sectors) < 2:
             return math.nan
@@ -334,7 +346,6 @@ class TagVerifier:
 
     def _occluded(self, cand: RingCandidate) -> np.ndarray:
         """(L, 43) bool: empty slots whose image does not look like paper (section 2.3 erasures)."""
-        from .rings import layer_radii, slot_coordinates
 
         st = cand.slot_state
         empty = st == 0
@@ -377,7 +388,6 @@ class TagVerifier:
         (1.4826 MAD, at least 0.5) of the kept samples, grey levels; None with fewer than 6
         finite samples.
         """
-        from .rings import layer_radii
 
         r = layer_radii(family)
         if len(r) > 1:
@@ -408,7 +418,8 @@ class TagVerifier:
                 return None
         return coef, max(sig, 0.5)
 
-    def _reject(self, why: str):
+    def reject(self, why: str):
+        """Count a rejected reading under ``why`` (:attr:`rejections`); returns None."""
         self.rejections[why] = self.rejections.get(why, 0) + 1
         return None
 
@@ -431,7 +442,7 @@ class TagVerifier:
     def __call__(self, cand: RingCandidate):
         fam = self.fams.get(cand.family)
         if fam is None:
-            return self._reject("family not in target")
+            return self.reject("family not in target")
         # fast path: a reading that decodes with no correction needs no occlusion analysis
         word = self._word(cand, False)
         dec = fam.decode(word)
@@ -441,12 +452,12 @@ class TagVerifier:
         if not dec and self.params.target_match:
             dec = self._match_target(word, cand.family, fam, cand)
         if not dec:
-            return self._reject("undecodable")
+            return self.reject("undecodable")
         if int(dec.margin) < self.params.min_margin:
-            return self._reject("low margin")
+            return self.reject("low margin")
         ti = self.target.tag_index(cand.family, int(dec.id))
         if ti is None:
-            return self._reject("id not in target")
+            return self.reject("id not in target")
         return self._verify(cand, dec, ti)
 
     def _match_target(self, word: np.ndarray, family: str, fam, cand: RingCandidate | None = None):
@@ -515,8 +526,11 @@ class TagVerifier:
                                margin=int(best[1][0] - e) if len(best) > 1 else int(known.sum()))
 
     # -- verification ---------------------------------------------------------------------
-    def _associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray, tol: float | None = None):
+    def associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray, tol: float | None = None):
         """Nearest unused image dot to each board point under homography ``Hb`` (board -> norm).
+
+        ``xy_b`` (M, 2) board points, mm; ``rad_b`` (M,) their dot radii, mm; ``tol`` the
+        association tolerance in dot radii (default ``TagParams.assoc_tol``).
 
         Returns (image dot index or -1 (M,), board residual in dot radii (M,)).
         """
@@ -538,22 +552,18 @@ class TagVerifier:
         return out, res
 
     def _verify(self, cand: RingCandidate, dec, ti: int):
-        p = self.params
         tg = self.target
         tag = tg.tags[ti]
-        L = cand.slot_state.shape[0]
         rot = int(dec.rotation)
         sel = np.flatnonzero(tg.dot_tag == ti)
         lay = tg.dot_layer[sel]
         sec = tg.dot_sector[sel]
-        xy_b = tg.dot_xyz[sel, :2]
-        rad_b = tg.dot_radius[sel]
         # observed position of each printed sector: j = (s - rotation) % 43
         j = (sec - rot) % SECTORS
         seed = cand.slot_dot[lay, j]
         m = seed >= 0
         if m.sum() < 6:
-            return self._reject("too few consistent dots")
+            return self.reject("too few consistent dots")
         # the reading's grid, re-expressed from the board: printed sector s sits at observed
         # position s - rotation, i.e. tag-reference = rotation by -theta_rot of (board - c) / R
         thr = 2 * np.pi * rot / SECTORS
@@ -562,13 +572,19 @@ class TagVerifier:
                       [-tag.radius * s_, tag.radius * c_, tag.center[1]], [0.0, 0.0, 1.0]])
         Hb = cand.H @ np.linalg.inv(A)
         Hb = Hb / Hb[2, 2]
-        return self._finish(cand.family, Hb, ti, dec, seed=np.where(m, seed, -1))
+        return self.finish(cand.family, Hb, ti, dec, seed=np.where(m, seed, -1))
 
-    def _finish(self, family: str, Hb: np.ndarray, ti: int, dec, seed: np.ndarray | None = None,
+    def finish(self, family: str, Hb: np.ndarray, ti: int, dec, seed: np.ndarray | None = None,
                 guided: bool = False):
         """Re-associate every dot of tag ``ti`` under ``Hb`` (board -> normalized), drop
         outliers, refit, and apply the acceptance checks; ``seed`` (D,) is the reading's dot of
-        each tag dot (-1 none), None when there was no reading."""
+        each tag dot (-1 none), None when there was no reading.
+
+        ``dec`` gives ``id``, ``original_id``, ``rotation``, ``errors``, ``erasures`` and
+        ``margin`` (a :class:`runecal.coding.Decoding` or the same fields); with ``guided``
+        (stage ``board``) ``errors`` and ``erasures`` are replaced as :class:`TagDetection`
+        describes. Returns the :class:`TagDetection`, or None (the rejection counted) when a
+        check fails; an accepted tag's dots are marked used."""
         p = self.params
         tg = self.target
         tag = tg.tags[ti]
@@ -579,10 +595,10 @@ class TagVerifier:
         rad_b = tg.dot_radius[sel]
         rot = int(dec.rotation)
         # re-associate every tag dot, drop outliers, refit
-        img, res = self._associate(Hb, xy_b, rad_b)
+        img, res = self.associate(Hb, xy_b, rad_b)
         ok = img >= 0
         if ok.sum() < max(6, p.min_dots // 2):
-            return self._reject("too few dots after association")
+            return self.reject("too few dots after association")
         r = res[ok]
         sigma = max(1.4826 * np.median(np.abs(r - np.median(r))), p.sigma_floor)
         keep = ok.copy()
@@ -593,9 +609,9 @@ class TagVerifier:
         if not (seed is not None and np.array_equal(img, seed) and keep.sum() == ok.sum()):
             H2 = fit_homography(xy_b[keep], self.planes.x0[img[keep]])
             if H2 is None:
-                return self._reject("degenerate fit")
+                return self.reject("degenerate fit")
             Hb = H2
-            img, res = self._associate(Hb, xy_b, rad_b)
+            img, res = self.associate(Hb, xy_b, rad_b)
             ok = img >= 0
             if ok.any():  # the same robust cut on the final association
                 r = res[ok]
@@ -617,17 +633,17 @@ class TagVerifier:
             vis &= ~self._hidden(Hb, xy_b, tag, ti, family, ok, vis)
         n_exp = int(vis.sum())
         if n < p.min_dots:
-            return self._reject("too few dots")
+            return self.reject("too few dots")
         if n < p.min_fraction * n_exp:
-            return self._reject("too few of the expected dots")
+            return self.reject("too few of the expected dots")
         resid = res[ok]
         rms = float(np.sqrt(np.mean(resid ** 2)))
         if rms > p.max_rms:
-            return self._reject("fit residual too large")
+            return self.reject("fit residual too large")
         # spurious dots in slots the codeword leaves empty
         n_spur = self._spurious(Hb, tag, ti, family)
         if n_spur > p.max_spurious * n:
-            return self._reject("dots in empty slots")
+            return self.reject("dots in empty slots")
         img_ok = img[ok]
         self.used[img_ok] = True
         ell = self.ellipses
@@ -652,71 +668,6 @@ class TagVerifier:
             fit_residual=resid, homography=Hpx, rms_px=rms_px, n_expected=n_exp, n_spurious=n_spur,
             guided=guided)
 
-    # -- board-guided completion ------------------------------------------------------------
-    def complete(self, found: list) -> list:
-        """Tags of the board not in ``found``, looked for where the decoded ones predict them.
-
-        See ``TagParams.board_guided``. Each missing tag is tried once per guide (the nearest
-        decoded tag on the board); new detections also guide, nearest first.
-
-        Returns
-        -------
-        list of TagDetection
-            The new detections (``guided = True``), in the order found.
-        """
-        from types import SimpleNamespace
-
-        p = self.params
-        tg = self.target
-        if not p.board_guided or len(tg.tags) < 2 or not found:
-            return []
-        have = {d.tag_index for d in found}
-        guides = list(found)
-        centres = np.array([t.center for t in tg.tags], float)
-        Kinv = np.linalg.inv(self.camera.K)
-        new = []
-        progress = True
-        while progress:
-            progress = False
-            missing = [i for i in range(len(tg.tags)) if i not in have and tg.tags[i].family in self.fams]
-            if not missing:
-                break
-            gidx = np.array([d.tag_index for d in guides])
-            # the closest (missing tag, guide) pair on the board first
-            dist = np.linalg.norm(centres[missing][:, None] - centres[gidx][None], axis=2)
-            for flat in np.argsort(dist, axis=None, kind="stable"):
-                mi, gi = np.unravel_index(flat, dist.shape)
-                ti, g = missing[mi], guides[gi]
-                if ti in have or (ti, g.tag_index) in self._guide_tried:
-                    continue
-                self._guide_tried.add((ti, g.tag_index))
-                tag = tg.tags[ti]
-                Hb = Kinv @ g.homography
-                Hb = Hb / Hb[2, 2]
-                sel = np.flatnonzero(tg.dot_tag == ti)
-                xy_b = tg.dot_xyz[sel, :2]
-                img, _ = self._associate(Hb, xy_b, tg.dot_radius[sel], tol=p.guide_tol)
-                ok = img >= 0
-                if ok.sum() < max(p.min_dots, 6):
-                    self._reject("guided: too few dots near the prediction")
-                    continue
-                H2 = fit_homography(xy_b[ok], self.planes.x0[img[ok]])
-                if H2 is None:
-                    continue
-                fam = self.fams[tag.family]
-                dec = SimpleNamespace(id=int(tag.id), original_id=int(fam.original_id(int(tag.id))),
-                                      rotation=0, errors=0, erasures=0, margin=0)
-                # seed: H2 was fitted to exactly these dots, so an unchanged association in
-                # _finish needs no second refit
-                det = self._finish(tag.family, H2, ti, dec, seed=np.where(ok, img, -1), guided=True)
-                if det:
-                    new.append(det)
-                    guides.append(det)
-                    have.add(ti)
-                    progress = True
-                    break  # new guide: recompute the nearest pairs
-        return new
-
     def _hidden(self, Hb, xy_b, tag, ti, family, ok, vis) -> np.ndarray:
         """Missing tag dots whose image is neither ink nor paper (under an occluder)."""
         from ..camera import distort_normalized
@@ -738,7 +689,7 @@ class TagVerifier:
         if not contrast > 10:
             return hidden
         # a missing dot is genuinely missing (not hidden) if its slot shows paper, or shows a
-        # dark blob with paper around it (a dot stage 1-2 failed on); anything else is hidden
+        # dark blob with paper around it (a dot the dot stages failed on); anything else is hidden
         mi = np.flatnonzero(miss)
         ang = np.linspace(0, 2 * np.pi, 6, endpoint=False)
         ring = xy_b[mi, None, :] + 1.8 * (np.linalg.norm(xy_b[mi] - tag.center, axis=1) / RING_TO_DOT)[:, None, None] \
@@ -761,7 +712,6 @@ class TagVerifier:
         return cache[ti]
 
     def _empty_slots_of(self, tag, ti: int, family: str):
-        from .rings import layer_radii
 
         tg = self.target
         L = FAMILIES[family][0]
@@ -779,33 +729,5 @@ class TagVerifier:
         xy, rad = self._empty_slots(tag, ti, family)
         if not len(xy):
             return 0
-        img, _ = self._associate(Hb, xy, rad)
+        img, _ = self.associate(Hb, xy, rad)
         return int((img >= 0).sum())
-
-
-def pose_from_points(xyz: np.ndarray, x_norm: np.ndarray, rt0: np.ndarray | None = None) -> np.ndarray | None:
-    """Pose ``rt_cam_board`` (6,) from board points (M, 3) mm and their undistorted normalized images.
-
-    Planar IPPE (OpenCV) followed by Levenberg-Marquardt refinement; None if it fails. With
-    ``rt0`` (a nearby pose, e.g. the whole board's for one of its tags) the refinement starts
-    there instead (the same least-squares minimum, in fewer iterations).
-    """
-    import cv2
-
-    if len(xyz) < 4:
-        return None
-    obj = np.ascontiguousarray(xyz, np.float64).reshape(-1, 1, 3)
-    img = np.ascontiguousarray(x_norm, np.float64).reshape(-1, 1, 2)
-    I3 = np.eye(3)
-    try:
-        if rt0 is not None and np.all(np.isfinite(rt0)):
-            r, t = (np.array(rt0[:3], np.float64).reshape(3, 1), np.array(rt0[3:], np.float64).reshape(3, 1))
-        else:
-            ok, r, t = cv2.solvePnP(obj, img, I3, None, flags=cv2.SOLVEPNP_IPPE)
-            if not ok:
-                return None
-        r, t = cv2.solvePnPRefineLM(obj, img, I3, None, r, t)
-    except cv2.error:
-        return None
-    rt = np.concatenate([r.ravel(), t.ravel()])
-    return rt if np.all(np.isfinite(rt)) else None

@@ -1,4 +1,4 @@
-"""Stage 4: focal length without a camera (Bergamasco et al. 2016, section 2.2).
+"""Detector stage ``focal``: focal length without a camera (Bergamasco et al. 2016, section 2.2).
 
 The principal point is guessed at the image centre. For each of ``n_focal`` focal lengths
 (geometrically spaced over ``[f_min, f_max]``) every dot's conic gives two feasible plane normals
@@ -24,14 +24,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rings import plane_normals
+from ..camera import Camera
+from .conics import plane_normals
 
-__all__ = ["FocalParams", "FocalEstimate", "estimate_focal", "focal_from_homographies"]
+__all__ = ["FocalParams", "FocalEstimate", "estimate_focal", "focal_from_homographies", "pinhole_camera"]
 
 
 @dataclass(frozen=True)
 class FocalParams:
-    """Parameters of the focal-length vote (stage 4).
+    """Parameters of the focal-length vote (stage ``focal``).
 
     Attributes
     ----------
@@ -260,3 +261,18 @@ def focal_from_homographies(H: list, principal_point, min_tilt_deg: float = 8.0)
     if max(tilts) < min_tilt_deg:
         return math.nan
     return f
+
+
+def pinhole_camera(focal: float, size) -> Camera:
+    """The camera of a focal length alone: pinhole, no distortion, principal point at the image
+    centre ``((w - 1) / 2, (h - 1) / 2)``.
+
+    Parameters
+    ----------
+    focal : float, pixels
+    size : (int, int)
+        ``(width, height)``, pixels.
+    """
+    w, h = size
+    K = np.array([[focal, 0, (w - 1) / 2.0], [0, focal, (h - 1) / 2.0], [0, 0, 1]])
+    return Camera(K=K, dist=np.zeros(0), size=(w, h), name="estimated")

@@ -1,14 +1,14 @@
-"""The stage-3 hook on real images: re-localise dots with the current model and pose.
+"""The calibration loop's hook on real images: re-localise dots with the current model and pose.
 
 :func:`image_relocalizer` builds the ``relocalize(camera, rt_cam_board) -> Observations``
 callable that :func:`runecal.calibrate.calibrate` drives. Two image steps:
 
-``method='model'`` (default): :func:`runecal.detect.refine.refine_dots`, a blurred-disc model
+``method='model'`` (default): :func:`runecal.loop.refine.refine_dots`, a blurred-disc model
 fitted in the *distorted* image with every pixel mapped to the board plane through the current
 camera and pose; the result is the projected circle centre by construction (no ellipse, no
 ellipse-centre bias, the blur in the domain where it happens). No re-detection.
 
-``method='conic'``: ``runecal.detect.centers.relocalize`` (re-detect, undistort each dot's
+``method='conic'``: :func:`runecal.loop.conic.relocalize` (re-detect, undistort each dot's
 neighbourhood, re-fit the conic there, remove the perspective bias with the pose, map back).
 Kept for comparison: on rendered sessions it makes the calibration worse (its isotropic blur
 model in undistorted pixels is wrong under strong distortion; reports/calibration.md).
@@ -21,7 +21,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..camera import Camera, transform_points
-from .observations import Observations
+from ..observations import Observations
 
 __all__ = ["image_relocalizer"]
 
@@ -35,7 +35,7 @@ def _read_gray(path: str) -> np.ndarray:
 def _refine_view(image: Callable[[], np.ndarray], camera, rt, xyz, radius, rp):
     """The ``model`` step of one view: its dots refined in ``image()`` (None, without reading it,
     for a view without a pose or dots)."""
-    from ..detect.refine import refine_dots
+    from .refine import refine_dots
 
     if not np.all(np.isfinite(rt)) or len(xyz) == 0:
         return None
@@ -65,8 +65,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
     jobs : int
         Worker processes for ``model`` with image paths (the fit is GIL-bound numpy), threads
         otherwise.
-    params : runecal.detect.refine.RefineParams (``model``) or
-        runecal.detect.ellipses.EllipseParams (``conic``), optional
+    params : runecal.loop.refine.RefineParams (``model``) or
+        runecal.detect.dots.EllipseParams (``conic``), optional
     method : {'model', 'conic'}
         The image step (module docstring).
     weighted : bool
@@ -100,7 +100,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         return cache[i]
 
     if method == "model":
-        from ..detect.refine import RefineParams
+        from .refine import RefineParams
 
         rp = RefineParams() if params is None else params
         if not isinstance(rp, RefineParams):
@@ -130,7 +130,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
                 w = np.where(ok, np.clip(np.nanmedian(s[ok]) / np.where(ok, s, 1.0), 0.25, 2.0), w0)
             return np.where(ok[:, None], r.xy, initial.q[v]), ok, w
     else:
-        from ..detect.centers import relocalize as _reloc
+        from .conic import relocalize as _reloc
 
         kw = {} if params is None else {"params": params}
 

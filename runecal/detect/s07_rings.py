@@ -1,12 +1,13 @@
-"""Stage 3: ring search with a known camera (Bergamasco et al. 2016, section 2.1).
+"""Detector stage ``rings``: ring search with a known camera (Bergamasco et al. 2016, section 2.1).
 
-Every dot's conic is moved to undistorted normalized coordinates (principal point at the
-origin, divided by the focal length: the paper's eq. (1)); its two feasible plane orientations
-come from the eigen-decomposition of that cone (eq. (2)). Pairs of nearby dots with compatible
-plane normals and equal rectified radii span two ring hypotheses each (ring radius
+Pairs of nearby dots (stage ``planes``' :class:`~runecal.detect.s06_planes.DotPlanes`) with
+compatible plane normals and equal rectified radii span two ring hypotheses each (ring radius
 ``kappa^-1 = 17.8`` rectified dot radii, through both centres); a slot grid of 43 sectors by L
 layers is generated on the image from each hypothesis, refined by a homography fitted to the dots
-it reads, and handed to a verifier (stage 5, :mod:`runecal.detect.tags`).
+it reads, and handed as a :class:`RingCandidate` to a verifier (stage ``decode_verify``,
+:mod:`runecal.detect.s08_decode_verify`); after each accepted tag an optional ``complete``
+callback (stage ``board``, :mod:`runecal.detect.s09_board`) adds the tags the board layout
+predicts.
 
 Speed comes from pruning before any reading: a pair is only tried if its two dots are image
 neighbours, have compatible normals and rectified radii, are at most a ring diameter apart on the
@@ -14,10 +15,7 @@ rectified plane, and subtend a multiple of the sector angle ``2 pi / 43`` on the
 ring. Dots taken by an accepted tag are never used again, and a reading is only verified once
 (readings are hashed by the set of dots they contain).
 
-Frames: ``tag-reference`` coordinates are those of an (unknown) tag scaled so that its outer
-ring has radius 1, with the board's handedness (x right, y down the print), centre at the origin
-and observed sector position ``j`` at angle ``2 pi j / 43`` counter-clockwise on the print:
-``t = r_l (cos theta_j, -sin theta_j)``.
+Frames: ``tag-reference`` coordinates, see :mod:`runecal.detect.layout`.
 
 Symbols: ``N`` dots, ``P`` candidate pairs, ``L`` layers (1 or 3), ``S = 43`` sectors.
 
@@ -25,43 +23,29 @@ References
 ----------
 .. [1] F. Bergamasco, A. Albarelli, L. Cosmo, E. Rodola, A. Torsello, "An Accurate and Robust
    Artificial Marker based on Cyclic Codes", IEEE PAMI 38(12), 2016.
-.. [2] Q. Chen, H. Wu, T. Wada, "Camera calibration with two arbitrary coplanar circles",
-   ECCV 2004 (the cone/plane decomposition behind eq. (2), the paper's [27]).
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
 import numpy as np
 
-from ..targets.model import FAMILIES, RING_TO_DOT
+from ..camera import Camera, distort_normalized
+from ..targets.model import RING_TO_DOT
+from .conics import apply_h, conic_center_shape, fit_homography
+from .layout import SECTORS, layer_radii, slot_coordinates
+from .s06_planes import DotIndex, DotPlanes, match_slots
 
-__all__ = [
-    "RingParams",
-    "DotPlanes",
-    "DotIndex",
-    "RingCandidate",
-    "layer_radii",
-    "normalized_conics",
-    "plane_normals",
-    "dot_planes",
-    "rotation_with_axis",
-    "rectify_conics",
-    "fit_homography",
-    "find_rings",
-]
-
-#: Sectors per tag (both families).
-SECTORS = 43
+__all__ = ["RingParams", "RingCandidate", "find_rings", "rectify_conics", "rotation_with_axis",
+           "slot_in_image"]
 
 
 @dataclass(frozen=True)
 class RingParams:
-    """Parameters of the ring search (stage 3).
+    """Parameters of the ring search (stage ``rings``).
 
     Attributes
     ----------
@@ -134,199 +118,6 @@ class RingParams:
             raise ValueError(f"max_failures must be >= 0, got {self.max_failures}")
 
 
-def layer_radii(family: str) -> np.ndarray:
-    """Ring radii of a family's layers, as fractions of the outer ring radius ``R``.
-
-    Returns
-    -------
-    (L,) float
-        ``(4 + l) / 6`` for RUNE-129 (``l = 0`` innermost), ``[1]`` for RUNE-43.
-    """
-    if family not in FAMILIES:
-        raise ValueError(f"family must be one of {sorted(FAMILIES)}, got {family!r}")
-    n_layers = FAMILIES[family][0]
-    if n_layers == 1:
-        return np.ones(1)
-    return (4.0 + np.arange(n_layers)) / (3.0 + n_layers)
-
-
-# ------------------------------------------------------------------------------------------
-# Per-dot geometry
-# ------------------------------------------------------------------------------------------
-
-def _conic_center_shape(C: np.ndarray):
-    """Centre (N, 2) and shape matrix S (N, 2, 2) with ``(q - q0)^T S (q - q0) = 1``."""
-    A = C[:, :2, :2]
-    b = C[:, :2, 2]
-    with np.errstate(all="ignore"):
-        q0 = -np.linalg.solve(A, b[..., None])[..., 0]
-        k = np.einsum("ni,ni->n", b, -q0) - C[:, 2, 2]  # b^T A^-1 b - c
-        S = A / k[:, None, None]
-    return q0, S
-
-
-def normalized_conics(conic_px: np.ndarray, camera) -> tuple[np.ndarray, np.ndarray]:
-    """Dot conics in undistorted normalized coordinates (eq. (1) with ``f`` divided out).
-
-    Without distortion this is exact (``Q = K^T C K``); with distortion the ellipse is mapped
-    by the undistortion's Jacobian at its centre (first order: the dot is small).
-
-    Parameters
-    ----------
-    conic_px : (N, 3, 3) float
-        Pixel conics ``q_h^T C q_h = 0`` (distorted image).
-    camera : runecal.camera.Camera
-
-    Returns
-    -------
-    Q : (N, 3, 3) float
-        Conics in undistorted normalized coordinates, scaled so that ``Q[2, 2] < 0`` inside
-        ``(x - x0)^T S (x - x0) = 1`` form (``S`` positive definite).
-    x0 : (N, 2) float
-        Undistorted normalized images of the ellipse centres; NaN where undefined.
-    """
-    C = np.asarray(conic_px, float).reshape(-1, 3, 3)
-    q0, S = _conic_center_shape(C)
-    if not np.any(camera.dist):
-        Kinv = np.linalg.inv(camera.K)
-        x0 = (q0 - camera.K[:2, 2]) @ Kinv[:2, :2].T
-        # x = K^-1 q  =>  q - q0 = K2 (x - x0) with K2 the upper-left 2x2 of K
-        K2 = camera.K[:2, :2]
-        Sn = K2.T @ S @ K2
-    else:
-        from ..camera import distort_normalized
-
-        x0 = camera.unproject(q0)
-        # dq/dx at the centre: K2 (d x_distorted / d x), analytic (the inverse of dx/dq)
-        _, Jd = distort_normalized(np.nan_to_num(x0), camera.dist, jacobian=True)
-        Ji = np.einsum("ij,njk->nik", camera.K[:2, :2], Jd)
-        Sn = np.swapaxes(Ji, 1, 2) @ S @ Ji  # J^-T S J^-1 with J = dx/dq
-    Q = np.empty((len(C), 3, 3))
-    Q[:, :2, :2] = Sn
-    Sx = np.einsum("nij,nj->ni", Sn, x0)
-    Q[:, :2, 2] = -Sx
-    Q[:, 2, :2] = -Sx
-    Q[:, 2, 2] = np.einsum("ni,ni->n", x0, Sx) - 1.0
-    return Q, x0
-
-
-def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The two feasible plane orientations of each circle's cone (eq. (2)).
-
-    With the cone ``X^T Q X = 0`` scaled to eigenvalues ``l1 >= l2 > 0 > l3`` and eigenvectors
-    ``v1, v2, v3``, the supporting plane's normal is ``h v1 +/- g v3`` with
-    ``h = sqrt((l1 - l2)/(l1 - l3))``, ``g = sqrt((l2 - l3)/(l1 - l3))`` (eq. (2), third column of
-    ``R_Q``; the two back-facing solutions are dropped).
-
-    Parameters
-    ----------
-    Q : (N, 3, 3) float
-        Conics in undistorted normalized coordinates.
-
-    Returns
-    -------
-    m : (N, 2, 3) float
-        Unit normals, camera frame, oriented as the board's ``z`` axis (into the print, away
-        from the camera: ``m_z > 0``).
-    ok : (N,) bool
-        False where the conic is not a real ellipse (signature not ``(+, +, -)``).
-    """
-    Q = np.asarray(Q, float)
-    fn = _normals_lib()
-    if fn is not None and Q.ndim == 3 and Q.shape[1:] == (3, 3):
-        # the same per conic, compiled (3x3 Jacobi eigen-decomposition instead of LAPACK's;
-        # tests/detect/test_rings.py compares them); the two normals may come in either order
-        Qc = np.ascontiguousarray(Q)
-        m = np.empty((len(Q), 2, 3))
-        ok = np.empty(len(Q), np.bool_)
-        fn(len(Q), Qc.ctypes.data, m.ctypes.data, ok.ctypes.data)
-        return m, ok
-    return _plane_normals_numpy(Q)
-
-
-def _normals_lib():
-    from ..kernels import symbol
-
-    vp = ctypes.c_void_p
-    return symbol("runecal.detect._chordink", "runecal_plane_normals", [ctypes.c_int64, vp, vp, vp])
-
-
-def _plane_normals_numpy(Q: np.ndarray):
-    """numpy implementation of :func:`plane_normals` (the reference)."""
-    fin = np.all(np.isfinite(Q), axis=(1, 2))
-    if not fin.all():  # LAPACK raises on NaN: those conics are no ellipses (ok False)
-        Q = np.where(fin[:, None, None], Q, np.eye(3))
-    with np.errstate(all="ignore"):
-        lam, V = np.linalg.eigh(Q)  # ascending
-    # make the signature (+, +, -): flip when two eigenvalues are negative
-    flip = (lam[:, 1] < 0)
-    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
-    V = np.where(flip[:, None, None], V[:, :, ::-1], V)
-    # now lam ascending: l3 = lam[:,0] < 0 < l2 = lam[:,1] <= l1 = lam[:,2]
-    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
-    ok = (l3 < 0) & (l2 > 0) & np.isfinite(l1) & fin
-    den = np.where(ok, l1 - l3, 1.0)
-    h = np.sqrt(np.clip((l1 - l2) / den, 0, 1))
-    g = np.sqrt(np.clip((l2 - l3) / den, 0, 1))
-    v1 = V[:, :, 2]
-    v3 = V[:, :, 0]
-    m = np.stack([h[:, None] * v1 + g[:, None] * v3, -h[:, None] * v1 + g[:, None] * v3], axis=1)
-    m *= np.where(m[..., 2:3] < 0, -1.0, 1.0)
-    with np.errstate(all="ignore"):
-        m /= np.linalg.norm(m, axis=-1, keepdims=True)
-    ok &= np.all(np.isfinite(m), axis=(1, 2))
-    return m, ok
-
-
-@dataclass(frozen=True)
-class DotPlanes:
-    """Per-dot geometry in undistorted normalized coordinates (input of the ring search).
-
-    Attributes
-    ----------
-    Q : (N, 3, 3) float
-        Normalized conics.
-    x0 : (N, 2) float
-        Undistorted normalized ellipse centres.
-    normals : (N, 2, 3) float
-        The two feasible plane normals (board ``z`` axis in the camera frame, ``z > 0``).
-    size : (N,) float
-        Geometric-mean semi-axis, normalized units (a scale for neighbourhoods).
-    ok : (N,) bool
-        Usable dots (real ellipse, finite centre).
-    """
-
-    Q: np.ndarray
-    x0: np.ndarray
-    normals: np.ndarray
-    size: np.ndarray
-    ok: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.x0)
-
-    def index(self) -> "DotIndex | None":
-        """The :class:`DotIndex` of the usable dots (built once, shared by the ring reader and
-        the tag verifier); None when no dot is usable."""
-        cached = self.__dict__.get("_index", False)
-        if cached is False:
-            good = np.flatnonzero(self.ok)
-            cached = DotIndex(self, good) if len(good) else None
-            object.__setattr__(self, "_index", cached)  # a cache, not a field
-        return cached
-
-
-def dot_planes(conic_px: np.ndarray, camera) -> DotPlanes:
-    """Precompute :class:`DotPlanes` for pixel conics ``(N, 3, 3)`` seen by ``camera``."""
-    Q, x0 = normalized_conics(conic_px, camera)
-    m, ok = plane_normals(Q)
-    _, S = _conic_center_shape(Q)
-    with np.errstate(all="ignore"):
-        size = np.linalg.det(S) ** -0.25
-    ok = ok & np.all(np.isfinite(x0), axis=1) & np.isfinite(size) & (size > 0)
-    return DotPlanes(Q=Q, x0=x0, normals=m, size=np.where(ok, size, np.nan), ok=ok)
-
-
 def rotation_with_axis(m: np.ndarray) -> np.ndarray:
     """Rotations ``R`` (P, 3, 3) whose third column is the unit vector ``m`` (P, 3).
 
@@ -361,225 +152,16 @@ def rectify_conics(Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray
         Rectified radii (geometric mean of the semi-axes).
     """
     Qr = np.swapaxes(R, 1, 2) @ Q @ R  # R^T Q R
-    c, S = _conic_center_shape(Qr)
+    c, S = conic_center_shape(Qr)
     with np.errstate(all="ignore"):
         r = np.linalg.det(S) ** -0.25
     return c, r
 
 
-# ------------------------------------------------------------------------------------------
-# Homographies
-# ------------------------------------------------------------------------------------------
-
-def fit_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
-    """Least-squares homography ``dst ~ H src`` over all points (OpenCV's normalized DLT + LM).
-
-    Parameters
-    ----------
-    src, dst : (M, 2) float, M >= 4
-
-    Returns
-    -------
-    H : (3, 3) float with ``H[2, 2] = 1``, or None when degenerate.
-    """
-    import cv2
-
-    src = np.ascontiguousarray(src, np.float64).reshape(-1, 2)
-    dst = np.ascontiguousarray(dst, np.float64).reshape(-1, 2)
-    if len(src) < 4 or not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
-        return None
-    try:
-        H, _ = cv2.findHomography(src, dst, 0)
-    except cv2.error:
-        return None
-    if H is None or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-300:
-        return None
-    return H / H[2, 2]
-
-
-def apply_h(H: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Apply a homography (3, 3) to points (M, 2)."""
-    ph = p @ H[:, :2].T + H[:, 2]
-    with np.errstate(all="ignore"):
-        return ph[:, :2] / ph[:, 2:3]
-
-
-class _DotIdx(ctypes.Structure):
-    """Layout of ``DotIdx`` in ``_chordink.c``."""
-
-    _fields_ = [("n", ctypes.c_int64), ("ng", ctypes.c_int64), ("nx", ctypes.c_int64),
-                ("ny", ctypes.c_int64), ("gx", ctypes.c_double), ("gy", ctypes.c_double),
-                ("h", ctypes.c_double), ("x0", ctypes.c_void_p), ("size", ctypes.c_void_p),
-                ("pts", ctypes.c_void_p), ("good", ctypes.c_void_p), ("order", ctypes.c_void_p),
-                ("start", ctypes.c_void_p)]
-
-
-def _match_lib():
-    from ..kernels import symbol
-
-    i64, vp, f64 = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
-    ix = ctypes.POINTER(_DotIdx)
-    nn = symbol("runecal.detect._chordink", "runecal_grid_nn", [ix, i64, vp, vp])
-    ms = symbol("runecal.detect._chordink", "runecal_match_slots",
-                [ix, i64, vp, vp, vp, vp, vp, f64, f64, vp, vp, vp], restype=ctypes.c_int64)
-    knn = symbol("runecal.detect._chordink", "runecal_grid_knn", [ix, i64, vp, i64, vp, vp])
-    return (nn, ms, knn) if nn is not None and ms is not None and knn is not None else None
-
-
-class DotIndex:
-    """Nearest-dot queries over the usable dots ``planes.x0[good]`` (the tree of
-    :func:`match_slots`).
-
-    With the compiled kernels (``_chordink.c``) a uniform grid of about one dot per cell, whose
-    queries visit rings of cells until no closer cell is left, and :func:`match_slots` runs
-    compiled as a whole; otherwise a ``scipy.spatial.cKDTree`` and numpy. Both find the nearest
-    dot (tests/detect/test_rings.py compares them).
-    """
-
-    def __init__(self, planes: "DotPlanes", good: np.ndarray):
-        self.good = np.ascontiguousarray(good, np.int64)
-        self.pts = np.ascontiguousarray(planes.x0[good], float)
-        self.lib = _match_lib() if len(good) else None
-        if self.lib is None:
-            from scipy.spatial import cKDTree
-
-            self.tree = cKDTree(self.pts)
-            return
-        lo = self.pts.min(0)
-        span = np.maximum(self.pts.max(0) - lo, 1e-12)
-        h = max(float(np.sqrt(span[0] * span[1] / len(good))), float(span.max()) / 4096, 1e-12)
-        nx, ny = (int(v) for v in np.floor(span / h).astype(int) + 1)
-        cell = np.minimum(((self.pts[:, 1] - lo[1]) / h).astype(np.int64), ny - 1) * nx \
-            + np.minimum(((self.pts[:, 0] - lo[0]) / h).astype(np.int64), nx - 1)
-        self.order = np.ascontiguousarray(np.argsort(cell, kind="stable"), np.int64)
-        self.start = np.ascontiguousarray(np.searchsorted(cell[self.order], np.arange(nx * ny + 1)),
-                                          np.int64)
-        self.x0 = np.ascontiguousarray(planes.x0, float)
-        self.size = np.ascontiguousarray(planes.size, float)
-        self.ix = _DotIdx(len(self.x0), len(self.good), nx, ny, float(lo[0]), float(lo[1]), h,
-                          self.x0.ctypes.data, self.size.ctypes.data, self.pts.ctypes.data,
-                          self.good.ctypes.data, self.order.ctypes.data, self.start.ctypes.data)
-
-    def query(self, x: np.ndarray, k: int = 1):
-        """``(None, nn)``: index into ``good`` of each point's nearest dot (cKDTree's
-        ``query`` with the compiled grid, which returns no distances)."""
-        if self.lib is None:
-            return self.tree.query(x, k=k)
-        q = np.ascontiguousarray(x, float)
-        out = np.empty(q.shape[:-1], np.int64)
-        self.lib[0](ctypes.byref(self.ix), out.size, q.ctypes.data, out.ctypes.data)
-        return None, np.maximum(out, 0)
-
-    def query_k(self, x: np.ndarray, k: int):
-        """``(dist, nn)`` of the ``k`` nearest dots of each point, nearest first, as cKDTree's
-        ``query(x, k)`` (missing neighbours: index ``len(good)``, distance inf)."""
-        if self.lib is None or not 1 <= k <= 64:
-            from scipy.spatial import cKDTree
-
-            tree = getattr(self, "tree", None) or cKDTree(self.pts)
-            dist, nn = tree.query(x, k=k)
-            return dist.reshape(len(x), k), nn.reshape(len(x), k)
-        q = np.ascontiguousarray(x, float)
-        nn = np.empty((len(q), k), np.int64)
-        dist = np.empty((len(q), k))
-        self.lib[2](ctypes.byref(self.ix), len(q), q.ctypes.data, int(k), nn.ctypes.data, dist.ctypes.data)
-        return dist, nn
-
-    def match(self, used, H, x, t_ref, r_ref, tol, size_tol):
-        """:func:`match_slots`, compiled."""
-        x = np.ascontiguousarray(x, float)
-        m = len(x)
-        slot, dot, d = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m)
-        cnt = self.lib[1](ctypes.byref(self.ix), m, x.ctypes.data,
-                          np.ascontiguousarray(t_ref, float).ctypes.data,
-                          np.ascontiguousarray(r_ref, float).ctypes.data,
-                          np.ascontiguousarray(used, np.bool_).ctypes.data,
-                          np.ascontiguousarray(H, float).ctypes.data, float(tol),
-                          -1.0 if size_tol is None else float(size_tol), slot.ctypes.data,
-                          dot.ctypes.data, d.ctypes.data)
-        if cnt == -1:
-            raise MemoryError("runecal_match_slots: out of memory")
-        if cnt < 0:  # singular H
-            return slot[:0], dot[:0], d[:0]
-        return slot[:cnt], dot[:cnt], d[:cnt]
-
-
-def match_slots(planes: "DotPlanes", tree, good: np.ndarray, used: np.ndarray, H: np.ndarray, x: np.ndarray,
-                t_ref: np.ndarray, r_ref: np.ndarray, tol: float, size_tol: float | None):
-    """One-to-one association of predicted slots with detected dots (ring reading and tag check).
-
-    Each prediction takes its nearest candidate dot in the image; the dot's centre is mapped back
-    through ``H^-1`` to the reference (tag or board) plane, where distance and size are measured
-    in dot radii. A dot answers at most one slot: the closest.
-
-    Parameters
-    ----------
-    planes : DotPlanes
-        Its ``x0`` (normalized dot centres) and ``size`` (normalized dot radii).
-    tree : DotIndex or scipy.spatial.cKDTree
-        Over ``planes.x0[good]`` (a :class:`DotIndex` with the compiled kernels runs this
-        function compiled).
-    good : (G,) int
-        Dot indices the tree holds.
-    used : (N,) bool
-        Dots already claimed (never matched again).
-    H : (3, 3) float
-        Reference plane -> normalized image.
-    x : (M, 2) float
-        Predicted normalized image positions of the slots (finite).
-    t_ref : (M, 2) float
-        The slots in reference coordinates.
-    r_ref : (M,) float
-        Their dot radii in reference units.
-    tol : float
-        Largest distance, in dot radii.
-    size_tol : float or None
-        Largest relative radius error; None skips the size test.
-
-    Returns
-    -------
-    slot : (K,) int
-        Indices into ``x`` of the matched slots.
-    dot : (K,) int
-        Their dots.
-    d : (K,) float
-        Distances in dot radii.
-    """
-    empty = np.zeros(0, int)
-    if isinstance(tree, DotIndex) and tree.lib is not None:
-        return tree.match(used, H, x, t_ref, r_ref, tol, size_tol)
-    try:
-        Hi = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        return empty, empty, np.zeros(0)
-    _, nn = tree.query(x, k=1)
-    cand = good[nn]
-    xc = planes.x0[cand]
-    wh = xc @ Hi[2, :2] + Hi[2, 2]
-    with np.errstate(all="ignore"):
-        tc = (xc @ Hi[:2, :2].T + Hi[:2, 2]) / wh[:, None]
-        d = np.linalg.norm(tc - t_ref, axis=1) / r_ref
-        if size_tol is None:
-            size_ok = True
-        else:
-            # rectified radius: normalized size x sqrt(|det| of the Jacobian of H^-1), which is
-            # det(H^-1) / w^3 for a homography (first order over the dot)
-            rad = planes.size[cand] * np.sqrt(np.abs(np.linalg.det(Hi) / wh ** 3))
-            size_ok = np.abs(rad / r_ref - 1.0) < size_tol
-    hit = np.flatnonzero((d < tol) & size_ok & ~used[cand])
-    hit = hit[np.argsort(d[hit], kind="stable")]
-    _, first = np.unique(cand[hit], return_index=True)
-    win = hit[first]
-    return win, cand[win], d[win]
-
-
-# ------------------------------------------------------------------------------------------
-# Candidates
-# ------------------------------------------------------------------------------------------
-
 @dataclass(frozen=True)
 class RingCandidate:
-    """One slot-grid reading of a hypothesised tag (output of stage 3, input of stage 5).
+    """One slot-grid reading of a hypothesised tag (output of stage ``rings``, input of
+    stage ``decode_verify``).
 
     Attributes
     ----------
@@ -608,20 +190,6 @@ class RingCandidate:
     @property
     def n_dots(self) -> int:
         return int((self.slot_dot >= 0).sum())
-
-
-def slot_coordinates(family: str) -> np.ndarray:
-    """Slot centres in tag-reference coordinates.
-
-    Returns
-    -------
-    t : (L, 43, 2) float
-        ``t[l, j] = r_l (cos theta_j, -sin theta_j)``, ``theta_j = 2 pi j / 43``, with ``r_l``
-        from :func:`layer_radii`.
-    """
-    r = layer_radii(family)
-    th = 2 * np.pi * np.arange(SECTORS) / SECTORS
-    return r[:, None, None] * np.stack([np.cos(th), -np.sin(th)], axis=-1)[None]
 
 
 class _Reader:
@@ -865,19 +433,20 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
                params: RingParams = RingParams(), used: np.ndarray | None = None,
                stats: dict | None = None, max_tags: dict | None = None,
                complete: Callable | None = None) -> list:
-    """Search rings and hand each new reading to ``verify`` (stages 3 -> 5).
+    """Stage ``rings``: search rings and hand each new reading to ``verify``.
 
     Parameters
     ----------
     planes : DotPlanes
-        From :func:`dot_planes`.
+        From :func:`runecal.detect.s06_planes.dot_planes`.
     families : iterable of str
         Families to look for.
     verify : callable ``(RingCandidate) -> result or None``
-        Stage 5. A truthy result must have ``dot_index_image`` ((D,) int): the dots it takes,
+        Stage ``decode_verify`` (:class:`runecal.detect.s08_decode_verify.TagVerifier`). A truthy result must have ``dot_index_image`` ((D,) int): the dots it takes,
         which no later hypothesis may use.
     in_image : callable ``(x (M,2), H, t (M,2), dot_r (M,)) -> (M,) bool``
-        Whether a slot (normalized image position ``x``) can be read: False outside the image.
+        Whether a slot (normalized image position ``x``) can be read: False outside the image
+        (:func:`slot_in_image`).
     params : RingParams
     used : (N,) bool, optional
         Dots already taken (updated in place).
@@ -889,8 +458,8 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         ``params.min_dots`` unused dots are left.
     complete : callable ``(list of results) -> list of results``, optional
         Called after every accepted result with all results so far; returns further results
-        found without a search (e.g. the other tags of a board where the layout predicts them,
-        ``TagVerifier.complete``). They count towards ``max_tags`` (by their ``family``) and
+        found without a search (stage ``board``: the other tags of a board where the layout
+        predicts them, :class:`runecal.detect.s09_board.BoardCompleter`). They count towards ``max_tags`` (by their ``family``) and
         take their dots like any result.
 
     Returns
@@ -963,3 +532,58 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
     if stats is not None:
         stats.update(st)
     return results
+
+
+def _in_image_lib():
+    import ctypes
+
+    from ..kernels import symbol
+
+    vp, f64 = ctypes.c_void_p, ctypes.c_double
+    return symbol("runecal.detect._chordink", "runecal_in_image",
+                  [ctypes.c_int64, vp, vp, vp, vp, vp, vp, f64, f64, vp])
+
+
+def slot_in_image(camera: Camera):
+    """The slot readability test of ``camera`` (``in_image`` of :func:`find_rings` and of
+    :class:`runecal.detect.s08_decode_verify.TagVerifier`): the whole expected dot, plus a 1 px
+    blur margin, lies inside the image.
+
+    Returns a callable ``(x (M, 2), H, t (M, 2), dot_r (M,)) -> (M,) bool``: ``x`` undistorted
+    normalized slot centres, ``H`` tag-reference -> normalized homography, ``t`` the slots in
+    tag-reference coordinates and ``dot_r`` their dot radii there. Compiled
+    (``runecal_in_image`` in ``_chordink.c``, the same formulas) when available:
+    tests/detect/test_pipeline.py compares the two."""
+    w, h = camera.size
+    fn = _in_image_lib()
+    if fn is not None and len(camera.dist) <= 12:
+        from ..camera import _full_dist
+
+        K = np.ascontiguousarray(camera.K, float)
+        d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
+        kp, dp = K.ctypes.data, d12.ctypes.data
+
+        def in_image_native(x, H, t, dot_r):
+            x = np.ascontiguousarray(x, float)
+            out = np.empty(len(x), np.bool_)
+            fn(len(x), x.ctypes.data, np.ascontiguousarray(H, float).ctypes.data,
+               np.ascontiguousarray(t, float).ctypes.data, np.ascontiguousarray(dot_r, float).ctypes.data,
+               kp, dp, float(w), float(h), out.ctypes.data)
+            return out
+
+        in_image_native.keep = (K, d12)  # the addresses above stay valid
+        return in_image_native
+
+    def in_image(x, H, t, dot_r):
+        q = camera.normalized_to_pixel(distort_normalized(x, camera.dist))
+        t2 = t + np.column_stack([dot_r, np.zeros_like(dot_r)])
+        x2h = t2 @ H[:, :2].T + H[:, 2]
+        with np.errstate(all="ignore"):
+            x2 = x2h[:, :2] / x2h[:, 2:3]
+        q2 = camera.normalized_to_pixel(distort_normalized(x2, camera.dist))
+        r = np.linalg.norm(q2 - q, axis=1) + 1.0  # + blur margin, px
+        with np.errstate(invalid="ignore"):
+            return ((q[:, 0] - r >= -0.5) & (q[:, 0] + r <= w - 0.5)
+                    & (q[:, 1] - r >= -0.5) & (q[:, 1] + r <= h - 0.5) & (x2h[:, 2] > 0))
+
+    return in_image

@@ -120,7 +120,7 @@ class RefineParams:
             raise ValueError(f"tol_px must be >= 0 and max_offset_px > 0, got {self.tol_px}, {self.max_offset_px}")
         if not (isinstance(self.max_neighbours, int) and self.max_neighbours >= 0):
             raise ValueError(f"max_neighbours must be an int >= 0, got {self.max_neighbours!r}")
-        from .response import parse_response
+        from ..detect.response import parse_response
 
         if parse_response(self.response).kind == "auto":
             raise ValueError("RefineParams.response must be a known response (the detection's), not 'auto'")
@@ -427,8 +427,6 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     ValueError
         Malformed arguments.
     """
-    from scipy.special import ndtr
-
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a runecal Camera, got {type(camera).__name__}")
     if not isinstance(params, RefineParams):
@@ -445,7 +443,7 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
         raise ValueError(f"dot_radius must be positive, scalar or ({N},), got shape {np.shape(dot_radius)}")
     gray = _gray(image)
     if params.response != "linear":
-        from .response import linearize
+        from ..detect.response import linearize
 
         gray = linearize(gray, params.response)
     Hh, Ww = gray.shape
