@@ -39,37 +39,16 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import builtin_camera  # noqa: E402
 from runecal.calibrate import (CalibrationParams, calibrate, intrinsics_covariance, intrinsics_vector,  # noqa: E402
-                               projection_error_vs_truth, synthetic_observations)
+                               projection_error_vs_truth)
 from runecal.calibrate.uncertainty import INTRINSIC_NAMES, camera_from_intrinsics  # noqa: E402
 from runecal.fileio import write_json, write_text  # noqa: E402
+from runecal.testing.baselines import opencv_chessboard_calibrate  # noqa: E402
 
 NAMES = INTRINSIC_NAMES(5)
-
-
-def chessboard_baseline(images, board, size):
-    """OpenCV's best chessboard pipeline on rendered images: SB + ACCURACY, calibrateCamera."""
-    import cv2
-
-    cols, rows = board.corners_shape
-    obj = board.corner_xyz.astype(np.float32)
-    objs, imgs = [], []
-    flags = cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_NORMALIZE_IMAGE
-    for img in images:
-        ok, corners = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-        if ok:
-            objs.append(obj)
-            imgs.append(corners.reshape(-1, 1, 2).astype(np.float32))
-    if len(objs) < 3:
-        return None, len(objs)
-    rms, K, dist, _, _ = cv2.calibrateCamera(objs, imgs, size, None, None)
-    from runecal.camera import Camera
-
-    return Camera(K=K, dist=dist.ravel()[:5], size=size, extra={"rms_per_point_px": rms}), len(objs)
 
 
 def param_errors(cam, truth):
@@ -107,7 +86,8 @@ def part_a(name, n_views, seed, jobs, workdir, report=None, board="board6"):
     t_rune = time.perf_counter() - t0
     r = res["result"]
     t0 = time.perf_counter()
-    cb, n_cb = chessboard_baseline(chess_imgs, chess, cam.size)
+    cv, _ = opencv_chessboard_calibrate(chess_imgs, chess.corner_xyz, chess.corners_shape, cam.size)
+    cb, n_cb = cv.camera, cv.n_views
     t_cb = time.perf_counter() - t0
     out = {
         "camera": name, "board": board, "seed": seed, "views": n_views, "render_s": t_render,
@@ -158,8 +138,8 @@ def part_b(cam, rt, obs_idx, points, sigma, n_seeds, rng_seed):
 
 
 def part_c(n_seeds):
-    from runecal.calibrate.synthetic import (SyntheticRelocalizer, ellipse_centre_observations, planar_dot_grid,
-                                             sample_views)
+    from runecal.testing.synthetic import (SyntheticRelocalizer, ellipse_centre_observations, planar_dot_grid,
+                                           sample_views)
 
     cam = builtin_camera("strong")
     P, rad = planar_dot_grid(spacing=20.0, radius=6.0, margin=15.0)
@@ -216,7 +196,7 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid", board="bo
     Each session: ``n_views`` poses from ``sample_poses``, an A4 RUNE-129 target
     (:data:`LOOP_BOARDS`), blur 0.6 px,
     noise 2 grey levels (``Look.psf`` as given); detection by the real detector; calibrate with
-    ``image_relocalizer(method='model')`` (runecal.detect.refine.refine_dots). Baselines on the
+    ``image_relocalizer(method='model')`` (runecal.loop.refine.refine_dots). Baselines on the
     same detections: Zhang's closed form; the fitted ellipse centres (``q_ellipse``) through the
     same Zhang + mrcal refinement + robust stage, no loop (the conventional circle-grid pipeline);
     the detector's bias-corrected centres (``q``), no loop (pass 0 of the loop). Errors vs truth:
@@ -226,7 +206,7 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid", board="bo
     import cv2
 
     from runecal.calibrate.pipeline import observations_from_image_detections
-    from runecal.calibrate.relocalize import image_relocalizer
+    from runecal.loop.relocalize import image_relocalizer
     from runecal.detect.pipeline import detect_image
     from runecal.render import Look, render_view, sample_poses
     from runecal.targets.layout import rune_board
@@ -559,7 +539,7 @@ def loop_gain_markdown(D) -> list[str]:
          "conventional circle-target pipeline (as OpenCV's circle grid) that the paper's section 3.2 discusses; "
          "*first solve*: the same solve on the detector's centres `q`, which the detector has already "
          "bias-corrected with its uncalibrated pinhole guess (a first, distortion-free pass of the loop; pass 0 "
-         "below); *loop*: re-localisation with `runecal.detect.refine.refine_dots` (blurred-disc model fitted "
+         "below); *loop*: re-localisation with `runecal.loop.refine.refine_dots` (blurred-disc model fitted "
          "in the distorted image through the current camera and pose) and re-calibration until the model moves "
          "< 0.005 px. Errors vs truth: projection error px (40x30 grid, rotation fit) / principal-point "
          "distance px. *loop 1σ*: the error the loop's result is expected to have from noise alone, from its "
@@ -703,7 +683,7 @@ LOOP_GAIN_NOTES = [
     "0.02 px noise): its 'Zhang-only' column is in fact pass 0 = the full refinement on ellipse centres; "
     "there the bias is well above the noise and the loop gains 7.8-15.9x on 3 of 5 seeds, 2.5x and 2.8x on "
     "the other two.",
-    "History: before refine_dots (runecal.detect.centers.relocalize as the hook) the loop made rendered "
+    "History: before refine_dots (runecal.loop.conic.relocalize as the hook) the loop made rendered "
     "sessions worse, 0.0046 -> 0.0073 px (mild) and 0.0114 -> 0.0138 px (strong).",
     "refine_dots alone (tests/detect/test_refine.py, psf='continuous', exact pose): per-coordinate error = "
     "its own predicted sigma (0.0044-0.014 px; the larger values are the strong lens's corners, where dots "

@@ -23,28 +23,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
-from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R  # noqa: E402
+from runecal.camera import Camera, R_from_r, builtin_camera  # noqa: E402
 import runecal.detect.pipeline as _pipeline  # noqa: E402
 from runecal.detect import DetectParams, detect_image  # noqa: E402
-from runecal.render import Look, render_scene, render_view  # noqa: E402
+from runecal.render import Look, look_at_pose, render_view  # noqa: E402
 from runecal.targets.layout import rune_board, rune_tag  # noqa: E402
 
 CAM = builtin_camera("small")
-
-
-def pose(target, distance, tilt_deg, axis_deg, roll_deg, center=None, offset=(0.0, 0.0)):
-    c = np.asarray(center if center is not None else np.array(target.sheet_size) / 2, float)
-    a, t = np.radians(axis_deg), np.radians(tilt_deg)
-    ax = np.array([np.cos(a), np.sin(a), 0.0])
-    Kx = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = (np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx)
-    r = np.radians(roll_deg)
-    R = R @ np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    tv = np.array([offset[0], offset[1], distance]) - R @ np.array([c[0], c[1], 0.0])
-    return np.concatenate([r_from_R(R), tv])
 
 
 #: Every tag detected in the rendered single-tag runs: (right, wrong) ids.
@@ -89,8 +76,8 @@ def bench_time(rng, n, out):
     first: dict[str, list] = {}
     best: dict[str, list] = {}
     for _ in range(n):
-        rt = pose(tg, rng.uniform(380, 520), rng.uniform(0, 60), rng.uniform(0, 180), rng.uniform(0, 360),
-                  tg.tags[0].center)
+        rt = look_at_pose((0.0, 0.0, rng.uniform(380, 520)), tg.tags[0].center, np.radians(rng.uniform(0, 60)),
+                          np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
         img, _ = render_view(tg, CAM, rt, Look(), rng)
         _timed_runs(img, tg, first, best, camera=CAM)
     med = lambda st: {k: float(np.median(v)) for k, v in st.items()}  # noqa: E731
@@ -100,7 +87,8 @@ def bench_time(rng, n, out):
     best10: dict[str, list] = {}
     rec = []
     for _ in range(max(3, n // 2)):
-        rt = pose(board, rng.uniform(430, 470), rng.uniform(0, 25), rng.uniform(0, 180), rng.uniform(-5, 5))
+        rt = look_at_pose((0.0, 0.0, rng.uniform(430, 470)), np.array(board.sheet_size) / 2,
+                          np.radians(rng.uniform(0, 25)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(-5, 5)))
         img, tr = render_view(board, CAM, rt, Look(), rng)
         det = _timed_runs(img, board, first10, best10, camera=CAM)
         full = [i for i in range(len(board.tags)) if tr.dot_visible[board.dot_tag == i].mean() > 0.9]
@@ -117,8 +105,8 @@ def bench_centres(rng, n, out):
     for lo, hi in [(0, 20), (20, 40), (40, 60)]:
         e, ee = [], []
         for _ in range(n):
-            rt = pose(tg, rng.uniform(380, 480), rng.uniform(lo, hi), rng.uniform(0, 180), rng.uniform(0, 360),
-                      tg.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(380, 480)), tg.tags[0].center, np.radians(rng.uniform(lo, hi)),
+                              np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
             img, tr = render_view(tg, CAM, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng)
             det = detect_image(img, tg, camera=CAM)
             for d in det.tags:
@@ -140,8 +128,8 @@ def bench_occlusion(rng, n, out):
         for frac in (0.0, 0.1, 0.2, 0.5, 0.7):
             ok = 0
             for _ in range(n):
-                rt = pose(tg, rng.uniform(380, 480), rng.uniform(0, 40), rng.uniform(0, 180), rng.uniform(0, 360),
-                          tg.tags[0].center)
+                rt = look_at_pose((0.0, 0.0, rng.uniform(380, 480)), tg.tags[0].center,
+                                  np.radians(rng.uniform(0, 40)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
                 img, _ = render_view(tg, CAM, rt, Look(occlude_fraction=frac, occlude_tag=0), rng)
                 ok += correct(detect_image(img, tg, camera=CAM), fam, tg.tags[0].id)
             rows[f"{fam}@{frac:.1f}"] = ok / n
@@ -157,7 +145,8 @@ def bench_size(rng, n, out):
             tilt = rng.uniform(0, 40)
             # outer-ring image diameter ~ 2 R f / z along the minor axis ~ 2 R f cos(tilt) / z
             z = 2 * 50 * (1 + 1 / 17.8) * CAM.fx * np.cos(np.radians(tilt)) / minor
-            rt = pose(tg, z, tilt, rng.uniform(0, 180), rng.uniform(0, 360), tg.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, z), tg.tags[0].center, np.radians(tilt), np.radians(rng.uniform(0, 180)),
+                              np.radians(rng.uniform(0, 360)))
             img, _ = render_view(tg, CAM, rt, Look(), rng)
             ok += correct(detect_image(img, tg, camera=CAM), "rune129", tg.tags[0].id)
         rows[str(minor)] = ok / n
@@ -171,8 +160,8 @@ def bench_clutter(rng, n, out):
     for n_false in (0, 50, 100, 200, 400):
         ok, times = 0, []
         for _ in range(n):
-            rt = pose(tg, rng.uniform(400, 480), rng.uniform(0, 40), rng.uniform(0, 180), rng.uniform(0, 360),
-                      tg.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(400, 480)), tg.tags[0].center, np.radians(rng.uniform(0, 40)),
+                              np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
             img, _ = render_view(tg, CAM, rt, Look(background="texture"), rng)
             for _ in range(n_false):  # false ellipses of dot-like sizes anywhere (paper Fig. 12)
                 c = (int(rng.uniform(0, 1024)), int(rng.uniform(0, 768)))
@@ -192,7 +181,8 @@ def bench_focal(rng, n, out):
     for tilt in (10, 20, 30, 45, 60):
         ev, er, ok = [], [], 0
         for _ in range(n):
-            rt = pose(tg, rng.uniform(380, 480), tilt, rng.uniform(0, 180), rng.uniform(0, 360), tg.tags[0].center)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(380, 480)), tg.tags[0].center, np.radians(tilt),
+                              np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
             img, _ = render_view(tg, CAM, rt, Look(), rng)
             det = detect_image(img, tg)
             ok += correct(det, "rune129", tg.tags[0].id)
@@ -231,8 +221,9 @@ def bench_wrong_ids(rng, n, out):
     """Stages 3-5 on exact conics of a whole 12-tag board (+ centre noise, dropped dots,
     clutter): every detection is checked dot by dot against the truth (image dot ``i < K``
     is board dot ``i``), so one trial checks up to 12 ids."""
-    from runecal.detect.rings import RingParams, dot_planes, find_rings
-    from runecal.detect.tags import TagVerifier
+    from runecal.detect.s06_planes import dot_planes
+    from runecal.detect.s07_rings import RingParams, find_rings
+    from runecal.detect.s08_decode_verify import TagVerifier
     cam = Camera(K=CAM.K, dist=[], size=CAM.size)
     boards = {f: rune_board(f, sheet="A3", grid=(4, 3)) for f in ("rune129", "rune43")}
     wrong = right = missed = misassigned = 0
@@ -245,7 +236,8 @@ def bench_wrong_ids(rng, n, out):
     for i in range(n):
         fam = "rune129" if i % 2 == 0 else "rune43"
         board = boards[fam]
-        rt = pose(board, rng.uniform(450, 700), rng.uniform(0, 60), rng.uniform(0, 180), rng.uniform(-30, 30))
+        rt = look_at_pose((0.0, 0.0, rng.uniform(450, 700)), np.array(board.sheet_size) / 2,
+                          np.radians(rng.uniform(0, 60)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(-30, 30)))
         R, t = R_from_r(rt[:3]), rt[3:]
         K = len(board.dot_xyz)
         # exact pixel conics of every board dot (pinhole), centre noise ~0.05 px

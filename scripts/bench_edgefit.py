@@ -34,19 +34,18 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 import runecal.detect.ellipses as E  # noqa: E402
+import runecal.detect.s04_edgemodel as S4  # noqa: E402
 from runecal.camera import builtin_camera  # noqa: E402
 from runecal.detect import _native  # noqa: E402
 from runecal.detect.conics import ellipse_from_conic  # noqa: E402
+from runecal.detect.dots import EllipseParams  # noqa: E402
 from runecal.fileio import write_json, write_text  # noqa: E402
-from runecal.render import Look, render_view  # noqa: E402
+from runecal.render import Look, look_at_pose, render_view  # noqa: E402
 from runecal.targets.layout import rune_tag  # noqa: E402
 
-sys.path.insert(0, str(ROOT / "scripts"))
-from bench_detect import pose  # noqa: E402  (the detection benchmark's poses)
 
 CAM = builtin_camera("small")
 
@@ -56,17 +55,17 @@ CAM = builtin_camera("small")
 def record_samples(img):
     """find_ellipses(img) with fit_edge_model recorded: [(args, kwargs)]."""
     calls = []
-    ref = E.fit_edge_model
+    ref = S4.fit_edge_model
 
     def rec(*a, **k):
         calls.append((a, k))
         return ref(*a, **k)
 
-    E.fit_edge_model = rec
+    S4.fit_edge_model = rec
     try:
         E.find_ellipses(img)
     finally:
-        E.fit_edge_model = ref
+        S4.fit_edge_model = ref
     return calls
 
 
@@ -115,14 +114,15 @@ def main(argv=None) -> int:
     rows = []
     for k in range(args.n):
         dist, tilt = rng.uniform(380, 520), rng.uniform(0, 60)
-        rt = pose(tg, dist, tilt, rng.uniform(0, 180), rng.uniform(0, 360), tg.tags[0].center)
+        rt = look_at_pose((0.0, 0.0, dist), tg.tags[0].center, np.radians(tilt), np.radians(rng.uniform(0, 180)),
+                          np.radians(rng.uniform(0, 360)))
         img, _ = render_view(tg, CAM, rt, look, rng)
         calls = record_samples(img)
         tn, tc, tw, te_on, te_off = [], [], [], [], []
         for rep in range(args.repeat):
             t_np = t_c = t_w = 0.0
             for a, kw in calls:
-                dt, ref = cpu_ms(E._fit_edge_model_numpy, *a, **kw)
+                dt, ref = cpu_ms(S4._fit_edge_model_numpy, *a, **kw)
                 t_np += dt
                 # caches as the numpy code left them, then warm
                 dt, out = cpu_ms(_native.fit_edge_model_native, *a, **kw)
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
             os.environ["RUNECAL_NATIVE"] = "0"
             te_off.append(cpu_ms(E.find_ellipses, img)[0])
             del os.environ["RUNECAL_NATIVE"]
-        diff = [differences(E._fit_edge_model_numpy(*a, **kw),
+        diff = [differences(S4._fit_edge_model_numpy(*a, **kw),
                             _native.fit_edge_model_native(*a, **kw)) for a, kw in calls]
         rows.append(dict(
             distance_mm=dist, tilt_deg=tilt, calls=len(calls),
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
         ("" if args.seed == 1 else f" --seed {args.seed}") + \
         ("" if args.n == 10 or args.quick else f" --n {args.n}") + \
         ("" if args.repeat == 7 or args.quick else f" --repeat {args.repeat}")
-    P = E.EllipseParams()
+    P = EllipseParams()
     out = dict(runecal=__version__, command=cmd,
                setup=dict(camera="small", size=list(CAM.size),
                           target="rune_tag('rune129', radius=50)",

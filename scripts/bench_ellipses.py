@@ -18,8 +18,8 @@ without quantisation (``dtype='float32'``). Per dot, against the true projected 
 (``ViewTruth.dot_xy``, distortion included):
 
 - ``ellipse``: stage-2 ellipse centre (``Ellipses.center``, JSON ``xy_ellipse``);
-- ``corrected``: :func:`runecal.detect.centers.correct_centers` with the true pose (``xy``);
-- ``relocalized``: :func:`runecal.detect.centers.relocalize` with the true model and
+- ``corrected``: :func:`runecal.detect.s11_centers.correct_centers` with the true pose (``xy``);
+- ``relocalized``: :func:`runecal.loop.conic.relocalize` with the true model and
   predictions perturbed by 1 px;
 - ``systematic``: ``corrected`` on the noise-free image (renderer + estimator bias);
 - ``noise``: ``corrected`` (noisy) minus ``corrected`` (noise-free) for the same dot, i.e. the
@@ -31,10 +31,8 @@ without quantisation (``dtype='float32'``). Per dot, against the true projected 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -42,36 +40,24 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from scipy.spatial import cKDTree  # noqa: E402
 
 from runecal import __version__  # noqa: E402
-from runecal.camera import builtin_camera, r_from_R  # noqa: E402
-from runecal.detect.centers import correct_centers, relocalize  # noqa: E402
+from runecal.camera import builtin_camera  # noqa: E402
+from runecal.detect.s11_centers import correct_centers  # noqa: E402
 from runecal.detect.conics import ellipse_from_conic, project_circle_conic  # noqa: E402
-from runecal.detect.ellipses import EllipseParams, find_ellipses  # noqa: E402
+from runecal.detect.dots import EllipseParams  # noqa: E402
+from runecal.detect.ellipses import find_ellipses  # noqa: E402
+from runecal.loop.conic import relocalize  # noqa: E402
 from runecal.fileio import write_json  # noqa: E402
-from runecal.render import Look  # noqa: E402
+from runecal.render import Look, look_at_pose  # noqa: E402
 from runecal.render import effects  # noqa: E402
 from runecal.render.scene import render_linear  # noqa: E402
 from runecal.targets.layout import rune_tag  # noqa: E402
 
 TILTS = [0, 15, 30, 45, 60]
 CAMERAS = ("pinhole", "small")
-
-
-def pose(target, distance, tilt_deg, axis_deg, roll_deg, center, offset=(0.0, 0.0)):
-    """rt_cam_board looking at ``center`` (mm, board) from ``distance`` (as bench_detect)."""
-    c = np.asarray(center, float)
-    a, t = np.radians(axis_deg), np.radians(tilt_deg)
-    ax = np.array([np.cos(a), np.sin(a), 0.0])
-    Kx = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx
-    r = np.radians(roll_deg)
-    R = R @ np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    tv = np.array([offset[0], offset[1], distance]) - R @ np.array([c[0], c[1], 0.0])
-    return np.concatenate([r_from_R(R), tv])
 
 
 def refined(E, params):
@@ -133,8 +119,10 @@ def run_accuracy(args, params, tg, look):
         for tilt in TILTS:
             for k in range(args.poses):
                 rng = np.random.default_rng([args.seed, tilt, k])
-                rt = pose(tg, rng.uniform(420, 560), tilt, rng.uniform(0, 180), rng.uniform(0, 360),
-                          tg.tags[0].center, rng.uniform(-60, 60, 2))
+                z, axis, roll = rng.uniform(420, 560), rng.uniform(0, 180), rng.uniform(0, 360)
+                off = rng.uniform(-60, 60, 2)
+                rt = look_at_pose((off[0], off[1], z), tg.tags[0].center, np.radians(tilt), np.radians(axis),
+                                  np.radians(roll))
                 lin, truths, _ = render_linear(cam, [(tg, rt)], look, rng)
                 lin = effects.optics(lin, look)
                 tr = truths[0]
@@ -191,7 +179,7 @@ def run_timing(args, params, tg, look):
     cv2.setNumThreads(1)
     cam = builtin_camera("small")
     rng = np.random.default_rng([args.seed, 99])
-    rt = pose(tg, 480, 30, 20, 10, tg.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 480), tg.tags[0].center, np.radians(30), np.radians(20), np.radians(10))
     lin, truths, _ = render_linear(cam, [(tg, rt)], look, rng)
     img = effects.sensor(effects.optics(lin, look), look, rng)
     truth = truths[0].dot_xy

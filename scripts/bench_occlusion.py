@@ -41,22 +41,20 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 
 from runecal import __version__  # noqa: E402
-from runecal.camera import builtin_camera, r_from_R  # noqa: E402
+from runecal.camera import builtin_camera  # noqa: E402
 from runecal.detect import DetectParams, TagParams, detect_image  # noqa: E402
 from runecal.fileio import write_text  # noqa: E402
-from runecal.render import Look, render_view  # noqa: E402
+from runecal.render import Look, look_at_pose, render_view  # noqa: E402
 from runecal.targets import read_target  # noqa: E402
 
 CAM = builtin_camera("small")
@@ -66,17 +64,6 @@ FRACTIONS = {"card": (0.5, 0.6, 0.7, 0.8), "white card": (0.5, 0.7), "thumb": (0
 SS = 4  # supersampling of the occluder's coverage
 MARGIN_PX = 1.5
 PAPER, INK = 0.85, 0.08
-
-
-def pose(target, distance, tilt_deg, axis_deg, roll_deg, center, offset=(0.0, 0.0)):
-    a, t = np.radians(axis_deg), np.radians(tilt_deg)
-    ax = np.array([np.cos(a), np.sin(a), 0.0])
-    Kx = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx
-    r = np.radians(roll_deg)
-    R = R @ np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    tv = np.array([offset[0], offset[1], distance]) - R @ np.array([center[0], center[1], 0.0])
-    return np.concatenate([r_from_R(R), tv])
 
 
 def outlines(target, rt, sel, n=32):
@@ -244,11 +231,11 @@ def run(kind, frac, target, name, n, seed, board):
     for k in range(n):
         ti = int(rng.integers(len(target.tags)))
         if board:
-            rt = pose(target, rng.uniform(560, 700), rng.uniform(0, 40), rng.uniform(0, 180), rng.uniform(-20, 20),
-                      np.array(target.sheet_size) / 2)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(560, 700)), np.array(target.sheet_size) / 2,
+                              np.radians(rng.uniform(0, 40)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(-20, 20)))
         else:
-            rt = pose(target, rng.uniform(330, 450), rng.uniform(0, 45), rng.uniform(0, 180), rng.uniform(0, 360),
-                      target.tags[ti].center)
+            rt = look_at_pose((0.0, 0.0, rng.uniform(330, 450)), target.tags[ti].center,
+                              np.radians(rng.uniform(0, 45)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
         img, truth, cov, rt = make_view(kind, frac, target, ti, rt, rng)
         covered.append(cov.mean())
         for ev in (True, False):

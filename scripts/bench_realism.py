@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _exp_common import code_hash
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Camera-side effects: Look fields changed from the plain render (blur 0.6 px, noise 2).
@@ -100,22 +102,19 @@ def _key(*parts) -> str:
 
 
 def render_session(folder: Path, target, cam, poses, look, printed, seed: int) -> Path:
-    """Write (or reuse) a rendered session; its key covers everything that made it."""
+    """Write (or reuse) a rendered session; its key covers everything that made it.
+
+    That is the inputs and the code that writes a session (``runecal/render``, the PNG writer
+    ``runecal/imageio.py``): a session written by other code, e.g. before the PNGs declared
+    their tone curve, is rendered again (the same pixels: the seed is part of the key).
+    """
     from runecal import __version__
     from runecal.render.session import write_session
 
-    key = _key(__version__, target.to_dict(), cam.to_dict(), poses.tolist(), look.to_dict(),
-               None if printed is None else printed.to_dict(), seed)
+    key = _key(__version__, code_hash(("render", "imageio.py")), target.to_dict(), cam.to_dict(), poses.tolist(),
+               look.to_dict(), None if printed is None else printed.to_dict(), seed)
     stamp = folder / "KEY"
     if stamp.exists() and stamp.read_text() == key:
-        # sessions cached before the renderer's PNGs declared their tone curve get the chunk now
-        from runecal.imageio import declared_response, png_with_response
-        from runecal.render.session import _declared_response
-
-        want = _declared_response(look)
-        for f in sorted(folder.glob("view_*.png")):
-            if want is not None and declared_response(f) is None:
-                f.write_bytes(png_with_response(f.read_bytes(), want))
         return folder
     write_session(folder, target, cam, poses, look, rng=np.random.default_rng(seed), progress=False, printed=printed)
     stamp.write_text(key)
@@ -123,15 +122,16 @@ def render_session(folder: Path, target, cam, poses, look, printed, seed: int) -
 
 
 def chessboard_baseline(folder: Path, board, size):
-    """OpenCV's best chessboard pipeline (bench_calibrate's: SB + ACCURACY, calibrateCamera) on a
-    rendered session's images, read as grey."""
+    """OpenCV's best chessboard pipeline (SB + ACCURACY, calibrateCamera) on a rendered session's
+    images, read as grey."""
     import cv2
 
-    from bench_calibrate import chessboard_baseline as opencv_chessboard
+    from runecal.testing.baselines import opencv_chessboard_calibrate
 
     files = sorted(folder.glob("view_*.png"))
-    cam, n_ok = opencv_chessboard([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files], board, size)
-    return cam, n_ok, len(files)
+    cal, _ = opencv_chessboard_calibrate([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files], board.corner_xyz,
+                                         board.corners_shape, size)
+    return cal.camera, cal.n_views, len(files)
 
 
 def _centre_errors(obs, truths):

@@ -13,7 +13,6 @@ Examples use the shipped targets (targets/*.json).
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -21,8 +20,6 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "render"))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, builtin_camera  # noqa: E402
@@ -30,7 +27,9 @@ from runecal.render import Look, render_scene, render_view  # noqa: E402
 from runecal.render import raster  # noqa: E402
 from runecal.render.synthetic import dots_target, simple_chessboard  # noqa: E402
 from runecal.targets.model import read_target  # noqa: E402
-from helpers import brute_force_blurred, centroid, crop_camera, exact_disc_image, fronto_dot  # noqa: E402
+from runecal.testing.references import (brute_force_blurred, centroid, crop_camera, exact_disc_image,  # noqa: E402
+                                        fronto_dot)
+from runecal.testing.synthetic import circle_image_centres  # noqa: E402
 
 SEED = 2024
 
@@ -141,15 +140,13 @@ def psf_brute_force():
                   crop_camera(strong, 1100, 800, (64, 48)), pose([0.3, -0.4, 0.1], [m[0] * 300, m[1] * 300, 300.0], [50, 40]), None))
     cases.append(("chessboard 10 mm, tilted 29 deg", simple_chessboard(inner=(3, 3), square=10.0, margin=5), cam,
                   pose([0.4, 0.3, 0.1], [0, 0, 400.0], [25.0, 25.0]), None))
-    from tests.render.test_accuracy import conic_centre  # noqa: E402
-
     for name, tgt, c_, rt, conic in cases:
         ref = brute_force_blurred(tgt, c_, rt, 0.6)
         img = 1.0 - render_view(tgt, c_, rt, cont)[0].astype(float)
         row = {"case": name, "max_pixel_diff": float(np.abs(img - ref).max()),
                "centroid_diff_px": float(np.linalg.norm(centroid(img) - centroid(ref)))}
         if conic is not None:
-            ell = conic_centre(c_.K, rt, conic[0], conic[1])
+            ell = circle_image_centres(c_.K, rt, np.array([[conic[0][0], conic[0][1], 0.0]]), np.array([conic[1]]))[0][0]
             row["centroid_vs_conic_centre_px"] = float(np.linalg.norm(centroid(img) - ell))
             row["reference_vs_conic_centre_px"] = float(np.linalg.norm(centroid(ref) - ell))
         out.append(row)

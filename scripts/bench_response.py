@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -40,17 +39,16 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
 
 from runecal import __version__  # noqa: E402
-from runecal.camera import builtin_camera, r_from_R  # noqa: E402
+from runecal.camera import builtin_camera  # noqa: E402
 import runecal.detect.pipeline as _pipeline  # noqa: E402
 from runecal.detect import DetectParams, detect_image  # noqa: E402
 from runecal.detect.response import encode  # noqa: E402
 from runecal.fileio import write_text  # noqa: E402
-from runecal.render import Look, render_view  # noqa: E402
+from runecal.render import Look, look_at_pose, render_view  # noqa: E402
 from runecal.targets.layout import rune_tag  # noqa: E402
 
 CAM = builtin_camera("small")
@@ -67,17 +65,6 @@ ENCODINGS = {
     "sRGB + Bayer + JPEG 90": ("srgb", cv2.COLOR_BayerRG2BGR, 90),
 }
 NOISE = 1.5  # read noise, grey levels of 255, linear light
-
-
-def pose(target, distance, tilt_deg, axis_deg, roll_deg, center):
-    a, t = np.radians(axis_deg), np.radians(tilt_deg)
-    ax = np.array([np.cos(a), np.sin(a), 0.0])
-    Kx = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx
-    r = np.radians(roll_deg)
-    R = R @ np.array([[np.cos(r), -np.sin(r), 0], [np.sin(r), np.cos(r), 0], [0, 0, 1]])
-    tv = np.array([0.0, 0.0, distance]) - R @ np.array([center[0], center[1], 0.0])
-    return np.concatenate([r_from_R(R), tv])
 
 
 def scurve(e: np.ndarray, a: float = 1.5) -> np.ndarray:
@@ -103,8 +90,8 @@ def camera_file(lin: np.ndarray, enc: str, rng: np.random.Generator) -> np.ndarr
 def views(tg, n, blur, rng):
     out = []
     for _ in range(n):
-        rt = pose(tg, rng.uniform(350, 480), rng.uniform(0, 50), rng.uniform(0, 180), rng.uniform(0, 360),
-                  tg.tags[0].center)
+        rt = look_at_pose((0.0, 0.0, rng.uniform(350, 480)), tg.tags[0].center, np.radians(rng.uniform(0, 50)),
+                          np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
         img, truth = render_view(tg, CAM, rt, Look(dtype="float32", blur_sigma_px=blur, noise_sigma=0.0,
                                                    psf="continuous"), rng)
         out.append((img, truth))
@@ -165,8 +152,8 @@ def main(argv=None) -> int:
     # dot gain
     gains = (-0.15, -0.05, 0.0, 0.05, 0.15)
     rng = np.random.default_rng([a.seed, 99])
-    poses = [pose(tg, rng.uniform(350, 480), rng.uniform(0, 50), rng.uniform(0, 180), rng.uniform(0, 360),
-                  tg.tags[0].center) for _ in range(n)]
+    poses = [look_at_pose((0.0, 0.0, rng.uniform(350, 480)), tg.tags[0].center, np.radians(rng.uniform(0, 50)),
+                          np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360))) for _ in range(n)]
     gain_rows = []
     for gi, g in enumerate(gains):
         printed = replace(tg, dot_radius=tg.dot_radius + g)

@@ -51,7 +51,6 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, compose_rt, invert_rt, r_from_R, transform_points  # noqa: E402

@@ -48,7 +48,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.fileio import write_json, write_text  # noqa: E402

@@ -49,12 +49,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, builtin_camera, transform_points  # noqa: E402
 from runecal.stereo import (RigObservations, RigParams, calibrate_rig, compose_rt, epipolar_distances,  # noqa: E402
                             fit_rigid, r_from_R, rotation_angle_deg, triangulate)
+from runecal.testing.baselines import opencv_stereo_calibrate  # noqa: E402
 
 
 _CACHE: dict = {"dir": None, "n": 0, "seed": 0}
@@ -191,44 +191,6 @@ def metrics(cl_est, cr_est, rt_est, rt_true, tp):
             "epipolar_rms_truth_px": float(np.sqrt(np.mean(d**2)))}
 
 
-def opencv_chessboard_stereo(corners_l, corners_r, target, cl0, cr0, prune: bool = False):
-    """OpenCV's chessboard stereo calibration: calibrateCamera per camera, then stereoCalibrate.
-
-    With ``prune``, the usual manual clean-up: pairs whose stereoCalibrate per-view RMS exceeds
-    3x the median are dropped and both steps are repeated once.
-    """
-    import cv2
-
-    obj = target.corner_xyz.astype(np.float32)
-    both = [v for v in range(len(corners_l)) if corners_l[v] is not None and corners_r[v] is not None]
-    dropped: list[int] = []
-    for attempt in range(2 if prune else 1):
-        res = {}
-        cams = []
-        for side, cs, cam in (("left", corners_l, cl0), ("right", corners_r, cr0)):
-            views = [c.astype(np.float32) for v, c in enumerate(cs) if c is not None and v not in dropped]
-            rms, K, D, _, _ = cv2.calibrateCamera([obj] * len(views), views, cam.size, None, None)
-            cams.append((K, D.ravel()[:5]))
-            res[f"mono_rms_{side}"] = float(rms)
-        use = [v for v in both if v not in dropped]
-        out = cv2.stereoCalibrateExtended(
-            [obj] * len(use), [corners_l[v].astype(np.float32) for v in use],
-            [corners_r[v].astype(np.float32) for v in use], cams[0][0], cams[0][1], cams[1][0], cams[1][1],
-            cl0.size, None, None, flags=cv2.CALIB_USE_INTRINSIC_GUESS,
-            criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
-        rms, K1, D1, K2, D2, R, T = out[:7]
-        per_view = np.asarray(out[-1]).reshape(len(use), -1).max(axis=1)
-        bad = [use[i] for i in np.flatnonzero(per_view > 3 * np.median(per_view))]
-        if not bad:
-            break
-        if attempt == 0 and prune:
-            dropped = bad
-    res.update({"stereo_rms_per_point_px": float(rms), "n_pairs": len(use), "dropped_pairs": dropped})
-    cl = Camera(K=K1, dist=D1.ravel(), size=cl0.size)
-    cr = Camera(K=K2, dist=D2.ravel(), size=cr0.size)
-    return cl, cr, np.r_[r_from_R(R), T.ravel()], res
-
-
 def rig_from_views(views_l, views_r, size_l, size_r, names):
     return RigObservations(point_index_left=tuple(v[0] for v in views_l), q_left=tuple(v[1] for v in views_l),
                            point_index_right=tuple(v[0] for v in views_r), q_right=tuple(v[1] for v in views_r),
@@ -254,6 +216,8 @@ def mono_then_rig(obs: RigObservations, points):
 # ------------------------------------------------------------------------------------------
 
 def experiment_a(args, rng, figdir):
+    import cv2
+
     from runecal.render import Look, sample_stereo_poses, sample_stereo_rig
     from runecal.targets.layout import chessboard, rune_board
 
@@ -311,7 +275,12 @@ def experiment_a(args, rng, figdir):
     both = [v for v in range(len(poses)) if cbl[v] is not None and cbr[v] is not None]
     allidx = np.arange(len(cb.points))
     for key, prune in (("chessboard_opencv", False), ("chessboard_opencv_pruned", True)):
-        cam_l, cam_r, rt_cv, info = opencv_chessboard_stereo(cbl, cbr, cb, cl, cr, prune=prune)
+        st = opencv_stereo_calibrate(cb.corner_xyz, cbl, cbr, cl.size, cr.size, prune=prune,
+                                     criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-10))
+        cam_l, cam_r, rt_cv = st.camera_left, st.camera_right, st.rt_right_left
+        info = {"mono_rms_left": st.mono_rms_left_px, "mono_rms_right": st.mono_rms_right_px,
+                "stereo_rms_per_point_px": st.rms_per_point_px, "n_pairs": len(st.pairs),
+                "dropped_pairs": st.dropped_pairs}
         mc = metrics(cam_l, cam_r, rt_cv, rt_rl, tp)
         use = [v for v in both if v not in info["dropped_pairs"]]
         d = np.concatenate([epipolar_distances(cam_l, cam_r, rt_cv, cbl[v], cbr[v]) for v in use])
@@ -332,7 +301,6 @@ def experiment_a(args, rng, figdir):
     # -- figure: rectified RUNE example pair -----------------------------------------------------
     from runecal.stereo import rectify
     from runecal.stereo.report import rectified_pair_image
-    import cv2
 
     rect = rectify(rune_res.camera_left, rune_res.camera_right, rune_res.rt_right_left)
     v = int(np.argmax([len(rune_obs.common(i)[0]) for i in range(rune_obs.n_pairs)]))

@@ -20,22 +20,24 @@ from pathlib import Path
 import numpy as np
 
 
+#: The 9 x 6 inner corners in OpenCV's order, in squares (the photos' square size is unknown).
+SQUARES = np.zeros((54, 3), np.float32)
+SQUARES[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2)
+
+
 def opencv_mono(files, win):
+    """Plain OpenCV on one camera's photos: classic corners, ``cornerSubPix(win)``, ``calibrateCamera``."""
     import cv2
 
-    P = np.zeros((54, 3), np.float32)
-    P[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2)
-    qs = []
-    for f in files:
-        im = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        ok, c = cv2.findChessboardCorners(im, (9, 6))
-        if not ok:
-            continue
-        c = cv2.cornerSubPix(im, c, (win, win), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3))
-        qs.append(c)
-    rms, K, dist, _, _ = cv2.calibrateCamera([P] * len(qs), qs, (640, 480), None, None)
-    return {"win": win, "n": len(qs), "rms_per_point_px": float(rms), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
-            "cx": float(K[0, 2]), "cy": float(K[1, 2]), "dist": dist.ravel().tolist(), "K": K, "D": dist, "q": qs, "P": P}
+    from runecal.testing.baselines import opencv_chessboard_calibrate
+
+    images = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]
+    cal, corners = opencv_chessboard_calibrate(images, SQUARES, (9, 6), (640, 480), method="classic",
+                                               subpix_window=win, min_views=1)
+    K, dist = cal.camera.K, cal.camera.dist
+    return {"win": win, "n": cal.n_views, "rms_per_point_px": cal.rms_per_point_px, "fx": float(K[0, 0]),
+            "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]), "dist": dist.tolist(),
+            "camera": cal.camera, "corners": corners}
 
 
 def main(argv=None) -> int:
@@ -50,6 +52,7 @@ def main(argv=None) -> int:
     from runecal.chessboard.pipeline import calibrate_chessboard, calibrate_chessboard_stereo
     from runecal.compare import compare_sessions, load_session, summary_text, write_report
     from runecal.fileio import write_bytes, write_json, write_text
+    from runecal.testing.baselines import opencv_stereo_calibrate
 
     t0 = time.perf_counter()
     data = Path(a.data)
@@ -97,7 +100,7 @@ def main(argv=None) -> int:
     for side, files in (("left", L), ("right", R)):
         for w in (5, 11):
             cv[f"{side}_win{w}"] = opencv_mono(files, w)
-    res["opencv_mono"] = {k: {kk: vv for kk, vv in v.items() if kk not in ("K", "D", "q", "P")} for k, v in cv.items()}
+    res["opencv_mono"] = {k: {kk: vv for kk, vv in v.items() if kk not in ("camera", "corners")} for k, v in cv.items()}
 
     # 4. stereo
     st = {}
@@ -117,10 +120,11 @@ def main(argv=None) -> int:
     l5, r5 = cv["left_win5"], cv["right_win5"]
     l11, r11 = cv["left_win11"], cv["right_win11"]
     for tag, (lo, ro) in (("win5", (l5, r5)), ("win11", (l11, r11))):
-        rms, _, _, _, _, Rm, T, _, _ = cv2.stereoCalibrate([lo["P"]] * len(lo["q"]), lo["q"], ro["q"], lo["K"], lo["D"],
-                                                           ro["K"], ro["D"], (640, 480), flags=cv2.CALIB_FIX_INTRINSIC)
-        st[f"opencv_stereoCalibrate_fixed_{tag}"] = {"rms_per_point_px": float(rms), "baseline_squares": float(np.linalg.norm(T)),
-                                                     "t_squares": T.ravel().tolist()}
+        sc = opencv_stereo_calibrate(SQUARES, lo["corners"], ro["corners"], (640, 480), (640, 480),
+                                     intrinsics=(lo["camera"], ro["camera"]), flags=cv2.CALIB_FIX_INTRINSIC)
+        T = sc.rt_right_left[3:]
+        st[f"opencv_stereoCalibrate_fixed_{tag}"] = {"rms_per_point_px": sc.rms_per_point_px,
+                                                     "baseline_squares": float(np.linalg.norm(T)), "t_squares": T.tolist()}
     res["stereo"] = st
 
     # 5. compare: left, classic vs auto (SB) corners

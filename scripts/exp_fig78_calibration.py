@@ -64,9 +64,13 @@ ARGS = parse_args() if __name__ == "__main__" else None
 
 import numpy as np  # noqa: E402
 
-from _exp_common import (PARAM6, SCRATCH, cached_result, code_hash, command_line, intrinsics6, mean_std, observations_from_lists,  # noqa: E402
-                         opencv_calibrate, render_cached, report_header, rough_camera, run_tasks, rune_detect_cached,
-                         rune_usable, second_pass_replaces, chess_detect_cached, subset_draws)
+from runecal.testing.baselines import opencv_calibrate  # noqa: E402
+from runecal.testing.experiments import mean_std, observations_from_lists, run_tasks, subset_draws  # noqa: E402
+from runecal.testing.metrics import PARAM6, intrinsics6  # noqa: E402
+
+from _exp_common import (SCRATCH, cached_result, chess_detect_cached, code_hash, command_line,  # noqa: E402
+                         render_cached, report_header, rough_camera, rune_detect_cached, rune_usable,
+                         second_pass_replaces)
 
 TARGET_KEYS = ("tag", "board", "cb10", "cbA4")
 METHODS = {"tag": ("rune", "rune+loop"), "board": ("rune", "rune+loop"),
@@ -138,7 +142,7 @@ def _calibrate(t):
             reloc = None
             params = CalibrationParams(max_iterations=0)
             if method == "rune+loop":
-                from runecal.calibrate.relocalize import image_relocalizer
+                from runecal.loop.relocalize import image_relocalizer
 
                 imgs = [pool["views"][v] for v in views]
                 reloc = image_relocalizer(lambda i: imgs[i].image(), target, obs)
@@ -153,9 +157,10 @@ def _calibrate(t):
             idx = [np.arange(len(d["corners"])) for d in dets]
             qs = [d["corners"] for d in dets]
             if method.startswith("cv-"):
-                cam, rms, reason = opencv_calibrate(idx, qs, target.points, truth.size)
+                cv = opencv_calibrate([target.points[np.asarray(i, int)] for i in idx], qs, truth.size)
+                cam = cv.camera
                 if cam is None:
-                    out["reason"] = reason
+                    out["reason"] = cv.reason
                     return out
                 out["views_used"] = len(views)
             else:
@@ -693,7 +698,7 @@ def relocalize_check(pool: dict, target, truth, max_views: int = 6) -> dict:
     all dots of the first ``max_views`` usable views) of detector centres, ellipse centres and
     re-localised centres vs the true projected centres.
     """
-    from runecal.calibrate.relocalize import image_relocalizer
+    from runecal.loop.relocalize import image_relocalizer
 
     vs = [i for i in np.flatnonzero(usable(pool, "", "rune"))[:max_views]]
     dets = [pool["det"][v]["rune"] for v in vs]

@@ -6,7 +6,7 @@ Measures, with one set of estimators, real photographs of printed targets and re
 comparable scenes with ``Look.preset('photo')``, side by side:
 
 - white-noise sigma (grey levels): the detector's Immerkaer estimator
-  (``runecal.detect.ellipses.estimate_noise_sigma``, whole image) and the median Immerkaer
+  (``runecal.detect.s01_image.estimate_noise_sigma``, whole image) and the median Immerkaer
   response of the flattest 30 % of 16x16 blocks (``flat``: less inflated by edges);
 - edge profile width: the 10-90 % rise (px, along the gradient) of strong, isolated black/white
   edges (Canny edges with flat plateaus 4.5-6 px either side, contrast > 60 levels, monotone),
@@ -43,11 +43,10 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, builtin_camera  # noqa: E402
-from runecal.detect.ellipses import estimate_noise_sigma  # noqa: E402
+from runecal.detect.s01_image import estimate_noise_sigma  # noqa: E402
 from runecal.fileio import write_json, write_text  # noqa: E402
 from runecal.render import Look, effects, render_view, sample_poses  # noqa: E402
 from runecal.render.look import LOOKS  # noqa: E402

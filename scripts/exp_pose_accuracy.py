@@ -51,8 +51,12 @@ ARGS = parse_args() if __name__ == "__main__" else None
 
 import numpy as np  # noqa: E402
 
-from _exp_common import (SCRATCH, aruco_target, command_line, normal_angle_deg, render_cached,  # noqa: E402
-                         report_header, robust_summary, run_tasks, rune_detect_cached)
+from runecal.render import look_at_pose  # noqa: E402
+from runecal.testing.experiments import robust_summary, run_tasks  # noqa: E402
+from runecal.testing.metrics import normal_angle_deg  # noqa: E402
+from runecal.testing.targets import aruco_target  # noqa: E402
+
+from _exp_common import SCRATCH, command_line, render_cached, report_header, rune_detect_cached  # noqa: E402
 
 MARKERS = ("rune43", "rune129", "aruco")
 LABEL = {"rune43": "RUNE-43", "rune129": "RUNE-129", "aruco": "ArUco 4x4 (OpenCV)"}
@@ -79,13 +83,7 @@ def centre_of(target) -> np.ndarray:
 
 def pose_at_centre(target, camera, tilt_deg: float, azimuth: float, roll: float) -> np.ndarray:
     """rt_cam_board with the marker centre on the optical axis at the depth where it spans SPAN_PX."""
-    from runecal.camera import R_from_r, r_from_R
-
-    depth = camera.fx * SIDE / SPAN_PX
-    axis = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
-    R = R_from_r(axis * np.radians(tilt_deg)) @ R_from_r(np.array([0.0, 0.0, roll]))
-    c = np.r_[centre_of(target), 0.0]
-    return np.concatenate([r_from_R(R), np.array([0.0, 0.0, depth]) - R @ c])
+    return look_at_pose((0.0, 0.0, camera.fx * SIDE / SPAN_PX), centre_of(target), np.radians(tilt_deg), azimuth, roll)
 
 
 def solve_pnp(p_board: np.ndarray, q: np.ndarray, camera) -> np.ndarray:

@@ -73,9 +73,14 @@ ARGS = parse_args() if __name__ == "__main__" else None
 
 import numpy as np  # noqa: E402
 
-from _exp_common import (PARAM6, SCRATCH, blank_card, cached_result, chess_detect_cached, command_line, intrinsics6,  # noqa: E402
-                         observations_from_lists, opencv_calibrate, render_cached, report_header, rough_camera,
-                         run_tasks, rune_detect_cached, rune_usable, second_pass_replaces)
+from runecal.testing.baselines import opencv_calibrate  # noqa: E402
+from runecal.testing.experiments import observations_from_lists, run_tasks  # noqa: E402
+from runecal.testing.metrics import PARAM6, intrinsics6  # noqa: E402
+from runecal.testing.targets import blank_card  # noqa: E402
+
+from _exp_common import (SCRATCH, cached_result, chess_detect_cached, command_line,  # noqa: E402
+                         render_cached, report_header, rough_camera, rune_detect_cached, rune_usable,
+                         second_pass_replaces)
 
 METHODS = ("rune", "rune+loop", "cv-classic", "cv-sb", "runecal-chess")
 MIN_POINTS = 12
@@ -242,7 +247,7 @@ def _calibrate(t):
             obs = observations_from_lists([d["point_index"] for _, d in use], [d["xy"] for _, d in use], truth.size)
             reloc, params = None, CalibrationParams(max_iterations=0)
             if method == "rune+loop":
-                from runecal.calibrate.relocalize import image_relocalizer
+                from runecal.loop.relocalize import image_relocalizer
 
                 reloc = image_relocalizer(lambda i: use[i][0].image(), tg["rune"], obs)
                 params = CalibrationParams(max_iterations=5)
@@ -260,9 +265,10 @@ def _calibrate(t):
             idx = [np.arange(len(d["corners"])) for d in use]
             qs = [d["corners"] for d in use]
             if method.startswith("cv-"):
-                cam, _, reason = opencv_calibrate(idx, qs, tg["chess"].points, truth.size)
+                cv = opencv_calibrate([tg["chess"].points[np.asarray(i, int)] for i in idx], qs, truth.size)
+                cam = cv.camera
                 if cam is None:
-                    out["reason"] = reason
+                    out["reason"] = cv.reason
                     return out
                 out["views_used"] = len(use)
             else:

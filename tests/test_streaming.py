@@ -12,7 +12,8 @@ from runecal.detect.pipeline import DetectParams, ImageDetections, detect_image
 from runecal.fileio import json_text
 from runecal.targets.layout import rune_tag
 
-from .detect.detect_synth import look_at_pose, render
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dot_scene
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +23,8 @@ def batch():
     rng = np.random.default_rng(11)
     dets = []
     for k, tilt in enumerate((10.0, 45.0)):
-        img, _ = render(cam, [(tag, look_at_pose(tag, 450, tilt_deg=tilt, center=tag.tags[0].center))], rng)
+        img, _ = render_dot_scene(cam, [(tag, look_at_pose((0.0, 0.0, 450), tag.tags[0].center,
+                                                           np.radians(tilt)))], rng)
         dets.append(detect_image(img, tag, path=f"v{k}.png"))
     dets.append(ImageDetections(path="bad.png", size=(0, 0), reason="unreadable", skipped=True))
     return tag, dets

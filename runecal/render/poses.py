@@ -13,7 +13,8 @@ import numpy as np
 from ..camera import Camera, R_from_r, compose_rt, r_from_R, transform_points
 from ..targets.model import Target
 
-__all__ = ["sample_poses", "sample_stereo_rig", "sample_stereo_poses", "compose_rt", "in_frame_fraction"]
+__all__ = ["tilt_rotation", "look_at_pose", "sample_poses", "sample_stereo_rig", "sample_stereo_poses", "compose_rt",
+           "in_frame_fraction"]
 
 #: Margin (pixels) a fully in-frame view keeps between every point and the image border.
 _IN_FRAME_MARGIN_PX = 8.0
@@ -43,18 +44,62 @@ def _extent(target: Target) -> tuple[np.ndarray, float]:
     return 0.5 * (lo + hi), float(np.hypot(*(hi - lo))) + 2 * pad
 
 
-def _rotation(tilt: float, azimuth: float, roll: float) -> np.ndarray:
-    axis = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+def tilt_rotation(tilt: float, tilt_axis: float = 0.0, roll: float = 0.0) -> np.ndarray:
+    """Board -> camera rotation of a board tilted away from fronto-parallel.
+
+    ``R = R_from_r(a tilt) R_from_r((0, 0, roll))`` with ``a = (cos tilt_axis, sin tilt_axis, 0)``:
+    the board is first rolled about its own normal, then turned by ``tilt`` about the in-plane
+    axis ``a``. With all angles zero the board faces the camera (board x, y along image u, v).
+
+    Parameters
+    ----------
+    tilt : float, radians
+        Angle between the board normal and the optical axis.
+    tilt_axis : float, radians
+        Direction of the tilt axis in the image plane, from the camera's x axis.
+    roll : float, radians
+        In-plane rotation about the board normal.
+
+    Returns
+    -------
+    R : (3, 3) float
+    """
+    axis = np.array([np.cos(tilt_axis), np.sin(tilt_axis), 0.0])
     return R_from_r(axis * tilt) @ R_from_r(np.array([0.0, 0.0, roll]))
 
 
-def _pose_at(camera: Camera, R: np.ndarray, c_board: np.ndarray, q: np.ndarray, depth: float) -> np.ndarray:
+def look_at_pose(centre_cam, centre_board=(0.0, 0.0), tilt: float = 0.0, tilt_axis: float = 0.0,
+                 roll: float = 0.0) -> np.ndarray:
+    """Board pose that puts the board point ``centre_board`` at the camera point ``centre_cam``.
+
+    The rotation is :func:`tilt_rotation` ``(tilt, tilt_axis, roll)``; the translation follows
+    from ``R (x, y, 0) + t = centre_cam``. ``centre_cam = (0, 0, d)`` looks at the board point
+    from ``d`` along the optical axis.
+
+    Parameters
+    ----------
+    centre_cam : (3,) float, mm, camera frame
+    centre_board : (2,) float, mm, board frame (z = 0); a (3,) point's z is ignored
+    tilt, tilt_axis, roll : float, radians
+        As :func:`tilt_rotation`.
+
+    Returns
+    -------
+    rt_cam_board : (6,) float
+        Rodrigues vector (radians) and translation (mm).
+    """
+    R = tilt_rotation(tilt, tilt_axis, roll)
+    c = np.asarray(centre_board, float).ravel()
+    return np.concatenate([r_from_R(R), np.asarray(centre_cam, float) - R @ np.array([c[0], c[1], 0.0])])
+
+
+def _pose_at(camera: Camera, angles: tuple[float, float, float], c_board: np.ndarray, q: np.ndarray,
+             depth: float) -> np.ndarray:
+    """:func:`look_at_pose` with ``c_board`` on the line of sight of pixel ``q`` at ``depth`` mm."""
     m = camera.unproject(np.asarray(q, float)[None])[0]
     if not np.all(np.isfinite(m)):
         m = camera.pixel_to_normalized(np.asarray(q, float)[None])[0]
-    P = depth * np.array([m[0], m[1], 1.0])
-    t = P - R @ np.array([c_board[0], c_board[1], 0.0])
-    return np.concatenate([r_from_R(R), t])
+    return look_at_pose(depth * np.array([m[0], m[1], 1.0]), c_board, *angles)
 
 
 def sample_poses(camera: Camera, target: Target, n: int, rng: np.random.Generator,
@@ -120,8 +165,8 @@ def sample_poses(camera: Camera, target: Target, n: int, rng: np.random.Generato
     for i in range(n):
         best, best_score = None, -np.inf
         for attempt in range(30):
-            tilt = np.deg2rad(rng.uniform(lo_t, hi_t))
-            R = _rotation(tilt, rng.uniform(0, 2 * np.pi), np.deg2rad(rng.uniform(*roll_deg)))
+            angles = (np.deg2rad(rng.uniform(lo_t, hi_t)), rng.uniform(0, 2 * np.pi), np.deg2rad(rng.uniform(*roll_deg)))
+            R = tilt_rotation(*angles)
             depth = rng.uniform(d_lo, d_hi) * (1.1 ** (attempt // 10))
             if i in out_views:  # aim at a random point of the border
                 side = rng.integers(4)
@@ -135,14 +180,14 @@ def sample_poses(camera: Camera, target: Target, n: int, rng: np.random.Generato
             else:
                 aim = pp + rng.uniform(-0.1, 0.1, 2) * np.array([W, H])
             # Face the camera: flip the tilt towards the line of sight if needed.
-            rt = _pose_at(camera, R, c_board, aim, depth)
+            rt = _pose_at(camera, angles, c_board, aim, depth)
             n_cam = R[:, 2]
             if n_cam @ rt[3:] <= 0.2 * np.linalg.norm(rt[3:]):
                 continue
             # Pull towards the principal point until the wanted visibility is reached.
             for step in np.linspace(0.0, 1.0, 21):
                 q = aim + step * (pp - aim)
-                rt = _pose_at(camera, R, c_board, q, depth)
+                rt = _pose_at(camera, angles, c_board, q, depth)
                 frac = in_frame_fraction(camera, target, rt)
                 if i in out_views:
                     if 0.5 <= frac < 0.9:
@@ -155,7 +200,7 @@ def sample_poses(camera: Camera, target: Target, n: int, rng: np.random.Generato
                             lo_s, hi_s = step - 0.05, step
                             for _ in range(6):
                                 mid = 0.5 * (lo_s + hi_s)
-                                rt_mid = _pose_at(camera, R, c_board, aim + mid * (pp - aim), depth)
+                                rt_mid = _pose_at(camera, angles, c_board, aim + mid * (pp - aim), depth)
                                 if in_frame_fraction(camera, target, rt_mid) == 1.0:
                                     hi_s, rt = mid, rt_mid
                                 else:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from runecal.camera import builtin_camera
-from runecal.calibrate.synthetic import planar_dot_grid, sample_views
+from runecal.testing.synthetic import planar_dot_grid, sample_views
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,7 @@ import pytest
 
 from runecal.camera import builtin_camera
 from runecal.calibrate import CalibrationParams, calibrate, projection_error_vs_truth
-from runecal.calibrate.synthetic import (SyntheticRelocalizer, circle_image_centres, ellipse_centre_observations,
+from runecal.testing.synthetic import (SyntheticRelocalizer, circle_image_centres, ellipse_centre_observations,
                                          planar_dot_grid, sample_views)
 
 

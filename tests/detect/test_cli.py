@@ -9,7 +9,8 @@ import pytest
 from runecal.cli import main
 from runecal.targets import write_target
 
-from .detect_synth import look_at_pose, render
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dot_scene
 
 
 def test_detect_command(tmp_path, camera, tag129, rng, capsys):
@@ -22,8 +23,8 @@ def test_detect_command(tmp_path, camera, tag129, rng, capsys):
     imgs.mkdir()
     truths = {}
     for k, tilt in enumerate((10.0, 40.0)):
-        rt = look_at_pose(tag129, 430, tilt_deg=tilt, center=tag129.tags[0].center)
-        img, (tr,) = render(camera, [(tag129, rt)], rng)
+        rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(tilt))
+        img, (tr,) = render_dot_scene(camera, [(tag129, rt)], rng)
         cv2.imwrite(str(imgs / f"v{k}.png"), img)
         truths[f"v{k}.png"] = tr["xy"]
     (imgs / "empty.png").write_bytes(b"")
@@ -77,8 +78,8 @@ def test_detect_command_response_and_channel(tmp_path, camera, tag129, rng, caps
     write_target(tpath, tag129)
     cpath = tmp_path / "cam.yaml"
     write_camera(cpath, camera)
-    rt = look_at_pose(tag129, 430, tilt_deg=20, center=tag129.tags[0].center)
-    img, _ = render(camera, [(tag129, rt)], rng, blur=1.0)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(20))
+    img, _ = render_dot_scene(camera, [(tag129, rt)], rng, blur=1.0)
     # a colour camera file: the linear render sRGB-encoded, three equal channels
     e = np.clip(np.rint(255 * encode(img / 255.0, "srgb")), 0, 255).astype(np.uint8)
     cv2.imwrite(str(tmp_path / "c.png"), np.dstack([e, e, e]))

@@ -9,7 +9,8 @@ import pytest
 from runecal.detect import DetectParams, RingParams, TagParams, detect_image
 from runecal.targets.layout import rune_board
 
-from .detect_synth import look_at_pose, render
+from runecal.render import look_at_pose
+from runecal.testing.images import render_dot_scene
 
 NO_GUIDE = DetectParams(tags=replace(TagParams(), board_guided=False))
 
@@ -20,8 +21,8 @@ def board():
 
 
 def _view(camera, board, ox, seed=5):
-    rt = look_at_pose(board, 420, tilt_deg=20, tilt_axis_deg=30, offset=(ox, 0))
-    img, (truth,) = render(camera, [(board, rt)], np.random.default_rng(seed))
+    rt = look_at_pose((ox, 0, 420), np.array(board.sheet_size) / 2, np.radians(20), np.radians(30))
+    img, (truth,) = render_dot_scene(camera, [(board, rt)], np.random.default_rng(seed))
     vis = np.array([truth["visible"][board.dot_tag == i].mean() for i in range(len(board.tags))])
     return img, truth, vis
 
@@ -63,8 +64,8 @@ def test_guided_search_rejects_a_print_with_other_codes(camera, board):
     spare = [int(i) for i in get_family("rune129").ids[1000:1004]]
     other = rune_board("rune129", sheet="A4", ids=[ids[0], *spare[:2], ids[3], *spare[2:]])
     assert np.allclose(other.dot_xyz[other.dot_tag == 0], board.dot_xyz[board.dot_tag == 0])
-    rt = look_at_pose(other, 420, tilt_deg=20, tilt_axis_deg=30)
-    img, _ = render(camera, [(other, rt)], np.random.default_rng(3))
+    rt = look_at_pose((0.0, 0.0, 420), np.array(other.sheet_size) / 2, np.radians(20), np.radians(30))
+    img, _ = render_dot_scene(camera, [(other, rt)], np.random.default_rng(3))
     det = detect_image(img, board, camera=camera)
     assert {d.tag_index for d in det.tags} == {0, 3}
     assert det.rejections.get("dots in empty slots", 0) + det.rejections.get("fit residual too large", 0) \

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from runecal.detect import TagParams, detect_image
-from runecal.render import Look, render_view
+from runecal.render import Look, look_at_pose, render_view
 
-from .detect_synth import look_at_pose
 
 
 @pytest.mark.parametrize("family, fraction, seed", [("rune129", 0.5, 1), ("rune129", 0.7, 2),
@@ -19,8 +18,8 @@ from .detect_synth import look_at_pose
 def test_occluded_tag_is_recognised(family, fraction, seed, camera, tag129, tag43):
     rng = np.random.default_rng(seed)
     tg = tag129 if family == "rune129" else tag43
-    rt = look_at_pose(tg, rng.uniform(380, 480), tilt_deg=rng.uniform(0, 40), tilt_axis_deg=rng.uniform(0, 180),
-                      roll_deg=rng.uniform(0, 360), center=tg.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, rng.uniform(380, 480)), tg.tags[0].center,
+                      np.radians(rng.uniform(0, 40)), np.radians(rng.uniform(0, 180)), np.radians(rng.uniform(0, 360)))
     img, truth = render_view(tg, camera, rt, Look(occlude_fraction=fraction, occlude_tag=0), rng)
     assert truth.dot_occluded.mean() >= fraction - 0.05
     det = detect_image(img, tg, camera=camera)
@@ -38,7 +37,7 @@ def test_occluded_tag_is_recognised(family, fraction, seed, camera, tag129, tag4
 
 def test_rune129_heavy_occlusion_needs_the_target_match(camera, tag129):
     rng = np.random.default_rng(2)
-    rt = look_at_pose(tag129, 430, tilt_deg=20, tilt_axis_deg=50, roll_deg=10, center=tag129.tags[0].center)
+    rt = look_at_pose((0.0, 0.0, 430), tag129.tags[0].center, np.radians(20), np.radians(50), np.radians(10))
     img, _ = render_view(tag129, camera, rt, Look(occlude_fraction=0.7, occlude_tag=0), rng)
     from runecal.detect import DetectParams
     off = DetectParams(tags=TagParams(target_match=False))

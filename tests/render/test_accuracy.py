@@ -8,8 +8,8 @@ import pytest
 from runecal.camera import R_from_r
 from runecal.render import Look, render_view
 from runecal.render.synthetic import dots_target
-
-from .helpers import centroid, exact_disc_image, fronto_dot
+from runecal.testing.references import centroid, exact_disc_image, fronto_dot
+from runecal.testing.synthetic import circle_image_centres
 
 #: Linear, unblurred, noiseless float output: the image is exactly paper - (paper - ink) * coverage.
 EXACT = Look(blur_sigma_px=0.0, noise_sigma=0.0, dtype="float32", paper=0.9, ink=0.1, background_level=0.9)
@@ -54,13 +54,8 @@ def test_fronto_centroid_is_projected_centre(pinhole_small, r_px):
 
 
 def conic_centre(K, rt, c, r):
-    """Centre of the image conic of the board circle (c, r) under pinhole K, pose rt."""
-    R = R_from_r(rt[:3])
-    G = K @ np.column_stack([R[:, 0], R[:, 1], rt[3:]])
-    Cb = np.array([[1, 0, -c[0]], [0, 1, -c[1]], [-c[0], -c[1], c[0] ** 2 + c[1] ** 2 - r * r]])
-    Gi = np.linalg.inv(G)
-    C = Gi.T @ Cb @ Gi
-    return -np.linalg.solve(C[:2, :2], C[:2, 2])
+    """Centre (pixels) of the image conic of the board circle (c, r) under pinhole K, pose rt."""
+    return circle_image_centres(K, rt, np.array([[c[0], c[1], 0.0]]), np.array([float(r)]))[0][0]
 
 
 def test_tilted_centroid_is_ellipse_centre_not_projected_centre(pinhole_small):

@@ -15,8 +15,7 @@ from runecal.render.look import LOOKS
 from runecal.render.scene import luminance_camera
 from runecal.render.synthetic import dots_target
 from runecal.targets.model import write_target
-
-from .helpers import centroid
+from runecal.testing.references import centroid
 
 QUIET = Look(blur_sigma_px=0.6, noise_sigma=0.0, dtype="float32", paper=0.9, ink=0.1, background_level=0.9)
 CAM = Camera(K=np.array([[800.0, 0, 199.5], [0, 800.0, 149.5], [0, 0, 1]]), dist=np.zeros(5), size=(400, 300))

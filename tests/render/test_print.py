@@ -18,8 +18,7 @@ from runecal.render.raster import surface_points
 from runecal.render.synthetic import dots_target
 from runecal.targets.deform import SheetDeformation
 from runecal.targets.model import write_target
-
-from .helpers import centroid
+from runecal.testing.references import centroid
 
 #: Linear, unblurred, noiseless float output: the image is exactly paper - (paper - ink) * coverage.
 EXACT = Look(blur_sigma_px=0.0, noise_sigma=0.0, dtype="float32", paper=0.9, ink=0.1, background_level=0.9)

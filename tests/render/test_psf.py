@@ -15,8 +15,7 @@ from runecal.camera import Camera, R_from_r, builtin_camera
 from runecal.render import Look, render_view
 from runecal.render.raster import bivariate_normal_cdf, blurred_disc_profile
 from runecal.render.synthetic import dots_target, simple_chessboard
-
-from .helpers import brute_force_blurred, centroid, crop_camera, fronto_dot
+from runecal.testing.references import brute_force_blurred, centroid, crop_camera, fronto_dot
 from .test_accuracy import conic_centre
 
 #: Default blur, continuous PSF, linear noiseless float output with paper 1, ink 0.

@@ -14,7 +14,7 @@ from runecal.stereo import rotation_angle_deg
 from runecal.targets.layout import rune_board
 from runecal.targets.model import write_target
 from ..stereo.test_cli import _detections
-from .rig_scenes import bridged_poses, three_cameras
+from runecal.testing.rigs import bridged_poses, three_cameras
 
 SIGMA = 0.1
 

@@ -10,7 +10,7 @@ from runecal.camera import transform_points
 from runecal.errors import CameraFileError
 from runecal.rig import (MultiRig, kalibr_camchain_multi, read_multi_rig, ros_camera_info_multi, write_cameramodels,
                          write_multi_rig)
-from .rig_scenes import three_cameras
+from runecal.testing.rigs import three_cameras
 
 
 @pytest.fixture

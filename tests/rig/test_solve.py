@@ -9,7 +9,7 @@ from runecal.camera import R_from_r, compose_rt, invert_rt
 from runecal.rig import (FrameObservations, MultiRigParams, calibrate_multi_rig, components, frame_key,
                          match_frames, spanning_tree, synthetic_frame_observations)
 from runecal.stereo import RigObservations, RigParams, calibrate_rig, rotation_angle_deg
-from .rig_scenes import bridged_poses, grid_points, perturbed, three_cameras
+from runecal.testing.rigs import bridged_poses, grid_points, perturbed, three_cameras
 
 SIGMA = 0.25  # px per coordinate
 

@@ -12,7 +12,7 @@ from runecal.cli import main
 from runecal.stereo import (read_rig, rotation_angle_deg, synthetic_rig_observations)
 from runecal.targets.layout import rune_board
 from runecal.targets.model import write_target
-from .stereo_scenes import sample_poses, true_rig
+from runecal.testing.rigs import stereo_board_poses, true_rig
 
 SIGMA = 0.1
 
@@ -47,7 +47,7 @@ def session(tmp_path_factory):
     cl, cr, rt_rl = true_rig()
     rng = np.random.default_rng(11)
     pts = target.points
-    poses = sample_poses(10, rng, pts, z_range=(500, 800))
+    poses = stereo_board_poses(10, rng, pts, z_range=(500, 800))
     obs = synthetic_rig_observations(cl, cr, rt_rl, pts, poses, SIGMA, rng, drop_right=[3])
     (d / "left").mkdir()
     (d / "right").mkdir()

@@ -10,7 +10,7 @@ from runecal.stereo import (RectifyParams, compose_rt, epipolar_distances, fit_r
                             invert_rt, r_from_R, rectify, rectify_maps, rectify_points, rotation_angle_deg,
                             triangulate)
 from runecal.stereo.geometry import so3_left_jacobian
-from .stereo_scenes import true_rig
+from runecal.testing.rigs import true_rig
 
 
 @pytest.mark.parametrize("angle", [1e-12, 1e-9, 1e-6, 1e-4, 0.3, 2.0, 3.1])

@@ -10,7 +10,7 @@ from runecal.camera import Camera
 from runecal.errors import CameraFileError
 from runecal.stereo import (Rig, essential_matrix, fundamental_matrix, kalibr_camchain, read_rig, rectify,
                             ros_camera_info_pair, write_kalibr_camchain, write_rig, write_ros_camera_info_pair)
-from .stereo_scenes import true_rig
+from runecal.testing.rigs import true_rig
 
 
 @pytest.fixture

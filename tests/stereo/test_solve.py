@@ -8,7 +8,7 @@ import pytest
 from runecal.camera import R_from_r
 from runecal.stereo import (RigObservations, RigParams, calibrate_rig, compose_rt, rotation_angle_deg,
                             synthetic_rig_observations)
-from .stereo_scenes import grid_points, perturbed, sample_poses, true_rig
+from runecal.testing.rigs import grid_points, perturbed, stereo_board_poses, true_rig
 
 SIGMA = 0.25  # px per coordinate
 
@@ -17,7 +17,7 @@ def _scene(seed: int, n_pairs: int = 14, sigma: float = SIGMA, **kw):
     rng = np.random.default_rng(seed)
     cl, cr, rt_rl = true_rig()
     pts = grid_points()
-    poses = sample_poses(n_pairs, rng, pts)
+    poses = stereo_board_poses(n_pairs, rng, pts)
     obs = synthetic_rig_observations(cl, cr, rt_rl, pts, poses, sigma, rng, **kw)
     return rng, cl, cr, rt_rl, pts, poses, obs
 
@@ -71,7 +71,7 @@ def test_reported_sigma_matches_spread_over_seeds():
     # one geometry, 24 noise draws: the spread of the errors is what the covariance predicts
     cl, cr, rt_rl = true_rig()
     pts = grid_points()
-    poses = sample_poses(10, np.random.default_rng(5), pts)
+    poses = stereo_board_poses(10, np.random.default_rng(5), pts)
     eb, er, sb, sr = [], [], [], []
     for seed in range(24):
         rng = np.random.default_rng(1000 + seed)
@@ -117,7 +117,7 @@ def test_partial_views_use_every_dot_seen_by_either_camera():
     rng = np.random.default_rng(3)
     cl, cr, rt_rl = true_rig()
     pts = grid_points()
-    poses = sample_poses(14, rng, pts, spread=0.5, z_range=(380, 600))
+    poses = stereo_board_poses(14, rng, pts, spread=0.5, z_range=(380, 600))
     obs = synthetic_rig_observations(cl, cr, rt_rl, pts, poses, SIGMA, rng)
     c = obs.counts()
     n_common = np.array([len(obs.common(i)[0]) for i in range(obs.n_pairs)])

@@ -1,4 +1,4 @@
-"""Synthetic sessions with known truth, without images (tests, benchmarks, the loop's hook).
+"""Synthetic dot observations with known truth, without images (tests, benchmarks, the loop's hook).
 
 - :func:`planar_dot_grid`: a sheet of circular dots (stand-in for a RUNE board).
 - :func:`sample_views`: board poses that fill a camera's image at varied tilts.
@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import Camera, R_from_r, transform_points
-from .observations import Observations
+from ..camera import Camera, R_from_r, distort_normalized, transform_points
+from ..observations import Observations
+from ..render.poses import look_at_pose
 
 __all__ = ["planar_dot_grid", "sample_views", "circle_image_centres", "ellipse_centre_observations",
            "SyntheticRelocalizer"]
@@ -61,31 +62,22 @@ def sample_views(camera: Camera, sheet: tuple[float, float], n: int, rng: np.ran
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
     w, h = camera.size
-    centre = np.array([sheet[0] / 2, sheet[1] / 2, 0.0])
+    centre = np.array([sheet[0] / 2, sheet[1] / 2])
     out = []
     while len(out) < n:
         tilt = np.radians(rng.uniform(*tilt_deg))
         az = rng.uniform(0, 2 * np.pi)
-        axis = np.array([np.cos(az), np.sin(az), 0.0])
         roll = rng.uniform(-0.5, 0.5)
-        R = R_from_r(axis * tilt) @ R_from_r([0, 0, roll])
         z = camera.fx * sheet[0] / (rng.uniform(*fill) * w)
         # aim the sheet centre at a random place of the image (inside the central 60 %)
         u = rng.uniform(0.2 * w, 0.8 * w)
         v = rng.uniform(0.2 * h, 0.8 * h)
         xy = camera.unproject(np.array([[u, v]]))[0]
-        t = np.array([xy[0] * z, xy[1] * z, z]) - R @ centre
-        rt = np.r_[_r_from_R(R), t]
+        rt = look_at_pose(np.array([xy[0] * z, xy[1] * z, z]), centre, tilt, az, roll)
         corners = np.array([[0, 0, 0], [sheet[0], 0, 0], [0, sheet[1], 0], [sheet[0], sheet[1], 0]])
         if np.all(transform_points(rt, corners)[:, 2] > 0.2 * z):
             out.append(rt)
     return np.array(out)
-
-
-def _r_from_R(R):
-    from ..camera import r_from_R
-
-    return r_from_R(R)
 
 
 def circle_image_centres(K: np.ndarray, rt_cam_board: np.ndarray, centres: np.ndarray, radii: np.ndarray):
@@ -241,8 +233,6 @@ class SyntheticRelocalizer:
 
 
 def _distort(camera: Camera, q_und: np.ndarray) -> np.ndarray:
-    from ..camera import distort_normalized
-
     Kinv = np.linalg.inv(camera.K)
     xy = np.c_[q_und, np.ones(len(q_und))] @ Kinv.T
     return distort_normalized(xy[:, :2] / xy[:, 2:3], camera.dist)
