@@ -178,8 +178,8 @@ class TagDetection:
         read sector counts when a read slot disagrees). For a ``guided`` tag: its dots found
         in slots the codeword leaves empty (equal to ``n_spurious``).
     erasures : int
-        Sectors not read: erased symbols of the decoded word (a slot unreadable, or inferred
-        occluded). For a ``guided`` tag: sectors of the tag with none of its dots associated,
+        Erased symbols of the read word (a slot unreadable or inferred occluded, or a RUNE-129
+        sector read with no dot). For a ``guided`` tag: sectors of the tag with none of its dots associated,
         ``43 - (sectors with an associated dot)``.
     margin : int, symbols
         Decision margin ``D2 - D1`` (:attr:`runecal.coding.Decoding.margin`): ``D1`` the
