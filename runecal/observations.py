@@ -409,13 +409,13 @@ def _from_images(dets: Sequence, target, drop_tags: DropTags | None,
             notes.append(f"{d.path}: no target dots left")
             continue
         cands: dict[int, list] = {}
-        for t in d.tags:
+        for t in getattr(d, "tags", ()):  # detections without tags: evidence unknown
             ev = (int(t.errors), int(t.erasures), int(t.margin))
             for k, xe, r in zip(np.asarray(t.dot_index, int), np.asarray(t.xy_ellipse, float), np.asarray(t.residual)):
                 cands.setdefault(int(k), []).append((xe, (float(r),) + ev))
         idx = np.asarray(b.point_index)[ok]
         _, first = np.unique(idx, return_index=True)
-        xe = np.asarray(b.xy_ellipse)[ok][first]
+        xe = np.asarray(getattr(b, "xy_ellipse", b.xy))[ok][first]
         views.append((idx[first], np.asarray(b.xy)[ok][first], xe,
                       [_pick_evidence(cands.get(int(k), []), e) for k, e in zip(idx[first], xe)]))
         names.append(d.path)

@@ -28,10 +28,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import CalibrationError, InputFileError
-from ..observations import Observations, observations_from_detections
+from ..observations import Observations
 from ..rig.observations import FrameObservations, match_frames
 from .mono import mono_stage
-from .stereo import camera_observations
+from .stereo import camera_observations, camera_observations_from_json
 
 __all__ = ["RigRun", "run_rig", "parse_camera_args", "EXPORT_FORMATS"]
 
@@ -91,22 +91,6 @@ def parse_camera_args(items: Sequence[str], what: str = "--cam") -> list[tuple[s
             raise ValueError(f"{what}: camera {name} given twice")
         out.append((name, path))
     return out
-
-
-def _camera_from_json(path: str, target, name: str) -> Observations:
-    """Camera ``name``'s observations from its ``detections.json``, views named by image path
-    (relative paths taken next to the file when they do not exist as given)."""
-    from ..detect import read_detections
-
-    d = read_detections(path)
-    try:
-        obs, _ = observations_from_detections(d, target)
-    except ValueError as e:
-        raise InputFileError(f"{path}: {e}") from None
-    if not obs.n_views:
-        raise InputFileError(f"{path}: no images (camera {name})")
-    base = Path(path).parent
-    return obs.with_names([n if Path(n).is_absolute() or Path(n).is_file() else str(base / n) for n in obs.names])
 
 
 def _kalibr_check(model: str, free: Sequence[str], fixed: Mapping[str, Any]) -> None:
@@ -218,7 +202,10 @@ def run_rig(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
     views: list[Observations] = []
     for n, p in cameras:
         if p.lower().endswith(".json"):
-            views.append(_camera_from_json(p, target, n))
+            v = camera_observations_from_json(p, target)
+            if not v.n_views:
+                raise InputFileError(f"{p}: no images (camera {n})")
+            views.append(v)
         else:
             from ..detect import detect_paths
             from .files import list_images

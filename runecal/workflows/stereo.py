@@ -27,7 +27,7 @@ from ..observations import Observations, observations_from_detections
 from ..stereo.observations import RigObservations, pair_paths
 from .mono import mono_stage
 
-__all__ = ["StereoRun", "run_stereo", "camera_observations"]
+__all__ = ["StereoRun", "run_stereo", "camera_observations", "camera_observations_from_json"]
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ def camera_observations(dets: Sequence[Any], target, what: str) -> Observations:
         raise InputFileError(f"{what}: {e}") from None
 
 
-def _camera_from_json(path: str, target) -> Observations:
+def camera_observations_from_json(path: str, target) -> Observations:
     """One camera's observations from its ``detections.json``, views named by image path
     (relative paths taken next to the file when they do not exist as given)."""
     from ..detect import read_detections
@@ -119,7 +119,7 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
     maps : bool
         Also write ``<stem>_maps.npz`` (rectification maps for ``cv2.remap``).
     alpha : float
-        Rectification scaling (see :class:`RectifyParams`).
+        Rectification scaling (see :class:`runecal.stereo.RectifyParams`).
     rig_params : RigParams, optional
         Overrides for the rig solve (``fix_intrinsics_*``/``lens_model`` are set from the
         arguments).
@@ -171,7 +171,7 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
     if jl or jr:
         if not (len(jl) == len(left) == 1 and len(jr) == len(right) == 1):
             raise ValueError("give one detections.json per camera, or images/folders for both")
-        vl, vr = _camera_from_json(jl[0], target), _camera_from_json(jr[0], target)
+        vl, vr = camera_observations_from_json(jl[0], target), camera_observations_from_json(jr[0], target)
         pairs, unpaired = pair_paths(vl.names, vr.names, pair_by)
         il = {n: i for i, n in enumerate(vl.names)}
         ir = {n: i for i, n in enumerate(vr.names)}

@@ -145,7 +145,7 @@ class _FakeDetections:
 
 def test_cli_folders_matched_by_stem(tmp_path, monkeypatch, capsys):
     """Folders of images named <camera>_<frame>.png, each camera missing some frames."""
-    import runecal.detect.pipeline as dp
+    import runecal.detect as dp
 
     target = rune_board()
     write_target(tmp_path / "target.json", target)
