@@ -58,7 +58,7 @@ def param_errors(cam, truth):
 def part_a(name, n_views, seed, jobs, workdir, report=None, board="board6"):
     import cv2
 
-    from runecal.calibrate.pipeline import calibrate_inputs
+    from runecal.workflows.mono import run_mono
     from runecal.render import Look, render_view, sample_poses
     from runecal.targets.layout import chessboard, rune_board
     from runecal.targets.model import write_target
@@ -81,10 +81,10 @@ def part_a(name, n_views, seed, jobs, workdir, report=None, board="board6"):
         chess_imgs.append(cimg)
     t_render = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = calibrate_inputs([str(d / "images")], str(d / "target.json"), str(d / "camera.yaml"), iterations=5,
+    res = run_mono([str(d / "images")], str(d / "target.json"), str(d / "camera.yaml"), iterations=5,
                            jobs=jobs, progress=False, truth=cam, report=report)
     t_rune = time.perf_counter() - t0
-    r = res["result"]
+    r = res.result
     t0 = time.perf_counter()
     cv, _ = opencv_chessboard_calibrate(chess_imgs, chess.corner_xyz, chess.corners_shape, cam.size)
     cb, n_cb = cv.camera, cv.n_views
@@ -102,13 +102,13 @@ def part_a(name, n_views, seed, jobs, workdir, report=None, board="board6"):
                                  "change_px": None if not np.isfinite(h.change_px) else h.change_px,
                                  "rms_per_coordinate_px": h.rms_per_coordinate_px} for h in r.history],
                  "param_errors": param_errors(r.camera, cam), "sigma": r.sigma,
-                 "time_detect_s": res["timings_s"]["detect"], "time_calibrate_s": res["timings_s"]["calibrate"],
+                 "time_detect_s": res.timings_s["detect"], "time_calibrate_s": res.timings_s["calibrate"],
                  "time_total_s": t_rune, "warnings": list(r.warnings)},
         "chessboard": None if cb is None else {
             "views_detected": n_cb, "rms_per_point_px": cb.extra["rms_per_point_px"],
             "projection_error_px": projection_error_vs_truth(cb, cam)[0], "param_errors": param_errors(cb, cam),
             "time_s": t_cb},
-        "_poses": poses, "_obs": res["observations"], "_rt": r.rt_cam_board, "_points": res["target"].points,
+        "_poses": poses, "_obs": res.observations, "_rt": r.rt_cam_board, "_points": res.target.points,
     }
     return out
 
@@ -122,7 +122,7 @@ def part_b(cam, rt, obs_idx, points, sigma, n_seeds, rng_seed):
     for s in range(n_seeds):
         rng = np.random.default_rng([rng_seed, s])
         qs = [cam.project_board(rts[i], points[idx[i]]) + rng.normal(0, sigma, (len(idx[i]), 2)) for i in range(len(rts))]
-        from runecal.calibrate.observations import Observations
+        from runecal.observations import Observations
 
         o = Observations(point_index=tuple(idx), q=tuple(qs), image_size=cam.size)
         r = calibrate(o, points, CalibrationParams(max_iterations=0, min_outlier_px=1.0))
@@ -205,7 +205,7 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid", board="bo
     """
     import cv2
 
-    from runecal.calibrate.pipeline import observations_from_image_detections
+    from runecal.workflows.mono import detections_observations
     from runecal.loop.relocalize import image_relocalizer
     from runecal.detect.pipeline import detect_image
     from runecal.render import Look, render_view, sample_poses
@@ -229,7 +229,8 @@ def part_loop_gain(cameras, seeds, n_views, workdir, jobs, psf="grid", board="bo
             for i, img in enumerate(imgs):
                 dets.append(detect_image(img, rune, path=f"view_{i:03d}"))
             c_detect = time.process_time() - c0
-            obs, names, _ = observations_from_image_detections(dets, rune)
+            obs, _ = detections_observations(dets, rune)
+            names = obs.names
             index = {f"view_{i:03d}": i for i in range(len(imgs))}
             order = [index[p] for p in names]
             c0 = time.process_time()

@@ -11,9 +11,9 @@ six-tag board are 1-3 px and too small for the detector). Sessions: 10 views fro
 
 Part R (real renders, the whole workflow). One calibration session rendered
 (``Look(blur_sigma_px=0.6, noise_sigma=2)``) and calibrated by ``runecal calibrate``'s pipeline
-(``calibrate_inputs``: two detection passes, re-localisation loop); then ``--real`` check sessions
+(``run_mono``: two detection passes, re-localisation loop); then ``--real`` check sessions
 of the same, unchanged camera and a few of changed cameras, each rendered and checked by
-``runecal check``'s pipeline (``check_inputs``: detection with the camera, re-localisation,
+``runecal check``'s workflow (``run_check``: detection with the camera, re-localisation,
 tests, re-estimation with the loop). It measures the false alarms of the real detector and the
 centre noise of its re-localised dots against the rendered truth (per coordinate), which sets
 the noise of part S.
@@ -103,7 +103,7 @@ def _reference(cal):
 
 
 def _one_session(cam, target, seed, sigma):
-    from runecal.calibrate import synthetic_observations
+    from runecal.observations import synthetic_observations
     from runecal.render import sample_poses
 
     rng = np.random.default_rng(seed)
@@ -170,7 +170,7 @@ def rig_group(args):
     from runecal.check.rig import transform_test
     from runecal.render import sample_stereo_poses, sample_stereo_rig
     from runecal.rig import MultiRig, MultiRigParams, calibrate_multi_rig, synthetic_frame_observations
-    from runecal.rig.pipeline import rig_file_fields
+    from runecal.rig.results import rig_file_fields
     from runecal.targets.model import read_target
 
     a_idx, seed, sigma, n_good, n_pert = args
@@ -258,9 +258,9 @@ def _render_session(folder: Path, target, cam, seed, look):
 
 
 def part_real(work: Path, n_real: int, n_pert_real: int, seed: int, jobs: int) -> dict:
-    from runecal.calibrate.pipeline import calibrate_inputs
+    from runecal.workflows.mono import run_mono
     from runecal.check import CheckParams
-    from runecal.check.pipeline import check_inputs
+    from runecal.workflows.check import run_check
     from runecal.render import Look
     from runecal.targets.model import read_target
 
@@ -269,9 +269,9 @@ def part_real(work: Path, n_real: int, n_pert_real: int, seed: int, jobs: int) -
     look = Look(blur_sigma_px=0.6, noise_sigma=2.0)
     t0 = time.perf_counter()
     _render_session(work / "cal", target, cam, [seed, 100], look)
-    cal = calibrate_inputs([str(work / "cal")], str(TARGET), str(work / "cal" / "camera.yaml"), jobs=jobs,
-                           progress=False)
-    res_a = cal["result"]
+    cal = run_mono([str(work / "cal")], str(TARGET), str(work / "cal" / "camera.yaml"), jobs=jobs,
+                   progress=False)
+    res_a = cal.result
     sessions = [("none", 0.0, k) for k in range(n_real)]
     for fam, size in (("f", 0.001), ("cx", 1.0), ("k1", 5e-4)):
         sessions += [(fam, size, k) for k in range(n_pert_real)]
@@ -281,9 +281,9 @@ def part_real(work: Path, n_real: int, n_pert_real: int, seed: int, jobs: int) -
         folder = work / f"{fam}_{size:g}_{k:02d}"
         fam_id = 0 if fam == "none" else 1 + FAMILIES.index(fam)
         truths = _render_session(folder, target, c, [seed, 200, fam_id, k], look)
-        out = check_inputs(str(work / "cal" / "camera.yaml"), {"camera": sorted(truths)}, target_path=str(TARGET),
-                           params=CheckParams(), jobs=jobs, progress=False)
-        r = out["results"]["camera"]
+        out = run_check(str(work / "cal" / "camera.yaml"), {"camera": sorted(truths)}, target_path=str(TARGET),
+                        params=CheckParams(), jobs=jobs, progress=False)
+        r = out.results["camera"]
         errs = []
         for v, name in enumerate(r.observations.names):
             if r.fit.view_used[v]:
@@ -291,7 +291,7 @@ def part_real(work: Path, n_real: int, n_pert_real: int, seed: int, jobs: int) -
                 errs.append(e[r.fit.inlier[v]])
         e = np.concatenate(errs) if errs else np.zeros((0, 2))
         pt = r.params_test
-        rows.append({"family": fam, "size": size, "session": k, "verdict": out["verdict"], "reasons": list(r.reasons),
+        rows.append({"family": fam, "size": size, "session": k, "verdict": out.verdict, "reasons": list(r.reasons),
                      "views_used": int(r.fit.view_used.sum()), "noise_ratio": r.global_.noise_ratio,
                      "centre_error_rms_per_coordinate_px": float(np.sqrt(np.mean(e ** 2))) if len(e) else None,
                      "residual_rms_per_coordinate_px": r.global_.rms_per_coordinate_px,
@@ -375,8 +375,8 @@ def markdown(rep: dict) -> str:
         tc = true_camera()
         zt = {"fx": (C["fx"] - tc.fx) / C["sigma"]["fx"], "cx": (C["cx"] - tc.cx) / C["sigma"]["cx"],
               "k1": (C["k1"] - tc.dist[0]) / C["sigma"]["k1"]}
-        L += ["## R. Real renders, the whole workflow (`check_inputs`: detector, re-localisation, loop)", "",
-              f"Calibration (rendered, `calibrate_inputs`): {C['views_used']} views, noise "
+        L += ["## R. Real renders, the whole workflow (`run_check`: detector, re-localisation, loop)", "",
+              f"Calibration (rendered, `run_mono`): {C['views_used']} views, noise "
               f"{C['noise_sigma_px']:.4f} px per coordinate, sigma fx {C['sigma']['fx']:.3f} px, "
               f"cx {C['sigma']['cx']:.3f} px, k1 {C['sigma']['k1']:.2g}; its own error against the truth: fx "
               f"{zt['fx']:+.1f}, cx {zt['cx']:+.1f}, k1 {zt['k1']:+.1f} of its sigmas. Every session of this part "

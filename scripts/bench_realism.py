@@ -7,7 +7,7 @@ Every row renders one session of the RUNE-129 A4 board (``targets/rune129_a4.jso
 through a built-in camera with one effect of a photographed print turned on (or all of them:
 ``photo`` = the camera look ``Look.preset('photo')``, ``laser`` = the print ``Print.preset
 ('laser')``, ``all`` = both), then runs ``runecal calibrate``'s own workflow on it
-(:func:`runecal.calibrate.pipeline.calibrate_inputs`: camera-less two-pass detection, Zhang,
+(:func:`runecal.workflows.mono.run_mono`: camera-less two-pass detection, Zhang,
 mrcal, the target's deformation, the re-localisation loop) with its defaults. The same poses
 with the same look and print feed OpenCV's best chessboard pipeline (``findChessboardCornersSB``
 with ``CALIB_CB_ACCURACY``, ``calibrateCamera``, opencv5) on a 9x6 chessboard of the same sheet.
@@ -154,7 +154,7 @@ def _centre_errors(obs, truths):
 
 
 def run_row(cam_name: str, effect: str, n_views: int, seed: int, jobs: int, workdir: Path, chess: bool) -> dict:
-    from runecal.calibrate.pipeline import calibrate_inputs
+    from runecal.workflows.mono import run_mono
     from runecal.calibrate.uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
     from runecal.camera import builtin_camera, read_camera
     from runecal.render import sample_poses
@@ -172,12 +172,12 @@ def run_row(cam_name: str, effect: str, n_views: int, seed: int, jobs: int, work
     truth_cam = read_camera(folder / "camera.yaml")
     truths, _ = read_truth(folder)
     t0 = time.perf_counter()
-    res = calibrate_inputs([str(folder)], str(folder / "target.json"), str(base / "out" / "camera.yaml"),
+    res = run_mono([str(folder)], str(folder / "target.json"), str(base / "out" / "camera.yaml"),
                            jobs=jobs, progress=False, truth=truth_cam)
     t_cal = time.perf_counter() - t0
-    r = res["result"]
+    r = res.result
     visible = sum(int(t.dot_visible.sum()) for t in truths)
-    det_rms, det_wrong = _centre_errors(res["observations"], truths)
+    det_rms, det_wrong = _centre_errors(res.observations, truths)
     fin_rms, fin_wrong = _centre_errors(r.observations, truths)
     names = INTRINSIC_NAMES(len(r.camera.dist))
     err = intrinsics_vector(r.camera) - intrinsics_vector(truth_cam)

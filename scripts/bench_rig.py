@@ -220,7 +220,8 @@ def ideal_observations(cams, rt_cam_ref, target, poses, sigma, rng):
 # ------------------------------------------------------------------------------------------
 
 def mono_cameras(obs: FrameObservations, points):
-    from runecal.calibrate import CalibrationParams, Observations, calibrate
+    from runecal.calibrate import CalibrationParams, calibrate
+    from runecal.observations import Observations
 
     out = []
     for c in range(obs.n_cameras):

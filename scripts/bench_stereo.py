@@ -198,7 +198,8 @@ def rig_from_views(views_l, views_r, size_l, size_r, names):
 
 
 def mono_then_rig(obs: RigObservations, points):
-    from runecal.calibrate import CalibrationParams, Observations, calibrate
+    from runecal.calibrate import CalibrationParams, calibrate
+    from runecal.observations import Observations
 
     cams = []
     for side in ("left", "right"):

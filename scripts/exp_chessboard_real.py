@@ -49,7 +49,7 @@ def main(argv=None) -> int:
 
     from runecal import __version__
     from runecal.chessboard import ChessboardParams, detect_chessboard_files, draw_detection, read_gray
-    from runecal.chessboard.pipeline import calibrate_chessboard, calibrate_chessboard_stereo
+    from runecal.workflows.chessboard import run_chessboard, run_chessboard_stereo
     from runecal.compare import compare_sessions, load_session, summary_text, write_report
     from runecal.fileio import write_bytes, write_json, write_text
     from runecal.testing.baselines import opencv_stereo_calibrate
@@ -83,10 +83,10 @@ def main(argv=None) -> int:
     mono = {}
     for side, files in (("left", L), ("right", R)):
         for m in ("auto", "sb"):
-            o = calibrate_chessboard([str(f) for f in files], "9x6", None, str(work / f"{side}_{m}.yaml"),
-                                     det_params=ChessboardParams(method=m),
-                                     report=str(figs / f"mono_{side}_{m}") if m == "auto" else None)
-            r = o["result"]
+            o = run_chessboard([str(f) for f in files], "9x6", None, str(work / f"{side}_{m}.yaml"),
+                               det_params=ChessboardParams(method=m),
+                               report=str(figs / f"mono_{side}_{m}") if m == "auto" else None)
+            r = o.result
             mono[f"{side}_{m}"] = {"rms_per_point_px": r.rms_per_point_px, "rms_per_coordinate_px": r.rms_per_coordinate_px,
                                    "n_views": int(np.isfinite(r.rt_cam_board[:, 0]).sum()), "n_inliers": r.n_inliers,
                                    "n_rejected_points": len(r.rejected_points),
@@ -106,10 +106,10 @@ def main(argv=None) -> int:
     st = {}
     for m in ("auto", "sb"):
         for fix in (False, True):
-            o = calibrate_chessboard_stereo([str(f) for f in L], [str(f) for f in R], "9x6", None,
-                                            str(work / f"rig_{m}_{'fixed' if fix else 'free'}.yaml"),
-                                            det_params=ChessboardParams(method=m), fix_intrinsics=fix)
-            rr = o["rig_result"]
+            o = run_chessboard_stereo([str(f) for f in L], [str(f) for f in R], "9x6", None,
+                                      str(work / f"rig_{m}_{'fixed' if fix else 'free'}.yaml"),
+                                      det_params=ChessboardParams(method=m), fix_intrinsics=fix)
+            rr = o.result
             st[f"{m}_{'fixed' if fix else 'free'}"] = {
                 "pairs_used": int(rr.pair_used.sum()), "pairs": len(rr.pair_used),
                 "pair_reasons": [x for x in rr.pair_reason if x], "rms_per_point_px": rr.rms_per_point_px,

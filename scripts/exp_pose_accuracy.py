@@ -13,7 +13,7 @@ dots' extent, seen from 290 mm so that it spans 400 px):
 * RUNE-43 and RUNE-129 tags (``runecal.targets.rune_tag``), detected by
   ``runecal.detect.detect_image`` with the known camera (bias-corrected dot centres);
 * an OpenCV ArUco marker (DICT_4X4_50 id 0, black border included in the 105.6 mm), rendered
-  by runecal's renderer through ``_exp_common.aruco_target`` (its black cells as a
+  by runecal's renderer through ``runecal.testing.targets.aruco_target`` (its black cells as a
   chessboard-kind target) and detected by ``cv2.aruco.ArucoDetector`` with
   ``CORNER_REFINE_SUBPIX``.
 

@@ -72,7 +72,8 @@ def opencv_chessboard_corners(image: np.ndarray, pattern: tuple[int, int], metho
             ok, c = cv2.findChessboardCorners(image, pattern, flags=int(flags))
         if not ok:
             return None
-        return cv2.cornerSubPix(image, c, (int(subpix_window), int(subpix_window)), (-1, -1), subpix_criteria)
+        return cv2.cornerSubPix(image, c, (int(subpix_window), int(subpix_window)), (-1, -1),
+                                subpix_criteria).reshape(-1, 1, 2)
     raise ValueError(f"method must be 'sb' or 'classic', got {method!r}")
 
 
