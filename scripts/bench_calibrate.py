@@ -82,7 +82,7 @@ def part_a(name, n_views, seed, jobs, workdir, report=None, board="board6"):
     t_render = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = run_mono([str(d / "images")], str(d / "target.json"), str(d / "camera.yaml"), iterations=5,
-                           jobs=jobs, progress=False, truth=cam, report=report)
+                   jobs=jobs, progress=False, truth=cam, report=report)
     t_rune = time.perf_counter() - t0
     r = res.result
     t0 = time.perf_counter()

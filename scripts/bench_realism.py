@@ -173,7 +173,7 @@ def run_row(cam_name: str, effect: str, n_views: int, seed: int, jobs: int, work
     truths, _ = read_truth(folder)
     t0 = time.perf_counter()
     res = run_mono([str(folder)], str(folder / "target.json"), str(base / "out" / "camera.yaml"),
-                           jobs=jobs, progress=False, truth=truth_cam)
+                   jobs=jobs, progress=False, truth=truth_cam)
     t_cal = time.perf_counter() - t0
     r = res.result
     visible = sum(int(t.dot_visible.sum()) for t in truths)
