@@ -341,7 +341,7 @@ def report(out, path_md):
                  f"{x.get('rings', 0):.1f} | {x.get('tags', 0):.1f} | {x.get('pose', 0):.1f} | "
                  f"{x.get('centers', 0):.1f} | {mine:.1f} | {tgt} | {ref} |")
     L.append(f"\nTen-tag board recall (tags > 90% visible): {t['ten_tags_recall'][0]}/{t['ten_tags_recall'][1]}. "
-             "Stage 2's edge-model fit runs in the compiled kernel when it is built (`runecal/detect/_edgefit.c`, reports/edgefit.md; `RUNECAL_NATIVE=0` for numpy).\n")
+             "Stage 2's edge-model fit runs in the compiled kernel when it is built (`runecal/_native/_edgefit.c`, reports/edgefit.md; `RUNECAL_NATIVE=0` for numpy).\n")
     L.append("## Dot-centre error vs the true projected centre (blur 0.6 px, noise 2)\n")
     L.append("| tilt (deg) | RMS bias-corrected `xy` (px) | RMS ellipse centre (px) | max `xy` (px) | dots | target | anchors |")
     L.append("|---|---|---|---|---|---|---|")

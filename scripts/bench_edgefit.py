@@ -6,7 +6,7 @@
 Renders ``--n`` 1024x768 images (built-in ``small`` camera) of one RUNE-129 tag (radius 50 mm)
 at distance U(380, 520) mm and tilt U(0, 60) deg (the poses of scripts/bench_detect.py's timing
 row), records the samples that ``find_ellipses`` passes to ``fit_edge_model``, and times
-``_fit_edge_model_numpy`` and the native kernel (``runecal.detect._native``) on them in CPU
+``_fit_edge_model_numpy`` and the native kernel (``runecal._native.edgefit``) on them in CPU
 time (``time.process_time``, one OpenCV / BLAS thread). Each fit is run ``--repeat`` times,
 interleaved, and the per-image minimum is kept (the machine may be shared: the minimum is the
 cost, the rest is other processes); the table gives the median over images of those minima,
@@ -39,7 +39,8 @@ from runecal import __version__  # noqa: E402
 import runecal.detect.ellipses as E  # noqa: E402
 import runecal.detect.s04_edgemodel as S4  # noqa: E402
 from runecal.camera import builtin_camera  # noqa: E402
-from runecal.detect import _native  # noqa: E402
+from runecal._native import edgefit  # noqa: E402
+from runecal._native.loader import EDGEFIT  # noqa: E402
 from runecal.detect.conics import ellipse_from_conic  # noqa: E402
 from runecal.detect.dots import EllipseParams  # noqa: E402
 from runecal.fileio import write_json, write_text  # noqa: E402
@@ -50,6 +51,9 @@ from runecal.targets.layout import rune_tag  # noqa: E402
 CAM = builtin_camera("small")
 
 
+def kernel_fit(*a, **k):
+    """The compiled kernel on fit_edge_model's arguments (None where it declines)."""
+    return edgefit.fit_edge_model(*a, robust_from=S4.ROBUST_FROM, freeze_from=S4.FREEZE_FROM, **k)
 
 
 def record_samples(img):
@@ -105,8 +109,8 @@ def main(argv=None) -> int:
         args.n, args.repeat = 3, 3
     cv2.setNumThreads(1)
     os.environ.pop("RUNECAL_NATIVE", None)
-    if not _native.available():
-        print(f"native kernel not available: {_native.load_error()}", file=sys.stderr)
+    if not EDGEFIT.available():
+        print(f"native kernel not available: {EDGEFIT.load_error()}", file=sys.stderr)
         return 1
     rng = np.random.default_rng(args.seed)
     tg = rune_tag("rune129", radius=50)
@@ -125,9 +129,9 @@ def main(argv=None) -> int:
                 dt, ref = cpu_ms(S4._fit_edge_model_numpy, *a, **kw)
                 t_np += dt
                 # caches as the numpy code left them, then warm
-                dt, out = cpu_ms(_native.fit_edge_model_native, *a, **kw)
+                dt, out = cpu_ms(kernel_fit, *a, **kw)
                 t_c += dt
-                t_w += cpu_ms(_native.fit_edge_model_native, *a, **kw)[0]
+                t_w += cpu_ms(kernel_fit, *a, **kw)[0]
             tn.append(t_np)
             tc.append(t_c)
             tw.append(t_w)
@@ -136,7 +140,7 @@ def main(argv=None) -> int:
             te_off.append(cpu_ms(E.find_ellipses, img)[0])
             del os.environ["RUNECAL_NATIVE"]
         diff = [differences(S4._fit_edge_model_numpy(*a, **kw),
-                            _native.fit_edge_model_native(*a, **kw)) for a, kw in calls]
+                            kernel_fit(*a, **kw)) for a, kw in calls]
         rows.append(dict(
             distance_mm=dist, tilt_deg=tilt, calls=len(calls),
             dots=int(sum(a[3] for a, _ in calls)), samples=int(sum(len(a[0]) for a, _ in calls)),
@@ -177,7 +181,7 @@ def main(argv=None) -> int:
                           images=args.n, seed=args.seed, repeat=args.repeat,
                           model_iterations=P.model_iterations, model_tol_px=P.model_tol_px,
                           band_px=P.band_px),
-               native=dict(isa=_native.isa(), library=str(_native.library_path())),
+               native=dict(isa=edgefit.isa(), library=str(EDGEFIT.library_path())),
                timing="CPU time (time.process_time), cv2.setNumThreads(1), BLAS threads 1; "
                       "per image the minimum over the repeats, then the median over images",
                summary=summary,
@@ -198,7 +202,7 @@ def main(argv=None) -> int:
          f"CPU time per image, one thread; per image the minimum of {args.repeat} interleaved "
          "runs, "
          f"median over images (median of all runs in brackets; load average "
-         f"{os.getloadavg()[0]:.1f}, {os.cpu_count()} CPUs). Native copy: `{_native.isa()}`.", "",
+         f"{os.getloadavg()[0]:.1f}, {os.cpu_count()} CPUs). Native copy: `{edgefit.isa()}`.", "",
          "| | numpy | native | speed-up |", "|---|---|---|---|",
          f"| fit_edge_model, ms | {s['numpy_ms']:.2f} ({s['numpy_ms_all_runs']:.2f}) | "
          f"{s['native_ms']:.3f} ({s['native_ms_all_runs']:.3f}) | {s['speedup']:.1f}x |",

@@ -25,5 +25,6 @@ for other in opencv-python-headless opencv-python opencv-contrib-python; do
   fi
 done
 "$venv/bin/python" -c "import cv2, mrcal, numpy; print('runecal set-up: ok (python', __import__('sys').version.split()[0], ', opencv', cv2.__version__, ', mrcal', mrcal.__version__ if hasattr(mrcal, '__version__') else '?', ', numpy', numpy.__version__, ')')"
-"$venv/bin/python" -c "from runecal.detect import _bandnative, _native, refine; ok = _native.available() and _bandnative.available() and refine._chord_lib() is not None; print('runecal set-up: compiled kernels ' + ('built' if ok else 'not built (no C compiler?): the numpy versions run, slower'))"
+# pip install -e builds the kernels of runecal/_native/ in place (setup.py); report what loads.
+"$venv/bin/python" -c "from runecal._native.loader import LIBRARIES; bad = [lib.module for lib in LIBRARIES if not lib.built()]; print('runecal set-up: compiled kernels ' + ('built' if not bad else 'not built (' + ', '.join(bad) + '; no C compiler?): the numpy versions run, slower'))"
 touch "$venv/.installed"

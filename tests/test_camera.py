@@ -158,7 +158,7 @@ def test_compiled_undistort_matches_numpy():
     from runecal import camera as C
 
     if C._undistort_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._camera is not built")
     rng = np.random.default_rng(9)
     for name in ("mild", "strong"):
         cam = builtin_camera(name)
@@ -180,7 +180,7 @@ def test_compiled_distort_matches_numpy():
     from runecal import camera as C
 
     if C._distort_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._camera is not built")
     rng = np.random.default_rng(12)
     for name in ("mild", "strong"):
         dist = np.asarray(builtin_camera(name).dist, float)

@@ -1,12 +1,12 @@
 /*
  * Compiled kernel of stage 2's dual-conic pass of
- * runecal.detect.ellipses. The numpy code in ellipses.py is the reference and the
+ * runecal.detect.s03_dualconic. The numpy code in s03_dualconic.py is the reference and the
  * specification; read it first:
  *
- *   runecal_bandfit_refine    one dual-conic pass of refine_ellipses_aligned for every conic:
+ *   runecal_bandfit_refine    one dual-conic pass of refine_dual_conic for every conic:  
  *                             _band_samples_numpy (box = ellipse + band + 1 clipped to the
  *                             one-pixel interior, Sampson distance in centred form, |d| <= band,
- *                             Scharr gradient) followed by _refine_core (gradient / normal
+ *                             Scharr gradient) followed by dual_conic_pass (gradient / normal
  *                             agreement, contrast, conics.fit_dual_conics: weighted 5x5 normal
  *                             equations, cond < 1e12, solve, back to a normalised primal conic;
  *                             the 16-sector residual, n_edge) and conics.ellipse_from_conic of
@@ -15,7 +15,7 @@
  *                             pixel value, gradient, distance, normal; any subset). Called with
  *                             cap < 0 for an upper bound of the count (the pixels of all boxes),
  *                             then with buffers of that size.
- *   runecal_bandfit_ellipses  conics.normalize_conic + ellipse_from_conic (Ellipses.from_conics).
+ *   runecal_bandfit_ellipses  conics.normalize_conic + ellipse_from_conic (ellipse_of).
  *
  * Same formulas in the same order of operations as numpy (-ffp-contract=off: no implicit FMA),
  * samples in numpy's order (conic, then row-major in the box). Band samples and contrast are
@@ -37,7 +37,7 @@
  * Image types: uint8 (the Scharr sums in integers, as numpy's int32), float32 (as_gray's) and
  * float64. Per-pixel loops run row by row over whole boxes in loops the compiler vectorises; on
  * x86 the pass and the enumerator are compiled twice (baseline and AVX2+FMA, target attributes,
- * run-time dispatch). Python owner: runecal.detect.ellipses (find_ellipses' stages 1 and 2),
+ * run-time dispatch). Python owner: runecal.detect.s03_dualconic (stage dualconic),
  * through the ctypes wrapper runecal/_native/bandfit.py (library BANDFIT of
  * runecal/_native/loader.py); the Python module part at the end (module.h) only lets
  * setuptools build this file as an extension module. No shared state: every call allocates its
@@ -289,7 +289,7 @@ AINLINE void row_grad(const void *img, int64_t dtype, int64_t w, int64_t u0, int
 enum { SCAN_GEOMETRY = 0, /* M q and |M q| (the normals) */
        SCAN_GRADIENT = 1, /* and the Scharr gradient */
        SCAN_REFINE = 2 /* the gradient, its norm and its projection on the normal times the
-                        * polarity (_refine_core's gmag, gproj), not M q */ };
+                        * polarity (dual_conic_pass's gmag, gproj), not M q */ };
 
 /* The band pixels of one box: the Sampson distance of every pixel (row by row, in loops
  * the compiler vectorises) and what mode asks for into the box arrays, then the pixels with
@@ -516,7 +516,7 @@ static double perimeter(double a, double b)
     return M_PI * (a + b) * (1 + 3 * hh / (10 + sqrt(4 - 3 * hh)));
 }
 
-/* _refine_core's sector index, int((atan2(rv, ru) + pi) * 16 / (2 pi)) % 16 (numpy's
+/* dual_conic_pass's sector index, int((atan2(rv, ru) + pi) * 16 / (2 pi)) % 16 (numpy's
  * int(NaN) % 16 is 0), decided by comparisons with tan(pi / 8), 1 and tan(3 pi / 8) except
  * within 1e-12 (relative) of a sector boundary or of an axis, where the formula itself is
  * evaluated (sector_slow). */
@@ -617,7 +617,7 @@ typedef struct {
     double band, cos_max;
 } image_t;
 
-/* _band_samples + _refine_core (with fit_dual_conics) + ellipse_from_conic for conic c */
+/* _band_samples_numpy + dual_conic_pass (with fit_dual_conics) + ellipse_from_conic for conic c */
 AINLINE void refine_one(const image_t *im, const box_t *bx, work_t *W, double pol, double c0,
                         double c1, double ax0, double ax1, double *out_conic, double *out_center,
                         double *out_axes, double *out_residual, double *out_contrast,
@@ -883,7 +883,7 @@ int64_t runecal_bandfit_isa(int64_t isa)
     return 1;
 }
 
-/* One pass of refine_ellipses_aligned's dual-conic loop for n conics. In: the image (dtype
+/* One pass of refine_dual_conic's loop for n conics. In: the image (dtype
  * 1 uint8, 4 float32, 8 float64; h x w, C order), the current conics (n, 3, 3), centres
  * (n, 2), axes (n, 2), polarity (n,) as float, the band half-width and
  * cos(max_gradient_angle_deg). Out: the fitted conics (NaN where the fit failed), their
@@ -973,7 +973,7 @@ int64_t runecal_bandfit_enum(const void *img, int64_t dtype, int64_t h, int64_t 
 
 /* With out_conic: normalised conics (conics.normalize_conic, out_conic (n, 3, 3)) and their
  * ellipses (conics.ellipse_from_conic of those: out_ell (n, 5) centre, semi-axes, angle), as
- * runecal.detect.ellipses.Ellipses.from_conics derives them. Without (NULL): the ellipses
+ * runecal.detect.dots.Ellipses.from_conics derives them. Without (NULL): the ellipses
  * of the conics as given (ellipse_from_conic(conic)). */
 int64_t runecal_bandfit_ellipses(int64_t n, const double *conic, double *out_conic,
                                  double *out_ell)
@@ -995,4 +995,4 @@ int64_t runecal_bandfit_abi(void) { return BANDFIT_ABI_VERSION; }
 
 #include "module.h"
 
-RUNECAL_KERNEL_MODULE(_bandfit, "Compiled dual-conic pass of runecal.detect.ellipses (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_bandfit, "Compiled dual-conic pass of runecal.detect.s03_dualconic (called through ctypes).")

@@ -1,13 +1,14 @@
-/* Compiled kernel of stage 6's dot centres: the image of each dot's circle centre, from its
- * fitted ellipse in distorted pixels, the lens model and the target plane's normal.
+/* Compiled kernel of the detector's stage centers: the image of each dot's circle centre, from
+ * its fitted ellipse in distorted pixels, the lens model and the target plane's normal.
  *
- * Python owner: runecal.detect.centers (correct_centers through _centres_lib and
- * _correct_centers_native). Numpy reference, per dot: centers.undistort_conics (sample the
+ * Python owner: runecal.detect.s11_centers (correct_centers through _centres_lib and
+ * _correct_centers_native). Numpy reference, per dot: s11_centers.undistort_conics (sample the
  * ellipse, undistort the samples exactly, refit with conics.fit_conic_points), then
- * centers.circle_center_image (pole of the vanishing line) and centers._project_undistorted
- * (back through the lens). Same steps and formulas; the 6x6 and 3x3 solves are Gaussian
- * elimination with partial pivoting here (numpy: LAPACK) and the moment sums sequential, so
- * the centres agree to rounding (~4e-11 px; tests/detect/test_centers.py compares them). The lens model is distortion.h (owner runecal.camera). Called through ctypes
+ * circle_center_image (pole of the vanishing line) and project_undistorted (back through the
+ * lens). Same steps and formulas; the 6x6 and 3x3 solves are Gaussian elimination with
+ * partial pivoting here (numpy: LAPACK) and the moment sums sequential, so the centres agree
+ * to rounding (~4e-11 px; tests/detect/test_centers.py compares them). The lens model is
+ * distortion.h (owner runecal.camera). Called through ctypes
  * (runecal/_native/loader.py, library CENTERS).
  */
 #include "module.h"
@@ -115,7 +116,7 @@ static int fit_conic1(int m, const double *q, double C[9])
     return 1;
 }
 
-/* runecal.detect.centers.correct_centers for n dots: the ellipse (centre, semi-axes, angle)
+/* runecal.detect.s11_centers.correct_centers for n dots: the ellipse (centre, semi-axes, angle)
  * of each dot in distorted pixels is sampled at ns points (ns <= 64), the samples undistorted
  * exactly (Newton from the first-order guess at the dot's centre), a conic fitted to them, the
  * pole of the vanishing line l_v = K^-T n_cam taken and mapped back through the lens.
@@ -187,4 +188,4 @@ int runecal_circle_centres(int64_t n, const double *center, const double *axes, 
 
 int64_t runecal_centers_abi(void) { return CENTERS_ABI_VERSION; }
 
-RUNECAL_KERNEL_MODULE(_centers, "Compiled dot-centre chain of runecal.detect.centers (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_centers, "Compiled dot-centre chain of runecal.detect.s11_centers (called through ctypes).")

@@ -3,7 +3,7 @@
  * exact chord of the dot along it at each node), with its derivatives in the dot centre,
  * radius and edge sigma.
  *
- * Python owner: runecal.detect.refine (_chord_ink through _chord_lib). Numpy reference:
+ * Python owner: runecal.loop.refine (_chord_ink through _chord_lib). Numpy reference:
  * refine._chord_ink_numpy, the specification: elementwise over the N pixels, same formulas in
  * the same order, IEEE double (no -ffast-math, no implicit FMA), except the normal CDF: Phi(z)
  * and phi(z) share one exp(-z^2/2) here (Abramowitz & Stegun 7.1.26 for erfc, absolute error
@@ -91,4 +91,4 @@ int runecal_chord_ink(int64_t n, const double *px, const double *py, const doubl
 
 int64_t runecal_chordink_abi(void) { return CHORDINK_ABI_VERSION; }
 
-RUNECAL_KERNEL_MODULE(_chordink, "Compiled chord-ink model of runecal.detect.refine (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_chordink, "Compiled chord-ink model of runecal.loop.refine (called through ctypes).")

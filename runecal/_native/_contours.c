@@ -2,8 +2,8 @@
  * theorem) and the contour residual of their moment ellipses.
  *
  * Python owner: runecal.detect.s02_candidates (through runecal/_native/contours.py, library
- * CONTOURS of runecal/_native/loader.py). Numpy reference: s02_candidates' contour moments and
- * contour residual; the same sums in the same order (vertex order, as numpy's bincount), so
+ * CONTOURS of runecal/_native/loader.py). Numpy reference: s02_candidates._contour_moments and
+ * _contour_residual_numpy; the same sums in the same order (vertex order, as numpy's bincount), so
  * equal bit for bit (tests/detect/test_bandfit_native.py compares them).
  */
 #include <math.h>
@@ -79,4 +79,4 @@ int64_t runecal_contours_abi(void) { return CONTOURS_ABI_VERSION; }
 
 #include "module.h"
 
-RUNECAL_KERNEL_MODULE(_contours, "Compiled contour sums of stage 1 of runecal.detect (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_contours, "Compiled contour sums of runecal.detect.s02_candidates (called through ctypes).")

@@ -1,7 +1,7 @@
 /* Compiled kernels of the dot index: a uniform-grid nearest-dot index (nearest and k nearest
  * dots) and the slot association over it.
  *
- * Python owner: runecal.detect.rings (DotIndex and match_slots through _match_lib). Numpy
+ * Python owner: runecal.detect.s06_planes (DotIndex and match_slots through _match_lib). Numpy
  * reference: the scipy cKDTree path of DotIndex and match_slots: the same nearest dots and the
  * same matches, the k nearest neighbours the same but for exact ties
  * (tests/detect/test_rings.py compares them). Called through ctypes
@@ -14,7 +14,7 @@
 
 #define DOTINDEX_ABI_VERSION 1
 
-/* DotIdx (runecal.detect.rings.DotIndex, a ctypes Structure of the same layout): n dots
+/* DotIdx (s06_planes._DotIdx, the ctypes Structure of the same layout that DotIndex holds): n dots
  * (x0 n x 2 normalized centres, size n), the ng usable ones (good: their ids, pts: their
  * centres) in a uniform grid of nx x ny cells of size h from (gx, gy): order lists the
  * points cell by cell, start (nx * ny + 1) the offsets. */
@@ -165,4 +165,4 @@ int64_t runecal_match_slots(const DotIdx *g, int64_t m, const double *x, const d
 
 int64_t runecal_dotindex_abi(void) { return DOTINDEX_ABI_VERSION; }
 
-RUNECAL_KERNEL_MODULE(_dotindex, "Compiled dot index and slot association of runecal.detect (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_dotindex, "Compiled dot index and slot association of runecal.detect.s06_planes (called through ctypes).")

@@ -1,7 +1,7 @@
 /*
- * Compiled kernel of runecal.detect.ellipses.fit_edge_model (the blurred filled-ellipse
+ * Compiled kernel of runecal.detect.s04_edgemodel.fit_edge_model (the blurred filled-ellipse
  * Gauss-Newton fit, see its docstring). The algorithm, its constants and its order of
- * operations are those of the numpy reference ``_fit_edge_model_numpy`` in ellipses.py; read
+ * operations are those of the numpy reference ``_fit_edge_model_numpy`` in s04_edgemodel.py; read
  * that first. Differences of implementation only:
  *
  *   - the samples of each dot are its contiguous range of the (sorted) ``group`` array
@@ -23,7 +23,7 @@
  * (tests/detect/test_edgefit_native.py checks it). -fno-math-errno and -fno-trapping-math
  * (setup.py) let sqrt and the selects vectorise; they change no result.
  *
- * Python owner: runecal.detect.ellipses (fit_edge_model), through the ctypes wrapper
+ * Python owner: runecal.detect.s04_edgemodel (fit_edge_model), through the ctypes wrapper
  * runecal/_native/edgefit.py (library EDGEFIT of runecal/_native/loader.py):
  * ``runecal_edgefit`` takes raw pointers. C99 plus GCC/clang vector extensions and target
  * attributes where available (plain scalar C otherwise). No -ffast-math: NaN tests must work.
@@ -979,4 +979,4 @@ int64_t runecal_edgefit_abi(void) { return EDGEFIT_ABI_VERSION; }
 
 #include "module.h"
 
-RUNECAL_KERNEL_MODULE(_edgefit, "Compiled kernel of runecal.detect.ellipses.fit_edge_model (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_edgefit, "Compiled kernel of runecal.detect.s04_edgemodel.fit_edge_model (called through ctypes).")

@@ -1,8 +1,8 @@
 /* Compiled kernel of the slot readability test: whether the whole expected dot of each slot
  * (plus one pixel) lies inside the image, through the homography and the lens.
  *
- * Python owner: runecal.detect.pipeline (_in_image_fn through _in_image_lib). Numpy
- * reference: the in_image closure of pipeline._in_image_fn; the same formulas in the same
+ * Python owner: runecal.detect.s07_rings (slot_in_image through _in_image_lib). Numpy
+ * reference: the numpy in_image closure of slot_in_image; the same formulas in the same
  * order (tests/detect/test_pipeline.py compares the two). The lens model is distortion.h
  * (owner runecal.camera). Called through ctypes (runecal/_native/loader.py, library INIMAGE).
  */
@@ -37,4 +37,4 @@ int runecal_in_image(int64_t m, const double *x, const double *H, const double *
 
 int64_t runecal_inimage_abi(void) { return INIMAGE_ABI_VERSION; }
 
-RUNECAL_KERNEL_MODULE(_inimage, "Compiled slot readability test of runecal.detect.pipeline (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_inimage, "Compiled slot readability test of runecal.detect.s07_rings (called through ctypes).")

@@ -2,8 +2,8 @@
  * its supporting plane from its conic in undistorted normalized coordinates (eq. (2) of the
  * RUNE-Tag paper, see the Python owner).
  *
- * Python owner: runecal.detect.rings (plane_normals through _normals_lib; runecal.detect.focal
- * uses it too). Numpy reference: rings._plane_normals_numpy; a cyclic Jacobi 3x3
+ * Python owner: runecal.detect.conics (plane_normals through _normals_lib; stages planes and
+ * focal call it). Numpy reference: conics._plane_normals_numpy; a cyclic Jacobi 3x3
  * eigen-decomposition here instead of numpy.linalg.eigh, so the normals agree to rounding
  * (~3e-14; tests/detect/test_rings.py compares them). Called through ctypes
  * (runecal/_native/loader.py, library NORMALS).
@@ -114,4 +114,4 @@ int runecal_plane_normals(int64_t n, const double *Q, double *m, uint8_t *ok)
 
 int64_t runecal_normals_abi(void) { return NORMALS_ABI_VERSION; }
 
-RUNECAL_KERNEL_MODULE(_normals, "Compiled plane normals of circle cones of runecal.detect (called through ctypes).")
+RUNECAL_KERNEL_MODULE(_normals, "Compiled plane normals of circle cones of runecal.detect.conics (called through ctypes).")

@@ -1,11 +1,11 @@
 """ctypes wrapper of the compiled dual-conic kernel (``runecal/_native/_bandfit.c``).
 
 The kernel is the library :data:`~runecal._native.loader.BANDFIT`. It computes what the numpy
-code of :mod:`runecal.detect.ellipses` computes, which is the reference:
+code of :mod:`runecal.detect.s03_dualconic` computes, which is the reference:
 
-- :func:`refine_pass`: one dual-conic pass of ``refine_ellipses_aligned`` for all conics,
+- :func:`refine_pass`: one dual-conic pass of ``refine_dual_conic`` for all conics,
   i.e. ``_band_samples_numpy`` (band pixels, Sampson distance, Scharr gradient) +
-  ``_refine_core`` (gradient test, contrast, ``conics.fit_dual_conics``, sector residual,
+  ``dual_conic_pass`` (gradient test, contrast, ``conics.fit_dual_conics``, sector residual,
   n_edge) + ``ellipse_from_conic`` of the fitted conics, one conic at a time;
 - :func:`band_samples`: the band-pixel enumeration of ``_band_samples_numpy`` (same samples,
   same order, same values), plus the pixel values and the ellipses of the conics on request;
@@ -74,11 +74,11 @@ def _f64(a, shape):
 
 
 def refine_pass(gray, conic, center, axes, polarity, band: float, cos_max: float):
-    """One dual-conic pass (``_band_samples`` + ``_refine_core`` + ``ellipse_from_conic``).
+    """One dual-conic pass (``_band_samples_numpy`` + ``dual_conic_pass`` + ``ellipse_from_conic``).
 
     Returns ``(total, conic (n,3,3), residual (n,), contrast (n,), n_edge (n,) int,
     center (n,2), axes (n,2))`` with ``total`` the number of box pixels (0 where
-    ``_band_samples`` returns None, the other entries then None), or None when the kernel
+    ``_band_samples_numpy`` returns None, the other entries then None), or None when the kernel
     cannot run (use numpy).
     """
     prep = _prepare("runecal_bandfit_refine", _REFINE_ARGS, gray, conic)
@@ -108,7 +108,7 @@ def refine_pass(gray, conic, center, axes, polarity, band: float, cos_max: float
 
 def ellipses(conic, normalize: bool = True):
     """``(normalize_conic(conic), center, axes, angle)`` with the ellipse of the normalised
-    conic (``ellipse_from_conic``), as ``Ellipses.from_conics`` derives them; without
+    conic (``ellipse_from_conic``), as ``ellipse_of`` (and ``Ellipses.from_conics``) derive them; without
     ``normalize`` ``(None, center, axes, angle)`` of ``ellipse_from_conic(conic)``. None when
     the kernel cannot run."""
     fn = _fn("runecal_bandfit_ellipses", [_I64, _VP, _VP, _VP])

@@ -1,9 +1,9 @@
-"""ctypes wrapper of the compiled contour sums of stage 1 (``runecal/_native/_contours.c``).
+"""ctypes wrapper of the compiled contour sums of stage candidates (``runecal/_native/_contours.c``).
 
-The kernel is the library :data:`~runecal._native.loader.CONTOURS`; the numpy code of the
-candidate stage (``_contour_moments``, ``_contour_residual_numpy``) is the reference, with the
-same sums in the same order (equal bit for bit). Both functions return None (the caller then
-runs numpy) when the kernel is not available.
+The kernel is the library :data:`~runecal._native.loader.CONTOURS`; the numpy code of
+``runecal.detect.s02_candidates`` (``_contour_moments``, ``_contour_residual_numpy``) is the
+reference, with the same sums in the same order (equal bit for bit). Both functions return None
+(the caller then runs numpy) when the kernel is not available.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def contour_moments(lens, pts):
 
 
 def contour_residual(lens, pts, cu, cv, M00, M01, M11):
-    """The contour residual of ``_candidates_from`` (see the .c file), or None."""
+    """The contour residual of ``s02_candidates._candidates_from`` (see the .c file), or None."""
     fn = _fn("runecal_contours_residual", [_I64] + [_VP] * 8)
     if fn is None:
         return None

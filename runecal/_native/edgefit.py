@@ -1,6 +1,6 @@
 """ctypes wrapper of the compiled edge-model kernel (``runecal/_native/_edgefit.c``).
 
-The kernel computes exactly what ``runecal.detect.ellipses._fit_edge_model_numpy`` computes
+The kernel computes exactly what ``runecal.detect.s04_edgemodel._fit_edge_model_numpy`` computes
 (same algorithm and order of operations; results equal up to floating-point rounding); it is
 the library :data:`~runecal._native.loader.EDGEFIT`. Here: the numpy <-> pointer marshalling
 and the per-thread workspace. Nothing raises: :func:`fit_edge_model` returns None whenever
@@ -54,7 +54,7 @@ def _addr(a: np.ndarray) -> int:
 def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=None,
                    iterations: int = 3, sigma0: float = 0.8, tol_px: float = 1e-3, *,
                    robust_from: int, freeze_from: int):
-    """``runecal.detect.ellipses.fit_edge_model`` by the compiled kernel.
+    """``runecal.detect.s04_edgemodel.fit_edge_model`` by the compiled kernel.
 
     Same arguments and return values, plus the algorithm's iteration constants
     ``robust_from`` (first iteration with Huber weights) and ``freeze_from`` (first iteration

@@ -495,10 +495,10 @@ def plane_normals(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _normals_lib():
-    from ..kernels import symbol
+    from .._native.loader import NORMALS
 
     vp = ctypes.c_void_p
-    return symbol("runecal.detect._chordink", "runecal_plane_normals", [ctypes.c_int64, vp, vp, vp])
+    return NORMALS.function("runecal_plane_normals", [ctypes.c_int64, vp, vp, vp])
 
 
 def _plane_normals_numpy(Q: np.ndarray):

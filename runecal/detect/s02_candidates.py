@@ -10,8 +10,8 @@ mid-level blobs that were rejected, and its blobs not inside a first-pass ellips
 local max/min are computed once per image and shared by both levels and polarities.
 
 Contour moments by Green's theorem over all contours at once. Compiled kernels: when built,
-the contour moments and contour residuals run in ``runecal/detect/_bandfit.c``
-(``_bandnative``); the numpy code here is their reference (identical results).
+the contour moments and contour residuals run in ``runecal/_native/_contours.c``
+(``runecal._native.contours``); the numpy code here is their reference (identical results).
 
 Pixel coordinates follow docs/conventions.md. Symbols: ``N`` candidates.
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _bandnative
+from .._native import contours as contour_sums
 from .conics import conic_from_ellipse
 from .dots import EllipseParams, Ellipses
 
@@ -271,9 +271,9 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
         return Ellipses.empty("no contour of a plausible dot size"), rejected()
     n_k = lens[keep]
     Pi = np.concatenate([contours[i].reshape(-1, 2) for i in keep])
-    # the compiled moments and residuals (runecal/detect/_bandfit.c) when available, else
+    # the compiled moments and residuals (runecal/_native/_contours.c) when available, else
     # numpy: the same sums in the same order, identical results
-    mom = _bandnative.contour_moments(n_k, Pi) if Pi.dtype == np.int32 else None
+    mom = contour_sums.contour_moments(n_k, Pi) if Pi.dtype == np.int32 else None
     if mom is not None:
         m00, m10, m01, m20, m11, m02 = mom.T
     else:
@@ -312,7 +312,7 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
         M00 = c * c / ai ** 2 + s_ * s_ / bi ** 2
         M01 = c * s_ * (1 / ai ** 2 - 1 / bi ** 2)
         M11 = s_ * s_ / ai ** 2 + c * c / bi ** 2
-    res = _bandnative.contour_residual(n_k, Pi, cu, cv_, M00, M01, M11) \
+    res = contour_sums.contour_residual(n_k, Pi, cu, cv_, M00, M01, M11) \
         if mom is not None else None
     if res is None:
         res = _contour_residual_numpy(P, n_k, cu, cv_, M00, M01, M11)

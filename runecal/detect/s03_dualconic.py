@@ -7,9 +7,9 @@ if its gradient points along the candidate's own outward normal (within
 ``edgemodel`` removes.
 
 Vectorised over candidates and pixels (one flat array of samples). Compiled kernels: when built
-(``setup.py``; ``RUNECAL_NATIVE=0`` disables them), one call of ``runecal/detect/_bandfit.c``
-(``_bandnative``) does a whole pass (band pixels, Scharr gradients, gradient test, contrast,
-dual-conic fit, residual) for all candidates; the numpy code here is the reference (the same
+(``setup.py``; ``RUNECAL_NATIVE=0`` disables them), one call of ``runecal/_native/_bandfit.c``
+(``runecal._native.bandfit``) does a whole pass (band pixels, Scharr gradients, gradient test,
+contrast, dual-conic fit, residual) for all candidates; the numpy code here is the reference (the same
 samples, results equal up to floating-point rounding).
 
 Pixel coordinates follow docs/conventions.md; images are indexed ``img[v, u]``. Symbols: ``N``
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _bandnative
+from .._native import bandfit
 from .conics import ellipse_from_conic, ellipse_perimeter, fit_dual_conics, normalize_conic
 from .dots import EllipseParams, Ellipses
 
@@ -69,9 +69,9 @@ def refine_dual_conic(gray: np.ndarray, ellipses: Ellipses, params: EllipseParam
         idx = np.flatnonzero(alive)
         if len(idx) == 0:
             break
-        # the compiled pass (runecal/detect/_bandfit.c) of the numpy code below, if available
-        nat = _bandnative.refine_pass(gray, C[idx], center[idx], axes[idx],
-                                      ellipses.polarity[idx], params.band_px, cos_max)
+        # the compiled pass (runecal/_native/_bandfit.c) of the numpy code below, if available
+        nat = bandfit.refine_pass(gray, C[idx], center[idx], axes[idx],
+                                  ellipses.polarity[idx], params.band_px, cos_max)
         if nat is not None:
             if nat[0] == 0:
                 alive[:] = False
@@ -128,10 +128,10 @@ def band_samples(gray: np.ndarray, conic: np.ndarray, band: float, return_index:
     conic is usable. Samples are in conic order, then row-major within the conic's box.
     ``grad`` is None when ``gradient`` is False.
 
-    Runs the compiled enumerator (``runecal/detect/_bandfit.c``) when it is available, else
+    Runs the compiled enumerator (``runecal/_native/_bandfit.c``) when it is available, else
     :func:`_band_samples_numpy`, the reference (same samples; values equal up to rounding).
     """
-    out = _bandnative.band_samples(gray, conic, band, gradient=gradient)
+    out = bandfit.band_samples(gray, conic, band, gradient=gradient)
     if out is None:
         return _band_samples_numpy(gray, conic, band, return_index, gradient)
     smp = out[0]
@@ -225,7 +225,7 @@ def dual_conic_pass(group, xy, grad, normal, n, center, axes, polarity, params, 
     ``conic (n,3,3), residual (n,), contrast (n,), n_edge (n,)``.
 
     This (after :func:`_band_samples_numpy`) is the reference of the compiled pass
-    ``runecal_bandfit_refine`` (``runecal/detect/_bandfit.c``) that :func:`refine_dual_conic`
+    ``runecal_bandfit_refine`` (``runecal/_native/_bandfit.c``) that :func:`refine_dual_conic`
     runs when it is available. The calibration loop's ``conic`` step runs it on band pixels
     moved to undistorted pixels (:mod:`runecal.loop.conic`)."""
     pol = polarity.astype(float)[group]
@@ -270,7 +270,7 @@ def ellipse_of(conic, normalize: bool = True):
     :meth:`Ellipses.from_conics` derives them (without ``normalize``: None and
     ``ellipse_from_conic(conic)``), by the compiled kernel when available (the same
     operations: equal but for the last bit of some angles), else by numpy."""
-    out = _bandnative.ellipses(conic, normalize)
+    out = bandfit.ellipses(conic, normalize)
     if out is None:
         Cn = normalize_conic(conic) if normalize else None
         out = (Cn,) + ellipse_from_conic(Cn if normalize else conic)
@@ -298,8 +298,8 @@ def band_values(gray: np.ndarray, conic: np.ndarray, band: float):
     None when no conic has a band pixel. The compiled enumerator (``_bandfit.c``) when it is
     available, else :func:`_band_samples_numpy` (the same samples).
     """
-    nat = _bandnative.band_samples(gray, conic, band, value=True, gradient=False, ellipse=True,
-                                   geometry=False)
+    nat = bandfit.band_samples(gray, conic, band, value=True, gradient=False, ellipse=True,
+                               geometry=False)
     if nat is not None:
         smp, ell = nat
         if smp is None:

@@ -8,8 +8,8 @@ edges are part of the model instead of leaking into the fit. This removes the du
 
 Vectorised over dots with an ``(N, m)`` padded sample layout; the only Python loop is over
 Gauss-Newton iterations. Compiled kernel: when built, the fit runs in
-``runecal/detect/_edgefit.c`` (``_native``), the band pixels in ``_bandfit.c``; the numpy code
-here is the reference (results equal up to floating-point rounding).
+``runecal/_native/_edgefit.c`` (``runecal._native.edgefit``), the band pixels in ``_bandfit.c``;
+the numpy code here is the reference (results equal up to floating-point rounding).
 
 Pixel coordinates follow docs/conventions.md. Symbols: ``N`` dots, ``S`` samples.
 """
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _native
+from .._native import edgefit
 from .dots import EllipseParams
 from .s03_dualconic import band_values, ellipse_of
 from .conics import normalize_conic
@@ -223,12 +223,12 @@ def fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=Non
     n_used : (n,) int
         Samples with non-zero weight.
     """
-    if _native.available():  # the compiled kernel of the same algorithm (runecal/detect/_edgefit.c)
-        out = _native.fit_edge_model_native(group, xy, value, n, center, axes, angle, polarity,
-                                            pixel=pixel, iterations=iterations, sigma0=sigma0,
-                                            tol_px=tol_px)
-        if out is not None:
-            return out
+    # the compiled kernel of the same algorithm (runecal/_native/_edgefit.c), when available
+    out = edgefit.fit_edge_model(group, xy, value, n, center, axes, angle, polarity, pixel=pixel,
+                                 iterations=iterations, sigma0=sigma0, tol_px=tol_px,
+                                 robust_from=ROBUST_FROM, freeze_from=FREEZE_FROM)
+    if out is not None:
+        return out
     return _fit_edge_model_numpy(group, xy, value, n, center, axes, angle, polarity, pixel=pixel,
                                  iterations=iterations, sigma0=sigma0, tol_px=tol_px)
 

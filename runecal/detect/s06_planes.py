@@ -125,7 +125,7 @@ def dot_planes(conic_px: np.ndarray, camera) -> DotPlanes:
 
 
 class _DotIdx(ctypes.Structure):
-    """Layout of ``DotIdx`` in ``_chordink.c``."""
+    """Layout of ``DotIdx`` in ``runecal/_native/_dotindex.c``."""
 
     _fields_ = [("n", ctypes.c_int64), ("ng", ctypes.c_int64), ("nx", ctypes.c_int64),
                 ("ny", ctypes.c_int64), ("gx", ctypes.c_double), ("gy", ctypes.c_double),
@@ -135,14 +135,14 @@ class _DotIdx(ctypes.Structure):
 
 
 def _match_lib():
-    from ..kernels import symbol
+    from .._native.loader import DOTINDEX
 
     i64, vp, f64 = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
     ix = ctypes.POINTER(_DotIdx)
-    nn = symbol("runecal.detect._chordink", "runecal_grid_nn", [ix, i64, vp, vp])
-    ms = symbol("runecal.detect._chordink", "runecal_match_slots",
-                [ix, i64, vp, vp, vp, vp, vp, f64, f64, vp, vp, vp], restype=ctypes.c_int64)
-    knn = symbol("runecal.detect._chordink", "runecal_grid_knn", [ix, i64, vp, i64, vp, vp])
+    nn = DOTINDEX.function("runecal_grid_nn", [ix, i64, vp, vp])
+    ms = DOTINDEX.function("runecal_match_slots", [ix, i64, vp, vp, vp, vp, vp, f64, f64, vp, vp, vp],
+                           restype=ctypes.c_int64)
+    knn = DOTINDEX.function("runecal_grid_knn", [ix, i64, vp, i64, vp, vp])
     return (nn, ms, knn) if nn is not None and ms is not None and knn is not None else None
 
 
@@ -150,9 +150,10 @@ class DotIndex:
     """Nearest-dot queries over the usable dots ``planes.x0[good]`` (the tree of
     :func:`match_slots`).
 
-    With the compiled kernels (``_chordink.c``) a uniform grid of about one dot per cell, whose
-    queries visit rings of cells until no closer cell is left, and :func:`match_slots` runs
-    compiled as a whole; otherwise a ``scipy.spatial.cKDTree`` and numpy. Both find the nearest
+    With the compiled kernels (``runecal/_native/_dotindex.c``) a uniform grid of about one dot
+    per cell, whose queries visit rings of cells until no closer cell is left, and
+    :func:`match_slots` runs compiled as a whole; otherwise a ``scipy.spatial.cKDTree`` and
+    numpy. Both find the nearest
     dot (tests/detect/test_rings.py compares them).
     """
 

@@ -537,11 +537,11 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
 def _in_image_lib():
     import ctypes
 
-    from ..kernels import symbol
+    from .._native.loader import INIMAGE
 
     vp, f64 = ctypes.c_void_p, ctypes.c_double
-    return symbol("runecal.detect._chordink", "runecal_in_image",
-                  [ctypes.c_int64, vp, vp, vp, vp, vp, vp, f64, f64, vp])
+    return INIMAGE.function("runecal_in_image",
+                            [ctypes.c_int64, vp, vp, vp, vp, vp, vp, f64, f64, vp])
 
 
 def slot_in_image(camera: Camera):
@@ -552,7 +552,7 @@ def slot_in_image(camera: Camera):
     Returns a callable ``(x (M, 2), H, t (M, 2), dot_r (M,)) -> (M,) bool``: ``x`` undistorted
     normalized slot centres, ``H`` tag-reference -> normalized homography, ``t`` the slots in
     tag-reference coordinates and ``dot_r`` their dot radii there. Compiled
-    (``runecal_in_image`` in ``_chordink.c``, the same formulas) when available:
+    (``runecal_in_image`` in ``runecal/_native/_inimage.c``, the same formulas) when available:
     tests/detect/test_pipeline.py compares the two."""
     w, h = camera.size
     fn = _in_image_lib()

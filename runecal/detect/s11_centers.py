@@ -242,17 +242,17 @@ def correct_centers(ellipses: Ellipses, camera: Camera, pose) -> np.ndarray:
 def _centres_lib():
     import ctypes
 
-    from ..kernels import symbol
+    from .._native.loader import CENTERS
 
     dp, i64 = ctypes.POINTER(ctypes.c_double), ctypes.c_int64
-    return symbol("runecal.detect._chordink", "runecal_circle_centres",
-                  [i64, dp, dp, dp, dp, dp, dp, i64, i64, ctypes.c_double, dp, dp])
+    return CENTERS.function("runecal_circle_centres",
+                            [i64, dp, dp, dp, dp, dp, dp, i64, i64, ctypes.c_double, dp, dp])
 
 
 def _correct_centers_native(fn, conic: np.ndarray, camera: Camera, n_cam: np.ndarray,
                             n_samples: int = 8, with_conics: bool = False):
     """:func:`correct_centers` by the compiled kernel (``runecal_circle_centres`` in
-    ``_chordink.c``): per dot the same steps as :func:`undistort_conics`,
+    ``runecal/_native/_centers.c``): per dot the same steps as :func:`undistort_conics`,
     :func:`circle_center_image` and :func:`project_undistorted`. Returns ``xy (N, 2)`` and, with
     ``with_conics``, the undistorted conics ``(N, 3, 3)`` too."""
     import ctypes

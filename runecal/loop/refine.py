@@ -271,17 +271,17 @@ def _distance(px, py, J, cx, cy, rho):
 
 
 def _chord_lib():
-    """The compiled ``_chord_ink`` (``runecal/detect/_chordink.c``) or None.
+    """The compiled ``_chord_ink`` (``runecal/_native/_chordink.c``) or None.
 
     None when it is not built (no C compiler at install time) or ``RUNECAL_NATIVE=0``.
     """
     import ctypes
 
-    from ..kernels import symbol
+    from .._native.loader import CHORDINK
 
     dp = ctypes.POINTER(ctypes.c_double)
-    return symbol("runecal.detect._chordink", "runecal_chord_ink",
-                  [ctypes.c_int64] + [dp] * 10 + [ctypes.c_int64, dp, dp, ctypes.c_int] + [dp] * 5)
+    return CHORDINK.function("runecal_chord_ink", [ctypes.c_int64] + [dp] * 10
+                             + [ctypes.c_int64, dp, dp, ctypes.c_int] + [dp] * 5)
 
 
 def _chord_ink(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):

@@ -142,7 +142,7 @@ def test_compiled_correct_centers_matches_numpy(monkeypatch):
 
     fn = CE._centres_lib()
     if fn is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._centers is not built")
     rng = np.random.default_rng(31)
     for name in ("mild", "strong"):
         cam = builtin_camera(name)

@@ -228,7 +228,7 @@ def test_compiled_in_image_equals_numpy(monkeypatch):
     from runecal.detect import s07_rings as RI
 
     if RI._in_image_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._inimage is not built")
     rng = np.random.default_rng(8)
     for name in ("small", "strong"):
         cam = builtin_camera(name)

@@ -152,7 +152,7 @@ def test_compiled_chord_ink_matches_numpy(monkeypatch):
     from runecal.loop import refine as R
 
     if R._chord_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._chordink is not built")
     rng = np.random.default_rng(2)
     n, m = 40, 60
     px, py = rng.normal(0, 2.0, (n, m)), rng.normal(0, 2.0, (n, m))
@@ -178,7 +178,7 @@ def test_refine_dots_same_with_and_without_compiled_kernel(tag, monkeypatch):
     from runecal.loop import refine as R
 
     if R._chord_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._chordink is not built")
     camera = builtin_camera("strong")
     rt = pose_at(camera, tag, (300, 250), 35.0)
     img, _ = render_view(tag, camera, rt, Look(), np.random.default_rng(4))

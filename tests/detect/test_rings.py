@@ -174,7 +174,7 @@ def test_compiled_dot_index_and_match_slots_equal_the_kdtree_versions(monkeypatc
         good = np.flatnonzero(ok)
         idx = DotIndex(planes, good)
         if idx.lib is None:
-            pytest.skip("runecal.detect._chordink is not built")
+            pytest.skip("runecal._native._dotindex is not built")
         m = int(rng.integers(1, 150))
         # predictions near dots, plus some far away
         x = x0[rng.integers(0, n, m)] + rng.normal(0, 0.3 * spread / np.sqrt(n), (m, 2))
@@ -206,7 +206,7 @@ def test_compiled_plane_normals_match_numpy(monkeypatch, rng):
     from runecal.detect import conics as CN
 
     if CN._normals_lib() is None:
-        pytest.skip("runecal.detect._chordink is not built")
+        pytest.skip("runecal._native._normals is not built")
     K = builtin_camera("small").K
     Q = []
     for k in range(600):
