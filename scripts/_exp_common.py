@@ -38,8 +38,8 @@ from runecal.testing.metrics import match_grid_order  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 __all__ = ["SCRATCH", "render_cached", "ViewRecord", "code_hash", "cached_result", "rune_detect_cached",
-           "rune_usable", "rough_camera", "second_pass_replaces", "chess_detect_cached", "command_line",
-           "git_revision", "report_header"]
+           "rune_two_pass_cached", "rune_usable", "chess_detect_cached", "command_line", "git_revision",
+           "report_header"]
 
 #: Scratch folder for rendered images and detections (outside the repository).
 SCRATCH = Path(os.environ.get("RUNECAL_EXP", "/tmp/runecal-exp"))
@@ -124,6 +124,29 @@ def render_cached(folder: str | Path, placements: Sequence[tuple[Target, np.ndar
     return ViewRecord(str(png), tr.rt_cam_board, xy, vis)
 
 
+def _rune_record(d, time_s: float) -> dict:
+    """The cached form of one ``ImageDetections`` (see :func:`rune_detect_cached`)."""
+    ok = bool(d) and d.board is not None and len(d.board) > 0
+    return {"found": ok, "point_index": np.asarray(d.board.point_index, int) if ok else np.zeros(0, int),
+            "xy": np.asarray(d.board.xy, float) if ok else np.zeros((0, 2)),
+            "xy_ellipse": np.asarray(d.board.xy_ellipse, float) if ok else np.zeros((0, 2)),
+            "rt": np.asarray(d.rt_cam_board, float) if ok and d.rt_cam_board is not None else np.full(6, np.nan),
+            "reason": d.reason, "n_tags": len(d.tags), "time_s": float(time_s)}
+
+
+def _save_rune(f: Path, out: dict) -> None:
+    tmp = f.with_name(f".{f.name}.{os.getpid()}.npz")
+    np.savez(tmp, found=out["found"], idx=out["point_index"], xy=out["xy"], xye=out["xy_ellipse"], rt=out["rt"],
+             reason=out["reason"], n_tags=out["n_tags"], t=out["time_s"])
+    os.replace(tmp, f)
+
+
+def _load_rune(f: Path) -> dict:
+    z = np.load(f, allow_pickle=False)
+    return {"found": bool(z["found"]), "point_index": z["idx"], "xy": z["xy"], "xy_ellipse": z["xye"],
+            "rt": z["rt"], "reason": str(z["reason"]), "n_tags": int(z["n_tags"]), "time_s": float(z["t"])}
+
+
 def rune_detect_cached(view: ViewRecord, target: Target, camera: Camera | None = None) -> dict:
     """``runecal.detect.detect_image`` on a cached view (cached next to the image).
 
@@ -139,55 +162,54 @@ def rune_detect_cached(view: ViewRecord, target: Target, camera: Camera | None =
     code = code_hash(("detect", "coding", "camera.py"))
     f = Path(view.path).with_suffix(f".rune_{_key(_target_key(target), tag, code)}.npz")
     if f.is_file():
-        z = np.load(f, allow_pickle=False)
-        return {"found": bool(z["found"]), "point_index": z["idx"], "xy": z["xy"], "xy_ellipse": z["xye"],
-                "rt": z["rt"], "reason": str(z["reason"]), "n_tags": int(z["n_tags"]), "time_s": float(z["t"])}
+        return _load_rune(f)
     t0 = time.perf_counter()
     d = detect_image(view.image(), target, camera=camera, path=view.path)
-    dt = time.perf_counter() - t0
-    ok = bool(d) and d.board is not None and len(d.board) > 0
-    out = {"found": ok, "point_index": np.asarray(d.board.point_index, int) if ok else np.zeros(0, int),
-           "xy": np.asarray(d.board.xy, float) if ok else np.zeros((0, 2)),
-           "xy_ellipse": np.asarray(d.board.xy_ellipse, float) if ok else np.zeros((0, 2)),
-           "rt": np.asarray(d.rt_cam_board, float) if ok and d.rt_cam_board is not None else np.full(6, np.nan),
-           "reason": d.reason, "n_tags": len(d.tags), "time_s": dt}
-    tmp = f.with_name(f".{f.name}.{os.getpid()}.npz")
-    np.savez(tmp, found=out["found"], idx=out["point_index"], xy=out["xy"], xye=out["xy_ellipse"], rt=out["rt"],
-             reason=out["reason"], n_tags=out["n_tags"], t=dt)
-    os.replace(tmp, f)
+    out = _rune_record(d, time.perf_counter() - t0)
+    _save_rune(f, out)
     return out
+
+
+def rune_two_pass_cached(views: Sequence[ViewRecord], target: Target, jobs: int = 1) -> tuple[list[dict], list[str]]:
+    """``runecal calibrate``'s detection of a photo set on cached views (cached next to the images).
+
+    The CLI's own :func:`runecal.workflows.mono.detect_two_pass` with its default parameters: a
+    camera-less pass (with the lens scan when it reads too little), a loop-free calibration of
+    what it read, and a second pass with that camera. The result of a view depends on the whole
+    set, so the cache is keyed on every view's image, the target and the code of the whole
+    package (detector and calibration).
+
+    Returns
+    -------
+    detections : list of dict
+        Per view, as :func:`rune_detect_cached`; ``time_s`` is the detector's CPU time of the
+        pass kept.
+    notes : list of str
+        ``detect_two_pass``'s account of the passes.
+    """
+    from runecal.calibrate import CalibrationParams
+    from runecal.workflows.mono import detect_two_pass
+
+    paths = [v.path for v in views]
+    key = _key(_target_key(target), paths, code_hash())
+    files = [Path(p).with_suffix(f".rune2_{key}.npz") for p in paths]
+    notes_file = Path(paths[0]).with_name(f"rune2_{key}.json") if paths else None
+    if notes_file is not None and notes_file.is_file() and all(f.is_file() for f in files):
+        return [_load_rune(f) for f in files], json.loads(notes_file.read_text())
+    dets, notes = detect_two_pass(paths, target, CalibrationParams(), jobs=jobs, progress=False)
+    out = [_rune_record(d, d.cpu_ms.get("total", float("nan")) / 1e3) for d in dets]
+    for f, o in zip(files, out):
+        _save_rune(f, o)
+    if notes_file is not None:
+        tmp = notes_file.with_name(f".{notes_file.name}.{os.getpid()}")
+        tmp.write_text(json.dumps(list(notes)))
+        os.replace(tmp, notes_file)
+    return out, list(notes)
 
 
 def rune_usable(det: dict, min_points: int = 12) -> bool:
     """Whether a :func:`rune_detect_cached` result can enter a calibration (found, >= ``min_points`` dots)."""
     return bool(det["found"]) and len(det["point_index"]) >= min_points
-
-
-def rough_camera(dets: Sequence[dict], points: np.ndarray, size: tuple[int, int]) -> Camera:
-    """``runecal calibrate``'s first-pass camera: a loop-free calibration from first-pass detections.
-
-    ``dets``: usable :func:`rune_detect_cached` results (see :func:`rune_usable`). Raises what
-    ``runecal.calibrate.calibrate`` raises (``CalibrationError``, ``ValueError``) when they cannot
-    be calibrated.
-    """
-    from runecal.calibrate import CalibrationParams, calibrate
-
-    obs = observations_from_lists([d["point_index"] for d in dets], [d["xy"] for d in dets], size)
-    return calibrate(obs, points, CalibrationParams(max_iterations=0)).camera
-
-
-def second_pass_replaces(first: Sequence[dict], second: Sequence[dict]) -> list[bool]:
-    """Per view, whether the second-pass detection replaces the first (``runecal calibrate``'s rule).
-
-    ``runecal.calibrate.pipeline.second_pass_better``: the second detection must have dots, no
-    fewer tags and at least 90 % of the first one's dots.
-    """
-    from runecal.calibrate.pipeline import second_pass_better
-
-    if len(first) != len(second):
-        raise ValueError(f"first and second pass differ in length: {len(first)} vs {len(second)}")
-    return [bool(d2["found"]) and second_pass_better(d1["n_tags"], len(d1["point_index"]), d2["n_tags"],
-                                                     len(d2["point_index"])) for d1, d2 in zip(first, second)]
 
 
 def chess_detect_cached(view: ViewRecord, pattern: tuple[int, int], method: str) -> dict:

@@ -17,9 +17,9 @@ Targets (one pool of rendered views per tilt bin per target, all fully in frame,
 * ``cbA4``  a 10x6 inner-corner chessboard of 25 mm squares filling the same A4 sheet.
 
 Views are rendered for tilt bins 0-20, 20-40 and 40-60 deg; the 0-60 group is the union of the
-three bins. Each view is detected as ``runecal calibrate`` detects a photo set (RUNE: two passes,
-``runecal.detect.detect_image`` without a camera, then again with the camera of a loop-free
-calibration from the whole pool's first-pass dots, see ``second_pass``; chessboards: OpenCV's classic detector + cornerSubPix and
+three bins. Each view is detected as ``runecal calibrate`` detects a photo set (RUNE: the whole
+pool through the CLI's ``detect_two_pass``: without a camera, then again with the camera of a
+loop-free calibration from what that read, see ``detect_pool``; chessboards: OpenCV's classic detector + cornerSubPix and
 ``findChessboardCornersSB`` + ``CALIB_CB_ACCURACY`` through ``runecal.chessboard``), then every
 (group, N, repeat) draws N usable views and calibrates with:
 
@@ -69,8 +69,7 @@ from runecal.testing.experiments import mean_std, observations_from_lists, run_t
 from runecal.testing.metrics import PARAM6, intrinsics6  # noqa: E402
 
 from _exp_common import (SCRATCH, cached_result, chess_detect_cached, code_hash, command_line,  # noqa: E402
-                         render_cached, report_header, rough_camera, rune_detect_cached, rune_usable,
-                         second_pass_replaces)
+                         render_cached, report_header, rune_detect_cached, rune_two_pass_cached, rune_usable)
 
 TARGET_KEYS = ("tag", "board", "cb10", "cbA4")
 METHODS = {"tag": ("rune", "rune+loop"), "board": ("rune", "rune+loop"),
@@ -196,37 +195,21 @@ def build_pools(cam_name: str, targets: dict, pool_n: int, seed: int, jobs: int)
     return pools
 
 
-def _redetect_task(t):
-    cam_name, tkey, v, camera = t
-    pool = _DATA["pools"][(cam_name, tkey)]
-    return rune_detect_cached(pool["views"][v], _DATA["targets"][tkey], camera=camera)
+def detect_pool(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dict:
+    """``runecal calibrate``'s detection of a photo set on a RUNE pool (in place).
 
-
-def second_pass(pools: dict, cam_name: str, tkey: str, target, jobs: int) -> dict:
-    """``runecal calibrate``'s second detection pass on a RUNE pool (in place).
-
-    As ``runecal.calibrate.pipeline.detect_two_pass`` does for a photo set: a calibration
-    without the loop from the whole pool's camera-less detections, then every view detected
-    again with that camera; the second detection replaces the first unless it has fewer tags or
-    under 90 % of its dots. Returns what happened.
+    The whole pool is one photo set for the CLI's ``runecal.workflows.mono.detect_two_pass``
+    (through ``rune_two_pass_cached``: camera-less pass with the lens scan, loop-free
+    calibration, second pass with its camera). Its detections replace the pool's camera-less
+    ones (kept as ``rune_camera_less``). Returns the usable views of both and the passes' notes.
     """
-    from runecal.calibrate import projection_error_vs_truth
-    from runecal.camera import builtin_camera
-
     pool = pools[(cam_name, tkey)]
-    ok = usable(pool, tkey, "rune")
-    truth = builtin_camera(cam_name)
-    rough = rough_camera([pool["det"][v]["rune"] for v in np.flatnonzero(ok)], target.points, truth.size)
-    again = run_tasks(_redetect_task, [(cam_name, tkey, v, rough) for v in range(len(pool["views"]))], jobs,
-                      progress=f"{cam_name}/{tkey}: second pass")
-    first = [d["rune"] for d in pool["det"]]
-    replaced = 0
-    for v, (d1, d2, better) in enumerate(zip(first, again, second_pass_replaces(first, again))):
-        if better:
-            pool["det"][v] = {"rune": d2, "rune_pass1": d1}
-            replaced += 1
-    return {"rough_projection_error_px": float(projection_error_vs_truth(rough, truth)[0]),
-            "views_first_pass_usable": int(ok.sum()), "views_replaced": replaced}
+    n_camera_less = int(usable(pool, tkey, "rune").sum())
+    dets, notes = rune_two_pass_cached(pool["views"], target, jobs)
+    for v, d in enumerate(dets):
+        pool["det"][v] = {"rune": d, "rune_camera_less": pool["det"][v]["rune"]}
+    return {"views_camera_less_usable": n_camera_less, "views_usable": int(usable(pool, tkey, "rune").sum()),
+            "notes": notes}
 
 
 def usable(pool: dict, tkey: str, det_name: str) -> np.ndarray:
@@ -402,8 +385,8 @@ def main(args) -> int:
         two_pass = {}
         for tkey in TARGET_KEYS:
             if targets[tkey].kind == "rune":
-                two_pass[tkey] = second_pass(_DATA["pools"], cam_name, tkey, targets[tkey], args.jobs)
-                print(f"  {tkey} second detection pass: {two_pass[tkey]}", flush=True)
+                two_pass[tkey] = detect_pool(_DATA["pools"], cam_name, tkey, targets[tkey], args.jobs)
+                print(f"  {tkey} two-pass detection: {two_pass[tkey]}", flush=True)
         for tkey in TARGET_KEYS:
             ds = detection_stats(pools[(cam_name, tkey)], targets[tkey])
             if tkey in two_pass:
@@ -518,12 +501,11 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
                      f"{_fmt(s['median_point_rms_px'])} | {_fmt(s['max_point_rms_px'])} | {s['views_over_0.2px']} | "
                      f"{s['median_time_s']:.2f} |")
     tp = [(k, ds["rune"]["two_pass"]) for k, ds in det_stats.items() if "two_pass" in ds.get("rune", {})]
-    L += ["", "The point error of RUNE is that of the detector's bias-corrected centres after the second detection "
-          "pass (with the camera of a loop-free calibration from the pool's first-pass dots); the loop re-localises "
-          "them with the current model. Second pass: "
-          + "; ".join(f"{k}: first-pass camera {v['rough_projection_error_px']:.3f} px from the truth, "
-                      f"{v['views_replaced']} of {v['views_first_pass_usable']} first-pass-usable views replaced"
-                      for k, v in tp) + ".", "",
+    L += ["", "The point error of RUNE is that of the detector's bias-corrected centres after `runecal calibrate`'s "
+          "two-pass detection of the pool (`detect_two_pass`: camera-less, then with the camera of a loop-free "
+          "calibration of what that read); the loop re-localises them with the current model. Detection: "
+          + "; ".join(f"{k}: {v['views_usable']} usable views ({v['views_camera_less_usable']} from a camera-less "
+                      f"detection alone; {'; '.join(v['notes']) or 'one pass'})" for k, v in tp) + ".", "",
           "**The loop's floor**: the dots of the first 6 usable views re-localised by `image_relocalizer` with the "
           "*true* camera and poses (what the loop would do with a perfect model), RMS vs the true projected centres:", "",
           "| camera / target | views | dots (re-localised) | detector centres px | ellipse centres px | re-localised px |",

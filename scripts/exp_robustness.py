@@ -20,9 +20,10 @@ runecal's default Look), per seed:
 Sessions: ``clean``; ``oof-50`` / ``card-50`` (half the views clean, half affected);
 ``oof-100`` / ``card-100`` / ``thumb-100`` (every view affected).
 
-RUNE views are detected as ``runecal calibrate`` detects a photo set (see ``second_pass``):
-without a camera, then, per seed, again with the camera of a loop-free calibration from all
-that seed's usable first-pass detections (the four pools); chessboards once.
+RUNE views are detected as ``runecal calibrate`` detects a photo set (see ``detect_seeds``):
+per seed, all its views of the four pools through the CLI's ``detect_two_pass`` (without a
+camera, then again with the camera of a loop-free calibration of what that read); chessboards
+once.
 
 Methods: ``rune`` (runecal calibrate, no loop), ``rune+loop`` (image re-localisation loop),
 ``cv-classic`` / ``cv-sb`` (plain ``cv2.calibrateCamera`` on the views where OpenCV's classic /
@@ -79,12 +80,11 @@ from runecal.testing.metrics import PARAM6, intrinsics6  # noqa: E402
 from runecal.testing.targets import blank_card  # noqa: E402
 
 from _exp_common import (SCRATCH, cached_result, chess_detect_cached, command_line,  # noqa: E402
-                         render_cached, report_header, rough_camera, rune_detect_cached, rune_usable,
-                         second_pass_replaces)
+                         render_cached, report_header, rune_detect_cached, rune_two_pass_cached, rune_usable)
 
 METHODS = ("rune", "rune+loop", "cv-classic", "cv-sb", "runecal-chess")
 MIN_POINTS = 12
-# Filled before the worker processes fork (read-only there): targets, views, best_chess, rough.
+# Filled before the worker processes fork (read-only there): targets, views, best_chess.
 _DATA: dict = {}
 
 
@@ -162,66 +162,34 @@ def _render_task(t):
     return out
 
 
-def _redetect_task(t):
-    seed, pool, i = t
-    v = _DATA["views"][(seed, pool, i)]["rune"][0]
-    return rune_detect_cached(v, _DATA["targets"]["rune"], camera=_DATA["rough"][seed])
+def detect_seeds(seeds, jobs: int) -> dict:
+    """``runecal calibrate``'s detection of a photo set on every seed's RUNE views (in ``_DATA``, in place).
 
-
-def second_pass(cam_name: str, seeds, jobs: int) -> dict:
-    """``runecal calibrate``'s second RUNE detection pass on every seed's views (in ``_DATA``, in place).
-
-    As ``runecal.calibrate.pipeline.detect_two_pass`` does for a photo set, per seed: a
-    calibration without the loop from all usable first-pass detections of the seed (the four
-    pools), then every RUNE view of the seed detected again with that camera; the second
-    detection replaces the first unless it has fewer tags or under 90 % of its dots (the first
-    is kept as ``rune_pass1``). A seed whose first pass cannot be calibrated keeps its first
-    pass. Returns, per seed, what happened.
+    Per seed, its RUNE views of the four pools are one photo set for the CLI's
+    ``runecal.workflows.mono.detect_two_pass`` (through ``rune_two_pass_cached``: camera-less pass
+    with the lens scan, loop-free calibration, second pass with its camera). Its detections replace
+    the camera-less ones (kept as ``rune_camera_less``). Returns, per seed, the usable views of
+    both and the passes' notes.
     """
-    from runecal.calibrate import projection_error_vs_truth
-    from runecal.camera import builtin_camera
-    from runecal.errors import RunecalError
-
-    truth = builtin_camera(cam_name)
     views = _DATA["views"]
-    _DATA["rough"] = {}
     info = {}
     for seed in seeds:
         keys = [k for k in views if k[0] == seed]
-        first = [views[k]["rune"][1]["rune"] for k in keys]
-        ok = [d for d in first if rune_usable(d, MIN_POINTS)]
-        info[seed] = {"views": len(keys), "views_first_pass_usable": len(ok), "views_replaced": 0,
-                      "replaced_per_pool": {p: 0 for p in POOLS}, "rough_projection_error_px": float("nan"),
-                      "rough_params": None, "reason": ""}
-        try:
-            rough = rough_camera(ok, _DATA["targets"]["rune"].points, truth.size)
-        except (RunecalError, ValueError, np.linalg.LinAlgError) as e:
-            info[seed]["reason"] = f"first pass not calibrated ({type(e).__name__}: {e}); first pass kept"
-            continue
-        _DATA["rough"][seed] = rough
-        info[seed].update(rough_projection_error_px=float(projection_error_vs_truth(rough, truth)[0]),
-                          rough_params=intrinsics6(rough).tolist())
-    todo = [k for k in views if k[0] in _DATA["rough"]]
-    again = run_tasks(_redetect_task, todo, jobs, progress="second pass")
-    first = [views[k]["rune"][1]["rune"] for k in todo]
-    for k, d1, d2, better in zip(todo, first, again, second_pass_replaces(first, again)):
-        if better:
-            views[k]["rune"][1].update(rune=d2, rune_pass1=d1)
-            info[k[0]]["views_replaced"] += 1
-            info[k[0]]["replaced_per_pool"][k[1]] += 1
-    for seed in seeds:
-        info[seed]["views_usable"] = sum(rune_usable(views[k]["rune"][1]["rune"], MIN_POINTS)
-                                         for k in views if k[0] == seed)
+        n_camera_less = sum(rune_usable(views[k]["rune"][1]["rune"], MIN_POINTS) for k in keys)
+        dets, notes = rune_two_pass_cached([views[k]["rune"][0] for k in keys], _DATA["targets"]["rune"], jobs)
+        for k, d in zip(keys, dets):
+            views[k]["rune"][1].update(rune=d, rune_camera_less=views[k]["rune"][1]["rune"])
+        info[seed] = {"views": len(keys), "views_camera_less_usable": n_camera_less,
+                      "views_usable": sum(rune_usable(views[k]["rune"][1]["rune"], MIN_POINTS) for k in keys),
+                      "notes": notes}
     return info
 
 
 def _calib_task(t):
     cam_name, seed, session, method, views = t  # views: list of (pool, index)
-    rough = _DATA["rough"].get(seed)
-    # the second pass's camera and which views it replaced name the RUNE dots a calibration uses
-    passes = [2 if "rune_pass1" in _DATA["views"][(seed, p, i)]["rune"][1] else 1 for p, i in views]
-    key = ("v3", cam_name, seed, session, method, [_DATA["views"][(seed, p, i)]["rune"][0].path for p, i in views],
-           _DATA["best_chess"], None if rough is None else intrinsics6(rough).round(9).tolist(), passes)
+    # the two-pass detections (a function of the images and the code, which the cache is keyed on)
+    key = ("v4", cam_name, seed, session, method, [_DATA["views"][(seed, p, i)]["rune"][0].path for p, i in views],
+           _DATA["best_chess"])
     return cached_result(SCRATCH / "robust" / cam_name / "calib", key, lambda: _calibrate(t))
 
 
@@ -357,9 +325,9 @@ def main(args) -> int:
     _DATA["views"] = {(t[4], t[1], t[2]): r for t, r in zip(tasks, res)}  # (seed, pool, i); res's dicts, shared
     first_found = {pool: sum(rune_usable(r["rune"][1]["rune"], MIN_POINTS) for t, r in zip(tasks, res) if t[1] == pool)
                    for pool in POOLS}
-    two_pass = second_pass(cam_name, seeds, args.jobs)
+    two_pass = detect_seeds(seeds, args.jobs)
     for seed, tp in two_pass.items():
-        print(f"  seed {seed} second detection pass: {tp}", flush=True)
+        print(f"  seed {seed} two-pass detection: {tp}", flush=True)
     # which chessboard detector is OpenCV's best here (corner error vs truth on the clean pool)
     err = {m: np.nanmedian([r["chess"][1][m]["corner_rms_px"] for t, r in zip(tasks, res) if t[1] == "clean"] or [np.nan])
            for m in ("classic", "sb")}
@@ -372,8 +340,7 @@ def main(args) -> int:
         pool_stats[pool] = {
             "views": len(rs), "rune_visible_dot_fraction_mean": float(np.mean(vis)),
             "rune_found": sum(rune_usable(r["rune"][1]["rune"], MIN_POINTS) for r in rs),
-            "rune_found_pass1": first_found[pool],
-            "rune_replaced_pass2": sum("rune_pass1" in r["rune"][1] for r in rs),
+            "rune_found_camera_less": first_found[pool],
             "rune_dots_mean": float(np.mean([len(r["rune"][1]["rune"]["point_index"]) for r in rs])),
             "rune_dots_visible_mean": float(np.mean([r["rune"][0].point_visible.sum() for r in rs])),
             "chess_corners_visible_mean": float(np.mean([r["chess"][0].point_visible.sum() for r in rs])),
@@ -444,9 +411,9 @@ def main(args) -> int:
           "corners).",
           "* Sessions: clean = all clean views; X-50 = the first half of the clean views + the second half of the X "
           "views; X-100 = all X views.",
-          "* Detection once per view for chessboards; RUNE in `runecal calibrate`'s two passes: "
-          "`runecal.detect.detect_image` without a camera (focal estimated), per seed a loop-free calibration from "
-          "all of the seed's usable first-pass dots (the four pools), every RUNE view of the seed detected again "
+          "* Detection once per view for chessboards; RUNE as `runecal calibrate` detects a photo set, per seed "
+          "(the seed's views of the four pools): `detect_two_pass`, without a camera (focal estimated, lens scan "
+          "when that reads too little), a loop-free calibration of what that read, every view detected again "
           "with that camera (kept unless it has fewer tags or under 90 % of the first pass's dots; "
           "`second_pass_better`). The tables below use the final detections.",
           f"* A RUNE view is usable with >= {MIN_POINTS} decoded dots; a chessboard view only when OpenCV finds the whole board "
@@ -459,20 +426,16 @@ def main(args) -> int:
     for pool, s in pool_stats.items():
         L.append(f"| {pool} | {s['views']} | {s['rune_dots_visible_mean']:.0f} | {s['rune_found']} | {s['rune_dots_mean']:.0f} | "
                  f"{s['chess_corners_visible_mean']:.0f} | {s['classic_found']} | {s['sb_found']} |")
-    L += ["", "RUNE views found after the second pass; found in the first pass: "
-          + ", ".join(f"{p} {s['rune_found_pass1']}" for p, s in pool_stats.items())
-          + "; views whose second-pass detection replaced the first: "
-          + ", ".join(f"{p} {s['rune_replaced_pass2']}" for p, s in pool_stats.items()) + ".", "",
-          "## Second RUNE detection pass", "",
-          "Per seed: the first-pass camera (loop-free calibration from the seed's usable first-pass views, all four "
-          "pools) against the truth (`projection_error_vs_truth`: RMS over a 40x30 grid after the rotation fit), and "
-          "how many views the second pass (with that camera) replaced.", "",
-          "| seed | RUNE views | usable in pass 1 | first-pass camera proj. err px | views replaced | usable after pass 2 |",
-          "|---|---|---|---|---|---|"]
+    L += ["", "RUNE views found after the two passes; found by a camera-less detection alone: "
+          + ", ".join(f"{p} {s['rune_found_camera_less']}" for p, s in pool_stats.items()) + ".", "",
+          "## Two-pass RUNE detection", "",
+          "Per seed: usable RUNE views of a camera-less detection alone and after `detect_two_pass`, and its "
+          "account of the passes.", "",
+          "| seed | RUNE views | usable camera-less | usable after two passes | passes |",
+          "|---|---|---|---|---|"]
     for seed, tp in two_pass.items():
-        pe = _f(tp["rough_projection_error_px"]) if not tp["reason"] else f"- ({tp['reason']})"
-        L.append(f"| {seed} | {tp['views']} | {tp['views_first_pass_usable']} | {pe} | {tp['views_replaced']} | "
-                 f"{tp['views_usable']} |")
+        L.append(f"| {seed} | {tp['views']} | {tp['views_camera_less_usable']} | {tp['views_usable']} | "
+                 f"{'; '.join(tp['notes']) or '-'} |")
     L += ["", "## Sessions: usable views and accuracy", "",
           "Views: usable / in the session (mean over seeds). Errors: RMS over seeds of estimate - truth (px for "
           "fx..cy); projection error = RMS over a 40x30 grid after the rotation fit, median over seeds.", "",
@@ -505,7 +468,7 @@ def main(args) -> int:
         "command": cmd, "seed": args.seed, "preset": preset, "camera": cam_name, "camera_model": cam.to_dict(),
         "sessions": {k: list(v) for k, v in SESSIONS.items()},
         "best_chess_detector": _DATA["best_chess"], "chess_corner_error_px": err, "pools": pool_stats,
-        "second_pass": [dict(seed=k, **v) for k, v in two_pass.items()],
+        "two_pass": [dict(seed=k, **v) for k, v in two_pass.items()],
         "rows": [dict(session=k[0], method=k[1], **v) for k, v in rows.items()], "calibrations": results,
         "elapsed_s": elapsed, "figure": str(fig)})
     print(f"wrote {paths['md']}", flush=True)

@@ -9,12 +9,14 @@ from pathlib import Path
 import pytest
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
-sys.path.insert(0, str(SCRIPTS))
-
-import exp_robustness as R  # noqa: E402
 
 
-def test_camera_option_defaults_to_mild():
+@pytest.fixture(scope="module")
+def R(exp_robustness):
+    return exp_robustness
+
+
+def test_camera_option_defaults_to_mild(R):
     assert R.parse_args([]).camera == "mild"
     assert R.parse_args(["--camera", "strong"]).camera == "strong"
 
@@ -22,13 +24,13 @@ def test_camera_option_defaults_to_mild():
 @pytest.mark.parametrize("camera, md, js, fig", [
     ("mild", "exp_robustness.md", "exp_robustness.json", "exp/robust_sessions.png"),
     ("strong", "exp_robustness_strong.md", "exp_robustness_strong.json", "exp/robust_sessions_strong.png")])
-def test_outputs_are_named_after_the_camera(tmp_path, camera, md, js, fig):
+def test_outputs_are_named_after_the_camera(R, tmp_path, camera, md, js, fig):
     args = R.parse_args(["--camera", camera, "--out", str(tmp_path)])
     p = R.output_paths(args.out, args.camera)
     assert p == {"md": tmp_path / md, "json": tmp_path / js, "fig": tmp_path / fig}
 
 
-def test_camera_description_comes_from_the_camera():
+def test_camera_description_comes_from_the_camera(R):
     from runecal.camera import builtin_camera
 
     d = R.camera_description(builtin_camera("strong"))
