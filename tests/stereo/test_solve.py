@@ -165,6 +165,8 @@ def test_rejects_outlier_dots_and_an_unsynchronised_pair():
 def test_agrees_with_opencv_stereo_calibrate():
     import cv2
 
+    from runecal.testing.baselines import opencv_stereo_calibrate
+
     rng, cl, cr, rt_rl, pts, poses, obs = _scene(5, n_pairs=10, margin_px=-1e9)
     # OpenCV needs every point seen by both cameras: keep the scene fully in view
     c = obs.counts()
@@ -173,12 +175,10 @@ def test_agrees_with_opencv_stereo_calibrate():
     obs = obs.select(keep)
     res = calibrate_rig(obs, pts, cl, cr, RigParams(fix_intrinsics_left=True, fix_intrinsics_right=True,
                                                     reject_k=1e3))
-    op = [pts.astype(np.float32)] * obs.n_pairs
-    out = cv2.stereoCalibrate(op, [q.astype(np.float32) for q in obs.q_left],
-                              [q.astype(np.float32) for q in obs.q_right], cl.K, cl.dist, cr.K, cr.dist, cl.size,
-                              flags=cv2.CALIB_FIX_INTRINSIC,
-                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-14))
-    rms, R, T = out[0], out[5], out[6].ravel()
+    cv = opencv_stereo_calibrate(pts, obs.q_left, obs.q_right, cl.size, cr.size, intrinsics=(cl, cr),
+                                 flags=cv2.CALIB_FIX_INTRINSIC,
+                                 criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-14))
+    rms, R, T = cv.rms_per_point_px, R_from_r(cv.rt_right_left[:3]), cv.rt_right_left[3:]
     # same model, same data, same cost: the minimisers agree far below the noise-induced sigma
     assert rms == pytest.approx(res.rms_per_point_px, rel=1e-5)
     assert np.all(np.abs(T - res.rt_right_left[3:]) < 0.01 * res.sigma_translation_mm)
