@@ -53,7 +53,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from runecal import __version__  # noqa: E402
 from runecal.camera import Camera, R_from_r, builtin_camera, transform_points  # noqa: E402
 from runecal.stereo import (RigObservations, RigParams, calibrate_rig, compose_rt, epipolar_distances,  # noqa: E402
-                            fit_rigid, r_from_R, rotation_angle_deg, triangulate)
+                            fit_rigid, rotation_angle_deg, triangulate)
 from runecal.testing.baselines import opencv_stereo_calibrate  # noqa: E402
 
 
@@ -319,7 +319,7 @@ def experiment_a(args, rng, figdir):
 def experiment_b(args, rng, rig_est, rig_true, figdir):
     import cv2
 
-    from runecal.render import Look
+    from runecal.render import Look, look_at_pose
     from runecal.targets.layout import rune_board
 
     cl_t, cr_t, rt_t = rig_true
@@ -335,10 +335,9 @@ def experiment_b(args, rng, rig_est, rig_true, figdir):
         tilt = np.radians(rng.uniform(0, 65))
         az = rng.uniform(0, 2 * np.pi)
         spin = rng.uniform(-np.pi, np.pi)
-        R = R_from_r(np.r_[np.cos(az), np.sin(az), 0] * tilt) @ R_from_r([0, 0, spin])
         z = rng.uniform(230, 320)
         c = np.r_[60 + rng.uniform(-30, 30), rng.uniform(-25, 25), z]
-        pose = np.r_[r_from_R(R), c - R @ mid]
+        pose = look_at_pose(c, mid, tilt, az, spin)
         il, tl = render_cached(tgt, cl_t, pose, look, rng)
         ir, tr = render_cached(tgt, cr_t, compose_rt(rt_t, pose), look, rng)
         (vl, vr), info = rune_views([il, ir], [tl, tr], tgt, args.fallback_sigma, rng)

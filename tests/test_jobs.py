@@ -72,8 +72,8 @@ def test_detect_gives_the_same_numbers_with_one_or_two_workers(tmp_path, capsys)
 def test_relocalizer_gives_the_same_centres_with_one_or_two_workers(tmp_path):
     from runecal.observations import Observations
     from runecal.loop.relocalize import image_relocalizer
-    from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
-    from runecal.render import Look, render_view
+    from runecal.camera import Camera, builtin_camera
+    from runecal.render import Look, look_at_pose, render_view
     from runecal.targets.layout import rune_tag
 
     tag = rune_tag("rune129", radius=50.0)
@@ -82,9 +82,8 @@ def test_relocalizer_gives_the_same_centres_with_one_or_two_workers(tmp_path):
     rng = np.random.default_rng(3)
     paths, idx, q, rts = [], [], [], []
     for i, tilt in enumerate((15.0, 35.0, 50.0)):
-        R = R_from_r(np.array([0.6, 0.8, 0.0]) * np.deg2rad(tilt))
         ray = np.r_[cam.unproject(np.array([[160.0, 120.0]]))[0], 1.0]
-        rt = np.r_[r_from_R(R), ray * 600.0 - R @ np.r_[tag.tags[0].center, 0.0]]
+        rt = look_at_pose(ray * 600.0, tag.tags[0].center, np.deg2rad(tilt), np.arctan2(0.8, 0.6))
         img, tr = render_view(tag, cam, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng)
         paths.append(str(tmp_path / f"v{i}.png"))
         cv2.imwrite(paths[-1], img)

@@ -10,8 +10,8 @@ import pytest
 
 from runecal.observations import Observations
 from runecal.loop.relocalize import image_relocalizer
-from runecal.camera import Camera, R_from_r, builtin_camera, r_from_R
-from runecal.render import Look, render_view
+from runecal.camera import Camera, builtin_camera
+from runecal.render import Look, look_at_pose, render_view
 from runecal.targets.layout import rune_tag
 
 
@@ -26,9 +26,8 @@ def session():
     rng = np.random.default_rng(5)
     imgs, truths, rts = [], [], []
     for i, tilt in enumerate((10.0, 40.0)):
-        R = R_from_r(np.array([0.6, 0.8, 0.0]) * np.deg2rad(tilt))
         ray = np.r_[cam.unproject(np.array([[160.0, 120.0]]))[0], 1.0]
-        rt = np.r_[r_from_R(R), ray * 600.0 - R @ np.r_[tag.tags[0].center, 0.0]]
+        rt = look_at_pose(ray * 600.0, tag.tags[0].center, np.deg2rad(tilt), np.arctan2(0.8, 0.6))
         img, tr = render_view(tag, cam, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng)
         imgs.append(img), truths.append(tr), rts.append(rt)
     idx = tuple(np.flatnonzero(t.dot_visible) for t in truths)
