@@ -7,7 +7,7 @@ so that a stale build is not called with another signature) and hands out its C 
 with their ctypes signatures. The libraries, one per owning Python module:
 
 ========== ================ ==================================================================
-library    C file           Python owner
+library    C file           kernel of
 ========== ================ ==================================================================
 EDGEFIT    ``_edgefit.c``   the edge model (wrapper ``edgefit.py``)
 BANDFIT    ``_bandfit.c``   the dual-conic pass (wrapper ``bandfit.py``)
