@@ -1,4 +1,4 @@
-"""Stage 3: the re-localisation loop removes the ellipse-centre bias under strong distortion."""
+"""The re-localisation loop removes the ellipse-centre bias under strong distortion."""
 
 import numpy as np
 import pytest

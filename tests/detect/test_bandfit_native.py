@@ -12,7 +12,8 @@ candidates (ill-conditioned clutter fits included); after the edge model, which 
 differences at some dots, <= 6e-10 px. The tolerances (1e-12 on conic entries, 1e-9 px on
 centres, 1e-7 relative on residuals) leave room for other machines while any difference of
 algorithm (a missed sample, another weight, a wrong sector) is orders of magnitude larger.
-Stage 1's contour moments and residuals (runecal/_native/_contours.c) are compared bit for bit.
+Stage ``candidates``' contour moments and residuals (runecal/_native/_contours.c) are compared
+bit for bit.
 """
 
 import os
@@ -81,7 +82,7 @@ def _synthetic(h, w, ells, rng, blur=0.7, noise=2.0, paper=200.0, ink=40.0, grad
 
 def _border_scene(rng):
     """Dots of assorted size and tilt, several of them cut by the image border (conics from
-    the truth, not from stage 1, which drops such dots)."""
+    the truth, not from stage ``candidates``, which drops such dots)."""
     h, w = 90, 130
     ells = [((3.2, 40.3), (6.0, 4.0), 0.3), ((126.7, 20.4), (5.0, 3.0), -1.0),
             ((60.2, 1.6), (4.5, 4.2), 0.0), ((70.4, 87.9), (7.0, 2.5), 1.2),
@@ -378,8 +379,9 @@ def test_refine_ellipses_aligned_same_with_and_without_kernel(rendered, native_o
 
 @needs_lib
 def test_find_ellipses_same_with_and_without_native(rendered, monkeypatch):
-    """The detector's stages 1-2 with all kernels against RUNECAL_NATIVE=0 (numpy only), and
-    against the numpy dual-conic pass with the edge-model kernel; uint8 and float input."""
+    """The detector's dot stages (``candidates`` to ``edgemodel``) with all kernels against
+    RUNECAL_NATIVE=0 (numpy only), and against the numpy dual-conic pass with the edge-model
+    kernel; uint8 and float input."""
     for k, (name, img, params) in enumerate(rendered):
         # (float input: as_gray's float32 image)
         for im, all_numpy in [(img, True)] + ([(img / 255.0, k < 2)] if k < 3 else []):
@@ -397,7 +399,7 @@ def test_find_ellipses_same_with_and_without_native(rendered, monkeypatch):
 
 @needs_lib
 def test_find_ellipses_without_refinement_same(rendered, monkeypatch):
-    """refine=False: the band-gradient contrast of the stage-1 ellipses (native samples)."""
+    """refine=False: the band-gradient contrast of the moment ellipses (native samples)."""
     name, img, params = rendered[0]
     p = EllipseParams(refine=False)
     monkeypatch.delenv("RUNECAL_NATIVE", raising=False)
@@ -411,8 +413,9 @@ def test_find_ellipses_without_refinement_same(rendered, monkeypatch):
 
 @needs_lib
 def test_stage1_contour_kernels_are_exact(rendered, native_on, monkeypatch):
-    """Stage 1's contour moments and contour residuals (the same sums in the same order):
-    the candidates are bit for bit those of numpy, both threshold levels, both polarities."""
+    """Stage ``candidates``' contour moments and contour residuals (the same sums in the same
+    order): the candidates are bit for bit those of numpy, both threshold levels, both
+    polarities."""
     for name, img, params in rendered:
         gray = S1.gray_native(img)
         rng = S2._LocalRange(gray, params)

@@ -181,7 +181,8 @@ def test_fit_edge_model_dispatches_to_native(detector_samples, native_on, monkey
 
 @needs_lib
 def test_find_ellipses_same_with_and_without_native(monkeypatch):
-    """The detector's stage-2 output with the kernel equals the numpy one to rounding."""
+    """The detector's sub-pixel output (``dualconic``, ``edgemodel``) with the kernel equals the
+    numpy one to rounding."""
     cam = builtin_camera("small")
     tag = rune_tag("rune129", radius=50.0)
     img, _ = render_view(tag, cam, _pose(tag, 480.0, 45.0, 70.0, 10.0), Look(),

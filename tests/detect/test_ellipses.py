@@ -6,7 +6,7 @@ distortion included), then blurs (Gaussian, 0.6 px) and adds Gaussian noise (2 g
 quantises. With a contrast of 160 grey levels and ~60 edge pixels per dot, noise alone moves a
 centre by ~0.003 px; rendering and fit bias stay below ~0.01 px, so centre tolerances of
 0.02-0.03 px here are ~2-3x the expected error, yet an off-by-half-pixel convention or a broken
-refinement (stage-1 centres err by 0.1-0.3 px) fails them.
+refinement (stage-``candidates`` centres err by 0.1-0.3 px) fails them.
 """
 
 from pathlib import Path
@@ -59,7 +59,7 @@ def test_refined_ellipse_matches_true_conic(tilt_deg, radius):
     assert np.all(np.abs(E.contrast[j] - 160) < (0.3 if tilt_deg > 60 else 0.1) * 160)
     assert np.all(E.residual[j] < 0.15) and np.all(E.n_edge[j] >= 20)
     assert np.all(E.axes[:, 0] >= E.axes[:, 1])
-    # stage 1 alone is coarser but finds the same dots
+    # stage candidates alone is coarser but finds the same dots
     E1 = find_ellipses(img, EllipseParams(refine=False))
     j1 = match(E1, true_c)
     err1 = np.linalg.norm(E1.center[j1] - true_c, axis=1)
@@ -274,7 +274,7 @@ def test_rune129_tag_every_dot_found_at_the_noise_floor(tag129, camera, tilt_deg
     q = truth.dot_xy[truth.dot_visible]
     assert len(q) == len(tag129.dot_xyz)
     E = find_ellipses(img)
-    # accuracy is that of the refined dots (the stage-1 fallbacks fail max_residual_px, see
+    # accuracy is that of the refined dots (the stage-candidates fallbacks fail max_residual_px, see
     # EllipseParams.keep_unrefined)
     E = E.subset(E.residual <= EllipseParams().max_residual_px)
     d, j = cKDTree(E.center).query(q)
@@ -350,7 +350,6 @@ def test_fit_edge_model_recovers_an_exact_model():
     c = rng.uniform(20, 80, (n, 2))
     ax = np.stack([rng.uniform(4, 9, n), rng.uniform(2, 4, n)], 1)
     an = rng.uniform(-1.5, 1.5, n)
-    C = conic_from_ellipse(c, ax, an)
     groups, xy, val = [], [], []
     for i in range(n):
         uu, vv = np.meshgrid(np.arange(int(c[i, 0]) - 12, int(c[i, 0]) + 13),
@@ -380,10 +379,10 @@ def test_fit_edge_model_recovers_an_exact_model():
 
 
 def test_small_dots_stage2_cannot_fit_are_kept_with_a_failing_residual(tag129, camera):
-    """A RUNE-129 tag at 900 mm and 60 deg (b ~ 1.1-1.6 px): the dots that
-    stage 2 cannot fit come back with their stage-1 ellipse (keep_unrefined) and a residual
-    of at least 2 max_residual_px; filtering on ``residual <= max_residual_px`` gives exactly
-    the keep_unrefined=False result. Measured: 91 % of the dots within 1 px (66 % refined
+    """A RUNE-129 tag at 900 mm and 60 deg (b ~ 1.1-1.6 px): the dots the sub-pixel fit fails on
+    come back with their moment ellipse (keep_unrefined) and a residual of at least
+    2 max_residual_px; filtering on ``residual <= max_residual_px`` gives exactly the
+    keep_unrefined=False result. Measured: 91 % of the dots within 1 px (66 % refined
     only; 38 % with the former min_axis_px=1.5 and no fallback)."""
     from dataclasses import replace
 
@@ -404,5 +403,5 @@ def test_small_dots_stage2_cannot_fit_are_kept_with_a_failing_residual(tag129, c
     d_ref = cKDTree(Er.center).query(q)[0]
     assert np.sum(~good) > 0 and np.mean(d_all < 1.0) > np.mean(d_ref < 1.0)
     assert np.mean(d_all < 1.0) >= 0.85, np.mean(d_all < 1.0)
-    # the kept stage-1 centres are sub-pixel, just not refined
+    # the kept stage-candidates centres are sub-pixel, just not refined
     assert np.percentile(d_all[d_all < 1.0], 90) < 0.4

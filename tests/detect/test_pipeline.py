@@ -38,13 +38,14 @@ def test_recall_id_and_centres(family, tilt, camera, tag129, tag43, rng):
     d = det.tags[0]
     assert (d.family, d.id) == (family, tg.tags[0].id)
     assert d.centre_kind == "projected"
-    # recall of stages 3-5: every dot stage 1-2 found (an ellipse within 0.5 px of the truth)
+    # recall of stages planes to board: every dot the dot stages found (an ellipse within 0.5 px
+    # of the truth)
     from scipy.spatial import cKDTree
     from runecal.detect.ellipses import find_ellipses
     dist, _ = cKDTree(find_ellipses(img).center).query(truth["xy"])
     have = np.flatnonzero(dist < 0.5)
     assert np.isin(have, d.dot_index).mean() >= 0.98
-    # overall (stage 1-2 lose some far, foreshortened dots at 55 deg)
+    # overall (the dot stages lose some far, foreshortened dots at 55 deg)
     assert len(d) >= (0.95 if tilt < 50 else 0.75) * truth["visible"].sum()
     rms, rms_ell = _err(d, truth)
     assert rms < 0.06
@@ -278,7 +279,7 @@ def test_very_noisy_images_are_smoothed_and_read(family, camera, tag129, tag43, 
     e = np.linalg.norm(det.board.xy - truth["xy"][det.board.point_index], axis=1)
     # noise 80 on dots of ~6 px radius: ~0.2 px per dot (measured 0.19-0.28 px RMS on 400 px tags)
     assert np.sqrt(np.mean(e ** 2)) < 0.5 and np.max(e) < 2.0
-    # the same detection from the stages 1-2 it returned (the second pass of runecal calibrate)
+    # the same detection from the dot candidates it returned (the second pass of runecal calibrate)
     again = detect_image(img, tg, camera=camera, ellipses=det.ellipses)
     assert again.denoised and np.array_equal(again.board.xy, det.board.xy)
 

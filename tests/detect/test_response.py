@@ -158,9 +158,9 @@ def test_detections_json_reports_what_was_estimated(camera, tag129, tmp_path):
 
 def test_dot_gain_does_not_bias_centres(camera, tag129):
     """Printed dots thicker or thinner than the target says (ink spread +-0.15 mm on dots of
-    1-3 mm): stage 1-2 fit the printed outline (the radius is free) and stage 6's pole of the
-    vanishing line is the same for every circle concentric with the dot, so the projected
-    centres carry no bias."""
+    1-3 mm): the dot stages fit the printed outline (the radius is free) and stage ``centers``'
+    pole of the vanishing line is the same for every circle concentric with the dot, so the
+    projected centres carry no bias."""
     from dataclasses import replace
 
     errs = {}

@@ -1,6 +1,5 @@
-"""Stage 3 (section 2.1): plane normals of eq. (2), rectification, ring search on exact conics."""
-
-import math
+"""Stages ``planes`` and ``rings`` (section 2.1): plane normals of eq. (2), rectification, ring
+search on exact conics."""
 
 import numpy as np
 import pytest
@@ -73,7 +72,7 @@ def test_distorted_conics_move_to_normalized_coordinates(rng):
 
 
 class _Ell:
-    """Exact ellipses of the projected dots (stand-in for stage 1-2 output)."""
+    """Exact ellipses of the projected dots (stand-in for the dot stages' output)."""
 
     def __init__(self, C, center):
         self.conic = C
