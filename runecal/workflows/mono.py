@@ -185,8 +185,9 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     cheap search (``RingParams.max_failures = 2``; pass 2 uses 4); the views it finds give a calibration
     without the re-localisation loop (robust: the few dots pass 1 mis-labels under strong
     distortion are rejected there); pass 2 re-detects every image with that camera and the
-    full search (the dot stages, candidates to edgemodel, are reused). A pass-2 result replaces pass 1's unless it has fewer
-    tags or under 90 % of its dots: with the lens modelled its readings cover whole rings and
+    full search (the dot stages, candidates to edgemodel, are reused). A pass-2 result
+    replaces pass 1's unless it has fewer tags or under 90 % of its dots: with the lens
+    modelled its readings cover whole rings and
     its dot labels are right where pass 1, fitting homographies to distorted rings, can take a
     neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
     2.5 px; reports/exp_fig78.md).
