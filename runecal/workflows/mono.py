@@ -187,9 +187,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     distortion are rejected there); pass 2 re-detects every image with that camera and the
     full search (the dot stages, candidates to edgemodel, are reused). A pass-2 result
     replaces pass 1's unless it has fewer tags or under 90 % of its dots: with the lens
-    modelled its readings cover whole rings and
-    its dot labels are right where pass 1, fitting homographies to distorted rings, can take a
-    neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
+    modelled its readings cover whole rings and its dot labels are right where pass 1,
+    fitting homographies to distorted rings, can take a neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
     2.5 px; reports/exp_fig78.md).
     When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
     images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
