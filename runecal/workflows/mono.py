@@ -188,8 +188,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     full search (the dot stages, candidates to edgemodel, are reused). A pass-2 result
     replaces pass 1's unless it has fewer tags or under 90 % of its dots: with the lens
     modelled its readings cover whole rings and its dot labels are right where pass 1,
-    fitting homographies to distorted rings, can take a neighbouring slot's dot (strong lens: single-tag views 0.007-0.013 px RMS instead of up to
-    2.5 px; reports/exp_fig78.md).
+    fitting homographies to distorted rings, can take a neighbouring slot's dot (strong lens:
+    single-tag views 0.007-0.013 px RMS instead of up to 2.5 px; reports/exp_fig78.md).
     When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
     images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
     With ``skip_full``, pass 2 skips the images pass 1 read fully (:func:`read_fully`: every
