@@ -531,7 +531,7 @@ def render_md(R: dict) -> str:
     L += ["## Where the time goes", "",
           "- Sessions: `runecal calibrate` runs the camera-less detection, a rough solve, the second detection "
           "(images the first pass read fully are skipped when the loop follows), then the re-localisation loop "
-          "(`refine_dots` per view in worker processes, runecal/detect/refine.py) and the mrcal solves.",
+          "(`refine_dots` per view in worker processes, runecal/loop/refine.py) and the mrcal solves.",
           "- Camera-less worst case: under a strong lens the pinhole guess is wrong towards the border, and the "
           "ring search verifies many readings there before one decodes; a failure budget bounds that cost and "
           "loses those tags (table in C).",
