@@ -1,4 +1,4 @@
-"""Benchmark of the mono calibration (runecal issue 4) -> reports/calibration.md + .json.
+"""Benchmark of the mono calibration -> reports/calibration.md + .json.
 
     .venv/bin/python scripts/bench_calibrate.py [--quick] [-j 2]
 
@@ -454,7 +454,7 @@ def loop_gain_verdict(rows) -> str:
                        for m in ("projection_error_px", "pp_error_px")) for r in lower)
         per.append(f"{board}: the loop lowers the projection error against the first solve on {k} of {len(lower)} "
                    f"sessions; all four per-session gains >= 3x on {both} of {len(lower)}")
-    return ("Verdict on issue 4's iteration-gain target (>= 3x lower projection and principal-point error with "
+    return ("Verdict on the iteration-gain target (>= 3x lower projection and principal-point error with "
             "strong distortion), computed from the rows above. Over the seeds (RMS of the errors; projection / "
             "principal point): " + "; ".join(parts) + ". Both gains >= 3x against both baselines: "
             + (", ".join(met) if met else "in no group") + ". Per session (strong): " + "; ".join(per)
@@ -656,9 +656,9 @@ def splice_loop_gain(md: str, section: str, rep: dict | None = None) -> str:
         b = md.find("\n## ", a + 1)
         md = md[:a] + section + ("" if b < 0 else "\n" + md[b + 1:])
     else:
-        k = md.find("## Targets of issue 4")
+        k = md.find("## Targets")
         md = md + "\n" + section if k < 0 else md[:k] + section + "\n" + md[k:]
-    t = md.find("## Targets of issue 4")
+    t = md.find("## Targets")
     if rep is not None and t >= 0:
         a = md.find("\n- Iteration gain", t)
         if a >= 0:
@@ -684,8 +684,6 @@ LOOP_GAIN_NOTES = [
     "0.02 px noise): its 'Zhang-only' column is in fact pass 0 = the full refinement on ellipse centres; "
     "there the bias is well above the noise and the loop gains 7.8-15.9x on 3 of 5 seeds, 2.5x and 2.8x on "
     "the other two.",
-    "History: before refine_dots (runecal.loop.conic.relocalize as the hook) the loop made rendered "
-    "sessions worse, 0.0046 -> 0.0073 px (mild) and 0.0114 -> 0.0138 px (strong).",
     "refine_dots alone (tests/detect/test_refine.py, psf='continuous', exact pose): per-coordinate error = "
     "its own predicted sigma (0.0044-0.014 px; the larger values are the strong lens's corners, where dots "
     "are squeezed to ~2 px); noise-free residual error <= 0.0023 px RMS in the strong corners, 1e-4 px "
@@ -805,7 +803,7 @@ def markdown(rep) -> str:
     for c in rep["loop_synthetic"]:
         L.append(f"| {c['seed']} | {c['iterations']} | {c['zhang_only_error_px']:.4f} | {c['loop_error_px']:.4f} | "
                  f"{c['zhang_only_error_px'] / c['loop_error_px']:.1f}x | {c['zhang_only_pp_px']:.3f} | {c['loop_pp_px']:.3f} |")
-    L += ["", "## Targets of issue 4", "",
+    L += ["", "## Targets", "",
           "- Accuracy <= 0.5x chessboard: see the ratio column of A.",
           iteration_gain_bullet(rep),
           "- Spread within 1.25x of the CRB: see B.",

@@ -456,7 +456,7 @@ def markdown(rep: dict) -> str:
           + ", ".join(f"{_FAM_TEXT[lv['family']]} {100 * lv['rate']:.0f} %" for lv in six)
           + "), or a check session k times as large as the calibration: 4.2 sqrt(1 + 1/k) combined sigmas. The "
           "principal point lies in between (partly correlated with the views' rotations).",
-          "- the changes of the issue (f +0.05/0.1/0.2 %, principal point 0.5/1/2 px, k1): in the table; their "
+          "- the target's changes (f +0.05/0.1/0.2 %, principal point 0.5/1/2 px, k1): in the table; their "
           "size in sigmas depends on the session (here the calibration's sigma(fx)/fx is "
           f"{100 * np.median([g['sigma']['fx'] for g in rep['synthetic_groups_sigma']]) / 520:.3f} %).", ""]
     return "\n".join(L) + "\n"

@@ -33,24 +33,6 @@ from runecal.testing.synthetic import circle_image_centres  # noqa: E402
 
 SEED = 2024
 
-#: Hand-written: the before -> after comparison of the issue-2 pass (timings paired by hand
-#: against commit 62c07f8 on the same machine); kept verbatim in the report.
-BEFORE_AFTER = """## This pass (runecal issue 2): before -> after
-
-Before = commit 62c07f8 (previous reports/render.md); paired timings measured back to back on the
-same loaded machine (1-min load ~7.4 on 2 cores; a quiet machine is ~3-4x faster: the previous
-report measured 0.48 s quiet per image).
-
-| quantity | before | after |
-|---|---|---|
-| centroid vs projected centre, blur 0.6, r = 2 / 3 / 5 / 10 px (fronto) | 0.0090 / 0.0045 / 0.0025 / 0.0010 (PSF on the grid, only mode) | psf='continuous': 8e-6 / 4e-6 / 2e-6 / 8e-7; psf='grid' unchanged |
-| blurred pixels vs brute force blur-then-integrate | not measured | max 4e-4 .. 1e-3 of the contrast (table above) |
-| centroid change, supersample 4 -> 8, strong distortion | 1.7e-4 (hard edges) | 4.5e-5 (continuous PSF); hard edges 1.6e-4 |
-| first image with a new camera, rune129_a4, builtin:mild | 5.15 s (paired) / 5.00 s (old report) | 3.52 s (ray grid 1.5-2.8 s -> 0.34 s) |
-| per image, default Look (psf='grid') | 3.04 s (paired) | 2.06 s paired, 2.53 s in the bench run |
-| per image, psf='continuous' | - | 9.9 s under this load (~4x grid: the blurred band is ~5 sigma wide and small/tilted dots take a 24-node chord integral) |
-
-"""
 EXACT = Look(blur_sigma_px=0.0, noise_sigma=0.0, dtype="float32", paper=0.9, ink=0.1, background_level=0.9)
 
 
@@ -249,7 +231,7 @@ def main():
         by_r.setdefault(row["r_px"], []).append(row)
     lines = ["# Renderer self-error and speed", "",
              f"runecal {__version__}; seed {SEED}; regenerate with `.venv/bin/python scripts/bench_render.py`.", "",
-             BEFORE_AFTER, "## Self-error (fronto-parallel pinhole, supersample 4, no blur/noise, float output)", "",
+             "## Self-error (fronto-parallel pinhole, supersample 4, no blur/noise, float output)", "",
              "| dot radius px | max pixel error vs exact area | centroid vs exact-area centroid px | centroid vs projected centre px | exact area sampling's own alias px |",
              "|---|---|---|---|---|"]
     for r, rows in by_r.items():

@@ -462,7 +462,7 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
         fr = figdir / f"fig78_rmserr_{cam_name}.png"
         plot_rms(summary, cam_name, fr, ns)
         figs += [f7, f8, fr]
-    L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos (issue 6)", cmd, args.seed, elapsed,
+    L = report_header("Fig. 7 / Fig. 8 protocol: calibration accuracy vs number of photos", cmd, args.seed, elapsed,
                       code=_DATA.get("code_hash"))
     L += ["## Setup", "",
           f"* Preset: {'full' if args.full else 'quick'}: {preset['pool']} rendered views per tilt bin (0-20, 20-40, "
@@ -643,7 +643,7 @@ def write_outputs(args, preset, cams, targets, det_stats, results, summary, elap
           "* Paper, Fig. 8 (RUNE vs a 10x10 chessboard, OpenCV calibrateCamera): comparable results; the chessboard "
           "more stable on the principal point, RUNE better on the focal length.",
           "* Ours (rendered truth, so the 'truth' is exact rather than another calibration): see the tables and the "
-          "verdict above. Issue 6's target is RUNE + loop better on every parameter.", "",
+          "verdict above. The target: RUNE + loop better on every parameter.", "",
           "## Limits", "",
           f"* {preset['pool']} views per tilt bin, {preset['repeats']} random subsets per (group, N): the spreads "
           f"themselves have ~{100 / np.sqrt(2 * (preset['repeats'] - 1)):.0f} % uncertainty (the std of a std from n "

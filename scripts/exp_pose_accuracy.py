@@ -216,7 +216,7 @@ def main(args) -> int:
     from runecal.camera import builtin_camera
 
     cam = builtin_camera("small")
-    L = report_header("Fig. 6 protocol: pose accuracy of RUNE-43, RUNE-129 and ArUco (issue 6)", cmd, args.seed, elapsed)
+    L = report_header("Fig. 6 protocol: pose accuracy of RUNE-43, RUNE-129 and ArUco", cmd, args.seed, elapsed)
     L += ["## Setup", "",
           f"* Camera `builtin_camera('small')`: 1024x768, fx = fy = {cam.fx:g} px, distortion {np.asarray(cam.dist).tolist()} "
           "(known to the detectors and to PnP).",

@@ -384,7 +384,7 @@ def main(args) -> int:
     plot(rows, fig, cam_name)
     elapsed = time.perf_counter() - t_start
     cmd = command_line(__file__, sys.argv[1:])
-    L = report_header(f"Robustness: partly out-of-frame and occluded calibration sessions, camera '{cam_name}' (issue 6)",
+    L = report_header(f"Robustness: partly out-of-frame and occluded calibration sessions, camera '{cam_name}'",
                       cmd, args.seed, elapsed)
     key = ["## Summary (computed from the tables below)", "",
            "| session | RUNE views usable | RUNE proj. err px (no loop / loop) | chessboard views usable (OpenCV) | "

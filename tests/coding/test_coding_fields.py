@@ -103,7 +103,7 @@ def test_root_is_primitive_43rd_root(fam):
     assert all(F.pow(r, 43) == 1 for r in roots)
 
 
-def test_field_moduli_as_in_issue():
+def test_field_moduli_as_specified():
     # GF(7^6): x^6 + 6x^5 + 2x^3 + 6x + 1, w = x^5 + 4x^4 + 5x^2 + 6x
     assert RUNE129.field_modulus == (1, 6, 0, 2, 0, 6, 1)
     assert RUNE129.field.coeffs(RUNE129.root) == [0, 6, 5, 0, 4, 1]
