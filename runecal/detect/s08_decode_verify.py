@@ -12,7 +12,8 @@ normalized image is fitted to the dots read where the codeword has a dot, every 
 is re-projected, detected dots are re-associated (recovering dots the first reading missed),
 dots inconsistent with the fit (residual > ``outlier_k`` robust sigmas) are dropped, and the
 detection is accepted only if enough of the expected visible dots agree, the fit residual is
-small and few dots sit in slots the codeword leaves empty. This is what keeps natural photos
+small, few dots sit in slots the codeword leaves empty, and the fit keeps the print's handedness
+(:func:`mirrored`: a camera never sees the print mirrored). This is what keeps natural photos
 free of detections.
 
 Symbols: ``D`` dots of one detection, ``N`` image dots, ``L`` layers, ``S = 43`` sectors.
@@ -31,11 +32,27 @@ from .layout import SECTORS, layer_radii, slot_coordinates
 from .s06_planes import match_slots
 from .s07_rings import RingCandidate
 
-__all__ = ["TagParams", "TagDetection", "TagVerifier"]
+__all__ = ["TagParams", "TagDetection", "TagVerifier", "mirrored"]
 
 
 #: Default ``TagParams.match_min_known`` per family (symbols): about 16-22 bits of evidence.
 _MATCH_MIN_KNOWN = {"rune43": 16, "rune129": 8}
+
+
+def mirrored(H: np.ndarray, point) -> bool:
+    """Whether the homography ``H`` (board -> image) reverses orientation at board ``point``.
+
+    The board frame (x right, y down the print) and the image (u right, v down) have the same
+    handedness, and a camera sees the printed side: a real view maps a small circle around any
+    board point to a curve of the same turning sense, ``det J > 0`` with ``J`` the Jacobian of
+    ``H`` there (``det J = det H / w^3``, whatever the scale of ``H``). A reading with
+    ``det J <= 0`` labels the dots as the print seen in a mirror: a codeword whose reversal is
+    a rotation of itself decodes that way with no error, every dot on the wrong slot.
+    """
+    x = np.array([float(point[0]), float(point[1]), 1.0])
+    w = float(H[2] @ x)
+    with np.errstate(all="ignore"):
+        return not (np.linalg.det(H) / w ** 3 > 0)
 
 
 @dataclass(frozen=True)
@@ -619,6 +636,8 @@ class TagVerifier:
                 bad = np.flatnonzero(ok)[r > np.median(r) + p.outlier_k * sigma]
                 ok[bad] = False
                 img[bad] = -1
+        if mirrored(Hb, tag.center):
+            return self.reject("mirrored reading")
         n = int(ok.sum())
         # expected visible dots: inside the image by the fitted homography
         xn = apply_h(Hb, xy_b)
