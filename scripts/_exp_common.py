@@ -323,7 +323,7 @@ def report_header(title: str, command: str, seed: int, elapsed_s: float, extra: 
     from runecal import __version__
 
     lines = [f"# {title}", "",
-             f"Regenerate: `cd /work/main && {command}` ({elapsed_s:.0f} s on this machine, 2 shared cores; "
+             f"Regenerate: `{command}` ({elapsed_s:.0f} s on this machine, 2 shared cores; "
              f"rendered images, detections and calibrations cached under `{SCRATCH}`, so a re-run is faster; "
              "detections and calibrations are keyed on a hash of the runecal code they depend on, renders on "
              "their inputs only: delete the folder to re-render after a renderer change).", "",

@@ -628,7 +628,7 @@ def main_loop_gain(args) -> int:
     for psf in args.loop_psf.split(","):
         rows += part_loop_gain(cams, seeds, args.loop_views, args.workdir, args.jobs, psf=psf,
                                board=args.loop_board, weighted=args.loop_weighted)
-    cmd = ("cd /work/main && nice -n 5 .venv/bin/python scripts/bench_calibrate.py --loop-gain "
+    cmd = ("nice -n 5 .venv/bin/python scripts/bench_calibrate.py --loop-gain "
            f"--loop-cameras {args.loop_cameras} --loop-seeds {args.loop_seeds} --loop-views {args.loop_views} "
            f"--loop-psf {args.loop_psf}" + ("" if args.loop_board == "board6" else f" --loop-board {args.loop_board}")
            + (" --loop-weighted" if args.loop_weighted else "") + f" -j {args.jobs}")
@@ -737,7 +737,7 @@ def main(argv=None) -> int:
     for a in A:
         for k in [k for k in a if k.startswith("_")]:
             del a[k]
-    cmd = "cd /work/main && .venv/bin/python scripts/bench_calibrate.py" + (" --quick" if args.quick else "")
+    cmd = ".venv/bin/python scripts/bench_calibrate.py" + (" --quick" if args.quick else "")
     rep = {"runecal": __version__, "command": cmd, "elapsed_s": time.perf_counter() - t_all,
            "look": {"blur_sigma_px": 0.6, "noise_sigma": 2.0}, "target": "rune129 A4 (rune_board): board6 = six tags, tag = grid (1, 1)",
            "chessboard": "9x6 inner corners, 25 mm, A4 (chessboard(inner=(9, 6), square=25.0, sheet='A4'))",

@@ -421,7 +421,7 @@ def main(argv=None):
     _pipeline._clock = time.process_time  # stage times in CPU ms: the machine is shared
     out = {"runecal": __version__, "seed": a.seed, "n": n, "n_ids": n_ids,
            "machine": f"{platform.machine()} {platform.python_version()}",
-           "command": "cd /work/main && .venv/bin/python scripts/bench_detect.py " + " ".join(argv or sys.argv[1:]),
+           "command": ".venv/bin/python scripts/bench_detect.py " + " ".join(argv or sys.argv[1:]),
            "params": DetectParams().to_dict(),
            "load_average_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
     t0 = time.perf_counter()

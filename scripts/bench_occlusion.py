@@ -282,7 +282,7 @@ def main(argv=None) -> int:
         (f" --seed {a.seed}" if a.seed != 1 else "") + (f" --views {a.views}" if a.views != 20 else "") + \
         (" --no-board" if a.no_board else "")
     L = ["# Occluders that cut through sectors: recognition with and without the slot evidence", "",
-         f"Regenerate: `cd /work/main && {cmd}` ({elapsed:.0f} s on 2 shared cores). runecal {__version__}, "
+         f"Regenerate: `{cmd}` ({elapsed:.0f} s on 2 shared cores). runecal {__version__}, "
          f"OpenCV {cv2.__version__}, numpy {np.__version__}, Python {platform.python_version()}; master seed "
          f"{a.seed} (each row's seed, derived by `numpy.random.SeedSequence([seed, target, kind, fraction])`, is "
          "in the JSON). The occluders, the views and what counts: the docstring of `scripts/bench_occlusion.py`.",

@@ -174,7 +174,7 @@ def main(argv=None) -> int:
     cmd = ".venv/bin/python scripts/bench_response.py" + (" --quick" if a.quick else "") + \
         (f" --seed {a.seed}" if a.seed != 1 else "") + (f" --views {a.views}" if a.views != 10 else "")
     L = ["# Tone response, Bayer mosaic and dot gain: dot-centre accuracy", "",
-         f"Regenerate: `cd /work/main && {cmd}` ({elapsed:.0f} s on 2 shared cores). runecal {__version__}, "
+         f"Regenerate: `{cmd}` ({elapsed:.0f} s on 2 shared cores). runecal {__version__}, "
          f"OpenCV {cv2.__version__}, numpy {np.__version__}, Python {platform.python_version()}; seed {a.seed} "
          f"(`numpy.random.default_rng([seed, ...])`). How the images are made: the docstring of "
          "`scripts/bench_response.py`.", "",

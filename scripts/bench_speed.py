@@ -417,7 +417,7 @@ def render_md(R: dict) -> str:
     L = ["# Speed (whole processes of the real CLI)", "",
          f"runecal {R['runecal']}, commit {R['git']['head'][:10]}"
          + (f" (files changed in the checkout at the start, by work in progress: {', '.join(dirty)})" if dirty else "")
-         + f"; {R['date']}; regenerate with `cd {ROOT} && .venv/bin/{R['command']}` ({R['elapsed_s']:.0f} s). "
+         + f"; {R['date']}; regenerate with `.venv/bin/{R['command']}` ({R['elapsed_s']:.0f} s). "
          f"Raw numbers: reports/speed.json.", "",
          f"Machine: {m['nproc']} cores ({m['cpu_model'] or 'unknown CPU'}), {m['memory']}, {m['platform']}, "
          f"Python {m['python']}. Load average (1, 5, 15 min) at the start "

@@ -41,8 +41,10 @@ def opencv_mono(files, win):
 
 
 def main(argv=None) -> int:
+    from runecal.testing import data_dir
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="/work/shared/data/opencv-stereo-chessboard")
+    ap.add_argument("--data", default=str(data_dir() / "opencv-stereo-chessboard"))
     ap.add_argument("--out", default="reports")
     a = ap.parse_args(argv)
     import cv2

@@ -26,8 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from runecal.testing import data_dir
+
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "mrcal-tour-real-board" / "opencv8-0.cameramodel"
+DATA = data_dir() / "mrcal-tour-real-board" / "opencv8-0.cameramodel"
 
 
 def main(argv=None) -> int:

@@ -18,8 +18,8 @@ comparable scenes with ``Look.preset('photo')``, side by side:
 - 8x8 blocking: mean |jump| across block boundaries / mean |jump| inside blocks, on smooth
   parts (|jump| < 8 levels), averaged over both directions; 1.0 = no blocking.
 
-Real data: ``/work/shared/data/opencv-stereo-chessboard/*.jpg`` (26 640x480 grey JPEGs of a
-printed 9x6 chessboard) and ``/work/shared/data/cctag-real-photos/*.png`` (two 1920x1440
+Real data: ``../shared/data/opencv-stereo-chessboard/*.jpg`` (26 640x480 grey JPEGs of a
+printed 9x6 chessboard) and ``../shared/data/cctag-real-photos/*.png`` (two 1920x1440
 photos of printed CCTag rings). Renders: the shipped chessboard (9x6, 25 mm) through a
 640x480 camera like OpenCV's sample one (fx 536), and the shipped RUNE-129 A4 board through a
 1920x1440 camera and the builtin 'mild' 1280x960 camera. Sweeps around the preset (one field at
@@ -52,9 +52,10 @@ from runecal.render import Look, effects, render_view, sample_poses  # noqa: E40
 from runecal.render.look import LOOKS  # noqa: E402
 from runecal.render.scene import render_linear  # noqa: E402
 from runecal.targets.model import read_target  # noqa: E402
+from runecal.testing import data_dir  # noqa: E402
 
 SEED = 18
-DATA = Path("/work/shared/data")
+DATA = data_dir()
 CHESS_GLOB = str(DATA / "opencv-stereo-chessboard" / "*.jpg")
 CCTAG_GLOB = str(DATA / "cctag-real-photos" / "*.png")
 
@@ -397,7 +398,7 @@ def _row(label: str, s: dict, q) -> str:
 def report(o: dict) -> str:
     lk = o["look_photo"]
     L = ["# The `photo` look, measured against real photographs", "",
-         f"Regenerate: `cd /work/main && {o['command']}` ({o['elapsed_s']:.0f} s on this machine, 2 shared cores). "
+         f"Regenerate: `{o['command']}` ({o['elapsed_s']:.0f} s on this machine, 2 shared cores). "
          f"runecal {o['runecal']}, OpenCV {o['opencv']}, numpy {o['numpy']}, Python {o['python']}, seed {o['seed']}.", "",
          "Estimators (the same code on real and rendered images; `scripts/exp_photo_look.py` docstring): edge = median "
          "10-90 % rise of strong isolated edges along the gradient (px; a Gaussian PSF of sigma s gives "

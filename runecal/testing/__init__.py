@@ -15,5 +15,29 @@ Nothing here is used by the calibration itself; everything is deterministic give
 - :mod:`.metrics` -- estimate vs truth (intrinsics, plane normals, grid orderings).
 - :mod:`.experiments` -- seeded view subsets, summaries, a parallel map.
 
-Board poses that look at a point are :func:`runecal.render.look_at_pose`.
+Board poses that look at a point are :func:`runecal.render.look_at_pose`. The real photos and
+reference files some tests and experiments read are found by :func:`data_dir`.
 """
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["data_dir"]
+
+
+def data_dir() -> Path:
+    """The folder of real data (photos, reference codes, models) outside the repository.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$RUNECAL_DATA`` when that environment variable is set and not empty; otherwise the
+        folder ``shared/data`` beside the repository's checkout (``../shared/data`` from its
+        root). The folder may be absent: callers test for what they need (tests skip).
+    """
+    env = os.environ.get("RUNECAL_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2].parent / "shared" / "data"

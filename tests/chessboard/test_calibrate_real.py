@@ -8,12 +8,12 @@ same corners must land in the same place: RMS within 0.15-0.30 px, fx within 3 s
 OpenCV's (sigma_fx ~ 0.45 px; tolerance 2 px also covers the different rejection).
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-DATA = Path("/work/shared/data/opencv-stereo-chessboard")
+from runecal.testing import data_dir
+
+DATA = data_dir() / "opencv-stereo-chessboard"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="real chessboard photos not present")
 
 

@@ -1,10 +1,10 @@
 """runecal chessboard: the target file of `runecal target chessboard`, exports exact or refused, run options."""
 
-from pathlib import Path
-
 import pytest
 
-DATA = Path("/work/shared/data/opencv-stereo-chessboard")
+from runecal.testing import data_dir
+
+DATA = data_dir() / "opencv-stereo-chessboard"
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason="real chessboard photos not present")
 
 

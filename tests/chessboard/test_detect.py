@@ -1,15 +1,14 @@
 """Chessboard detection: synthetic boards with known corners, and OpenCV's real stereo sample photos."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from runecal.chessboard import (ChessboardParams, board_target, chessboard_observations, detect_chessboard,
                                 detect_chessboard_files, parse_board, parse_square)
 from runecal.errors import InputFileError
+from runecal.testing import data_dir
 
-DATA = Path("/work/shared/data/opencv-stereo-chessboard")
+DATA = data_dir() / "opencv-stereo-chessboard"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason="real chessboard photos not present")
 
 

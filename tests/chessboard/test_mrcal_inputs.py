@@ -1,17 +1,16 @@
-"""Reading a mrcal model's chessboard observations (the real tour data in ../shared/data)."""
-
-from pathlib import Path
+"""Reading a mrcal model's chessboard observations (the real tour data in runecal.testing.data_dir())."""
 
 import numpy as np
 import pytest
 
 from runecal.chessboard.mrcal_inputs import read_mrcal_board_session
 from runecal.errors import InputFileError
+from runecal.testing import data_dir
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mrcal-tour-real-board" / "opencv8-0.cameramodel"
+DATA = data_dir() / "mrcal-tour-real-board" / "opencv8-0.cameramodel"
 
 
-@pytest.mark.skipif(not DATA.exists(), reason="the shared real-data folder is not beside the checkout")
+@pytest.mark.skipif(not DATA.exists(), reason="mrcal tour real-board model not present")
 def test_reads_the_real_session():
     s = read_mrcal_board_session(DATA)
     # the data's README: 186 views of a 10 x 10 board, 18,597 corners, 0.077 m spacing, 6016 x 4016

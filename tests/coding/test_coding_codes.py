@@ -1,16 +1,15 @@
 """Codes, codebooks, ids, alignment and the original implementation's code list (sec. 2.3)."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from runecal.coding import FAMILY_NAMES, RUNE43, RUNE129, get_family
 from runecal.coding import align
 from runecal.coding.gf import poly_divmod, poly_mul
+from runecal.testing import data_dir
 
 FAMS = [RUNE43, RUNE129]
-ORIGINAL = Path("/work/shared/data/original-rune129-codes/codes.txt")
+ORIGINAL = data_dir() / "original-rune129-codes" / "codes.txt"
 
 # Paper, eq. (6): the codeword of message 9135 (digits 0,3,4,5,3 least significant first).
 PAPER_9135 = [0, 3, 0, 6, 2, 4, 6, 2, 5, 6, 1, 6, 6, 1, 5, 4, 4, 3, 4, 6, 2, 6,
@@ -152,6 +151,8 @@ def test_paper_example_9135():
 
 @pytest.fixture(scope="module")
 def original():
+    if not ORIGINAL.is_file():
+        pytest.skip(f"the original implementation's code list is not present ({ORIGINAL})")
     lines = ORIGINAL.read_text().split("\n")
     count = int(lines[0])
     rows = np.array([[int(x) for x in ln.split()] for ln in lines[1:] if ln.strip()])

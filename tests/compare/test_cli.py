@@ -1,14 +1,13 @@
 """runecal compare / chessboard from the command line: outputs and clean errors."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from runecal.camera import Camera, write_camera
 from runecal.cli import main
+from runecal.testing import data_dir
 
-DATA = Path("/work/shared/data/opencv-stereo-chessboard")
+DATA = data_dir() / "opencv-stereo-chessboard"
 
 
 def test_compare_cli(tmp_path, capsys):

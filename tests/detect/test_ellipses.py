@@ -9,8 +9,6 @@ centre by ~0.003 px; rendering and fit bias stay below ~0.01 px, so centre toler
 refinement (stage-``candidates`` centres err by 0.1-0.3 px) fails them.
 """
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -23,11 +21,12 @@ from runecal.detect.ellipses import find_ellipses, refine_ellipses
 from runecal.detect.s01_image import as_gray
 
 from runecal.render import look_at_pose
+from runecal.testing import data_dir
 from runecal.testing.images import render_dots
 
 CAM = Camera(K=np.array([[1100.0, 0, 319.5], [0, 1100.0, 239.5], [0, 0, 1]]), dist=np.zeros(5),
              size=(640, 480))
-PHOTOS = Path("/work/shared/data/cctag-real-photos")
+PHOTOS = data_dir() / "cctag-real-photos"
 
 
 def grid(nx=7, ny=5, step=12.0):
