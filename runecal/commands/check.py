@@ -68,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _inputs(args) -> tuple[str | None, dict]:
     from pathlib import Path
 
+    from ..errors import InputFileError
     from ..workflows.files import list_images
 
     def files(paths):
@@ -75,7 +76,7 @@ def _inputs(args) -> tuple[str | None, dict]:
             return list(paths)
         missing = [p for p in paths if not Path(p).exists()]
         if missing:
-            raise ValueError(f"not found: {missing[0]}")
+            raise InputFileError(f"not found: {missing[0]}")
         return list_images(list(paths))
 
     if args.rig is None:
@@ -111,13 +112,15 @@ def run(args: argparse.Namespace) -> int:
     args.jobs = resolve_jobs(args.jobs)
     from pathlib import Path
 
+    from ..errors import InputFileError
+
     for what, path in (("camera file", args.camera), ("rig file", args.rig), ("target", args.target)):
         if path is not None and not Path(path).is_file():
-            raise ValueError(f"{what} not found: {path}")
+            raise InputFileError(f"{what} not found: {path}")
     camera, inputs = _inputs(args)
     for k, v in inputs.items():
         if not v:
-            raise ValueError(f"no images found for {k}")
+            raise InputFileError(f"no images found for {k}")
 
     from ..check.core import CheckParams
     from ..workflows.check import run_check

@@ -70,7 +70,7 @@ def run(args) -> int:
     from ..detect.io import FORMAT, draw_detections, write_detections
     from ..detect.pipeline import DetectParams, iter_detect_paths, read_image
     from ..workflows.files import list_images
-    from ..errors import DetectionError
+    from ..errors import DetectionError, InputFileError
     from ..fileio import OutputSet, check_outputs, check_replaceable, input_files
     from ..imageio import set_max_pixels
     from ..targets import read_target
@@ -84,11 +84,11 @@ def run(args) -> int:
     set_max_pixels(args.max_pixels)
     target = read_target(args.target)
     if target.kind != "rune" or not target.tags:
-        raise ValueError(f"{args.target} is not a RUNE target (kind {target.kind!r})")
+        raise InputFileError(f"{args.target} is not a RUNE target (kind {target.kind!r})")
     camera = read_camera(args.camera) if args.camera else None
     files = list_images(args.images)
     if not files:
-        raise ValueError("no image files found in " + " ".join(args.images))
+        raise InputFileError("no image files found in " + " ".join(args.images))
     overlays = {f: Path(args.draw) / (Path(f).stem + ".detect.png") for f in files} if args.draw else {}
     check_outputs([args.output, *overlays.values()], input_files([args.target, args.camera, *files]))
     check_replaceable(args.output, [FORMAT], args.force, what="detections file")

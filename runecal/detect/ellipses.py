@@ -71,9 +71,9 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
         Rows that passed the sub-pixel filters.
     """
     if not isinstance(ellipses, Ellipses):
-        raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+        raise TypeError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
     if not isinstance(params, EllipseParams):
-        raise ValueError(f"params must be an EllipseParams, got {type(params).__name__}")
+        raise TypeError(f"params must be an EllipseParams, got {type(params).__name__}")
     gray = gray_native(image, params.max_image_pixels)
     n = len(ellipses)
     if n == 0:
@@ -115,10 +115,12 @@ def find_ellipses(image, params: EllipseParams = EllipseParams()) -> Ellipses:
     Raises
     ------
     ValueError
-        If ``image`` is not an image array or ``params`` not an :class:`EllipseParams`.
+        If ``image`` is not an image array.
+    TypeError
+        If ``params`` is not an :class:`EllipseParams`.
     """
     if not isinstance(params, EllipseParams):
-        raise ValueError(f"params must be an EllipseParams, got {type(params).__name__}")
+        raise TypeError(f"params must be an EllipseParams, got {type(params).__name__}")
     gray = gray_native(image, params.max_image_pixels)
     if gray.size == 0:
         return Ellipses.empty("empty image")

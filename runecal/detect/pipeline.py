@@ -321,6 +321,8 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     ------
     ValueError
         For a target that is not a RUNE target, a non-positive focal, or a non-array image.
+    TypeError
+        For ``ellipses`` that are not an :class:`Ellipses`.
     """
     t_all = _clock()
     c_all = time.process_time()
@@ -354,7 +356,7 @@ def detect_image(image: np.ndarray, target, camera: Camera | None = None, focal:
     except ValueError as e:  # too large, bad dtype: this image is unusable, the batch goes on
         return done(reason=str(e), skipped=True)
     if ellipses is not None and not isinstance(ellipses, Ellipses):
-        raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+        raise TypeError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
     try:
         image, ell = _linear_ellipses(image, params, ellipses, record)
     except ValueError as e:

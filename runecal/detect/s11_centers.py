@@ -221,9 +221,9 @@ def correct_centers(ellipses: Ellipses, camera: Camera, pose) -> np.ndarray:
         (``xy_ellipse``). NaN where a conic was invalid.
     """
     if not isinstance(ellipses, Ellipses):
-        raise ValueError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
+        raise TypeError(f"ellipses must be an Ellipses, got {type(ellipses).__name__}")
     if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a runecal Camera, got {type(camera).__name__}")
+        raise TypeError(f"camera must be a runecal Camera, got {type(camera).__name__}")
     R = pose_rotation(pose)
     if len(ellipses) == 0:
         return np.zeros((0, 2))

@@ -134,7 +134,7 @@ def relocalize(image, camera: Camera, approx_xy: np.ndarray, approx_radius_px: n
     from scipy.spatial import cKDTree
 
     if not isinstance(camera, Camera):
-        raise ValueError(f"camera must be a runecal Camera, got {type(camera).__name__}")
+        raise TypeError(f"camera must be a runecal Camera, got {type(camera).__name__}")
     approx_xy = np.asarray(approx_xy, float).reshape(-1, 2)
     rad = np.broadcast_to(np.asarray(approx_radius_px, float).ravel(), (len(approx_xy),)) \
         if np.size(approx_radius_px) in (1, len(approx_xy)) else None

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..chessboard import (ChessboardDetection, ChessboardParams, board_target, chessboard_observations,
                           detect_chessboard_files)
-from ..errors import CalibrationError, DetectionError
+from ..errors import CalibrationError, DetectionError, InputFileError
 from ..observations import Observations, WeightSummary
 
 __all__ = ["ChessboardRun", "ChessboardStereoRun", "run_chessboard", "run_chessboard_stereo", "detections_summary",
@@ -129,7 +129,7 @@ def _list(inputs: Sequence[str]) -> list[str]:
 
     files = list_images(list(inputs))
     if not files:
-        raise ValueError("no images found in " + ", ".join(map(str, inputs)))
+        raise InputFileError("no images found in " + ", ".join(map(str, inputs)))
     return files
 
 
@@ -257,6 +257,8 @@ def run_chessboard(inputs: Sequence[str], board: str | None, square: str | None,
 
     Raises
     ------
+    InputFileError
+        If a path does not exist or the inputs hold no images.
     DetectionError
         If no image shows the board.
     CalibrationError
@@ -355,6 +357,9 @@ def run_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str 
 
     Raises
     ------
+    InputFileError
+        If a path does not exist, a camera holds no images, no left/right pairs are found, or a
+        camera file is for another image size.
     CalibrationError
         If the rig solve fails.
     ValueError
@@ -378,7 +383,7 @@ def run_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str 
     target = chessboard_target(board, square, target)
     pairs, unpaired = pair_paths(_list(left), _list(right))
     if not pairs:
-        raise ValueError("no left/right image pairs (pair by file name or give equally many images per camera)")
+        raise InputFileError("no left/right image pairs (pair by file name or give equally many images per camera)")
     lf, rf = [p[0] for p in pairs], [p[1] for p in pairs]
     given = None
     if isinstance(fix_intrinsics, (tuple, list)):
@@ -398,8 +403,8 @@ def run_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str 
         cam_l, cam_r = given
         for side, cam, d in (("left", cam_l, dl), ("right", cam_r, dr)):
             if tuple(cam.size) != tuple(d[0].image_size):
-                raise ValueError(f"the {side} camera file is for {cam.size[0]}x{cam.size[1]} images, the {side} "
-                                 f"images are {d[0].image_size[0]}x{d[0].image_size[1]}")
+                raise InputFileError(f"the {side} camera file is for {cam.size[0]}x{cam.size[1]} images, the {side} "
+                                     f"images are {d[0].image_size[0]}x{d[0].image_size[1]}")
     fixed = bool(fix_intrinsics) or given is not None
     # rig observations over all pairs (a camera that missed the board keeps an empty view)
     obs_l = chessboard_observations(dl)

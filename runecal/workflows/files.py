@@ -6,6 +6,8 @@ import os
 from pathlib import Path
 from typing import Sequence
 
+from ..errors import InputFileError
+
 __all__ = ["IMAGE_EXTENSIONS", "list_images"]
 
 #: File extensions taken from a folder (case-insensitive).
@@ -17,7 +19,7 @@ def list_images(paths: Sequence[str | os.PathLike]) -> list[str]:
 
     Raises
     ------
-    ValueError
+    InputFileError
         If a path does not exist.
     """
     out: list[str] = []
@@ -29,5 +31,5 @@ def list_images(paths: Sequence[str | os.PathLike]) -> list[str]:
         elif p.exists():
             out.append(str(p))
         else:
-            raise ValueError(f"no such image file or folder: {p}")
+            raise InputFileError(f"no such image file or folder: {p}")
     return out

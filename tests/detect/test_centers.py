@@ -119,13 +119,13 @@ def test_relocalize_and_correct_misuse_and_empty():
     img = np.full((100, 100), 200, np.uint8)
     xy, xy_e, res, ok = relocalize(img, PINHOLE, np.array([[50.0, 50.0]]), 5.0, np.zeros(6))
     assert not ok.any() and np.isnan(xy).all()
-    with pytest.raises(ValueError):
+    with pytest.raises(TypeError):
         relocalize(img, "camera", np.zeros((1, 2)), 5.0, np.zeros(6))
     with pytest.raises(ValueError):
         relocalize(img, PINHOLE, np.zeros((3, 2)), np.ones(2), np.zeros(6))
     with pytest.raises(ValueError):
         correct_centers(Ellipses.empty(), PINHOLE, np.zeros(5))
-    with pytest.raises(ValueError):
+    with pytest.raises(TypeError):
         correct_centers("ellipses", PINHOLE, np.zeros(6))
     assert correct_centers(Ellipses.empty(), PINHOLE, np.zeros(6)).shape == (0, 2)
     # a plane through the optical centre has its vanishing line through the conic's pole ...

@@ -150,7 +150,7 @@ def test_nothing_there_is_falsy_with_reason():
     assert find_ellipses(np.zeros((0, 10, 3), np.uint8)).reason
 
 
-def test_corrupt_and_misuse_raise_value_error(dot_image):
+def test_corrupt_input_raises_value_error_and_wrong_types_type_error(dot_image):
     for bad in [None, "image.png", [[1, 2], [3, 4]], np.zeros((4, 4, 2), np.uint8),
                 np.zeros((2, 3, 4, 5), np.uint8), np.array([["a"]], dtype=object), np.zeros(10)]:
         with pytest.raises(ValueError):
@@ -161,9 +161,9 @@ def test_corrupt_and_misuse_raise_value_error(dot_image):
     huge = np.broadcast_to(np.uint8(200), (40000, 40000))  # no memory behind it
     with pytest.raises(ValueError, match="max_image_pixels"):
         find_ellipses(huge)
-    with pytest.raises(ValueError):
+    with pytest.raises(TypeError):
         find_ellipses(dot_image, params={"refine": False})
-    with pytest.raises(ValueError):
+    with pytest.raises(TypeError):
         refine_ellipses(dot_image, "not ellipses")
     for kw in [dict(polarity="grey"), dict(block_size_px=60), dict(min_axis_px=0),
                dict(min_axis_ratio=1.5), dict(band_px=0.5), dict(max_gradient_angle_deg=120)]:

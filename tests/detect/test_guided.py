@@ -91,7 +91,7 @@ def test_redetect_from_stored_ellipses_equals_full_detection(camera, board):
     assert [(d.tag_index, len(d)) for d in again.tags] == [(d.tag_index, len(d)) for d in full.tags]
     assert np.array_equal(again.board.point_index, full.board.point_index)
     assert np.allclose(again.board.xy, full.board.xy, atol=1e-9)
-    with pytest.raises(ValueError, match="Ellipses"):
+    with pytest.raises(TypeError, match="Ellipses"):
         detect_image(img, board, camera=camera, ellipses=np.zeros((3, 3)))
 
 

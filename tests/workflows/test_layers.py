@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from runecal.errors import InputFileError
 from runecal.workflows.files import IMAGE_EXTENSIONS, list_images
 
 
@@ -20,7 +21,7 @@ def test_list_images_expands_folders_sorted_by_extension(tmp_path):
     extra = tmp_path / "sub" / "d.png"
     assert list_images([tmp_path, extra]) == [str(tmp_path / n) for n in ("a.JPG", "b.png", "c.tiff")] + [str(extra)]
     assert ".png" in IMAGE_EXTENSIONS and ".txt" not in IMAGE_EXTENSIONS
-    with pytest.raises(ValueError, match="no such image file or folder"):
+    with pytest.raises(InputFileError, match="no such image file or folder"):
         list_images([tmp_path / "missing"])
 
 
@@ -63,3 +64,19 @@ def test_runs_are_frozen_records(module, name):
     assert dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen
     fields = {f.name for f in dataclasses.fields(cls)}
     assert {"summary", "notes", "written"} <= fields
+
+
+def test_inputs_without_images_are_an_input_file_error(tmp_path):
+    """A folder without images is the same bad input to every workflow: InputFileError."""
+    from runecal.workflows.chessboard import run_chessboard, run_chessboard_stereo
+    from runecal.workflows.mono import run_mono
+
+    target = Path(__file__).resolve().parents[2] / "targets" / "rune129_a4.json"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputFileError, match="no images found"):
+        run_chessboard([str(empty)], "9x6", "25", str(tmp_path / "c.yaml"))
+    with pytest.raises(InputFileError, match="no images found"):
+        run_chessboard_stereo([str(empty)], [str(empty)], "9x6", "25", str(tmp_path / "rig.yaml"))
+    with pytest.raises(InputFileError, match="no images found"):
+        run_mono([str(empty)], str(target), str(tmp_path / "m.yaml"), progress=False)
