@@ -22,6 +22,7 @@ from .errors import CameraFileError
 __all__ = [
     "Camera",
     "LENS_MODELS",
+    "distortion_coefficients_12",
     "distort_normalized",
     "undistort_normalized",
     "Rt_from_rt",
@@ -42,8 +43,23 @@ __all__ = [
 LENS_MODELS = {"pinhole": 0, "opencv4": 4, "opencv5": 5, "opencv8": 8, "opencv12": 12}
 
 
-def _full_dist(dist: np.ndarray) -> np.ndarray:
-    """Pad OpenCV distortion coefficients to 12 (zeros where absent)."""
+def distortion_coefficients_12(dist) -> np.ndarray:
+    """The full 12-term OpenCV distortion vector of any lens model.
+
+    The compiled kernels and the numpy reference of the lens model take all twelve
+    coefficients ``k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4``; a shorter model's absent terms are 0.
+
+    Parameters
+    ----------
+    dist : (D,) array_like of float
+        OpenCV distortion coefficients, D <= 12 (``Camera.dist``), any shape with D elements.
+
+    Returns
+    -------
+    (12,) float64 ndarray, C-contiguous
+        A new array: ``dist`` followed by zeros.
+    """
+    dist = np.asarray(dist, float).ravel()
     d = np.zeros(12)
     d[: len(dist)] = dist
     return d
@@ -69,7 +85,7 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray, jacobian: bool = False)
         ``J[n, i, j] = d xy_d[n, i] / d xy[n, j]``.
     """
     xy = np.asarray(xy, dtype=float)
-    d12 = _full_dist(np.asarray(dist, float).ravel())
+    d12 = distortion_coefficients_12(dist)
     fn = _distort_lib() if xy.shape[-1:] == (2,) else None
     if fn is not None:
         # compiled, the same formulas in the same order (tests/test_camera.py: equal to numpy);
@@ -177,7 +193,7 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 2
         flat = np.ascontiguousarray(xy_d.reshape(-1, 2))
         guess = flat if x0 is None else \
             np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), xy_d.shape).reshape(-1, 2))
-        d12 = np.ascontiguousarray(_full_dist(dist))
+        d12 = distortion_coefficients_12(dist)
         out = np.empty_like(flat)
         fn(len(flat), flat.ctypes.data_as(dp), guess.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(iterations),
            float(tol), out.ctypes.data_as(dp))

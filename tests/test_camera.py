@@ -188,7 +188,7 @@ def test_compiled_distort_matches_numpy():
             x = rng.uniform(-0.8, 0.8, (3, 500, 2))
             x[0, :3] = np.nan
             got, J = C.distort_normalized(x, d, jacobian=True)
-            ref, Jr = C._distort_numpy(x, C._full_dist(d), True)
+            ref, Jr = C._distort_numpy(x, C.distortion_coefficients_12(d), True)
             # the same formulas in the same order, no FMA contraction: bit-identical
             assert got.shape == x.shape and J.shape == (3, 500, 2, 2)
             assert np.array_equal(got, ref, equal_nan=True) and np.array_equal(J, Jr, equal_nan=True)

@@ -34,8 +34,8 @@ these pieces after detection, is :mod:`runecal.loop`.
 """
 
 from .io import read_detections, write_detections
-from .pipeline import BoardObservation, DetectParams, ImageDetections, detect_image, detect_paths
-from .s05_focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies
+from .pipeline import BoardObservation, DetectParams, ImageDetections, detect_image, detect_paths, redetect_paths
+from .s05_focal import FocalEstimate, FocalParams, estimate_focal, focal_from_homographies, pinhole_camera
 from .s06_planes import dot_planes
 from .s07_rings import RingParams, find_rings
 from .s08_decode_verify import TagDetection, TagParams
@@ -43,6 +43,6 @@ from .s08_decode_verify import TagDetection, TagParams
 __all__ = [
     "BoardObservation", "DetectParams", "FocalEstimate", "FocalParams", "ImageDetections",
     "RingParams", "TagDetection", "TagParams", "detect_image", "detect_paths", "dot_planes",
-    "estimate_focal", "find_rings", "focal_from_homographies", "read_detections",
-    "write_detections",
+    "estimate_focal", "find_rings", "focal_from_homographies", "pinhole_camera", "read_detections",
+    "redetect_paths", "write_detections",
 ]

@@ -557,10 +557,10 @@ def slot_in_image(camera: Camera):
     w, h = camera.size
     fn = _in_image_lib()
     if fn is not None and len(camera.dist) <= 12:
-        from ..camera import _full_dist
+        from ..camera import distortion_coefficients_12
 
         K = np.ascontiguousarray(camera.K, float)
-        d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
+        d12 = distortion_coefficients_12(camera.dist)
         kp, dp = K.ctypes.data, d12.ctypes.data
 
         def in_image_native(x, H, t, dot_r):

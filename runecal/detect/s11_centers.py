@@ -257,12 +257,12 @@ def _correct_centers_native(fn, conic: np.ndarray, camera: Camera, n_cam: np.nda
     ``with_conics``, the undistorted conics ``(N, 3, 3)`` too."""
     import ctypes
 
-    from ..camera import _full_dist
+    from ..camera import distortion_coefficients_12
 
     dp = ctypes.POINTER(ctypes.c_double)
     center, axes, angle = (np.ascontiguousarray(a, float) for a in ellipse_from_conic(conic))
     K = np.ascontiguousarray(camera.K, float)
-    d12 = np.ascontiguousarray(_full_dist(np.asarray(camera.dist, float).ravel()))
+    d12 = distortion_coefficients_12(camera.dist)
     n = np.ascontiguousarray(n_cam, float)
     out = np.empty((len(center), 2))
     Cu = np.empty((len(center), 3, 3)) if with_conics else None

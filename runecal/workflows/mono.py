@@ -109,7 +109,7 @@ def _trial_camera(focal: float, size, kappa: float):
     """The detector's camera-less pinhole guess with a radial k1 of ``kappa`` half-width units."""
     from dataclasses import replace
 
-    from ..detect.s05_focal import pinhole_camera
+    from ..detect import pinhole_camera
 
     return replace(pinhole_camera(focal, size), dist=np.array([kappa * (focal / (size[0] / 2.0)) ** 2, 0, 0, 0, 0]),
                    name=f"lens scan k1 = {kappa:+.2f} (half-width units)")
@@ -136,7 +136,7 @@ def lens_scan(dets: list, target, params, focal: float | None = None, jobs: int 
     detections : list of ImageDetections (the input list, updated)
     n_tried, n_found : int
     """
-    from ..detect.pipeline import redetect_paths
+    from ..detect import redetect_paths
 
     counts = np.bincount(np.asarray(target.dot_tag, int), minlength=len(target.tags)) if len(target.tags) else [0]
     per_tag = int(np.min(counts))
@@ -206,8 +206,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     """
     from dataclasses import replace
 
-    from ..detect import DetectParams, detect_paths
-    from ..detect.pipeline import redetect_paths
+    from ..detect import DetectParams, detect_paths, redetect_paths
 
     dp = DetectParams()
     fast = replace(dp, rings=replace(dp.rings, max_failures=2))
