@@ -19,6 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from ..camera import Camera
+from ..parallel import ordered_map
 from .dots import EllipseParams, Ellipses
 from .ellipses import find_ellipses
 from .response import ResponseEstimate
@@ -503,28 +504,6 @@ def _worker(args):
     return _detect_one(*args)
 
 
-def _map_detect(tasks: list, jobs: int):
-    """``_detect_one(*t)`` for each task, in order, in ``jobs`` forked worker processes when
-    ``jobs > 1`` (results yielded as they come, for a progress bar)."""
-    if int(jobs) == 1 or len(tasks) < 2:
-        yield from (_worker(t) for t in tasks)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-        # at most 2 tasks per worker in flight: results held waiting for their turn stay few,
-        # so memory does not grow with the number of images
-        ahead = 2 * int(jobs)
-        pending = [ex.submit(_worker, t) for t in tasks[:ahead]]
-        for k in range(len(tasks)):
-            r = pending.pop(0).result()
-            if k + ahead < len(tasks):
-                pending.append(ex.submit(_worker, tasks[k + ahead]))
-            yield r
-
-
 def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
                    params: DetectParams = DetectParams(), jobs: int = 1, progress: bool = False,
                    desc: str = "detect again") -> list[ImageDetections]:
@@ -543,7 +522,7 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
     tasks = [(dets[i].path, target, camera, None, params, dets[i].ellipses) for i in todo]
     bar = progress_bar(len(tasks), desc, enabled=progress)
     try:
-        for i, r in zip(todo, _map_detect(tasks, jobs)):
+        for i, r in zip(todo, ordered_map(_worker, tasks, jobs)):
             out[i] = r
             if bar is not None:
                 bar.update(1)
@@ -603,7 +582,7 @@ def iter_detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera
     files = [str(p) for p in paths]
     bar = progress_bar(len(files), desc, enabled=progress)
     try:
-        for r in _map_detect([(f, target, camera, focal, params) for f in files], jobs):
+        for r in ordered_map(_worker, [(f, target, camera, focal, params) for f in files], jobs):
             if bar is not None:
                 bar.update(1)
             yield r

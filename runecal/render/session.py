@@ -20,6 +20,7 @@ import numpy as np
 from ..camera import Camera, write_camera
 from ..errors import InputFileError
 from ..fileio import read_json, write_bytes, write_json
+from ..parallel import ordered_map
 from ..targets.model import Target, write_target
 from .look import Look, Print
 from .poses import compose_rt
@@ -103,25 +104,6 @@ def _render_one(task) -> list[tuple[np.ndarray, ViewTruth]]:
         img, truth = render_view(target, cam, rt_c, look, rng, printed=printed)
         out.append((_encode(img, look), truth))
     return out
-
-
-def _map_views(tasks: list, jobs: int):
-    """:func:`_render_one` of each task in order, in ``jobs`` forked processes when ``jobs > 1``."""
-    if int(jobs) <= 1 or len(tasks) < 2:
-        yield from (_render_one(t) for t in tasks)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
-        ahead = 2 * int(jobs)  # few finished images wait for their turn: memory stays flat
-        pending = [ex.submit(_render_one, t) for t in tasks[:ahead]]
-        for k in range(len(tasks)):
-            r = pending.pop(0).result()
-            if k + ahead < len(tasks):
-                pending.append(ex.submit(_render_one, tasks[k + ahead]))
-            yield r
 
 
 def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence[Camera], poses: np.ndarray,
@@ -211,7 +193,7 @@ def write_session(out_dir: str | Path, target: Target, camera: Camera | Sequence
     n_img = len(poses) * len(cams)
     streams = _view_streams(seed, len(poses)) if seed is not None else [rng] * len(poses)
     tasks = [(target, cams, names, rt, rt_rl, look, streams[i], printed) for i, rt in enumerate(poses)]
-    for i, rendered in enumerate(_map_views(tasks, jobs if seed is not None else 1)):
+    for i, rendered in enumerate(ordered_map(_render_one, tasks, jobs if seed is not None else 1)):
         for name, ((data, ext), truth) in zip(names, rendered):
             rel = f"view_{i:03d}{ext}" if not stereo else f"{name}/view_{i:03d}{ext}"
             write_bytes(out / rel, data)

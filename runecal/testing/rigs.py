@@ -74,6 +74,20 @@ def three_cameras() -> tuple[list[Camera], np.ndarray]:
     return [c0, c1, c2], rt
 
 
+def _pose_in_front(rng: np.random.Generator, x: float, c_board: np.ndarray, z_range: tuple[float, float],
+                   spread: float, max_tilt_deg: float) -> np.ndarray:
+    """One board pose (rt, board -> camera 0) looking at ``c_board`` from in front of ``x`` (mm).
+
+    The board's centre is at depth ``z`` (uniform in ``z_range``), ``x +- spread z`` across and
+    ``+-0.75 spread z`` down; tilted by 5 to ``max_tilt_deg`` degrees about a random in-plane
+    axis and rolled by up to 0.4 rad (the draws in that order).
+    """
+    z = rng.uniform(*z_range)
+    c = np.r_[x + rng.uniform(-spread, spread) * z, rng.uniform(-spread, spread) * 0.75 * z, z]
+    return look_at_pose(c, c_board, np.radians(rng.uniform(5, max_tilt_deg)), rng.uniform(0, 2 * np.pi),
+                        rng.uniform(-0.4, 0.4))
+
+
 def stereo_board_poses(n: int, rng: np.random.Generator, points: np.ndarray, baseline: float = 120.0,
                        z_range: tuple[float, float] = (450.0, 850.0), max_tilt_deg: float = 40.0,
                        spread: float = 0.25) -> np.ndarray:
@@ -99,13 +113,7 @@ def stereo_board_poses(n: int, rng: np.random.Generator, points: np.ndarray, bas
     rt_left_board : (n, 6) float
     """
     c_board = points.mean(axis=0)
-    out = []
-    for _ in range(n):
-        z = rng.uniform(*z_range)
-        c = np.r_[baseline / 2 + rng.uniform(-spread, spread) * z, rng.uniform(-spread, spread) * 0.75 * z, z]
-        out.append(look_at_pose(c, c_board, np.radians(rng.uniform(5, max_tilt_deg)), rng.uniform(0, 2 * np.pi),
-                                rng.uniform(-0.4, 0.4)))
-    return np.array(out)
+    return np.array([_pose_in_front(rng, baseline / 2, c_board, z_range, spread, max_tilt_deg) for _ in range(n)])
 
 
 def bridged_poses(n_per_pair: int, rng: np.random.Generator, points: np.ndarray, pitch: float = 120.0,
@@ -137,11 +145,7 @@ def bridged_poses(n_per_pair: int, rng: np.random.Generator, points: np.ndarray,
     poses, drop = [], []
     for k in range(2 * n_per_pair):
         second = k >= n_per_pair
-        z = rng.uniform(*z_range)
-        c = np.r_[pitch * (1.5 if second else 0.5) + rng.uniform(-spread, spread) * z,
-                  rng.uniform(-spread, spread) * 0.75 * z, z]
-        poses.append(look_at_pose(c, c_board, np.radians(rng.uniform(5, 40)), rng.uniform(0, 2 * np.pi),
-                                  rng.uniform(-0.4, 0.4)))
+        poses.append(_pose_in_front(rng, pitch * (1.5 if second else 0.5), c_board, z_range, spread, 40.0))
         drop.append((k, 0 if second else 2))
     return np.array(poses), drop
 
