@@ -28,29 +28,39 @@ __all__ = ["Observations", "WeightSummary", "observations_from_detections", "syn
 
 #: Evidence fields of :class:`Observations`: name -> (dtype, value when unknown).
 EVIDENCE_FIELDS = {"dot_residual_px": (float, np.nan), "tag_errors": (int, -1), "tag_erasures": (int, -1),
-                   "tag_margin": (int, -1)}
+                   "tag_margin": (int, -1), "dot_radius_px": (float, np.nan)}
 
 
 def _as_views(arrs: Iterable[Any], dtype, tail: tuple[int, ...]) -> tuple[np.ndarray, ...]:
     return tuple(np.asarray(a, dtype=dtype).reshape((-1,) + tail) for a in arrs)
 
 
+#: ``WeightSummary.n_down_weighted`` counts the points weighted under this fraction of the median.
+DOWN_WEIGHTED = 0.5
+
+
 @dataclass(frozen=True)
 class WeightSummary:
-    """How the weights of a set of observations stand (after the robust stage: its verdicts).
+    """How the weights of a set of observations stand (after the robust stage: its verdicts,
+    and the noise model's relative weights, ``CalibrationParams.view_noise``).
 
     Attributes
     ----------
     n_observations : int
     n_down_weighted : int
-        Points with ``0 < weight < 1``.
+        Points weighted under :data:`DOWN_WEIGHTED` times the median weight of the kept points
+        (measured at least twice as noisy as the typical point).
     n_rejected : int
         Points with weight 0 (left out of the solve).
+    weight_range : (float, float)
+        5th and 95th percentiles of the kept points' weights over their median (1, 1 when all
+        weigh the same).
     """
 
     n_observations: int
     n_down_weighted: int
     n_rejected: int
+    weight_range: tuple[float, float] = (1.0, 1.0)
 
     @property
     def fraction_down_weighted(self) -> float:
@@ -61,10 +71,12 @@ class WeightSummary:
         return self.n_rejected / self.n_observations if self.n_observations else 0.0
 
     def text(self) -> str:
-        """One line: ``robust stage: 12 of 5742 points rejected (0.21 %), 0 down-weighted``."""
+        """One line, e.g. ``robust stage: 12 of 5742 points rejected (0.21 %); weights 0.45-1.62 x
+        the median (5-95 %), 310 points (5.40 %) under half of it``."""
+        lo, hi = self.weight_range
         return (f"robust stage: {self.n_rejected} of {self.n_observations} points rejected "
-                f"({100 * self.fraction_rejected:.2f} %), {self.n_down_weighted} down-weighted "
-                f"({100 * self.fraction_down_weighted:.2f} %)")
+                f"({100 * self.fraction_rejected:.2f} %); weights {lo:.2f}-{hi:.2f} x the median (5-95 %), "
+                f"{self.n_down_weighted} points ({100 * self.fraction_down_weighted:.2f} %) under half of it")
 
 
 @dataclass(frozen=True)
@@ -87,8 +99,6 @@ class Observations:
         Image paths or labels.
     q_ellipse : tuple of V (N_i, 2) float, pixels, or None
         Raw ellipse centres when the detector reports them (kept for reports).
-    radius_px : tuple of V (N_i,) float, pixels, or None
-        Approximate dot radius in the image (for re-localisation windows).
     dot_residual_px : tuple of V (N_i,) float, pixels
         Detection evidence: the dot's sub-pixel ellipse-fit residual; NaN when unknown
         (chessboard corners, synthetic points).
@@ -97,6 +107,10 @@ class Observations:
         board-guided tag: dots in empty slots / sectors without a dot); -1 when unknown.
     tag_margin : tuple of V (N_i,) int
         Detection evidence: the decoder's margin of the point's tag (symbols); -1 when unknown.
+    dot_radius_px : tuple of V (N_i,) float, pixels
+        Detection evidence: the dot's apparent radius in the image (geometric mean of its
+        ellipse's semi-axes, :func:`conic_radius`); NaN when unknown. The calibration's noise
+        model (``CalibrationParams.view_noise``) reads it: small dots are measured worse.
     """
 
     point_index: tuple
@@ -105,11 +119,11 @@ class Observations:
     weight: tuple = ()
     names: tuple = ()
     q_ellipse: tuple | None = None
-    radius_px: tuple | None = None
     dot_residual_px: tuple | None = None
     tag_errors: tuple | None = None
     tag_erasures: tuple | None = None
     tag_margin: tuple | None = None
+    dot_radius_px: tuple | None = None
 
     def __post_init__(self) -> None:
         pi = _as_views(self.point_index, int, ())
@@ -135,14 +149,11 @@ class Observations:
         object.__setattr__(self, "weight", w)
         object.__setattr__(self, "names", names)
         object.__setattr__(self, "image_size", (w_, h_))
-        for name in ("q_ellipse", "radius_px"):
-            val = getattr(self, name)
-            if val is not None:
-                tail = (2,) if name == "q_ellipse" else ()
-                val = _as_views(val, float, tail)
-                if len(val) != len(pi) or any(len(a) != len(b) for a, b in zip(val, pi)):
-                    raise ValueError(f"{name} must have one entry per observation")
-                object.__setattr__(self, name, val)
+        if self.q_ellipse is not None:
+            val = _as_views(self.q_ellipse, float, (2,))
+            if len(val) != len(pi) or any(len(a) != len(b) for a, b in zip(val, pi)):
+                raise ValueError("q_ellipse must have one entry per observation")
+            object.__setattr__(self, "q_ellipse", val)
         for name, (dtype, unknown) in EVIDENCE_FIELDS.items():
             val = getattr(self, name)
             if val is None:
@@ -197,15 +208,19 @@ class Observations:
         return bool(np.isfinite(ev["dot_residual_px"]).any() or (ev["tag_errors"] >= 0).any())
 
     def weight_summary(self) -> WeightSummary:
-        """How many points are down-weighted (``0 < w < 1``) or rejected (``w = 0``)."""
+        """How many points are rejected (``w = 0``) or down-weighted, and the spread of the weights
+        (see :class:`WeightSummary`)."""
         w = np.concatenate(self.weight) if self.n_views else np.zeros(0)
-        return WeightSummary(n_observations=int(len(w)), n_down_weighted=int(np.sum((w > 0) & (w < 1))),
-                             n_rejected=int(np.sum(w == 0)))
+        kept = w[w > 0]
+        med = float(np.median(kept)) if len(kept) else 1.0
+        lo, hi = (np.percentile(kept, [5, 95]) / med) if len(kept) else (1.0, 1.0)
+        return WeightSummary(n_observations=int(len(w)), n_down_weighted=int(np.sum(kept < DOWN_WEIGHTED * med)),
+                             n_rejected=int(np.sum(w == 0)), weight_range=(float(lo), float(hi)))
 
     # -- subsets and copies -------------------------------------------------------------
     def _fields(self) -> dict[str, Any]:
         return {"point_index": self.point_index, "q": self.q, "image_size": self.image_size, "weight": self.weight,
-                "names": self.names, "q_ellipse": self.q_ellipse, "radius_px": self.radius_px,
+                "names": self.names, "q_ellipse": self.q_ellipse,
                 **{name: getattr(self, name) for name in EVIDENCE_FIELDS}}
 
     def select(self, keep: Sequence[np.ndarray], views: Sequence[int] | None = None) -> "Observations":
@@ -279,13 +294,27 @@ class Observations:
 DropTags = Callable[[list, np.ndarray, Any], list]
 
 
+def conic_radius(C) -> float:
+    """Apparent radius ``sqrt(a b)`` (pixels: the geometric mean of the semi-axes) of the ellipse
+    of the 3x3 conic matrix ``C``; NaN when ``C`` is missing or not a real ellipse."""
+    if C is None:
+        return float("nan")
+    C = np.asarray(C, float)
+    if C.shape != (3, 3):
+        return float("nan")
+    with np.errstate(all="ignore"):
+        dA = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
+        k = -np.linalg.det(C) / dA
+        return float(np.sqrt(k / np.sqrt(dA))) if dA > 0 and k > 0 else float("nan")
+
+
 def _pick_evidence(cands: list, xy_ellipse) -> tuple:
     """The evidence of the tag dot a board point came from: the candidate with the same
     ellipse centre (the detector copied it), else the first."""
     for xe, ev in cands:
         if np.array_equal(np.asarray(xe, float), np.asarray(xy_ellipse, float)):
             return ev
-    return cands[0][1] if cands else (np.nan, -1, -1, -1)
+    return cands[0][1] if cands else (np.nan, -1, -1, -1, np.nan)
 
 
 def _build(views: list, size, names: list) -> Observations:
@@ -295,7 +324,7 @@ def _build(views: list, size, names: list) -> Observations:
         f["point_index"].append(np.array(keys, int))
         f["q"].append(np.array(xy, float).reshape(-1, 2))
         f["q_ellipse"].append(np.array(xe, float).reshape(-1, 2))
-        ev = np.array(ev, float).reshape(-1, 4)
+        ev = np.array(ev, float).reshape(-1, len(EVIDENCE_FIELDS))
         for j, (name, (dtype, _)) in enumerate(EVIDENCE_FIELDS.items()):
             f[name].append(ev[:, j].astype(dtype))
     return Observations(image_size=size, names=tuple(names), **{k: tuple(v) for k, v in f.items()})
@@ -352,7 +381,8 @@ def _from_document(d: Mapping[str, Any], target, min_margin: float | None, drop_
             for dot, k in zip(tag.get("dots", []), ks):
                 if k is not None:
                     cands.setdefault(k, []).append((dot.get("xy_ellipse", dot["xy"]),
-                                                    (float(dot.get("residual", np.nan)),) + ev))
+                                                    (float(dot.get("residual", np.nan)),) + ev
+                                                    + (conic_radius(dot.get("conic")),)))
         seen: dict[int, tuple] = {}
         board = im.get("board") if min_margin is None else None
         if board and board.get("point_index") is not None:
@@ -394,7 +424,7 @@ def _from_images(dets: Sequence, target, drop_tags: DropTags | None,
             if not keep_empty:
                 notes.append(f"{d.path}: no target found ({d.reason or 'no dots'})")
                 continue
-            views.append(([], np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 4))))
+            views.append(([], np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, len(EVIDENCE_FIELDS)))))
             names.append(d.path)
             if not d.skipped and tuple(d.size) != (0, 0):
                 sizes.add(tuple(int(v) for v in d.size))
@@ -411,8 +441,9 @@ def _from_images(dets: Sequence, target, drop_tags: DropTags | None,
         cands: dict[int, list] = {}
         for t in getattr(d, "tags", ()):  # detections without tags: evidence unknown
             ev = (int(t.errors), int(t.erasures), int(t.margin))
-            for k, xe, r in zip(np.asarray(t.dot_index, int), np.asarray(t.xy_ellipse, float), np.asarray(t.residual)):
-                cands.setdefault(int(k), []).append((xe, (float(r),) + ev))
+            for k, xe, r, C in zip(np.asarray(t.dot_index, int), np.asarray(t.xy_ellipse, float),
+                                   np.asarray(t.residual), np.asarray(t.conic, float)):
+                cands.setdefault(int(k), []).append((xe, (float(r),) + ev + (conic_radius(C),)))
         idx = np.asarray(b.point_index)[ok]
         _, first = np.unique(idx, return_index=True)
         xe = np.asarray(getattr(b, "xy_ellipse", b.xy))[ok][first]

@@ -73,9 +73,12 @@ def main(argv=None) -> int:
         name, _, k = spec.partition("@")
         k_sigma = float(k) if k else 4.0
         t0 = time.perf_counter()
+        # an explicit k-sigma keeps every corner at mrcal's own weights, as mrcal solves them (no
+        # noise model); the default rejection runs with runecal's noise model
         r = calibrate(s.observations, s.points, CalibrationParams(model="opencv8", deformation=name, max_iterations=0,
                                                                   k_sigma=k_sigma, view_k_sigma=max(2.5, k_sigma),
-                                                                  max_view_outlier_fraction=0.9 if k else 0.3),
+                                                                  max_view_outlier_fraction=0.9 if k else 0.3,
+                                                                  view_noise=not k),
                       sheet_size=s.grid_extent_mm, seed=(s.intrinsics, rt))
         dt = time.perf_counter() - t0
         m_ours = r.mrcal_model
@@ -83,7 +86,7 @@ def main(argv=None) -> int:
                                                   distance=None)
         d = difflen.reshape(gh, gw)[cells]
         fit = r.deformation
-        row = {"model": name, "k_sigma": k_sigma, "chosen": fit.model.name if fit else "none", "time_s": dt,
+        row = {"model": name, "k_sigma": k_sigma, "weights": "mrcal's" if k else "noise model", "chosen": fit.model.name if fit else "none", "time_s": dt,
                "rms_per_coordinate_px": r.rms_per_coordinate_px, "rejected": len(r.rejected_points),
                "views_used": int(np.isfinite(r.rt_cam_board[:, 0]).sum()),
                "intrinsics": r.camera.K[[0, 1, 0, 1], [0, 1, 2, 2]].tolist(),
@@ -108,19 +111,21 @@ def main(argv=None) -> int:
              f"Regenerate: `.venv/bin/python {cmd}` ({elapsed / 60:.1f} min here). Data: "
              "`../shared/data/mrcal-tour-real-board/opencv8-0.cameramodel` (186 real views, 18,597 corners, "
              "6016x4016, opencv8). runecal starts from mrcal's solution and solves the same corners with its own "
-             "rejection and target model; see the script's docstring.", "",
+             "rejection and target model; see the script's docstring. Weights: \"mrcal's\" = the corners' weights from "
+             "the .cameramodel, as mrcal solved them; \"noise model\" = runecal's default "
+             "(CalibrationParams.view_noise: each view weighted by its own residual level).", "",
              f"mrcal: fx fy cx cy = {', '.join(f'{v:.2f}' for v in ref['intrinsics'])}; board warp "
              f"{ref['warp_mm'][0]:+.3f} / {ref['warp_mm'][1]:+.3f} mm (= c20 {ref['c20_mm']:+.3f}, c02 "
              f"{ref['c02_mm']:+.3f} mm in runecal's terms); its projection uncertainty (worst direction, median over "
              f"the observed area) {ref['uncertainty_median_px']:.3f} px.", "",
-             "| runecal model | k-sigma | chosen | RMS/coord px | rejected corners | c20 mm | c02 mm | x/y scale ppm | "
+             "| runecal model | k-sigma | weights | chosen | RMS/coord px | rejected corners | c20 mm | c02 mm | x/y scale ppm | "
              "projection diff to mrcal: RMS / median px | median diff / mrcal's uncertainty |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c20 = "-" if "c20_mm" not in r else f"{r['c20_mm']:+.3f} +- {r['c20_sigma_mm'] or 0:.3f}"
         c02 = "-" if "c02_mm" not in r else f"{r['c02_mm']:+.3f} +- {r['c02_sigma_mm'] or 0:.3f}"
         sc = "-" if "scale_ratio_ppm" not in r or r["chosen"] in ("bow",) else f"{r['scale_ratio_ppm']:+.0f}"
-        lines.append(f"| {r['model']} | {r['k_sigma']:g} | {r['chosen']} | {r['rms_per_coordinate_px']:.4f} | {r['rejected']} | {c20} | "
+        lines.append(f"| {r['model']} | {r['k_sigma']:g} | {r['weights']} | {r['chosen']} | {r['rms_per_coordinate_px']:.4f} | {r['rejected']} | {c20} | "
                      f"{c02} | {sc} | {r['diff_rms_px']:.3f} / {r['diff_median_px']:.3f} | "
                      f"{r['diff_over_uncertainty_median']:.2f} |")
     lines.append("")

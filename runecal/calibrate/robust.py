@@ -61,6 +61,14 @@ def robust_sigma(r: np.ndarray, min_sigma_px: float = 0.0) -> float:
     return float(max(1.4826 * mad, min_sigma_px))
 
 
+def _kept(residuals: np.ndarray, weight: np.ndarray, limit: float, min_outlier_px: float) -> np.ndarray:
+    """Dots whose weighted 2-D residual is within ``limit``, or whose residual in pixels is
+    below ``min_outlier_px`` (a floor in pixels: a weight never makes a small residual an outlier)."""
+    e = np.linalg.norm(residuals, axis=1)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(e) & ((e * weight <= limit) | (e <= min_outlier_px))
+
+
 def classify_observations(residuals: list[np.ndarray], weight: list[np.ndarray], view_active: np.ndarray,
                           inlier_prev: list[np.ndarray], k_sigma: float, view_k_sigma: float,
                           max_view_outlier_fraction: float, min_points_per_view: int,
@@ -108,8 +116,7 @@ def classify_observations(residuals: list[np.ndarray], weight: list[np.ndarray],
     view_rms = []
     for v in range(V):
         if view_active[v] and len(residuals[v]):
-            e = np.linalg.norm(residuals[v], axis=1) * weight[v]
-            m = np.isfinite(e) & (e <= max(k_sigma * sigma, min_outlier_px))
+            m = _kept(residuals[v], weight[v], k_sigma * sigma, min_outlier_px)
             if m.any():
                 view_rms.append(float(np.sqrt(np.mean((residuals[v][m] * weight[v][m, None]) ** 2))))
     typical = float(np.median(view_rms)) if view_rms else sigma
@@ -119,8 +126,7 @@ def classify_observations(residuals: list[np.ndarray], weight: list[np.ndarray],
         if not view_active[v]:
             inlier.append(np.zeros(n, bool))
             continue
-        e = np.linalg.norm(residuals[v], axis=1) * weight[v]
-        m = np.isfinite(e) & (e <= max(k_sigma * sigma, min_outlier_px))
+        m = _kept(residuals[v], weight[v], k_sigma * sigma, min_outlier_px)
         inlier.append(m)
         frac_out = 1.0 - m.mean() if n else 1.0
         rms = float(np.sqrt(np.mean((residuals[v][m] * weight[v][m, None]) ** 2))) if m.any() else np.inf

@@ -21,6 +21,7 @@ Symbols: ``V`` views, ``P`` target points, ``N_i`` observations of view i, ``I``
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -109,6 +110,15 @@ class CalibrationParams:
         fraction (and keeps 90 % of the dots); otherwise the first solve on the detector's
         bias-corrected centres is the result. The loop lowers it by ~40 % where its model fits
         the pixels (linear images); on demosaiced JPEGs it gains under 1 %.
+    view_noise : bool
+        Weigh each view by its own centre noise (default): a view of small or blurred dots
+        measures its centres several times worse than a close, sharp one (on demosaiced JPEGs
+        0.01 to 0.1 px), and least squares with equal weights lets the noisy views set the
+        lens. After each robust solve every view's noise ``s_v`` is estimated from its inlier
+        residuals (robust, corrected for its pose's 6 unknowns, shrunk towards the pooled
+        level by :data:`VIEW_NOISE_PRIOR` coordinates) and its dots weighted by
+        ``s_pool / s_v``; the rejection threshold then follows each view's own noise. False:
+        every dot weighs the same (as OpenCV and mrcal do).
     measured_scale : float or None
         Printed length / designed length of the target's scale bar (along the sheet's x), as
         measured by the user: scales the whole target (the x/y ratio is estimated from the
@@ -135,6 +145,7 @@ class CalibrationParams:
     deformation: str = "auto"
     measured_scale: float | None = None
     loop_min_gain: float = 0.05
+    view_noise: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in LENS_MODEL_CHOICES:
@@ -337,6 +348,97 @@ def _robust_solve(obs: Observations, points: np.ndarray, st: _State, params: Cal
     return st
 
 
+#: Coordinates of pooled noise level that shrink each view's own estimate (``view_noise``).
+VIEW_NOISE_PRIOR = 40.0
+#: Range of the relative view weights ``s_pool / s_v`` (``view_noise``).
+VIEW_WEIGHT_RANGE = (0.05, 20.0)
+
+
+#: Largest number of dot-size classes of the noise model (``view_noise``), and the fewest
+#: residual coordinates a class holds.
+NOISE_SIZE_CLASSES = 8
+NOISE_MIN_CLASS_COORDS = 400
+
+
+def _robust_scale(x: np.ndarray) -> float:
+    return float(1.4826 * np.median(np.abs(x))) if len(x) else float("nan")
+
+
+def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier: list,
+                        active: np.ndarray) -> tuple[Observations, np.ndarray]:
+    """``obs`` weighted by a noise model of the ``inlier`` residuals of the ``active`` views
+    (see ``view_noise``).
+
+    The centre noise of dot ``i`` of view ``v`` is modelled as ``g(r_i) h_v``: ``g`` a step
+    function of the dot's apparent radius ``r_i`` (pixels; up to :data:`NOISE_SIZE_CLASSES`
+    classes at quantiles of the radii, each with at least :data:`NOISE_MIN_CLASS_COORDS`
+    residual coordinates; one class when the radii are unknown), ``h_v`` a factor per view
+    (blur, motion, exposure), shrunk towards 1 by :data:`VIEW_NOISE_PRIOR` coordinates. Both
+    are robust scales (1.4826 x median absolute residual), fitted alternately. Each dot is
+    weighted by ``base * s / (g h)``, ``s`` the pooled level, clipped to
+    :data:`VIEW_WEIGHT_RANGE`. Returns the weighted observations and the (V,) view factors.
+    """
+    V = obs.n_views
+    act = [v for v in range(V) if active[v] and inlier[v].sum() >= 4]
+    if len(act) < 2:
+        return obs, np.ones(V)
+    rad = obs.dot_radius_px
+    res = {v: (residuals[v] * base[v][:, None])[inlier[v]] for v in act}
+    r_all = np.concatenate([rad[v][inlier[v]] for v in act])
+    n_coord = 2 * len(r_all)
+    n_cls = int(np.clip(n_coord // NOISE_MIN_CLASS_COORDS, 1, NOISE_SIZE_CLASSES))
+    known = np.isfinite(r_all)
+    edges = (np.quantile(r_all[known], np.linspace(0, 1, n_cls + 1)[1:-1]) if known.mean() > 0.9 and n_cls > 1
+             else np.zeros(0))
+
+    def cls(r):
+        return np.searchsorted(edges, np.where(np.isfinite(r), r, np.nanmedian(r_all) if known.any() else 0.0))
+
+    c = {v: cls(rad[v]) for v in range(V)}
+    h = np.ones(V)
+    g = np.ones(len(edges) + 1)
+    for _ in range(3):
+        for b in range(len(g)):
+            x = np.concatenate([(res[v] / h[v])[c[v][inlier[v]] == b].ravel() for v in act])
+            g[b] = _robust_scale(x) if len(x) >= 20 else np.nan
+        g = np.where(np.isfinite(g) & (g > 0), g, np.nanmedian(g) if np.isfinite(g).any() else 1.0)
+        for v in act:
+            x = (res[v] / g[c[v][inlier[v]]][:, None]).ravel()
+            n = len(x)
+            s = _robust_scale(x) * np.sqrt(n / max(n - 6, 1))
+            h[v] = np.sqrt((n * s * s + VIEW_NOISE_PRIOR) / (n + VIEW_NOISE_PRIOR)) if np.isfinite(s) and s > 0 else 1.0
+    sig = {v: g[c[v]] * h[v] for v in range(V)}
+    pooled = float(np.sqrt(np.mean(np.concatenate([sig[v][inlier[v]] for v in act]) ** 2)))
+    weight = tuple(base[v] * (np.clip(pooled / sig[v], *VIEW_WEIGHT_RANGE) if v in act or active[v]
+                              else 1.0) for v in range(V))
+    return dataclasses.replace(obs, weight=weight), h
+
+
+def _weighted_solve(obs: Observations, base: tuple, points, st: _State, params: CalibrationParams,
+                    entered: np.ndarray, reasons: list, rounds: int = 2) -> tuple[Observations, _State]:
+    """:func:`_robust_solve`, then (``params.view_noise``) re-weigh the views by their noise and
+    solve again, ``rounds`` times; returns the weighted observations and the state. Views in
+    ``entered`` (V,) bool that the robust stage rejected come back for each re-weighted solve
+    (``reasons``: why the others are out)."""
+    entered = np.asarray(entered, bool) & np.all(np.isfinite(st.rt), axis=1)
+    st = _robust_solve(obs, points, st, params, regularization=False)
+    if not params.view_noise:
+        return obs, st
+    for _ in range(rounds):
+        # every view that entered, at its last pose: a view rejected against the pooled noise
+        # level gets its own level (its dots' median residual) and a second chance
+        cand = entered & np.all(np.isfinite(st.rt), axis=1)
+        res = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, cand)
+        inl = [st.inlier[v] if st.view_active[v] else np.all(np.isfinite(res[v]), axis=1) for v in range(obs.n_views)]
+        obs, _wv = _view_noise_weights(obs, base, res, inl, cand)
+        back = cand & ~st.view_active
+        st.view_active = cand.copy()
+        st.view_reason = [reasons[v] if not cand[v] else "" for v in range(obs.n_views)]
+        st.inlier = [inl[v] if not back[v] else np.ones(len(inl[v]), bool) for v in range(obs.n_views)]
+        st = _robust_solve(obs, points, st, params, regularization=False)
+    return obs, st
+
+
 def _solve_inliers(obs: Observations, points, st: _State, act: list[int], regularization) -> None:
     """Solve (mrcal) on the inlier dots of the active views ``act``; update ``st`` in place."""
     remap = {v: i for i, v in enumerate(act)}
@@ -520,6 +622,14 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             st = _robust_solve(obs, points, st, params, regularization=False)
         elif def_fit.model.n_params == 0:
             def_fit = None
+    # each view weighted by its own noise, measured once the target model explains the dots
+    base = obs.weight
+    obs, st = _weighted_solve(obs, base, points, st, params, active0, reasons0)
+    if params.view_noise and def_fit is not None and free_fit is None:
+        def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
+                                  def_fit.model, sheet_size, start=def_fit.deformation)
+        points = def_fit.deformation.apply(points_design)
+        st = _robust_solve(obs, points, st, params, regularization=False)
     history = [_record(0, st, size, None, n_dist)]
 
     # -- stage 3: re-localise with the current model, re-calibrate, until it stops moving --
@@ -542,7 +652,8 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                     st.view_active[v] = False
                     st.view_reason[v] = f"only {len(obs.q[v])} dots re-localised (< {params.min_points_per_view})"
             st.inlier = [np.full(len(a), bool(st.view_active[v])) for v, a in enumerate(obs.q)]
-            st = _robust_solve(obs, points, st, params, regularization=False)
+            obs, st = _weighted_solve(obs, obs.weight, points, st, params, st.view_active.copy(),
+                                      list(st.view_reason))
             if def_fit is not None and free_fit is None:
                 def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                           def_fit.model, sheet_size, start=def_fit.deformation)
@@ -581,7 +692,11 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     rms, n = _rms(st)
     I = len(st.intr)
     dof = max(2 * n - (I + 6 * int(st.view_active.sum())), 1)
-    sigma_noise = rms * np.sqrt(2 * n / dof)
+    # the noise of a dot of weight 1 (the covariance scales it by 1 / weight per dot)
+    rms_w = float(np.sqrt(np.mean(np.concatenate(
+        [(st.residuals[v] * obs.weight[v][:, None])[st.inlier[v]] for v in range(obs.n_views)
+         if st.view_active[v]]) ** 2)))
+    sigma_noise = rms_w * np.sqrt(2 * n / dof)
     sigma: dict = {}
     cov = None
     act = np.flatnonzero(st.view_active)

@@ -16,6 +16,7 @@ model in undistorted pixels is wrong under strong distortion; reports/calibratio
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Sequence
 
 import numpy as np
@@ -190,9 +191,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             finally:
                 if bar is not None:
                     bar.close()
-        new = Observations(point_index=initial.point_index, q=tuple(o[0] for o in out),
-                           image_size=initial.image_size, weight=tuple(o[2] for o in out), names=initial.names,
-                           q_ellipse=initial.q_ellipse, radius_px=initial.radius_px)
+        # the same points with their detection evidence, re-measured
+        new = dataclasses.replace(initial, q=tuple(o[0] for o in out), weight=tuple(o[2] for o in out))
         return new.select([o[1] for o in out])
 
     return hook

@@ -178,7 +178,7 @@ def ellipse_centre_observations(camera: Camera, points: np.ndarray, radii: np.nd
         noise.append(n)
         rad.append(np.sqrt(np.ptp(out[idx], axis=1).prod(axis=1)) / 2 if len(idx) else np.zeros(0))
     obs = Observations(point_index=tuple(pi), q=tuple(qs), image_size=camera.size,
-                       q_ellipse=tuple(qs), radius_px=tuple(rad))
+                       q_ellipse=tuple(qs), dot_radius_px=tuple(rad))
     return obs, noise
 
 

@@ -53,7 +53,8 @@ def test_recovers_print_scale_and_bow_within_their_sigmas(printed):
 
 def test_modelling_the_print_removes_its_bias(printed):
     pts, obs, res = printed
-    flat = calibrate(obs, pts, CalibrationParams(deformation="none"), sheet_size=SHEET)
+    # equal weights, as OpenCV and mrcal solve: the misfit is taken for outliers
+    flat = calibrate(obs, pts, CalibrationParams(deformation="none", view_noise=False), sheet_size=SHEET)
     e_model = projection_error_vs_truth(res.camera, CAM)[0]
     e_flat = projection_error_vs_truth(flat.camera, CAM)[0]
     # the noise alone gives a few hundredths of a pixel; the unmodelled print gives pixels

@@ -55,7 +55,8 @@ def test_files_read_back(result, tmp_path):
     m = mrcal.cameramodel(str(tmp_path / "camera.cameramodel"))
     lens, intr = m.intrinsics()
     assert lens == "LENSMODEL_OPENCV5"
-    np.testing.assert_allclose(intr, result.intrinsics, rtol=1e-10)
+    # the .cameramodel text keeps 10 significant digits: relative rounding <= 5e-10
+    np.testing.assert_allclose(intr, result.intrinsics, rtol=1e-9)
     assert m.optimization_inputs() is not None  # uncertainty can be recomputed from the file
 
     d = json.loads((tmp_path / "camera.json").read_text())

@@ -37,7 +37,8 @@ def test_injected_outliers_and_bad_view_are_rejected(seed, grid):
     bad_view = 5
     q[bad_view] = q[bad_view] + rng.normal(0, 1.0, q[bad_view].shape)  # a view 10x noisier (blur, wrong target)
     dirty = clean.with_q(q)
-    res = calibrate(dirty, P, CalibrationParams(max_iterations=0))
+    # equal weights (view_noise off): the noisy view is rejected as a whole
+    res = calibrate(dirty, P, CalibrationParams(max_iterations=0, view_noise=False))
     assert [r.view for r in res.rejected_views] == [bad_view]
     assert "outliers" in res.rejected_views[0].reason or "median view RMS" in res.rejected_views[0].reason
     rejected = {(r.view, r.point) for r in res.rejected_points}
@@ -52,6 +53,15 @@ def test_injected_outliers_and_bad_view_are_rejected(seed, grid):
                     CalibrationParams(max_iterations=0))
     assert projection_error_vs_truth(res.camera, ref.camera)[0] < 0.03
     assert res.noise_sigma_px == pytest.approx(sigma, rel=0.1)
+    # the noise model (default) keeps it at its own level: weight ~ 0.1 / 1.0 of the others',
+    # its gross outliers still rejected, the result as good as without the view
+    res_w = calibrate(dirty, P, CalibrationParams(max_iterations=0))
+    assert not res_w.rejected_views
+    w = np.array([np.median(a[a > 0]) for a in res_w.observations.weight])
+    assert 0.07 < w[bad_view] / np.median(np.delete(w, bad_view)) < 0.14
+    rejected_w = {(r.view, r.point) for r in res_w.rejected_points}
+    assert expected <= rejected_w and len(rejected_w - injected) <= 3.4e-4 * dirty.n_observations + 4
+    assert projection_error_vs_truth(res_w.camera, ref.camera)[0] < 0.03
 
 
 def test_view_with_too_few_dots_is_rejected(grid):
