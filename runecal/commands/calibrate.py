@@ -69,6 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how the printed target may differ from its description, estimated with the camera "
                              f"(default {d.deformation}: the x/y print scale and a bowed sheet, as far as the "
                              "photos determine them; none: a target known to be exact and flat)")
+    parser.add_argument("--equal-weights", action="store_true",
+                        help="weigh every dot the same, as OpenCV and mrcal do (default: each dot weighted by the "
+                             "centre noise of its view and its size, estimated from the residuals)")
     parser.add_argument("--measured-scale", type=float, default=None, metavar="RATIO",
                         help="measured / nominal length of the printed scale bar (e.g. 100.12 mm / 100 mm = "
                              "1.0012); sets the target's absolute scale (poses, not intrinsics)")
@@ -120,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
                     focal=args.focal, jobs=args.jobs, k_sigma=args.k_sigma, report=args.report,
                     deformation=args.deformation, measured_scale=args.measured_scale,
                     exports=tuple(dict.fromkeys(args.export)), progress=not args.quiet,
-                    camera_name=args.camera_name, argv=["runecal", "calibrate"] + sys.argv[2:])
+                    camera_name=args.camera_name, equal_weights=args.equal_weights,
+                    argv=["runecal", "calibrate"] + sys.argv[2:])
     print(mono.summary, end="")
     note = splined_note(mono.result)
     if note:

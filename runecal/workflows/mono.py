@@ -354,7 +354,7 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
              deformation: str = "auto", measured_scale: float | None = None,
              report: str | None = None, exports: tuple[str, ...] = (), progress: bool = True,
              argv: list[str] | None = None, truth=None, two_pass: bool = True,
-             camera_name: str | None = None) -> MonoRun:
+             camera_name: str | None = None, equal_weights: bool = False) -> MonoRun:
     """The ``runecal calibrate`` workflow (see the module docstring).
 
     With ``two_pass`` (default) and images as input, detection runs twice (see
@@ -378,7 +378,7 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
     if target.kind != "rune":
         raise InputFileError(f"{target_path}: calibrate needs a RUNE target (use `runecal chessboard` for chessboards)")
     params = CalibrationParams(model=model, max_iterations=iterations, focal=focal, k_sigma=k_sigma,
-                               deformation=deformation, measured_scale=measured_scale)
+                               deformation=deformation, measured_scale=measured_scale, view_noise=not equal_weights)
     t0 = time.perf_counter()
     jsons = [p for p in inputs if str(p).lower().endswith(".json")]
     notes: list[str] = []

@@ -63,6 +63,20 @@ def test_cli_calibrate_from_detections(files, capsys):
     assert "camera_name: front_left\n" in (d / "out" / "camera_ros.yaml").read_text()
 
 
+def test_cli_equal_weights(files, capsys):
+    d, cam = files
+    outs = {}
+    for name, extra in (("noise", []), ("equal", ["--equal-weights"])):
+        rc = main(["calibrate", "--target", str(d / "target.json"), str(d / "detections.json"), "-o",
+                   str(d / name / "camera.yaml"), "--quiet", *extra])
+        assert rc == 0
+        outs[name] = capsys.readouterr().out
+        assert projection_error_vs_truth(read_camera(d / name / "camera.yaml"), cam)[0] < 0.1
+    # the weights line says how the dots were weighed: spread with the noise model, none without
+    assert "weights 1.00-1.00 x the median" in outs["equal"]
+    assert "weights 1.00-1.00 x the median" not in outs["noise"]
+
+
 @pytest.mark.parametrize("extra, says", [(["--export", "kalibr"], "--model opencv4"),
                                          (["--export", "ros", "--model", "opencv12"], "--model opencv8"),
                                          (["--export", "ros", "--camera-name", "left-cam"], "letters, digits")])
