@@ -80,7 +80,7 @@ def rectified_pair_image(img_left: np.ndarray, img_right: np.ndarray, rig, rect,
 
 
 def write_report(folder: str | Path, res, obs, rect, pairs: Sequence[tuple[str, str]] | None = None,
-                 points: np.ndarray | None = None, mono: Sequence[Any] = (None, None),
+                 mono: Sequence[Any] = (None, None),
                  inputs: dict | None = None, title: str = "runecal stereo calibration") -> Path:
     """Write the report into ``folder``; returns the path of ``index.html``.
 
@@ -92,8 +92,6 @@ def write_report(folder: str | Path, res, obs, rect, pairs: Sequence[tuple[str, 
     rect : Rectification or None
     pairs : list of (left_path, right_path), optional
         Image files, for the rectified example pair (skipped when unreadable).
-    points : (P, 3) float, mm, optional
-        Target points (unused now; kept for per-dot figures).
     mono : (CalibrationResult or None, CalibrationResult or None)
         Mono results, summarised when given.
     inputs : dict, optional

@@ -487,7 +487,7 @@ def run_chessboard_stereo(left: Sequence[str], right: Sequence[str], board: str 
             from ..stereo.report import write_report as stereo_report
 
             def report_writer(d):
-                index = stereo_report(d, res, rig_obs, rect, pairs=pairs, points=target.points, mono=(rl, rr),
+                index = stereo_report(d, res, rig_obs, rect, pairs=pairs, mono=(rl, rr),
                                       inputs=inputs, title="runecal chessboard stereo calibration")
                 if squares:
                     for f in Path(d).glob("*.json"):

@@ -307,7 +307,7 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
     if report:
         from ..stereo.report import write_report
 
-        written.append(str(write_report(report, res, obs, rect, pairs=pairs, points=points, mono=mono,
+        written.append(str(write_report(report, res, obs, rect, pairs=pairs, mono=mono,
                                         inputs=extra["inputs"])))
     timings["total"] = time.perf_counter() - t0
     return StereoRun(result=res, observations=obs, cameras=(vl, vr), mono=tuple(mono), rectification=rect,
