@@ -82,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
     printed = Print.preset(args.print_, target.sheet_size)
     if not args.quiet:
         print(f"demo: rendering {args.views} views -> {out / 'images'}", file=sys.stderr)
-    write_session(out / "images", target, cam, poses, look=look, rng=rng, progress=not args.quiet, printed=printed,
+    # every view's noise from its own stream of the seed: rendered on every core, the same images
+    write_session(out / "images", target, cam, poses, look=look, progress=not args.quiet, printed=printed,
+                  seed=args.seed, jobs=args.jobs,
                   meta={"command": "runecal demo", "seed": args.seed, "look": args.look, "print": args.print_})
     # the truth is the camera the images' grey conversion sees (lateral colour moves it a little)
     cam = read_camera(out / "images" / "camera.yaml")
