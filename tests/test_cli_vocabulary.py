@@ -21,7 +21,8 @@ def test_quiet_everywhere(name):
     assert "--quiet" in _options(name)
 
 
-@pytest.mark.parametrize("name", ["detect", "calibrate", "stereo", "rig", "chessboard", "check", "demo"])
+@pytest.mark.parametrize("name", ["detect", "calibrate", "stereo", "rig", "chessboard", "check", "demo", "render",
+                                  "compare"])
 def test_jobs_everywhere(name):
     assert "-j" in _options(name) and _options(name)["-j"].default is None  # None: the machine's cores
 
