@@ -107,7 +107,8 @@ class CalibrationParams:
         projection by pixels.
     loop_min_gain : float
         The re-localisation loop's result is kept only when it lowers the inlier RMS by this
-        fraction (and keeps 90 % of the dots); otherwise the first solve on the detector's
+        fraction and the dots it keeps carry 90 % of the first solve's information (the sum
+        of ``1 / sigma_i^2`` under the noise model); otherwise the first solve on the detector's
         bias-corrected centres is the result. The loop lowers it by ~40 % where its model fits
         the pixels (linear images); on demosaiced JPEGs it gains under 1 %.
     view_noise : bool
@@ -458,6 +459,16 @@ def _rms(st: _State) -> tuple[float, int]:
     return float(np.sqrt(np.mean(r ** 2))), len(r)
 
 
+def _information(obs: Observations, st: _State) -> float:
+    """Sum over the inlier dots of ``1 / sigma_i^2`` (1/px^2): ``sigma_i = s / w_i``, ``s`` the
+    weighted residual RMS per coordinate (the noise of a dot of weight 1)."""
+    act = [v for v in range(obs.n_views) if st.view_active[v]]
+    w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act]) if act else np.zeros(0)
+    r = np.concatenate([(st.residuals[v] * obs.weight[v][:, None])[st.inlier[v]] for v in act]) if act else w
+    s2 = float(np.mean(r ** 2)) if len(r) else 0.0
+    return float(np.sum(w ** 2) / s2) if s2 > 0 else 0.0
+
+
 def _record(it: int, st: _State, size, prev: Camera | None, n_dist: int) -> IterationRecord:
     cam = camera_from_intrinsics(st.intr[:4 + n_dist], size)
     rms, n = _rms(st)
@@ -673,11 +684,13 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         # blurred-disc model meets what it does not describe: demosaicing, JPEG, lateral
         # colour) it gains under 1 % or loses, and drops the dots it cannot fit: the detector's
         # bias-corrected centres stay the better measurement. Judged on the residuals alone:
-        # the loop is kept when it lowers the RMS by params.loop_min_gain and keeps 90 % of
-        # the dots.
+        # the loop is kept when it lowers the RMS by params.loop_min_gain and the dots it keeps
+        # carry 90 % of the first solve's information (sum of 1 / sigma_i^2 under the noise
+        # model: it drops mostly small, noisy dots, so this is not a count of dots).
         r0, (r1, n1) = history[0].rms_per_coordinate_px, _rms(st)
         n0 = history[0].n_inliers
-        if not (r1 < (1.0 - params.loop_min_gain) * r0 and n1 >= 0.9 * n0):
+        if not (r1 < (1.0 - params.loop_min_gain) * r0
+                and _information(obs, st) >= 0.9 * _information(before[1], before[0])):
             st, obs, def_fit, free_fit, points = before
             final = 0
             converged = True

@@ -56,3 +56,51 @@ def test_loop_off_keeps_one_record():
     reloc = SyntheticRelocalizer(cam, P, rad, rts, obs, noise)
     res = calibrate(obs, P, CalibrationParams(max_iterations=0), relocalize=reloc)
     assert reloc.calls == 0 and len(res.history) == 1 and res.converged
+
+
+def _loop_session(seed):
+    cam = builtin_camera("strong")
+    P, rad = planar_dot_grid(spacing=20.0, radius=6.0, margin=15.0)
+    rng = np.random.default_rng(seed)
+    rts = sample_views(cam, (297.0, 210.0), 16, rng, tilt_deg=(20.0, 55.0))
+    obs, noise = ellipse_centre_observations(cam, P, rad, rts, 0.005, rng)
+    return cam, P, obs, SyntheticRelocalizer(cam, P, rad, rts, obs, noise), rng
+
+
+def test_loop_kept_when_the_dots_it_drops_carry_little_information():
+    import dataclasses
+
+    cam, P, obs, reloc, rng = _loop_session(4)
+    # a sixth of the dots are small and 10x noisier; the loop drops exactly those (under 90 % of
+    # the dots kept) and removes the bias of the others: far more information, so it is kept
+    small = tuple(rng.random(len(a)) < 1 / 6 for a in obs.q)
+    obs = dataclasses.replace(obs, q=tuple(a + rng.normal(0, 0.05, a.shape) * m[:, None] for a, m in zip(obs.q, small)),
+                              dot_radius_px=tuple(np.where(m, 1.5, 5.0) for m in small))
+
+    def relocalize(camera, rt):
+        new = reloc(camera, rt)
+        keep = [~np.isin(new.point_index[v], obs.point_index[v][small[v]]) for v in range(new.n_views)]
+        return new.select(keep)
+
+    res = calibrate(obs, P, CalibrationParams(max_iterations=4), relocalize=relocalize)
+    n0, n1 = res.history[0].n_inliers, res.n_inliers
+    assert n1 < 0.9 * n0 and len(res.history) > 1
+    assert not any("did not clearly lower" in w for w in res.warnings)
+    assert projection_error_vs_truth(res.camera, cam)[0] < projection_error_vs_truth(res.history[0].camera, cam)[0]
+
+
+def test_loop_refused_when_the_dots_it_keeps_carry_less_information():
+    cam, P, obs, reloc, rng = _loop_session(5)
+
+    def relocalize(camera, rt):
+        # removes only a tenth of each dot's error (bias and noise) and keeps 40 % of the dots:
+        # the RMS drops by ~10 %, the information to 0.4 / 0.9^2 ~ 0.5 of the first solve's
+        new = reloc(camera, rt)
+        assert all(np.array_equal(a, b) for a, b in zip(new.point_index, obs.point_index))
+        q = tuple(0.1 * a + 0.9 * b for a, b in zip(new.q, obs.q))
+        return new.with_q(q, keep=[rng.random(len(a)) < 0.4 for a in q])
+
+    res = calibrate(obs, P, CalibrationParams(max_iterations=2), relocalize=relocalize)
+    assert any("did not clearly lower" in w for w in res.warnings)
+    assert res.n_inliers == res.history[0].n_inliers  # the first solve's dots are the result
+    assert res.history[1].rms_per_coordinate_px < 0.95 * res.history[0].rms_per_coordinate_px
