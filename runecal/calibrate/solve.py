@@ -416,13 +416,16 @@ def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier:
 
 
 def _weighted_solve(obs: Observations, base: tuple, points, st: _State, params: CalibrationParams,
-                    entered: np.ndarray, reasons: list, rounds: int = 2) -> tuple[Observations, _State]:
-    """:func:`_robust_solve`, then (``params.view_noise``) re-weigh the views by their noise and
-    solve again, ``rounds`` times; returns the weighted observations and the state. Views in
-    ``entered`` (V,) bool that the robust stage rejected come back for each re-weighted solve
-    (``reasons``: why the others are out)."""
+                    entered: np.ndarray, reasons: list, rounds: int = 2,
+                    solved: bool = False) -> tuple[Observations, _State]:
+    """:func:`_robust_solve` (unless ``solved``: ``st`` is already its result on ``obs``), then
+    (``params.view_noise``) re-weigh the views by their noise and solve again, ``rounds``
+    times; returns the weighted observations and the state. Views in ``entered`` (V,) bool
+    that the robust stage rejected come back for each re-weighted solve (``reasons``: why the
+    others are out)."""
     entered = np.asarray(entered, bool) & np.all(np.isfinite(st.rt), axis=1)
-    st = _robust_solve(obs, points, st, params, regularization=False)
+    if not solved:
+        st = _robust_solve(obs, points, st, params, regularization=False)
     if not params.view_noise:
         return obs, st
     for _ in range(rounds):
@@ -635,7 +638,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             def_fit = None
     # each view weighted by its own noise, measured once the target model explains the dots
     base = obs.weight
-    obs, st = _weighted_solve(obs, base, points, st, params, active0, reasons0)
+    obs, st = _weighted_solve(obs, base, points, st, params, active0, reasons0, solved=True)
     if params.view_noise and def_fit is not None and free_fit is None:
         def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                   def_fit.model, sheet_size, start=def_fit.deformation)
@@ -663,8 +666,9 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                     st.view_active[v] = False
                     st.view_reason[v] = f"only {len(obs.q[v])} dots re-localised (< {params.min_points_per_view})"
             st.inlier = [np.full(len(a), bool(st.view_active[v])) for v, a in enumerate(obs.q)]
+            # one re-weighting per pass: the passes refine the weights as they refine the centres
             obs, st = _weighted_solve(obs, obs.weight, points, st, params, st.view_active.copy(),
-                                      list(st.view_reason))
+                                      list(st.view_reason), rounds=1)
             if def_fit is not None and free_fit is None:
                 def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                           def_fit.model, sheet_size, start=def_fit.deformation)

@@ -225,7 +225,10 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     try:
         obs, _ = detections_observations(dets, target)
         status_line(f"calibrate: rough solve for the second detection pass ({obs.n_views} views)", progress)
-        rough = calibrate(obs, target.points, replace(params, max_iterations=0), sheet_size=target.sheet_size)
+        # only a camera for pass 2: equal weights (the noise model's re-solves cost more than they
+        # change a seed)
+        rough = calibrate(obs, target.points, replace(params, max_iterations=0, view_noise=False),
+                          sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
         return dets, notes
