@@ -21,7 +21,8 @@ occluded flags; for chessboards every inner corner. With a print (--print, --pri
 of each dot's printed centre on that sheet, and truth.json records "deformation" and
 "dot_gain_mm". With a colour look (--look photo, --bayer, --ca-red/--ca-blue) the images
 are BGR and camera.yaml and xy follow the geometry of their BT.601 luminance
-(cv2.COLOR_BGR2GRAY). Prints one line per image and a summary:
+(cv2.COLOR_BGR2GRAY). Prints one line per image on a terminal (stderr; none in logs) and a
+summary:
 
     wrote 10 images (3120 visible points) to DIR
 
@@ -217,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
     cam = _camera(args.camera)
     rng = np.random.default_rng(args.seed)  # poses; each view's noise has its own stream from the seed
     jobs = resolve_jobs(args.jobs)
+    progress = not args.quiet and sys.stderr.isatty()  # per-image lines on a terminal only
     kw = dict(distance=tuple(args.distance_mm) if args.distance_mm else None, tilt_deg=tuple(args.tilt_deg),
               coverage=args.coverage, out_of_frame_fraction=args.out_of_frame)
     meta = {"command": "runecal render " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
@@ -228,11 +230,11 @@ def run(args: argparse.Namespace) -> int:
         rt_rl = sample_stereo_rig(args.baseline_mm, rng)
         poses = sample_stereo_poses(cam, cam_r, rt_rl, target, args.views, rng, **kw)
         meta.update(stereo=True, baseline_mm=args.baseline_mm, camera_right_spec=args.camera_right)
-        out = write_session(args.out, target, (cam, cam_r), poses, look, progress=not args.quiet,
+        out = write_session(args.out, target, (cam, cam_r), poses, look, progress=progress,
                             rt_right_left=rt_rl, meta=meta, printed=printed, seed=args.seed, jobs=jobs)
     else:
         poses = sample_poses(cam, target, args.views, rng, **kw)
-        out = write_session(args.out, target, cam, poses, look, progress=not args.quiet, meta=meta,
+        out = write_session(args.out, target, cam, poses, look, progress=progress, meta=meta,
                             printed=printed, seed=args.seed, jobs=jobs)
     from runecal.render import read_truth
 
