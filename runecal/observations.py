@@ -109,7 +109,7 @@ class Observations:
         Detection evidence: the decoder's margin of the point's tag (symbols); -1 when unknown.
     dot_radius_px : tuple of V (N_i,) float, pixels
         Detection evidence: the dot's apparent radius in the image (geometric mean of its
-        ellipse's semi-axes, :func:`conic_radius`); NaN when unknown. The calibration's noise
+        ellipse's semi-axes, :func:`conic_radii`); NaN when unknown. The calibration's noise
         model (``CalibrationParams.view_noise``) reads it: small dots are measured worse.
     """
 
@@ -294,18 +294,17 @@ class Observations:
 DropTags = Callable[[list, np.ndarray, Any], list]
 
 
-def conic_radius(C) -> float:
-    """Apparent radius ``sqrt(a b)`` (pixels: the geometric mean of the semi-axes) of the ellipse
-    of the 3x3 conic matrix ``C``; NaN when ``C`` is missing or not a real ellipse."""
-    if C is None:
-        return float("nan")
-    C = np.asarray(C, float)
-    if C.shape != (3, 3):
-        return float("nan")
-    with np.errstate(all="ignore"):
-        dA = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
-        k = -np.linalg.det(C) / dA
-        return float(np.sqrt(k / np.sqrt(dA))) if dA > 0 and k > 0 else float("nan")
+def conic_radii(conics: Sequence) -> np.ndarray:
+    """Apparent radii ``sqrt(a b)`` (pixels: the geometric mean of the semi-axes of
+    :func:`runecal.detect.conics.ellipse_from_conic`) of 3x3 conic matrices, (N,); NaN for a
+    missing entry (None) or one that is not a real ellipse."""
+    from .detect.conics import ellipse_from_conic
+
+    out = np.full(len(conics), np.nan)
+    have = [i for i, C in enumerate(conics) if C is not None and np.shape(C) == (3, 3)]
+    if have:
+        out[have] = np.sqrt(np.prod(ellipse_from_conic(np.array([conics[i] for i in have], float))[1], axis=-1))
+    return out
 
 
 def _pick_evidence(cands: list, xy_ellipse) -> tuple:
@@ -378,11 +377,12 @@ def _from_document(d: Mapping[str, Any], target, min_margin: float | None, drop_
             if j in dropped:
                 continue
             ev = (int(tag.get("errors", -1)), int(tag.get("erasures", -1)), int(tag.get("margin", -1)))
-            for dot, k in zip(tag.get("dots", []), ks):
+            dots = tag.get("dots", [])
+            radii = conic_radii([dot.get("conic") for dot in dots])
+            for dot, k, rad in zip(dots, ks, radii):
                 if k is not None:
                     cands.setdefault(k, []).append((dot.get("xy_ellipse", dot["xy"]),
-                                                    (float(dot.get("residual", np.nan)),) + ev
-                                                    + (conic_radius(dot.get("conic")),)))
+                                                    (float(dot.get("residual", np.nan)),) + ev + (float(rad),)))
         seen: dict[int, tuple] = {}
         board = im.get("board") if min_margin is None else None
         if board and board.get("point_index") is not None:
@@ -441,9 +441,9 @@ def _from_images(dets: Sequence, target, drop_tags: DropTags | None,
         cands: dict[int, list] = {}
         for t in getattr(d, "tags", ()):  # detections without tags: evidence unknown
             ev = (int(t.errors), int(t.erasures), int(t.margin))
-            for k, xe, r, C in zip(np.asarray(t.dot_index, int), np.asarray(t.xy_ellipse, float),
-                                   np.asarray(t.residual), np.asarray(t.conic, float)):
-                cands.setdefault(int(k), []).append((xe, (float(r),) + ev + (conic_radius(C),)))
+            for k, xe, r, rad in zip(np.asarray(t.dot_index, int), np.asarray(t.xy_ellipse, float),
+                                     np.asarray(t.residual), conic_radii(list(np.asarray(t.conic, float)))):
+                cands.setdefault(int(k), []).append((xe, (float(r),) + ev + (float(rad),)))
         idx = np.asarray(b.point_index)[ok]
         _, first = np.unique(idx, return_index=True)
         xe = np.asarray(getattr(b, "xy_ellipse", b.xy))[ok][first]

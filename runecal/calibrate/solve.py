@@ -366,7 +366,7 @@ def _robust_scale(x: np.ndarray) -> float:
 
 
 def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier: list,
-                        active: np.ndarray) -> tuple[Observations, np.ndarray]:
+                        active: np.ndarray) -> Observations:
     """``obs`` weighted by a noise model of the ``inlier`` residuals of the ``active`` views
     (see ``view_noise``).
 
@@ -377,12 +377,12 @@ def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier:
     (blur, motion, exposure), shrunk towards 1 by :data:`VIEW_NOISE_PRIOR` coordinates. Both
     are robust scales (1.4826 x median absolute residual), fitted alternately. Each dot is
     weighted by ``base * s / (g h)``, ``s`` the pooled level, clipped to
-    :data:`VIEW_WEIGHT_RANGE`. Returns the weighted observations and the (V,) view factors.
+    :data:`VIEW_WEIGHT_RANGE`. Returns the weighted observations.
     """
     V = obs.n_views
     act = [v for v in range(V) if active[v] and inlier[v].sum() >= 4]
     if len(act) < 2:
-        return obs, np.ones(V)
+        return obs
     rad = obs.dot_radius_px
     res = {v: (residuals[v] * base[v][:, None])[inlier[v]] for v in act}
     r_all = np.concatenate([rad[v][inlier[v]] for v in act])
@@ -410,9 +410,9 @@ def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier:
             h[v] = np.sqrt((n * s * s + VIEW_NOISE_PRIOR) / (n + VIEW_NOISE_PRIOR)) if np.isfinite(s) and s > 0 else 1.0
     sig = {v: g[c[v]] * h[v] for v in range(V)}
     pooled = float(np.sqrt(np.mean(np.concatenate([sig[v][inlier[v]] for v in act]) ** 2)))
-    weight = tuple(base[v] * (np.clip(pooled / sig[v], *VIEW_WEIGHT_RANGE) if v in act or active[v]
-                              else 1.0) for v in range(V))
-    return dataclasses.replace(obs, weight=weight), h
+    weight = tuple(base[v] * (np.clip(pooled / sig[v], *VIEW_WEIGHT_RANGE) if active[v] else 1.0)
+                   for v in range(V))
+    return dataclasses.replace(obs, weight=weight)
 
 
 def _weighted_solve(obs: Observations, base: tuple, points, st: _State, params: CalibrationParams,
@@ -434,7 +434,7 @@ def _weighted_solve(obs: Observations, base: tuple, points, st: _State, params: 
         cand = entered & np.all(np.isfinite(st.rt), axis=1)
         res = _residuals_all(obs, points, st.lensmodel, st.intr, st.rt, cand)
         inl = [st.inlier[v] if st.view_active[v] else np.all(np.isfinite(res[v]), axis=1) for v in range(obs.n_views)]
-        obs, _wv = _view_noise_weights(obs, base, res, inl, cand)
+        obs = _view_noise_weights(obs, base, res, inl, cand)
         back = cand & ~st.view_active
         st.view_active = cand.copy()
         st.view_reason = [reasons[v] if not cand[v] else "" for v in range(obs.n_views)]
@@ -462,14 +462,20 @@ def _rms(st: _State) -> tuple[float, int]:
     return float(np.sqrt(np.mean(r ** 2))), len(r)
 
 
+def _weighted_rms(obs: Observations, st: _State) -> float:
+    """RMS per coordinate of the weighted inlier residuals ``w r`` (the noise of a dot of
+    weight 1), pixels; 0 without inliers."""
+    r = [(st.residuals[v] * obs.weight[v][:, None])[st.inlier[v]] for v in range(obs.n_views) if st.view_active[v]]
+    r = np.concatenate(r) if r else np.zeros((0, 2))
+    return float(np.sqrt(np.mean(r ** 2))) if len(r) else 0.0
+
+
 def _information(obs: Observations, st: _State) -> float:
     """Sum over the inlier dots of ``1 / sigma_i^2`` (1/px^2): ``sigma_i = s / w_i``, ``s`` the
-    weighted residual RMS per coordinate (the noise of a dot of weight 1)."""
-    act = [v for v in range(obs.n_views) if st.view_active[v]]
-    w = np.concatenate([obs.weight[v][st.inlier[v]] for v in act]) if act else np.zeros(0)
-    r = np.concatenate([(st.residuals[v] * obs.weight[v][:, None])[st.inlier[v]] for v in act]) if act else w
-    s2 = float(np.mean(r ** 2)) if len(r) else 0.0
-    return float(np.sum(w ** 2) / s2) if s2 > 0 else 0.0
+    weighted residual RMS per coordinate (:func:`_weighted_rms`)."""
+    w = [obs.weight[v][st.inlier[v]] for v in range(obs.n_views) if st.view_active[v]]
+    s = _weighted_rms(obs, st)
+    return float(np.sum(np.concatenate(w) ** 2) / s ** 2) if w and s > 0 else 0.0
 
 
 def _record(it: int, st: _State, size, prev: Camera | None, n_dist: int) -> IterationRecord:
@@ -710,10 +716,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     I = len(st.intr)
     dof = max(2 * n - (I + 6 * int(st.view_active.sum())), 1)
     # the noise of a dot of weight 1 (the covariance scales it by 1 / weight per dot)
-    rms_w = float(np.sqrt(np.mean(np.concatenate(
-        [(st.residuals[v] * obs.weight[v][:, None])[st.inlier[v]] for v in range(obs.n_views)
-         if st.view_active[v]]) ** 2)))
-    sigma_noise = rms_w * np.sqrt(2 * n / dof)
+    sigma_noise = _weighted_rms(obs, st) * np.sqrt(2 * n / dof)
     sigma: dict = {}
     cov = None
     act = np.flatnonzero(st.view_active)
