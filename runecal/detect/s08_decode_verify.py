@@ -340,7 +340,9 @@ class TagVerifier:
         from ..camera import distort_normalized
 
         x = apply_h(H, t)
-        return self.camera.normalized_to_pixel(distort_normalized(x, self.camera.dist))
+        if np.any(self.camera.dist):  # (a guessed pinhole camera has none)
+            x = distort_normalized(x, self.camera.dist)
+        return self.camera.normalized_to_pixel(x)
 
     def _paper_level(self, H: np.ndarray, family: str, sectors: np.ndarray) -> float:
         """Grey level of the paper of a tag, NaN if it cannot be measured.
@@ -362,33 +364,40 @@ class TagVerifier:
         return float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
 
     def _occluded(self, cand: RingCandidate) -> np.ndarray:
-        """(L, 43) bool: empty slots whose image does not look like paper (section 2.3 erasures)."""
+        """(L, 43) bool: empty slots whose image does not look like paper (section 2.3 erasures).
 
+        An empty slot is occluded unless its centre and 4 points at 0.6 dot radii around it all
+        lie within the paper test's tolerance of the local paper level
+        (:meth:`_paper_plane`); the ink level is the median at the centres of the slots read.
+        Only those points are sampled, the paper plane first: a reading whose paper cannot be
+        measured, or shows less than 10 grey levels of contrast, has no occluded slot.
+        """
         st = cand.slot_state
         empty = st == 0
+        present = st == 1
         occ = np.zeros_like(empty)
-        if self._gray_src is None or not empty.any() or not (st == 1).any():
+        if self._gray_src is None or not empty.any() or not present.any():
             return occ
-        t = slot_coordinates(cand.family)  # (L, 43, 2)
-        r = (layer_radii(cand.family) / RING_TO_DOT)[:, None] * np.ones((1, SECTORS))
-        # centre and 4 points at 0.6 dot radii
-        offs = np.array([[0, 0], [0.6, 0], [-0.6, 0], [0, 0.6], [0, -0.6]])
-        pts = t[..., None, :] + r[..., None, None] * offs  # (L, 43, 5, 2)
-        v = self._sample(self._to_px(cand.H, pts.reshape(-1, 2))).reshape(st.shape + (5,))
-        ink = np.nanmedian(v[st == 1][:, 0])
-        fit = self._paper_plane(cand.H, cand.family, st == 1)
+        fit = self._paper_plane(cand.H, cand.family, present)
         if fit is None:
             return occ
         coef, sigma_p = fit
-        paper = coef[0] + pts[..., 0] * coef[1] + pts[..., 1] * coef[2]  # (L, 43, 5) local paper level
+        t = slot_coordinates(cand.family)  # (L, 43, 2)
+        ink = np.nanmedian(self._sample(self._to_px(cand.H, t[present])))
         contrast = coef[0] - ink
         if not contrast > 10:
             return occ
+        r = (layer_radii(cand.family) / RING_TO_DOT)[:, None] * np.ones((1, SECTORS))
+        # centre and 4 points at 0.6 dot radii
+        offs = np.array([[0, 0], [0.6, 0], [-0.6, 0], [0, 0.6], [0, -0.6]])
+        pts = t[empty][:, None, :] + r[empty][:, None, None] * offs  # (E, 5, 2)
+        v = self._sample(self._to_px(cand.H, pts.reshape(-1, 2))).reshape(-1, 5)
+        paper = coef[0] + pts[..., 0] * coef[1] + pts[..., 1] * coef[2]  # (E, 5) local paper level
         p = self.params
         tol = float(np.clip(p.paper_noise_k * sigma_p, p.paper_tol_min * contrast, p.paper_tol * contrast))
         with np.errstate(invalid="ignore"):
             looks_paper = (np.abs(v - paper) < tol).all(axis=-1)
-        occ = empty & ~looks_paper
+        occ[empty] = ~looks_paper
         return occ
 
     def _paper_plane(self, H: np.ndarray, family: str, present: np.ndarray):
@@ -442,17 +451,19 @@ class TagVerifier:
 
     def word(self, cand: RingCandidate) -> np.ndarray:
         """Observed symbols (43,) of a reading; -1 = erasure."""
-        return self._word(cand, self.params.infer_occlusion)
+        return self._word(cand, self._occluded(cand) if self.params.infer_occlusion else None)
 
-    def _word(self, cand: RingCandidate, occlusion: bool) -> np.ndarray:
+    def _word(self, cand: RingCandidate, occluded: np.ndarray | None) -> np.ndarray:
+        """Symbols (43,) of a reading, -1 where a slot is unreadable or in ``occluded`` ((L, 43)
+        bool, :meth:`_occluded`; None: no occlusion analysis)."""
         L = cand.slot_state.shape[0]
         bits = np.zeros(SECTORS, int)
         for l in range(L):
             bits |= (cand.slot_state[l] == 1).astype(int) << l
         sym = self.tables[cand.family][bits]
         bad = cand.slot_state < 0
-        if occlusion:
-            bad = bad | self._occluded(cand)
+        if occluded is not None:
+            bad = bad | occluded
         sym[np.any(bad, axis=0)] = -1
         return sym
 
@@ -461,13 +472,15 @@ class TagVerifier:
         if fam is None:
             return self.reject("family not in target")
         # fast path: a reading that decodes with no correction needs no occlusion analysis
-        word = self._word(cand, False)
+        word = self._word(cand, None)
         dec = fam.decode(word)
+        occ = None
         if not (dec and dec.errors == 0) and self.params.infer_occlusion:
-            word = self._word(cand, True)
+            occ = self._occluded(cand)
+            word = self._word(cand, occ)
             dec = fam.decode(word)
         if not dec and self.params.target_match:
-            dec = self._match_target(word, cand.family, fam, cand)
+            dec = self._match_target(word, cand.family, fam, cand, occ)
         if not dec:
             return self.reject("undecodable")
         if int(dec.margin) < self.params.min_margin:
@@ -477,14 +490,15 @@ class TagVerifier:
             return self.reject("id not in target")
         return self._verify(cand, dec, ti)
 
-    def _match_target(self, word: np.ndarray, family: str, fam, cand: RingCandidate | None = None):
+    def _match_target(self, word: np.ndarray, family: str, fam, cand: RingCandidate | None = None,
+                      occ: np.ndarray | None = None):
         """Nearest codeword of the target's tags over all rotations (see ``target_match``).
 
         With the reading ``cand``, a sector that is only partly read (an occluder's edge cuts
         it: some slots read, the others erased) also counts: a hypothesis disagrees with it
         when a read slot disagrees with the codeword's slot there. Such a sector counts as the
         fraction of its slots read towards ``match_min_known``; at least half of that must be
-        wholly read sectors.
+        wholly read sectors. ``occ`` is the reading's :meth:`_occluded` when already computed.
         """
         from types import SimpleNamespace
 
@@ -497,7 +511,8 @@ class TagVerifier:
         slot_known = slot_bit = None
         if cand is not None and L > 1:
             st = cand.slot_state
-            occ = self._occluded(cand) if p.infer_occlusion else np.zeros(st.shape, bool)
+            if occ is None:
+                occ = self._occluded(cand) if p.infer_occlusion else np.zeros(st.shape, bool)
             slot_known = (st == 1) | ((st == 0) & ~occ)  # (L, 43)
             slot_bit = st == 1
             # (a sector read all empty is impossible on RUNE-129: something paper-like hides it)
