@@ -319,6 +319,7 @@ class TagVerifier:
         self.rejections: dict[str, int] = {}
         # tag index -> its empty slots (_empty_slots): geometry of the target, kept with it
         self._empty_cache = target.__dict__.setdefault("_runecal_empty_slots", {})
+        self._match_cache: dict = {}  # family -> _target_codewords
         self._gray_src = gray
         self._gray = None
 
@@ -525,27 +526,20 @@ class TagVerifier:
         if n_eff < min_known or n_known < min_known / 2:
             return None
         max_err = p.match_max_errors if n_eff >= min_known + 4 else 0
-        tags = [t for t in self.target.tags if t.family == family]
-        if not tags:
+        codes = self._target_codewords(family)
+        if codes is None:
             return None
-        j = np.arange(SECTORS)
-        rots = (j[None, :] + j[:, None]) % SECTORS  # [rotation, j] -> printed sector
-        best = []
+        ids, cw_rot, cw_idx, inv = codes
+        mism = ((cw_rot != word) & known).sum(2)  # (T, 43): per tag and rotation
         if partial.any():
-            # the layer bits of each symbol (inverse of the bits -> symbol table)
-            inv = np.zeros((int(self.tables[family].max()) + 1, L), bool)
-            for b, sym in enumerate(self.tables[family]):
-                if sym >= 0:
-                    inv[sym] = [(b >> l) & 1 for l in range(L)]
             pj = np.flatnonzero(partial)
-        for t in tags:
-            mism = ((t.codeword[rots] != word[None, :]) & known[None, :]).sum(1)  # per rotation
-            if partial.any():
-                cw_bits = inv[np.clip(t.codeword[rots[:, pj]], 0, len(inv) - 1)]  # (43, P, L)
-                dis = (cw_bits != slot_bit[:, pj].T[None]) & slot_known[:, pj].T[None]
-                mism = mism + dis.any(axis=2).sum(1)
-            for r in np.argsort(mism)[:2]:
-                best.append((int(mism[r]), t.id, int(r)))
+            cw_bits = inv[cw_idx[:, :, pj]]  # (T, 43, P, L)
+            dis = (cw_bits != slot_bit[:, pj].T) & slot_known[:, pj].T
+            mism = mism + dis.any(axis=3).sum(2)
+        best = []
+        for tid, m in zip(ids, mism):
+            for r in np.argsort(m)[:2]:
+                best.append((int(m[r]), tid, int(r)))
         best.sort()
         if best[0][0] > max_err:
             return None
@@ -556,6 +550,32 @@ class TagVerifier:
         return SimpleNamespace(id=tid, original_id=int(fam.original_id(tid)), rotation=rot, errors=e,
                                erasures=int((~known).sum()),
                                margin=int(best[1][0] - e) if len(best) > 1 else int(known.sum()))
+
+    def _target_codewords(self, family: str):
+        """The target's tags of ``family`` for :meth:`_match_target` (computed once per family).
+
+        Returns ``(ids, cw_rot, cw_idx, inv)`` or None without such tags: ``ids`` the tag ids
+        (T), ``cw_rot`` (T, 43, 43) int the codeword symbol of each tag at ``[rotation, j]``
+        (printed sector ``(j + rotation) % 43``), ``cw_idx`` the same clipped to the rows of
+        ``inv``, ``inv`` (q, L) bool the layer bits of each symbol (inverse of the bits ->
+        symbol table).
+        """
+        if family not in self._match_cache:
+            tags = [t for t in self.target.tags if t.family == family]
+            codes = None
+            if tags:
+                L = FAMILIES[family][0]
+                j = np.arange(SECTORS)
+                rots = (j[None, :] + j[:, None]) % SECTORS  # [rotation, j] -> printed sector
+                cw = np.stack([np.asarray(t.codeword) for t in tags])
+                inv = np.zeros((int(self.tables[family].max()) + 1, L), bool)
+                for b, sym in enumerate(self.tables[family]):
+                    if sym >= 0:
+                        inv[sym] = [(b >> l) & 1 for l in range(L)]
+                cw_rot = cw[:, rots]
+                codes = ([t.id for t in tags], cw_rot, np.clip(cw_rot, 0, len(inv) - 1), inv)
+            self._match_cache[family] = codes
+        return self._match_cache[family]
 
     # -- verification ---------------------------------------------------------------------
     def associate(self, Hb: np.ndarray, xy_b: np.ndarray, rad_b: np.ndarray, tol: float | None = None):
