@@ -36,9 +36,13 @@ class EllipseParams:
         ~1.5 px the sub-pixel fit is often not reliable; such dots come back with their
         stage-``candidates`` ellipse and a large ``residual`` (see ``keep_unrefined``). Raise it (2-3) to
         cut small clutter when the tags are large in the image.
-    max_axis_px : float, pixels, default 150.0
-        Largest semi-major axis kept. Raise it for dots larger than that (close-ups, big prints)
-        together with ``block_size_px``.
+    max_axis_px : float or None, pixels, default None
+        Largest semi-major axis kept. None: no limit but the image's, which any dot meets: the
+        whole ellipse and its refinement band must lie inside the image, so dots up to about the
+        short side of the image across are kept, at any resolution (measured on rendered dots
+        of 6-900 px across in 6000x4000 images; the sub-pixel fit's cost grows with the
+        perimeter, ~1 ms a dot at 300 px). A number bounds it, e.g. to cut large elliptical
+        clutter when the dots are known to be small.
     min_axis_ratio : float, default 0.15
         Smallest ``b / a`` kept (0.15 ~ 81 deg of tilt). Raise it to reject elongated clutter.
     max_contour_residual_px : float, pixels, default 1.0
@@ -48,8 +52,12 @@ class EllipseParams:
         Sub-pixel fit: largest refinement residual (see :class:`Ellipses`). A clean dot gives
         0.02-0.08 px; clutter, merged dots and partially occluded dots give more.
     block_size_px : int, pixels, default 61
-        Side of the local-mean window of the threshold (odd). Make it >= ~3 dot diameters:
-        too small hollows out large dots, too large lets illumination gradients through.
+        Side of the window of the threshold's local paper and ink levels (odd). It does not
+        bound the dot size: a dot wider than the window is hollowed out in the binary image
+        (its centre sees no paper), but its outer contour, which is all stage ``candidates``
+        uses, stays whole, so the default serves dots of any size in images of any resolution.
+        It must exceed the ink-to-paper ramp of a blurred edge (~6 blur sigma) and the gaps
+        between packed dots; larger windows let more of an illumination gradient through.
     threshold_offset : float, grey levels, default 8.0
         A pixel is ink if it is darker than its local mean by more than this. Raise it in noisy
         images (fewer noise blobs), lower it for low-contrast prints.
@@ -106,7 +114,7 @@ class EllipseParams:
     """
 
     min_axis_px: float = 1.0
-    max_axis_px: float = 150.0
+    max_axis_px: float | None = None
     min_axis_ratio: float = 0.15
     max_contour_residual_px: float = 1.0
     max_residual_px: float = 0.35
@@ -126,10 +134,15 @@ class EllipseParams:
     model_tol_px: float = 1e-3
     keep_unrefined: bool = True
 
+    def axis_limit(self) -> float:
+        """``max_axis_px`` as a number, pixels (infinite when None)."""
+        return float("inf") if self.max_axis_px is None else float(self.max_axis_px)
+
     def __post_init__(self) -> None:
         if self.polarity not in _POLARITIES:
             raise ValueError(f"polarity must be one of {_POLARITIES}, got {self.polarity!r}")
-        if not (self.min_axis_px > 0 and self.max_axis_px > self.min_axis_px):
+        if not (self.min_axis_px > 0 and (self.max_axis_px is None
+                                          or self.max_axis_px > self.min_axis_px)):
             raise ValueError(f"need 0 < min_axis_px < max_axis_px, got {self.min_axis_px}, "
                              f"{self.max_axis_px}")
         if not 0 < self.min_axis_ratio <= 1:

@@ -89,7 +89,7 @@ def refine_ellipses_aligned(image, ellipses: Ellipses, params: EllipseParams = E
     shift = np.linalg.norm(out.center - center0, axis=1)
     with np.errstate(invalid="ignore"):
         ok = alive & np.isfinite(a) & np.isfinite(residual)
-        ok &= (b >= params.min_axis_px) & (a <= params.max_axis_px)
+        ok &= (b >= params.min_axis_px) & (a <= params.axis_limit())
         ok &= b >= params.min_axis_ratio * a
         ok &= residual <= params.max_residual_px
         ok &= contrast >= params.min_contrast

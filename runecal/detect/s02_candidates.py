@@ -6,7 +6,8 @@ mean, not pulled towards the paper where ink is dense), contours of the dark (or
 an ellipse from each contour's area moments, and filters on size, axis ratio and contour fit
 residual ([1] sec. 2.1). A second pass at a deeper level (25 % of the range above the ink)
 separates packed dots that touch at the mid-level under steep tilt; it runs only inside the
-mid-level blobs that were rejected, and its blobs not inside a first-pass ellipse are added. The
+mid-level blobs that were rejected (their own ink: not the blobs inside their holes, such as the
+dots inside the sheet edge), and its blobs not inside a first-pass ellipse are added. The
 local max/min are computed once per image and shared by both levels and polarities.
 
 Contour moments by Green's theorem over all contours at once. Compiled kernels: when built,
@@ -156,7 +157,7 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
 
     The deeper level's ink is a subset of the mid-level's, so each of its blobs lies inside
     one mid-level blob: the split pass is run only inside the mid-level blobs that were
-    rejected (masked to them, on the crop that holds them)."""
+    rejected (masked to their ink, holes excluded, on the crop that holds them)."""
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
@@ -171,10 +172,7 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
     u1 = min(int((boxes[:, 0] + boxes[:, 2]).max()) + 1, w)
     v1 = min(int((boxes[:, 1] + boxes[:, 3]).max()) + 1, h)
     mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
-    for i in rejected:  # one by one: filled together, nested contours would cancel out
-        # (a one-contour list: drawContours converts the whole list it is given at every
-        # call, quadratic in the number of contours of a noisy image)
-        cv2.drawContours(mask, (contours[i],), 0, 255, -1, offset=(-u0, -v0))
+    _draw_blobs(mask, contours, hier, rejected, boxes, (u0, v0))
     t = _level_image(rng, params, sign, _SPLIT_LEVEL, (u0, v0, u1, v1))
     g = gray[v0:v1, u0:u1]
     b2 = cv2.compare(g if rng.u8 else g.astype(np.float32), t,
@@ -195,6 +193,33 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
             return first
         return Ellipses.concatenate([first, second])
     return second
+
+
+def _draw_blobs(mask: np.ndarray, contours, hier, index, boxes: np.ndarray, origin) -> None:
+    """Set (255) in ``mask`` the pixels of the outer contours ``index`` without their holes.
+
+    A hole holds other blobs (the dots inside the sheet-edge blob of a board view): they are
+    their own candidates, and re-thresholding them inside the holder would repeat their work.
+    ``boxes`` (len(index), 4) are the contours' bounding rectangles ``(u, v, w, h)``, ``origin``
+    the image pixel of ``mask[0, 0]``. Contours are drawn one by one (a one-contour list:
+    drawContours converts the whole list it is given at every call, quadratic in the number of
+    contours of a noisy image; filled together, nested contours would cancel out)."""
+    import cv2
+
+    link = hier[0]
+    for i, (bu, bv, bw, bh) in zip(index, boxes):
+        off = (-int(bu), -int(bv))
+        blob = np.zeros((int(bh), int(bw)), np.uint8)
+        cv2.drawContours(blob, (contours[i],), 0, 255, -1, offset=off)
+        j = link[i][2]  # first hole, then its siblings
+        while j >= 0:
+            # the hole's boundary pixels are ink of the blob: its interior only is cleared
+            cv2.drawContours(blob, (contours[j],), 0, 0, -1, offset=off)
+            cv2.drawContours(blob, (contours[j],), 0, 255, 1, offset=off)
+            j = link[j][0]
+        u, v = int(bu) - origin[0], int(bv) - origin[1]
+        sub = mask[v:v + int(bh), u:u + int(bw)]
+        cv2.bitwise_or(sub, blob, dst=sub)
 
 
 #: Level (fraction of the local ink-to-paper range above the ink) of the split pass, and the
@@ -256,7 +281,7 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
     outer = hier[0][:, 3] < 0
     # a contour of an ellipse with semi-axes a >= b has ~ 4 * 0.9 * (a + b) >= 7 b pixels
     lmin = max(5, int(4 * params.min_axis_px))
-    lmax = int(2 * np.pi * params.max_axis_px * 1.5) + 8
+    lmax = 2 * np.pi * params.axis_limit() * 1.5 + 8
     lens = np.fromiter((len(c) for c in contours), int, len(contours))
     plausible = outer & (lens >= lmin)
     keep = np.flatnonzero(plausible & (lens <= lmax))
@@ -297,7 +322,7 @@ def _candidates_from(contours, hier, shape, params: EllipseParams, sign: int, gr
     a = 2 * np.sqrt(np.maximum(l1, 0)) + 0.5 + grow
     b = 2 * np.sqrt(np.maximum(l2, 0)) + 0.5 + grow
     ang = 0.5 * np.arctan2(2 * suv, suu - svv)
-    good &= (b >= params.min_axis_px) & (a <= params.max_axis_px)
+    good &= (b >= params.min_axis_px) & (a <= params.axis_limit())
     good &= b >= params.min_axis_ratio * a
     # whole ellipse (plus the refinement band) inside the image
     ex = np.sqrt((a * np.cos(ang)) ** 2 + (b * np.sin(ang)) ** 2) + params.band_px + 2
