@@ -10,7 +10,16 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterator, Sequence
 
-__all__ = ["ordered_map"]
+__all__ = ["ordered_map", "cpu_seconds"]
+
+
+def cpu_seconds() -> float:
+    """CPU time (user + system, seconds) of this process and of its finished worker processes
+    (a worker's time counts once its pool has shut down and reaped it)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def ordered_map(fn: Callable[[Any], Any], tasks: Sequence, jobs: int) -> Iterator:

@@ -37,7 +37,7 @@ def _params_dict(params) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(params).items()}
 
 
-def result_to_dict(result, inputs: dict | None = None) -> dict[str, Any]:
+def result_to_dict(result, inputs: dict | None = None, timings: dict | None = None) -> dict[str, Any]:
     """JSON form of a :class:`CalibrationResult` (camera, errors, rejections, iterations, warnings)."""
     cam = result.camera
     d: dict[str, Any] = {
@@ -69,6 +69,7 @@ def result_to_dict(result, inputs: dict | None = None) -> dict[str, Any]:
                         "n_rejected_views": h.n_rejected_views,
                         "change_px": (None if not np.isfinite(h.change_px) else h.change_px)} for h in result.history],
         "converged": result.converged,
+        "convergence": result.convergence,
         "warnings": list(result.warnings),
         "initialisation": {"method": result.zhang.method, "K": result.zhang.K},
         "params": _params_dict(result.params),
@@ -77,6 +78,8 @@ def result_to_dict(result, inputs: dict | None = None) -> dict[str, Any]:
     }
     if inputs:
         d["inputs"] = inputs
+    if timings:
+        d["timings"] = timings
     return d
 
 
@@ -276,7 +279,7 @@ def output_paths(yaml_path: str | Path, exports: tuple[str, ...] = ()) -> list[P
 
 
 def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), inputs: dict | None = None,
-                  output_set=None, camera_name: str | None = None) -> dict:
+                  output_set=None, camera_name: str | None = None, timings: dict | None = None) -> dict:
     """Write camera.yaml and, alongside, camera.json, camera.cameramodel and any exports.
 
     The files are one :class:`runecal.fileio.OutputSet`: all are written to temporaries and
@@ -292,6 +295,8 @@ def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), 
     exports : tuple of {"ros", "kalibr"}
     inputs : dict, optional
         Provenance recorded in camera.json (command line, image paths, target).
+    timings : dict, optional
+        What the run cost, recorded in camera.json (``timings``: wall and CPU seconds per stage).
     output_set : OutputSet, optional
         Add the files to this set and leave the commit to the caller (who adds more, e.g. the
         report); by default a set of these files is committed here.
@@ -325,7 +330,8 @@ def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), 
             raise ValueError(why)
     if output_set is None:
         with OutputSet() as oset:
-            out = write_outputs(result, yaml_path, exports, inputs, output_set=oset, camera_name=camera_name)
+            out = write_outputs(result, yaml_path, exports, inputs, output_set=oset, camera_name=camera_name,
+                                timings=timings)
             oset.commit()
         return out
     oset = output_set
@@ -340,7 +346,7 @@ def write_outputs(result, yaml_path: str | Path, exports: tuple[str, ...] = (), 
         comment = (f"opencv8 approximation of a splined calibration: {rms:.3f} px RMS ({mx:.3f} px at worst) "
                    f"from the spline over the image; the spline is in {stem.name}.cameramodel (mrcal)")
     written.append(str(oset.add(yaml_path, lambda tmp: write_camera(tmp, result.camera, extra=extra))))
-    written.append(str(oset.add(stem.with_suffix(".json"), json_text(result_to_dict(result, inputs)))))
+    written.append(str(oset.add(stem.with_suffix(".json"), json_text(result_to_dict(result, inputs, timings)))))
     model = result.mrcal_model
     note = (f"runecal {__version__}: {result.lens_model}, RMS per coordinate "
             f"{result.rms_per_coordinate_px:.4f} px (mrcal's definition)")

@@ -83,7 +83,7 @@ def summary_text(result, truth=None, points: str = "dots", length_unit: str = "m
             err = f", error vs truth {projection_error_vs_truth(h.camera, truth)[0]:.4f} px"
         lines.append(f"  {h.iteration}: fx {h.camera.fx:.3f} cx {h.camera.cx:.3f} cy {h.camera.cy:.3f} "
                      f"k1 {h.camera.dist[0]:+.5f}, RMS per coordinate {h.rms_per_coordinate_px:.4f} px{ch}{err}")
-    lines.append(f"  converged: {result.converged}")
+    lines.append(f"  converged: {result.converged}" + (f" ({result.convergence})" if result.convergence else ""))
     if truth is not None:
         e = projection_error_vs_truth(result.mrcal_model if result.lens_model == "splined" else cam, truth)[0]
         lines.append(f"projection error vs truth (RMS over the image, after the rotation fit): {e:.4f} px")

@@ -232,6 +232,9 @@ class CalibrationResult:
     history : tuple of IterationRecord
     converged : bool
         The refinement loop met ``tol_px`` (True when the loop was not asked for).
+    convergence : str
+        How the loop ended ('' without a loop): the last pass's change under ``tol_px``, a
+        convergence probe (:func:`_probe_shift`), the loop not kept, or the pass limit.
     warnings : tuple of str
     zhang : ZhangResult
     solution : MrcalSolution
@@ -272,6 +275,7 @@ class CalibrationResult:
     deformation: DeformationFit | None = None
     deformation_notes: tuple = ()
     free_points: FreePointsFit | None = None
+    convergence: str = ""
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -478,6 +482,54 @@ def _information(obs: Observations, st: _State) -> float:
     return float(np.sum(np.concatenate(w) ** 2) / s ** 2) if w and s > 0 else 0.0
 
 
+#: Views re-measured by the loop's convergence probe: this fraction of the active views (at
+#: least :data:`PROBE_MIN_VIEWS`); no probe when that would be over a third of them.
+PROBE_FRACTION = 1.0 / 6.0
+PROBE_MIN_VIEWS = 3
+#: A probe shift under ``tol_px / PROBE_MARGIN`` lets the next pass reuse the centres.
+PROBE_MARGIN = 4.0
+
+
+def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations) -> tuple[float, int, int] | None:
+    """How far a next loop pass would move the dots, measured on a few views.
+
+    A pass re-measures every dot with the current model and pose; the fitted centre's offset is
+    free, so the model enters a dot's fit only through the local shape of its outline (a
+    second-order effect): once the first pass has replaced the detector's centres, a further
+    pass moves them by a small fraction of that (30 strong-lens views: 0.0007 px RMS after a
+    first pass that changed the model by 0.02 px). Re-measuring :data:`PROBE_FRACTION` of the
+    active views (evenly spread) with the current model measures that shift directly. When it
+    is under ``tol_px / PROBE_MARGIN``, the loop's next pass solves again on the centres it has
+    (the weights and the sheet still settle) instead of re-measuring every view. The margin
+    covers the amplification from the dots' shift to the model's RMS change over the whole
+    image, which extrapolates beyond the dots (up to ~5x on synthetic strong-lens sessions).
+
+    Returns
+    -------
+    (shift_px, n_views, n_dots) or None
+        RMS over the probed dots of ``|q_new - q|`` (pixels, per point), or None when the
+        session is too small for a probe to save a pass.
+    """
+    act = np.flatnonzero(st.view_active)
+    k = max(PROBE_MIN_VIEWS, int(np.ceil(PROBE_FRACTION * len(act))))
+    if 3 * k > len(act):
+        return None
+    pick = act[np.unique(np.round(np.linspace(0, len(act) - 1, k)).astype(int))]
+    rt = np.full_like(st.rt, np.nan)
+    rt[pick] = st.rt[pick]
+    new = relocalize(camera, rt)
+    if not isinstance(new, Observations) or new.n_views != obs.n_views:
+        raise CalibrationError("relocalize must return Observations of the same views")
+    d = []
+    for v in pick:
+        _, i0, i1 = np.intersect1d(obs.point_index[v], new.point_index[v], assume_unique=True, return_indices=True)
+        d.append(new.q[v][i1] - obs.q[v][i0])
+    d = np.concatenate(d) if d else np.zeros((0, 2))
+    if len(d) == 0:
+        return None
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), len(pick), len(d)
+
+
 def _record(it: int, st: _State, size, prev: Camera | None, n_dist: int) -> IterationRecord:
     cam = camera_from_intrinsics(st.intr[:4 + n_dist], size)
     rms, n = _rms(st)
@@ -654,19 +706,23 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
 
     # -- stage 3: re-localise with the current model, re-calibrate, until it stops moving --
     converged = relocalize is None or params.max_iterations == 0
+    convergence = ""
     loop_note = ""
     final = 0  # the history entry whose camera is the result
     if relocalize is not None:
         import copy
 
         before = (copy.deepcopy(st), obs, def_fit, free_fit, points)
+        measured = None  # a pass's re-measured centres, reused while the probe finds them stable
+        probe = None
         for it in range(1, params.max_iterations + 1):
             rt_in = st.rt.copy()
             rt_in[~st.view_active] = np.nan
-            new = relocalize(history[-1].camera, rt_in)
+            reused = probe is not None
+            new = measured if reused else relocalize(history[-1].camera, rt_in)
             if not isinstance(new, Observations) or new.n_views != obs.n_views:
                 raise CalibrationError("relocalize must return Observations of the same views")
-            obs = new
+            measured = obs = new
             for v in range(obs.n_views):
                 if st.view_active[v] and len(obs.q[v]) < params.min_points_per_view:
                     st.view_active[v] = False
@@ -676,17 +732,29 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             obs, st = _weighted_solve(obs, obs.weight, points, st, params, st.view_active.copy(),
                                       list(st.view_reason), rounds=1)
             if def_fit is not None and free_fit is None:
+                # the sheet refitted to these centres, and the camera solved on it: each pass ends
+                # consistent (a camera solved on the previous pass's sheet would make the next
+                # pass's change the sheet's lag, not the centres')
                 def_fit = fit_deformation(obs, points_design, st.inlier, st.view_active, st.intr, st.rt, n_dist,
                                           def_fit.model, sheet_size, start=def_fit.deformation)
                 points = def_fit.deformation.apply(points_design)
+                st = _robust_solve(obs, points, st, params, regularization=False)
             history.append(_record(it, st, size, history[-1].camera, n_dist))
             if history[-1].change_px < params.tol_px:
                 converged = True
+                convergence = f"pass {it} changed the model by {history[-1].change_px:.4f} px < {params.tol_px:g} px"
+                if reused:
+                    convergence += (f" (pass {it - 1}'s centres solved again: re-measured with pass {it - 1}'s "
+                                    f"model, {probe[2]} dots of {probe[1]} views moved {probe[0]:.4f} px RMS)")
                 break
+            probe = None
+            if it < params.max_iterations and not reused:
+                # would a re-measurement move the centres? if not, the next pass only re-solves
+                p = _probe_shift(relocalize, history[-1].camera, st, measured)
+                probe = p if p is not None and PROBE_MARGIN * p[0] < params.tol_px else None
         if free_fit is not None:
             free_fit = fit_free_points(obs, points_design, st.inlier, st.view_active, def_fit, n_dist)
             points = free_fit.points(points_design)
-        if def_fit is not None:
             st = _robust_solve(obs, points, st, params, regularization=False)
         final = len(history) - 1
         # The loop removes the ellipse-centre bias, so it lowers the misfit clearly on images the
@@ -704,6 +772,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             st, obs, def_fit, free_fit, points = before
             final = 0
             converged = True
+            convergence = "the loop was not kept (see the warnings)"
             loop_note = (f"the re-localisation loop did not clearly lower the residuals (RMS per coordinate "
                          f"{r0:.4f} -> {r1:.4f} px, {n0} -> {n1} dots): the detector's bias-corrected centres "
                          "are kept")
@@ -750,6 +819,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     if loop_note:
         warns.append(loop_note)
     if not converged:
+        convergence = f"stopped after {params.max_iterations} passes"
         warns.append(f"refinement loop did not converge in {params.max_iterations} iterations "
                      f"(last change {history[-1].change_px:.4f} px > {params.tol_px:g} px)")
     rt_out = st.rt.copy()
@@ -789,7 +859,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         inlier=tuple(st.inlier), residuals=residuals,
         rms_per_coordinate_px=rms, rms_per_point_px=rms * np.sqrt(2), noise_sigma_px=st.sigma_hat,
         sigma=sigma, covariance=cov, rejected_points=tuple(rejected_points), rejected_views=rejected_views,
-        history=tuple(history), converged=converged, warnings=tuple(warns), zhang=zres, solution=st.solution,
+        history=tuple(history), converged=converged, convergence=convergence, warnings=tuple(warns), zhang=zres, solution=st.solution,
         params=params, deformation=def_fit, deformation_notes=tuple(def_notes), free_points=free_fit)
 
 

@@ -132,5 +132,8 @@ def run(args: argparse.Namespace) -> int:
     for w in mono.notes:
         print(f"note: {w}")
     print(mono.weights.text())
+    t = mono.timings_s
+    print(f"time: detect {t['detect']:.1f} s, calibrate {t['calibrate']:.1f} s, total {t['total']:.1f} s wall; "
+          f"CPU {t['total_cpu']:.1f} s (-j {args.jobs})")
     print("wrote " + ", ".join(mono.written))
     return 0

@@ -155,15 +155,22 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
     def hook(camera: Camera, rt_cam_board: np.ndarray) -> Observations:
         from ..detect.pipeline import progress_bar
 
+        # views with NaN poses keep their observations: only the others are re-measured
+        todo = np.flatnonzero(np.all(np.isfinite(rt_cam_board), axis=1))
         tasks = [(v, camera, rt_cam_board[v]) for v in range(initial.n_views)]
-        passes[0] += 1
-        bar = progress_bar(len(tasks), f"loop pass {passes[0]}", unit="view", enabled=progress)
+        if 2 * len(todo) >= initial.n_views:
+            passes[0] += 1
+            desc = f"loop pass {passes[0]}"
+        else:  # the calibration's convergence probe re-measures a few views
+            desc = f"loop check ({len(todo)} views)"
+        bar = progress_bar(len(todo), desc, unit="view", enabled=progress)
 
         def ticked(results):
             for r in results:
                 if bar is not None:
                     bar.update(1)
                 yield r
+        run = [tasks[v] for v in todo]
         if use_procs:
             # worker processes: the model fit is many small numpy operations (GIL-bound)
             import multiprocessing as mp
@@ -171,26 +178,28 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
 
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
             ptasks = [(str(images[v]), camera, rt, target.dot_xyz[initial.point_index[v]],
-                       target.dot_radius[initial.point_index[v]], rps[v]) for v, camera, rt in tasks]
+                       target.dot_radius[initial.point_index[v]], rps[v]) for v, camera, rt in run]
             try:
                 with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
                     refined = list(ticked(ex.map(_refine_task, ptasks)))
             finally:
                 if bar is not None:
                     bar.close()
-            out = [finish(v, r) for (v, _, _), r in zip(tasks, refined)]
+            done = {v: finish(v, r) for (v, _, _), r in zip(run, refined)}
         else:
             try:
                 if jobs > 1:
                     from concurrent.futures import ThreadPoolExecutor
 
                     with ThreadPoolExecutor(max_workers=int(jobs)) as ex:
-                        out = list(ticked(ex.map(one, tasks)))
+                        done = dict(zip(todo.tolist(), ticked(ex.map(one, run))))
                 else:
-                    out = list(ticked(one(t) for t in tasks))
+                    done = dict(zip(todo.tolist(), ticked(one(t) for t in run)))
             finally:
                 if bar is not None:
                     bar.close()
+        out = [done[v] if v in done else (initial.q[v], np.ones(len(initial.point_index[v]), bool), initial.weight[v])
+               for v in range(initial.n_views)]
         # the same points with their detection evidence, re-measured
         new = dataclasses.replace(initial, q=tuple(o[0] for o in out), weight=tuple(o[2] for o in out))
         return new.select([o[1] for o in out])

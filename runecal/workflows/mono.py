@@ -34,7 +34,7 @@ from ..observations import Observations, WeightSummary, observations_from_detect
 
 __all__ = ["MonoRun", "run_mono", "detect_two_pass", "lens_scan", "read_fully", "second_pass_better",
            "detections_observations", "calibrate_observations", "mono_stage", "status_line", "LENS_SCAN_KAPPA",
-           "LENS_SCAN_MIN_VIEWS"]
+           "LENS_SCAN_MIN_VIEWS", "SEED_VIEWS", "SEED_MIN_READ", "seed_indices"]
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,8 @@ class MonoRun:
     written : tuple of str
         Files and folders written.
     timings_s : mapping str -> float, seconds
-        ``detect``, ``calibrate``, ``total``.
+        Wall time ``detect``, ``calibrate``, ``total``, and the CPU time (user + system of the
+        process and its workers) of each, ``detect_cpu``, ``calibrate_cpu``, ``total_cpu``.
     """
 
     result: CalibrationResult
@@ -175,29 +176,47 @@ def read_fully(det, target) -> bool:
     return all(len(t.dot_index) >= t.n_expected and t.n_spurious == 0 for t in tags)
 
 
+#: Pass 1 (camera-less) of :func:`detect_two_pass` runs on this many images, spread evenly over
+#: the session; the others are detected once, with the camera those give.
+SEED_VIEWS = 10
+#: ... and on every image when the seed images read fewer views than this.
+SEED_MIN_READ = 6
+
+
+def seed_indices(n: int, k: int = SEED_VIEWS) -> list[int]:
+    """``min(n, k)`` image indices spread evenly over ``0 .. n-1`` (first and last included):
+    the images of :func:`detect_two_pass`'s camera-less pass."""
+    if n <= k:
+        return list(range(n))
+    return sorted({int(round(x)) for x in np.linspace(0, n - 1, k)})
+
+
 def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, focal: float | None = None,
-                    jobs: int = 1, progress: bool = True, skip_full: bool = False) -> tuple[list, list[str]]:
-    """Detect without a camera, calibrate roughly, detect again with that camera.
+                    jobs: int = 1, progress: bool = True, skip_full: bool = False,
+                    seed_views: int | None = SEED_VIEWS) -> tuple[list, list[str]]:
+    """Detect without a camera in a few images, calibrate roughly, detect with that camera.
 
     Without a camera the detector guesses the focal length and ignores the lens distortion;
     under strong distortion that guess is poor (the vote is biased by the compressed dots near
     the border) and small, foreshortened tags are hard to read. Pass 1 therefore runs with a
-    cheap search (``RingParams.max_failures = 2``; pass 2 uses 4); the views it finds give a calibration
-    without the re-localisation loop (robust: the few dots pass 1 mis-labels under strong
-    distortion are rejected there); pass 2 re-detects every image with that camera and the
-    full search (the dot stages, candidates to edgemodel, are reused). A pass-2 result
-    replaces pass 1's unless it has fewer tags or under 90 % of its dots: with the lens
-    modelled its readings cover whole rings and its dot labels are right where pass 1,
+    cheap search (``RingParams.max_failures = 2``; pass 2 uses 4), and only on ``seed_views``
+    images spread evenly over the session (:func:`seed_indices`; None: every image), or on
+    every image when those read fewer than :data:`SEED_MIN_READ` views. The views it finds give
+    a calibration without the re-localisation loop (robust: the few dots pass 1 mis-labels
+    under strong distortion are rejected there); pass 2 detects every image with that camera
+    and the full search (the dot stages, candidates to edgemodel, are reused where pass 1 ran).
+    A pass-2 result replaces pass 1's unless it has fewer tags or under 90 % of its dots: with
+    the lens modelled its readings cover whole rings and its dot labels are right where pass 1,
     fitting homographies to distorted rings, can take a neighbouring slot's dot (strong lens:
-    single-tag views 0.007-0.013 px RMS instead of up to 2.5 px; reports/exp_fig78.md).
+    single-tag views 0.007-0.013 px RMS instead of up to 2.5 px; reports/exp_fig78.md). An
+    image outside the seed that pass 2 reads nothing in is tried camera-less as well.
     When pass 1 read fewer than :data:`LENS_SCAN_MIN_VIEWS` views or under half of the images, the
     images it read nothing in are first retried with trial lenses (:func:`lens_scan`).
     With ``skip_full``, pass 2 skips the images pass 1 read fully (:func:`read_fully`: every
     tag, every expected dot). Their centres then stay pass 1's (bias-corrected through the
     pinhole guess: 0.017 px median error instead of 0.01 on a strong lens), so use it only when
     the re-localisation loop follows: it fits each labelled dot at the position the model
-    predicts, whatever its first centre (30 strong-lens views: same projection error, 4 of the
-    30 pass-2 detections saved).
+    predicts, whatever its first centre.
 
     Returns
     -------
@@ -210,20 +229,35 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
 
     dp = DetectParams()
     fast = replace(dp, rings=replace(dp.rings, max_failures=2))
-    dets = detect_paths(files, target, camera=None, focal=focal, params=fast, jobs=jobs, progress=progress)
+    n = len(files)
+    seed = list(range(n)) if seed_views is None else seed_indices(n, int(seed_views))
+    dets: list = [None] * n
+    for i, d in zip(seed, detect_paths([files[i] for i in seed], target, camera=None, focal=focal, params=fast,
+                                       jobs=jobs, progress=progress)):
+        dets[i] = d
+    if len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
+        rest = [i for i in range(n) if dets[i] is None]
+        for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=None, focal=focal, params=fast,
+                                           jobs=jobs, progress=progress)):
+            dets[i] = d
+        seed = list(range(n))
     notes: list[str] = []
+    ran = [dets[i] for i in seed]
     # images with dot candidates (a retry keeps its candidates, so the lens scan leaves this as is)
-    todo = [i for i, d in enumerate(dets) if not d.skipped and d.ellipses is not None and len(d.ellipses)]
+    todo = [i for i in seed if not dets[i].skipped and dets[i].ellipses is not None and len(dets[i].ellipses)]
     n_read = sum(bool(dets[i].tags) for i in todo)
     if n_read < max(LENS_SCAN_MIN_VIEWS, 0.5 * len(todo)):
-        dets, n_tried, n_found = lens_scan(dets, target, fast, focal=focal, jobs=jobs, progress=progress)
+        ran, n_tried, n_found = lens_scan(ran, target, fast, focal=focal, jobs=jobs, progress=progress)
+        for i, d in zip(seed, ran):
+            dets[i] = d
         if n_tried:
             notes.append(f"lens scan (pass 1 retried with trial barrel distortions): tags in {n_found} of the "
                          f"{n_tried} images where the camera-less pass read none")
-    if not todo:
+    rest = [i for i in range(n) if dets[i] is None]
+    if not todo and not rest:
         return dets, notes
     try:
-        obs, _ = detections_observations(dets, target)
+        obs, _ = detections_observations(ran, target)
         status_line(f"calibrate: rough solve for the second detection pass ({obs.n_views} views)", progress)
         # only a camera for pass 2: equal weights (the noise model's re-solves cost more than they
         # change a seed)
@@ -231,6 +265,10 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
                           sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
+        if rest:
+            for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=None, focal=focal,
+                                               params=fast, jobs=jobs, progress=progress)):
+                dets[i] = d
         return dets, notes
     finally:
         status_line("", progress)
@@ -241,8 +279,9 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     n_full -= len(todo)
     # with the lens modelled good tags read at the first attempts; 4 bounds the unreadable ones
     # (30 strong-lens views: same dots as no bound, 1.6x faster)
-    again = redetect_paths([dets[i] for i in todo], target, cam, replace(dp, rings=replace(dp.rings, max_failures=4)),
-                           jobs=jobs, progress=progress, desc="detect (pass 2)")
+    full = replace(dp, rings=replace(dp.rings, max_failures=4))
+    again = redetect_paths([dets[i] for i in todo], target, cam, full, jobs=jobs, progress=progress,
+                           desc="detect (pass 2)")
     n_more = n_kept = 0
     for i, d in zip(todo, again):
         old = dets[i].board
@@ -253,9 +292,22 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
             continue
         n_more += n_new > n_old
         dets[i] = d
-    notes.append(f"second detection pass (with the first-pass camera) in {len(todo)} images: "
+    for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=cam, params=full, jobs=jobs,
+                                       progress=progress)):
+        dets[i] = d
+    lost = [i for i in rest if not dets[i].skipped and not dets[i].tags and dets[i].ellipses is not None
+            and len(dets[i].ellipses)]
+    n_back = 0
+    for i, d in zip(lost, detect_paths([files[i] for i in lost], target, camera=None, focal=focal, params=fast,
+                                       jobs=jobs, progress=progress)):
+        if d.tags:
+            dets[i] = d
+            n_back += 1
+    seeded = f"pass 1 (camera-less) in {len(seed)} of {n} images" + (", spread over the session" if rest else "")
+    notes.append(f"{seeded}; second detection pass (with the first-pass camera) in {len(todo) + len(rest)} images: "
                  f"more dots in {n_more}, first pass kept in {n_kept}"
-                 + (f"; not needed in {n_full} read fully by the first" if n_full else ""))
+                 + (f"; not needed in {n_full} read fully by the first" if n_full else "")
+                 + (f"; read camera-less only in {n_back}" if n_back else ""))
     return dets, notes
 
 
@@ -382,7 +434,9 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
         raise InputFileError(f"{target_path}: calibrate needs a RUNE target (use `runecal chessboard` for chessboards)")
     params = CalibrationParams(model=model, max_iterations=iterations, focal=focal, k_sigma=k_sigma,
                                deformation=deformation, measured_scale=measured_scale, view_noise=not equal_weights)
-    t0 = time.perf_counter()
+    from ..parallel import cpu_seconds
+
+    t0, c0 = time.perf_counter(), cpu_seconds()
     jsons = [p for p in inputs if str(p).lower().endswith(".json")]
     notes: list[str] = []
     responses = None
@@ -424,17 +478,20 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
         notes += n2
         by_path = {str(d.path): getattr(d, "response", "linear") for d in dets}
         responses = [by_path.get(str(p), "linear") for p in paths]
-    t_det = time.perf_counter() - t0
+    t_det, c_det = time.perf_counter() - t0, cpu_seconds() - c0
     result, n3 = calibrate_observations(obs, target, params, paths, jobs=jobs, progress=progress,
                                         responses=responses)
     notes += n3
-    t_cal = time.perf_counter() - t0 - t_det
+    t_cal, c_cal = time.perf_counter() - t0 - t_det, cpu_seconds() - c0 - c_det
+    timings = {"detect": {"wall_s": t_det, "cpu_s": c_det}, "calibrate": {"wall_s": t_cal, "cpu_s": c_cal},
+               "jobs": int(jobs),
+               "definition": "wall_s: elapsed; cpu_s: user + system CPU of the process and its workers"}
     inputs_rec = {"argv": argv or [], "target": str(target_path), "images": list(paths), "notes": list(notes)}
     # every output (camera files, exports, report) is one set: written to temporaries, then
     # renamed together; a failure anywhere leaves the previous outputs as they were
     with OutputSet() as oset:
         out = write_outputs(result, output, exports=exports, inputs=inputs_rec, output_set=oset,
-                            camera_name=camera_name)
+                            camera_name=camera_name, timings=timings)
         index = oset.add_folder(report, lambda d: write_report(result, d, truth=truth)) if report else None
         oset.commit()
     notes += [f"--export {k} skipped: {v}" for k, v in out["skipped"].items()]
@@ -442,4 +499,5 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
     return MonoRun(result=result, observations=obs, target=target, image_paths=tuple(paths),
                    weights=result.observations.weight_summary(), summary=summary_text(result, truth),
                    notes=tuple(notes), written=tuple(written),
-                   timings_s={"detect": t_det, "calibrate": t_cal, "total": time.perf_counter() - t0})
+                   timings_s={"detect": t_det, "calibrate": t_cal, "total": time.perf_counter() - t0,
+                              "detect_cpu": c_det, "calibrate_cpu": c_cal, "total_cpu": cpu_seconds() - c0})

@@ -60,6 +60,10 @@ def test_cli_calibrate_from_detections(files, capsys):
         assert (d / "rep" / f).is_file(), f
     j = json.loads((d / "out" / "camera.json").read_text())
     assert j["inputs"]["argv"][:2] == ["runecal", "calibrate"]
+    # what the run cost, per stage, wall and CPU (the process and its workers)
+    t = j["timings"]
+    assert t["calibrate"]["cpu_s"] > 0 and t["calibrate"]["wall_s"] > 0 and t["detect"]["cpu_s"] >= 0
+    assert "time: detect" in out and "CPU" in out
     assert "camera_name: front_left\n" in (d / "out" / "camera_ros.yaml").read_text()
 
 

@@ -104,3 +104,49 @@ def test_loop_refused_when_the_dots_it_keeps_carry_less_information():
     assert any("did not clearly lower" in w for w in res.warnings)
     assert res.n_inliers == res.history[0].n_inliers  # the first solve's dots are the result
     assert res.history[1].rms_per_coordinate_px < 0.95 * res.history[0].rms_per_coordinate_px
+
+
+def test_a_stable_pass_is_solved_again_without_re_measuring_every_view():
+    import runecal.calibrate.solve as solve
+
+    cam, P, obs, reloc, _ = _loop_session(1)
+    # pass 1 re-measures every view; the probe then re-measures a few (their dots move by far
+    # less than tol_px) and pass 2 solves again on pass 1's centres
+    calls = []
+
+    def counted(camera, rt):
+        calls.append(int(np.all(np.isfinite(rt), axis=1).sum()))
+        return reloc(camera, rt)
+
+    res = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=counted)
+    n_views = obs.n_views
+    assert res.converged and "solved again" in res.convergence
+    assert calls[0] == n_views and 0 < calls[1] <= max(solve.PROBE_MIN_VIEWS, n_views // 3)
+    assert len(calls) == 2 and len(res.history) == 3
+    # the same camera as the loop that re-measures every pass, within the loop's own tolerance
+    old = solve.PROBE_FRACTION
+    try:
+        solve.PROBE_FRACTION = 10.0  # no probe: every pass re-measures every view
+        full = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=reloc)
+    finally:
+        solve.PROBE_FRACTION = old
+    assert "solved again" not in full.convergence
+    assert projection_error_vs_truth(res.camera, full.camera, fit_rotation=False)[0] < res.params.tol_px
+    assert projection_error_vs_truth(res.camera, cam)[0] < projection_error_vs_truth(res.history[0].camera, cam)[0] / 3
+
+
+def test_centres_that_keep_moving_are_re_measured_every_pass():
+    cam, P, obs, reloc, rng = _loop_session(2)
+    calls = []
+
+    def drifting(camera, rt):
+        # every call moves each view's dots by a fresh common offset of ~0.01 px: a probe sees
+        # them move by more than tol_px / PROBE_MARGIN, so no pass may reuse old centres
+        calls.append(int(np.all(np.isfinite(rt), axis=1).sum()))
+        new = reloc(camera, rt)
+        return new.with_q(tuple(a + rng.normal(0, 0.01, 2) for a in new.q))
+
+    res = calibrate(obs, P, CalibrationParams(max_iterations=3), relocalize=drifting)
+    assert "solved again" not in res.convergence
+    full_passes = sum(c == obs.n_views for c in calls)
+    assert full_passes == len(res.history) - 1

@@ -100,3 +100,24 @@ def test_two_pass_calibrates_a_session_only_the_lens_scan_can_start(large_tag_se
         # with the rough calibration's lens: whole rings, right labels, centres at the noise
         # (0.005-0.01 px per coordinate at blur 0.6 px, noise 2; measured <= 0.021 px worst)
         assert len(e) >= 66 and np.median(e) < 0.015 and np.max(e) < 0.06, (len(e), np.median(e), np.max(e))
+
+
+def test_camera_less_pass_on_a_seed_of_the_images_reads_the_same(strong_session):
+    from runecal.workflows.mono import seed_indices
+
+    cam, board, files, truths = strong_session
+    assert seed_indices(10, 6) == [0, 2, 4, 5, 7, 9] and seed_indices(4, 6) == [0, 1, 2, 3]
+    every, _ = detect_two_pass(files, board, CalibrationParams(), progress=False, seed_views=None)
+    seeded, notes = detect_two_pass(files, board, CalibrationParams(), progress=False, seed_views=6)
+    assert any("pass 1 (camera-less) in 6 of 10 images" in n for n in notes), notes
+    n_every = sum(0 if d.board is None else len(d.board) for d in every)
+    n_seeded = sum(0 if d.board is None else len(d.board) for d in seeded)
+    # the images outside the seed are read once, with the seed's rough camera: as many dots
+    # (pass 2 reads with a camera either way), and the right ones
+    assert n_seeded >= 0.98 * n_every, (n_seeded, n_every)
+    for i in sorted(set(range(10)) - set(seed_indices(10, 6))):
+        d, tr = seeded[i], truths[i]
+        if d.board is None:
+            continue
+        e = np.linalg.norm(d.board.xy - tr.dot_xy[d.board.point_index], axis=1)
+        assert np.all(tr.dot_visible[d.board.point_index]) and np.median(e) < 0.05 and np.max(e) < 1.0
