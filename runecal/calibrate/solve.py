@@ -490,6 +490,26 @@ PROBE_MIN_VIEWS = 3
 PROBE_MARGIN = 4.0
 
 
+#: The loop stops after its first pass when the dots that pass keeps carry under
+#: ``0.9 - LOOP_EARLY_MARGIN`` of the first solve's information, or its RMS rose
+#: (:func:`_loop_hopeless`).
+LOOP_EARLY_MARGIN = 0.05
+
+
+def _loop_hopeless(rms0: float, rms1: float, information_ratio: float) -> bool:
+    """Whether the loop, after its first pass, cannot be kept (the test after the loop: RMS
+    ``loop_min_gain`` below the first solve's and 90 % of its information).
+
+    Where the blurred-disc model of the re-localisation does not describe the pixels
+    (demosaiced JPEGs), the first pass already drops the small dots it cannot fit, and later
+    passes do not bring them back: on a 10-view photo-look session the information ratio went
+    0.80, 0.84, 0.84, 0.83, 0.85 over five passes, never near 0.9. A first pass under
+    ``0.9 - LOOP_EARLY_MARGIN``, or one that raised the RMS, ends the loop there (its verdict
+    would be the same; the passes it saves are most of a photo session's CPU).
+    """
+    return bool(rms1 >= rms0 or information_ratio < 0.9 - LOOP_EARLY_MARGIN)
+
+
 def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations) -> tuple[float, int, int] | None:
     """How far a next loop pass would move the dots, measured on a few views.
 
@@ -713,6 +733,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         import copy
 
         before = (copy.deepcopy(st), obs, def_fit, free_fit, points)
+        stopped_early = False
         measured = None  # a pass's re-measured centres, reused while the probe finds them stable
         probe = None
         for it in range(1, params.max_iterations + 1):
@@ -740,6 +761,10 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                 points = def_fit.deformation.apply(points_design)
                 st = _robust_solve(obs, points, st, params, regularization=False)
             history.append(_record(it, st, size, history[-1].camera, n_dist))
+            if it == 1 and _loop_hopeless(history[0].rms_per_coordinate_px, _rms(st)[0],
+                                          _information(obs, st) / max(_information(before[1], before[0]), 1e-300)):
+                stopped_early = True
+                break
             if history[-1].change_px < params.tol_px:
                 converged = True
                 convergence = f"pass {it} changed the model by {history[-1].change_px:.4f} px < {params.tol_px:g} px"
@@ -772,7 +797,8 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             st, obs, def_fit, free_fit, points = before
             final = 0
             converged = True
-            convergence = "the loop was not kept (see the warnings)"
+            convergence = ("the loop was not kept (see the warnings)" if not stopped_early else
+                           "the loop was stopped after its first pass and not kept (see the warnings)")
             loop_note = (f"the re-localisation loop did not clearly lower the residuals (RMS per coordinate "
                          f"{r0:.4f} -> {r1:.4f} px, {n0} -> {n1} dots): the detector's bias-corrected centres "
                          "are kept")

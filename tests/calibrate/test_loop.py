@@ -100,10 +100,14 @@ def test_loop_refused_when_the_dots_it_keeps_carry_less_information():
         q = tuple(0.1 * a + 0.9 * b for a, b in zip(new.q, obs.q))
         return new.with_q(q, keep=[rng.random(len(a)) < 0.4 for a in q])
 
-    res = calibrate(obs, P, CalibrationParams(max_iterations=2), relocalize=relocalize)
+    calls = []
+    res = calibrate(obs, P, CalibrationParams(max_iterations=4),
+                    relocalize=lambda c, rt: calls.append(1) or relocalize(c, rt))
     assert any("did not clearly lower" in w for w in res.warnings)
     assert res.n_inliers == res.history[0].n_inliers  # the first solve's dots are the result
     assert res.history[1].rms_per_coordinate_px < 0.95 * res.history[0].rms_per_coordinate_px
+    # half the information after the first pass: the loop ends there (no probe, no pass 2)
+    assert len(calls) == 1 and len(res.history) == 2 and "stopped after its first pass" in res.convergence
 
 
 def test_a_stable_pass_is_solved_again_without_re_measuring_every_view():
