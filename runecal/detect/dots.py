@@ -40,9 +40,9 @@ class EllipseParams:
         Largest semi-major axis kept. None: no limit but the image's, which any dot meets: the
         whole ellipse and its refinement band must lie inside the image, so dots up to about the
         short side of the image across are kept, at any resolution (measured on rendered dots
-        of 6-900 px across in 6000x4000 images; the sub-pixel fit's cost grows with the
-        perimeter, ~1 ms a dot at 300 px). A number bounds it, e.g. to cut large elliptical
-        clutter when the dots are known to be small.
+        of 6-1500 px across in 6000x4000 images and 6-300 px in 1280x960 ones, centres within
+        0.02 px; the sub-pixel fit's cost grows with the perimeter). A number bounds it, e.g.
+        to cut large elliptical clutter when the dots are known to be small.
     min_axis_ratio : float, default 0.15
         Smallest ``b / a`` kept (0.15 ~ 81 deg of tilt). Raise it to reject elongated clutter.
     max_contour_residual_px : float, pixels, default 1.0

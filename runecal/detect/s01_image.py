@@ -27,15 +27,18 @@ def gray_native(image, max_pixels: int = 100_000_000) -> np.ndarray:
     return as_gray(image, max_pixels)
 
 
-def estimate_noise_sigma(image, row_step: int = 16) -> float:
+def estimate_noise_sigma(image, row_step: int = 16, max_samples: int = 150_000) -> float:
     """White-noise standard deviation of an image, grey levels 0-255 (Immerkaer 1996).
 
     The image is filtered with the mask ``[[1, -2, 1], [-2, 4, -2], [1, -2, 1]]`` (the difference
     of two Laplacians, blind to planes and ramps); for white noise of sigma ``s`` the mean
     absolute response is ``6 s sqrt(2 / pi)``. Only every ``row_step``-th row triple is filtered,
-    and only those rows are converted to grey (:func:`as_gray`), so a colour or 16-bit image
-    costs no full conversion (one in 16 rows of a 1280x960 image: ~0.15 ms). Edges add to it,
-    so on a strongly textured image it reads high by a few grey levels.
+    and fewer when that would filter more than ``max_samples`` pixels (the step is then raised
+    to keep about ``max_samples``: from ~2.4 MP up, e.g. every 80th row of a 4000x3000 image;
+    the mean of 150 000 responses is within ~0.2 % of its expectation), and only those rows are
+    converted to grey (:func:`as_gray`), so a colour or 16-bit image costs no full conversion
+    (one in 16 rows of a 1280x960 image: ~0.15 ms; the same ~1 ms at any larger size). Edges
+    add to it, so on a strongly textured image it reads high by a few grey levels.
 
     Returns NaN for an image smaller than 3x3.
     """
@@ -44,7 +47,11 @@ def estimate_noise_sigma(image, row_step: int = 16) -> float:
     H, W = image.shape[:2]
     if H < 3 or W < 3:
         return float("nan")
-    r = np.arange(1, H - 1, max(1, int(row_step)))
+    step = max(1, int(row_step))
+    n = len(range(1, H - 1, step))
+    if n * (W - 2) > max_samples:
+        step = int(np.ceil(step * n * (W - 2) / max_samples))
+    r = np.arange(1, H - 1, step)
     g = image[np.stack([r - 1, r, r + 1], 1).ravel()]
     g = (g if g.dtype == np.uint8 and g.ndim == 2 else as_gray(g)).astype(np.float32).reshape(len(r), 3, W)
     v = g[:, 0] - 2.0 * g[:, 1] + g[:, 2]  # vertical second difference, (R, W)
