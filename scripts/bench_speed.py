@@ -56,7 +56,7 @@ RUNECAL = str(Path(sys.executable).with_name("runecal"))
 SEED = 17
 N_SESSION = 100
 BIG = {"12MP": (4000, 3000), "24MP": (6000, 4000)}
-DOT_DISTANCES_MM = (1500.0, 600.0, 300.0, 215.0)
+DOT_DISTANCES_MM = (1500.0, 600.0, 300.0, 215.0, 150.0, 110.0)
 
 # --------------------------------------------------------------------------------------------
 # whole-process measurement
@@ -349,7 +349,7 @@ def part_d(s, env, out: Path, repeats: int, sb: bool) -> dict:
             r["chessboard_sb"] = {"wall_s": c["wall_s"], "cpu_s": c["cpu_s"],
                                   "found": json.loads(c["stdout"].strip().splitlines()[-1])["found"]}
         res[key] = r
-    # dot sizes at 24 MP
+    # dot sizes at 24 MP: without a camera (the pinhole guess) and with the true one (k1 = -0.35)
     from runecal.camera import read_camera, transform_points
 
     folder = s["dots24MP"]
@@ -360,13 +360,31 @@ def part_d(s, env, out: Path, repeats: int, sb: bool) -> dict:
     for i, rt in enumerate(poses):
         img = read_image(folder / f"view_{i:03d}.png")
         d = detect_image(img, target)
+        dc = detect_image(img, target, camera=cam)
         z = transform_points(rt, target.dot_xyz)[:, 2]
         diam = 2 * target.dot_radius * cam.fx / z
         outer = target.dot_layer == target.dot_layer.max()
+        q = cam.project_board(rt, target.dot_xyz)
+        h, w = img.shape[:2]
+        r = diam / 2
+        in_frame = (q[:, 0] - r > 3) & (q[:, 0] + r < w - 4) & (q[:, 1] - r > 3) & (q[:, 1] + r < h - 4)
+        # an ellipse found for a dot: its centre within a tenth of the dot's radius of the projected
+        # centre (under k1 = -0.35 a 400 px dot's ellipse centre is up to ~2 px off it)
+        found = 0
+        if d.ellipses is not None and len(d.ellipses):
+            near = np.linalg.norm(d.ellipses.center[:, None] - q[None], axis=-1).min(0)
+            found = int((in_frame & (near < np.maximum(0.1 * r, 1.0))).sum())
+        err = None
+        if dc.board is not None and len(dc.board):
+            e = np.linalg.norm(dc.board.xy - q[dc.board.point_index], axis=1)
+            err = [float(np.median(e)), float(e.max())]
         rows.append({"distance_mm": float(rt[5]), "outer_dot_diameter_px": float(np.median(diam[outer])),
                      "dot_diameter_range_px": [float(diam.min()), float(diam.max())],
-                     "dots": int(len(target.dot_xyz)), "dots_read": 0 if d.board is None else int(len(d.board)),
-                     "tags": len(d.tags), "cpu_s": d.cpu_ms["total"] / 1e3, "reason": d.reason})
+                     "dots": int(len(target.dot_xyz)), "dots_in_frame": int(in_frame.sum()), "dots_found": found,
+                     "dots_read": 0 if d.board is None else int(len(d.board)),
+                     "tags": len(d.tags), "cpu_s": d.cpu_ms["total"] / 1e3, "reason": d.reason,
+                     "dots_read_camera": 0 if dc.board is None else int(len(dc.board)),
+                     "cpu_camera_s": dc.cpu_ms["total"] / 1e3, "centre_error_camera_px": err})
     res["dot_sizes_24MP"] = rows
     return res
 
@@ -521,12 +539,20 @@ def render_md(R: dict) -> str:
                      + (f"{sb['cpu_s']:.1f} ({sb['found']}/1)" if sb else "-") + " |")
         L += ["", f"- 12 MP <= 0.120 s CPU warm: {D['12MP']['warm_cpu_median_s']:.3f} s: {_ok(D['12MP']['warm_cpu_median_s'] <= 0.12)}; "
                   f"24 MP <= 0.200 s: {D['24MP']['warm_cpu_median_s']:.3f} s: {_ok(D['24MP']['warm_cpu_median_s'] <= 0.2)}.", "",
-              "Dot sizes (one RUNE-129 tag, R = 95 mm, fronto-parallel, 24 MP; `EllipseParams` defaults, "
-              "`max_axis_px` 150, `block_size_px` 61, in pixels of any image):", "",
-              "| distance mm | outer dot diameter px | all dots' diameters px | dots read / printed | CPU s |", "|---|---|---|---|---|"]
+              "Dot sizes (one RUNE-129 tag, R = 95 mm, fronto-parallel, 24 MP, the strong lens scaled, k1 = -0.35; "
+              "`EllipseParams` defaults: `max_axis_px` None, no limit but the image, `block_size_px` 61). In frame: "
+              "dots wholly inside the image (closer than 215 mm the tag overflows it); found: an ellipse within a "
+              "tenth of the radius of the projected centre; read: dots of the decoded tag, without a camera (the "
+              "pinhole guess) and with the true camera; centre error: read dots with the camera vs the truth:", "",
+              "| distance mm | outer dot diameter px | all dots' diameters px | dots in frame / printed | found | "
+              "read, no camera | CPU s | read, camera | CPU s | centre error median / max px |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
         for r in D["dot_sizes_24MP"]:
+            err = r.get("centre_error_camera_px")
             L.append(f"| {r['distance_mm']:.0f} | {r['outer_dot_diameter_px']:.0f} | {r['dot_diameter_range_px'][0]:.0f}-"
-                     f"{r['dot_diameter_range_px'][1]:.0f} | {r['dots_read']}/{r['dots']} | {r['cpu_s']:.2f} |")
+                     f"{r['dot_diameter_range_px'][1]:.0f} | {r['dots_in_frame']}/{r['dots']} | {r['dots_found']} | "
+                     f"{r['dots_read']} | {r['cpu_s']:.2f} | {r['dots_read_camera']} | {r['cpu_camera_s']:.2f} | "
+                     + (f"{err[0]:.3f} / {err[1]:.3f}" if err else "-") + " |")
         L.append("")
     L += ["## Where the time goes", "",
           "- Sessions: `runecal calibrate` runs the camera-less detection, a rough solve, the second detection "
@@ -538,11 +564,15 @@ def render_md(R: dict) -> str:
           ""]
     rows = (R.get("D") or {}).get("dot_sizes_24MP")
     if rows:
+        found = [r["dot_diameter_range_px"][1] for r in rows if r["dots_found"] == r["dots_in_frame"]]
+        cam = [r["dot_diameter_range_px"][1] for r in rows if r["dots_read_camera"] >= r["dots_in_frame"]]
         ok = [r["outer_dot_diameter_px"] for r in rows if r["dots_read"] == r["dots"]]
         bad = [r["dot_diameter_range_px"][0] for r in rows if r["dots_read"] == 0]
-        L.insert(-1, f"- Dot sizes: the detector's pixel parameters are fixed (`EllipseParams.max_axis_px`, "
-                     f"`block_size_px`); at 24 MP every dot was read up to {max(ok) if ok else 0:.0f} px across"
-                     + (f", none from {min(bad):.0f} px" if bad else "") + " (table in D).")
+        L.insert(-1, f"- Dot sizes (table in D): at 24 MP every dot in frame was found up to {max(found) if found else 0:.0f} px "
+                     f"across and read with the camera up to {max(cam) if cam else 0:.0f} px; without a camera every dot "
+                     f"was read up to {max(ok) if ok else 0:.0f} px"
+                     + (f", none from {min(bad):.0f} px (the tag then fills the frame, where the pinhole guess "
+                        f"misses k1 = -0.35)" if bad else "") + ".")
     return "\n".join(L) + "\n"
 
 
