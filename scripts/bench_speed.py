@@ -293,31 +293,43 @@ def part_c(s, env, out: Path, jobs: int, n_big: int) -> dict:
 
 
 def part_c_budget(s, n_views: int = 30) -> dict:
-    """In-process: the first ``n_views`` views without a camera, ring-search budget 0 and 2."""
+    """In-process: the first ``n_views`` views without a camera, ring-search failure budget
+    (``max_failures``) 0 and 2, and (``"as_read"``) every reading verified as soon as it is read
+    (``strong_fraction`` 0, no ``weak_failures`` limit); dots farther than 3 px from their
+    true projection are counted as wrong."""
     from dataclasses import replace
 
+    from runecal.camera import read_camera
     from runecal.detect.pipeline import DetectParams, detect_image
     from runecal.imageio import read_image
     from runecal.targets.model import read_target
 
     target = read_target(s["strong"] / "target.json")
+    cam = read_camera(s["strong"] / "camera.yaml")
+    poses = np.load(s["strong"] / "poses.npy")
     files = sorted(s["strong"].glob("view_*.png"))[:n_views]
     imgs = [read_image(f) for f in files]
     detect_image(imgs[0], target)  # warm
     dp = DetectParams()
     out = {}
-    for mf in (0, 2):
-        p = replace(dp, rings=replace(dp.rings, max_failures=mf))
-        c, tags, views = [], 0, 0
-        for img in imgs:
+    for name, rp in (("0", dp.rings), ("2", replace(dp.rings, max_failures=2)),
+                     ("as_read", replace(dp.rings, strong_fraction=0.0, weak_failures=0))):
+        p = replace(dp, rings=rp)
+        c, tags, views, dots, wrong = [], 0, 0, 0, 0
+        for i, img in enumerate(imgs):
             d = detect_image(img, target, params=p)
             c.append(d.cpu_ms["total"] / 1e3)
             tags += len(d.tags)
             views += bool(d.tags)
+            truth = cam.project_board(poses[i], target.dot_xyz)
+            for t in d.tags:
+                dots += len(t)
+                wrong += int((np.linalg.norm(t.xy_ellipse - truth[t.dot_index], axis=1) > 3).sum())
         c = np.array(c)
-        out[str(mf)] = {"views": len(imgs), "views_read": views, "tags": tags, "cpu_median_s": float(np.median(c)),
-                        "cpu_max_s": float(c.max()), "max_over_median": float(c.max() / np.median(c)),
-                        "cpu_total_s": float(c.sum())}
+        out[name] = {"views": len(imgs), "views_read": views, "tags": tags, "dots": dots, "wrong_dots": wrong,
+                     "cpu_median_s": float(np.median(c)), "cpu_p90_s": float(np.percentile(c, 90)),
+                     "cpu_max_s": float(c.max()), "max_over_median": float(c.max() / np.median(c)),
+                     "cpu_total_s": float(c.sum())}
     return out
 
 

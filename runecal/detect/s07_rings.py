@@ -15,6 +15,15 @@ rectified plane, and subtend a multiple of the sector angle ``2 pi / 43`` on the
 ring. Dots taken by an accepted tag are never used again, and a reading is only verified once
 (readings are hashed by the set of dots they contain).
 
+And from the order of verification, the costly step (decoding, occlusion analysis, the fit to
+the target): pairs are read in batches (1, 2, 4, ... up to 256 pairs, best pairs first), and a
+batch's readings that hold the dots of most of a tag (``RingParams.strong_fraction``) are
+verified at once, most dots first; the others wait until every pair has been read, and are then
+verified most dots first until ``RingParams.weak_failures`` fail in a row. With a known camera
+the first readings are whole tags and the order changes little; with a guessed one under strong
+distortion most readings are wrong hypotheses holding a few stray dots, which no longer come
+before the readable tags.
+
 Frames: ``tag-reference`` coordinates, see :mod:`runecal.detect.layout`.
 
 Symbols: ``N`` dots, ``P`` candidate pairs, ``L`` layers (1 or 3), ``S = 43`` sectors.
@@ -27,6 +36,8 @@ References
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable
@@ -85,6 +96,21 @@ class RingParams:
         loss of recall: on 30 strong-lens views of an A4 board, 2 cut the detection time 1.5x
         with the true camera (164 -> 160 tags) and 3.3x without one (148 -> 126 tags).
         ``runecal calibrate`` uses 2 for its first, camera-less pass.
+    strong_fraction : float, default 0.3, fraction of the family's slots (L x 43)
+        Readings with at least this many dots (39 of RUNE-129's 129 slots, about half the dots
+        of a tag; 13 of RUNE-43's 43) are verified as soon as their batch of pairs is read,
+        the others (weak readings: a small, cut or occluded tag, or a wrong hypothesis) only
+        once every pair has been read, most dots first. Hypotheses whose first reading holds
+        fewer than half this many dots are only refined then. A reading of a whole tag holds
+        most of its dots (60-79 of a board's RUNE-129 tags); without a camera file under a
+        strong lens (k1 = -0.35) most readings are wrong hypotheses of 20 or fewer stray
+        dots, and verifying them in the order read spent up to 650 failed verifications
+        before a readable tag. 0 verifies every reading as soon as it is read.
+    weak_failures : int, default 150 (0: no limit)
+        The weak readings stop being verified after this many failures in a row. On 100
+        strong-lens views without a camera file, tags read from weak readings came within
+        82 failures of the previous one; views whose remaining tags cannot be read under the
+        guessed camera spent up to 1000 failed verifications.
     """
 
     neighbours: int = 10
@@ -98,6 +124,8 @@ class RingParams:
     max_hypotheses: int = 4000
     kappa_inv: float = RING_TO_DOT
     max_failures: int = 0
+    strong_fraction: float = 0.3
+    weak_failures: int = 150
 
     def __post_init__(self) -> None:
         if self.neighbours < 1:
@@ -116,6 +144,10 @@ class RingParams:
             raise ValueError(f"kappa_inv must be > 1, got {self.kappa_inv}")
         if self.max_failures < 0:
             raise ValueError(f"max_failures must be >= 0, got {self.max_failures}")
+        if not 0 <= self.strong_fraction <= 1:
+            raise ValueError(f"strong_fraction must be in [0, 1], got {self.strong_fraction}")
+        if self.weak_failures < 0:
+            raise ValueError(f"weak_failures must be >= 0, got {self.weak_failures}")
 
 
 def rotation_with_axis(m: np.ndarray) -> np.ndarray:
@@ -396,6 +428,11 @@ class _CandidatePairs:
             lo, step = hi, 2 * step  # a long search: larger chunks
 
 
+#: Pairs read together in the first batch of a search (later batches double, up to _MAX_BATCH).
+_FIRST_BATCH = 1
+_MAX_BATCH = 256
+
+
 def _hypotheses(R: np.ndarray, c: np.ndarray, r: np.ndarray, family: str, kappa_inv: float):
     """The ring hypotheses of one pair as initial grids ``H`` (tag-reference -> normalized).
 
@@ -435,6 +472,9 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
                complete: Callable | None = None) -> list:
     """Stage ``rings``: search rings and hand each new reading to ``verify``.
 
+    Readings are verified in the order the module docstring describes (``params.strong_fraction``,
+    ``params.weak_failures``).
+
     Parameters
     ----------
     planes : DotPlanes
@@ -451,7 +491,8 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
     used : (N,) bool, optional
         Dots already taken (updated in place).
     stats : dict, optional
-        Filled with counters ``pairs`` (pairs rectified), ``readings``, ``verified``.
+        Filled with counters ``pairs`` (pairs rectified), ``readings`` (first readings),
+        ``verified``, ``skipped_pairs`` (``params.max_failures``).
     max_tags : dict str -> int, optional
         Most tags of each family that can be present (the target's count): the search of a
         family stops once that many are accepted. It also stops when fewer than
@@ -491,43 +532,113 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         seen: set = set()
         budget = params.max_hypotheses
         want = None if max_tags is None else max_tags.get(family)
-        for k, w, R_p, c_p, r_p in pairs:
-            # stop once every tag of the family is found or too few dots are left for one
-            if budget <= 0 or n_free_all < params.min_dots or (want is not None and found.get(family, 0) >= want):
+        it = iter(pairs)
+        n_batch = _FIRST_BATCH
+        n_hyp = 2 * reader.L  # hypotheses per pair
+        n_strong = math.ceil(params.strong_fraction * reader.L * SECTORS)
+        pool: list = []  # readings (of reading()) with fewer than n_strong dots
+        raw: list = []  # (first-reading count, H, slot_dot, pair) of hypotheses not yet refined
+        run = 0  # failed verifications in a row
+        order = itertools.count()  # ties of the verification order: first read first
+        max_weak = params.weak_failures or math.inf
+
+        def done() -> bool:  # every tag of the family found, or too few dots left for one
+            return n_free_all < params.min_dots or (want is not None and found.get(family, 0) >= want)
+
+        def reading(H, slot_dot, pair):
+            """The refined reading of a grid (its first reading's dots now taken dropped) as
+            ``(-dots, order, members, candidate)``, or None when it fails or was verified."""
+            sd = np.where(used[np.maximum(slot_dot, 0)], -1, slot_dot)
+            got = reader.refine(H, sd, used)
+            if got is None:
+                return None
+            cand = RingCandidate(family=family, slot_dot=got[1], slot_state=got[2], H=got[0],
+                                 pair=(int(pair[0]), int(pair[1])))
+            key = cand.members
+            return None if key in seen else (-len(key), next(order), key, cand)
+
+        def try_reading(cand, key) -> None:
+            """Verify ``cand``; an accepted tag takes its dots, and the board its other tags."""
+            nonlocal run
+            seen.add(key)
+            st["verified"] += 1
+            res = verify(cand)
+            if not res:
+                failed[list(key)] += 1
+                run += 1
+                return
+            run = 0
+            accept(res)
+            if complete is not None:
+                for more in complete(list(results)):
+                    accept(more)
+
+        def verify_best(heap: list, max_run: float = math.inf) -> None:
+            """Verify the readings of ``heap`` (of :func:`reading`) most dots first, each taken
+            from it, until ``done`` or ``max_run`` failed verifications in a row."""
+            heapq.heapify(heap)
+            while heap and not done() and run < max_run:
+                item = heapq.heappop(heap)
+                key, cand = item[2], item[3]
+                if used[cand.pair[0]] or used[cand.pair[1]] or key in seen:
+                    continue
+                if used[list(key)].any():
+                    # dots taken by a tag accepted since this reading: read it again without them
+                    item = reading(cand.H, cand.slot_dot, cand.pair)
+                    if item is not None:
+                        heapq.heappush(heap, item)
+                    continue
+                try_reading(cand, key)
+
+        while budget > 0 and not done():
+            # the next batch of pairs whose dots are free
+            batch = []
+            while len(batch) < min(n_batch, max(budget // n_hyp, 1)):
+                nxt = next(it, None)
+                if nxt is None:
+                    break
+                k, w = nxt[0], nxt[1]
+                if used[k] or used[w]:
+                    continue
+                if max_fail and failed[k] >= max_fail and failed[w] >= max_fail:
+                    st["skipped_pairs"] += 1
+                    continue
+                batch.append(nxt)
+            if not batch:
                 break
-            if used[k] or used[w]:
-                continue
-            if max_fail and failed[k] >= max_fail and failed[w] >= max_fail:
-                st["skipped_pairs"] += 1
-                continue
-            # first reading of every hypothesis of the pair at once; refine the best ones
-            Hs = _hypotheses(R_p, c_p, r_p, family, params.kappa_inv)
+            n_batch = min(2 * n_batch, _MAX_BATCH)
+            # first reading of every hypothesis of the batch at once: a pair's hypotheses with
+            # at least half the dots of its best one go on
+            Hs = np.concatenate([_hypotheses(R_p, c_p, r_p, family, params.kappa_inv)
+                                 for _, _, R_p, c_p, r_p in batch])
             budget -= len(Hs)
             st["readings"] += len(Hs)
             counts, sds = reader.read_light_many(Hs, params.read_tol, used)
-            top = counts.max()
-            for h in np.argsort(-counts, kind="stable"):
-                if counts[h] < max(params.min_dots // 2, 0.5 * top) or used[k] or used[w]:
-                    break
-                got = reader.refine(Hs[h], sds[h], used)
-                if got is None:
+            top = counts.reshape(len(batch), n_hyp).max(1).repeat(n_hyp)
+            ok = counts >= np.maximum(params.min_dots // 2, 0.5 * top)
+            strong, keys = [], set()
+            for h in np.flatnonzero(ok)[np.argsort(-counts[ok], kind="stable")]:
+                pair = batch[h // n_hyp][:2]
+                if counts[h] < n_strong / 2:  # refined only if the strong ones do not suffice
+                    raw.append((int(counts[h]), Hs[h], sds[h], pair))
                     continue
-                H, slot_dot, state = got
-                cand = RingCandidate(family=family, slot_dot=slot_dot, slot_state=state, H=H,
-                                     pair=(int(k), int(w)))
-                key = cand.members
-                if key in seen:
+                item = reading(Hs[h], sds[h], pair)
+                if item is None or item[2] in keys:
                     continue
-                seen.add(key)
-                st["verified"] += 1
-                res = verify(cand)
-                if res:
-                    accept(res)
-                    if complete is not None:
-                        for more in complete(list(results)):
-                            accept(more)
-                    break
-                failed[list(key)] += 1
+                keys.add(item[2])
+                (strong if -item[0] >= n_strong else pool).append(item)
+            # readings with the dots of most of a tag are verified now, the others (most dots
+            # first) once every pair has been read
+            verify_best(strong)
+        verify_best(pool, max_weak)
+        raw.sort(key=lambda r: -r[0])  # stable: in the order read
+        for _, H, sd, pair in raw:
+            if done() or run >= max_weak:
+                break
+            if not (used[pair[0]] or used[pair[1]]):
+                item = reading(H, sd, pair)
+                if item is not None:
+                    try_reading(item[3], item[2])
         st["pairs"] += pairs.n_tested
     if stats is not None:
         stats.update(st)
