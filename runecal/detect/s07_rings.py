@@ -108,9 +108,9 @@ class RingParams:
         before a readable tag. 0 verifies every reading as soon as it is read.
     weak_failures : int, default 150 (0: no limit)
         The weak readings stop being verified after this many failures in a row. On 100
-        strong-lens views without a camera file, tags read from weak readings came within
-        82 failures of the previous one; views whose remaining tags cannot be read under the
-        guessed camera spent up to 1000 failed verifications.
+        strong-lens views without a camera file, tags read from weak readings came at most
+        98 failures after the previous one; views whose remaining tags cannot be read under
+        the guessed camera spent up to 1000 failed verifications.
     """
 
     neighbours: int = 10

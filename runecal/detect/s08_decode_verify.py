@@ -478,8 +478,9 @@ class TagVerifier:
         occ = None
         if not (dec and dec.errors == 0) and self.params.infer_occlusion:
             occ = self._occluded(cand)
-            word = self._word(cand, occ)
-            dec = fam.decode(word)
+            if occ.any():  # (else the same word, the same decoding)
+                word = self._word(cand, occ)
+                dec = fam.decode(word)
         if not dec and self.params.target_match:
             dec = self._match_target(word, cand.family, fam, cand, occ)
         if not dec:
