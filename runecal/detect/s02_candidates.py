@@ -79,41 +79,52 @@ def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: floa
                  box=None) -> np.ndarray:
     """Full-resolution threshold image of ``level`` (or its ``box = (u0, v0, u1, v1)`` crop,
     full-resolution pixels, end exclusive): uint8 for uint8 input (``gray < t`` / ``gray > t``
-    is then the exact integer form of the float comparison), float32 otherwise."""
+    is then the exact integer form of the float comparison), float32 otherwise. A crop is
+    computed from the local range's pixels under it only (bit-identical to the crop of the
+    whole image's)."""
     import cv2
 
     h, w = rng.shape
     off = float(params.threshold_offset)
+    hi, lo = rng.hi, rng.lo
+    s0 = (0, 0)  # small-image pixel of hi[0, 0], lo[0, 0]
+    if box is not None and (rng.f == 1 or rng.exact2):
+        u0, v0, u1, v1 = box
+        if rng.f == 1:
+            su0, sv0, su1, sv1 = u0, v0, u1, v1
+        else:
+            # with a one-pixel margin: the 2x upscale of this crop is bit-identical to the
+            # same crop of the full upscale (the bilinear weights of an exact 2x are periodic)
+            su0, sv0 = max(u0 // 2 - 1, 0), max(v0 // 2 - 1, 0)
+            su1, sv1 = min((u1 + 1) // 2 + 1, hi.shape[1]), min((v1 + 1) // 2 + 1, hi.shape[0])
+        hi, lo, s0 = hi[sv0:sv1, su0:su1], lo[sv0:sv1, su0:su1], (su0, sv0)
     if rng.u8:
         # t = ceil(lo + level (hi - lo)) = lo + ceil(level r) (dark), hi - ceil(level r)
         # (light), exact for the dyadic levels used; where the local range r is too small
         # nothing is ink: t = 0 (dark) / 255 (light), a level no pixel passes
-        r = cv2.subtract(rng.hi, rng.lo)
+        r = cv2.subtract(hi, lo)
         lut = np.ceil(np.float32(level) * np.arange(256, dtype=np.float32)).astype(np.uint8)
         stepv = cv2.LUT(r, lut)
         live = cv2.compare(r, np.full_like(r, min(int(np.floor(2 * off)), 255)), cv2.CMP_GT) \
             if 2 * off < 255 else np.zeros_like(r)
         if sign > 0:
-            t = cv2.bitwise_and(cv2.add(rng.lo, stepv), live)
+            t = cv2.bitwise_and(cv2.add(lo, stepv), live)
         else:
-            t = cv2.bitwise_or(cv2.subtract(rng.hi, stepv), cv2.bitwise_not(live))
+            t = cv2.bitwise_or(cv2.subtract(hi, stepv), cv2.bitwise_not(live))
     else:
-        hi = rng.hi.astype(np.float32)
-        lo = rng.lo.astype(np.float32)
+        hi = hi.astype(np.float32)
+        lo = lo.astype(np.float32)
         t = (lo + level * (hi - lo)) if sign > 0 else (hi - level * (hi - lo))
         t[(hi - lo) <= 2.0 * off] = np.float32(-1e6 if sign > 0 else 1e6)
-    if rng.f == 1:
-        return t if box is None else t[box[1]:box[3], box[0]:box[2]]
-    if box is None or not rng.exact2:
-        full = cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR)
-        return full if box is None else full[box[1]:box[3], box[0]:box[2]]
-    # crop of the small image with a one-pixel margin, upscaled 2x: bit-identical to the
-    # same crop of the full upscale (the bilinear weights of an exact 2x are periodic)
+    if box is None:
+        return t if rng.f == 1 else cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR)
     u0, v0, u1, v1 = box
-    su0, sv0 = max(u0 // 2 - 1, 0), max(v0 // 2 - 1, 0)
-    su1, sv1 = min((u1 + 1) // 2 + 1, t.shape[1]), min((v1 + 1) // 2 + 1, t.shape[0])
-    up = cv2.resize(t[sv0:sv1, su0:su1], (2 * (su1 - su0), 2 * (sv1 - sv0)),
-                    interpolation=cv2.INTER_LINEAR)
+    if rng.f == 1:
+        return t
+    if not rng.exact2:
+        return cv2.resize(t, (w, h), interpolation=cv2.INTER_LINEAR)[v0:v1, u0:u1]
+    su0, sv0 = s0
+    up = cv2.resize(t, (2 * t.shape[1], 2 * t.shape[0]), interpolation=cv2.INTER_LINEAR)
     return up[v0 - 2 * sv0:v1 - 2 * sv0, u0 - 2 * su0:u1 - 2 * su0]
 
 
@@ -171,13 +182,7 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
     u0, v0 = max(int(boxes[:, 0].min()) - 1, 0), max(int(boxes[:, 1].min()) - 1, 0)
     u1 = min(int((boxes[:, 0] + boxes[:, 2]).max()) + 1, w)
     v1 = min(int((boxes[:, 1] + boxes[:, 3]).max()) + 1, h)
-    mask = np.zeros((v1 - v0, u1 - u0), np.uint8)
-    _draw_blobs(mask, contours, hier, rejected, boxes, (u0, v0))
-    t = _level_image(rng, params, sign, _SPLIT_LEVEL, (u0, v0, u1, v1))
-    g = gray[v0:v1, u0:u1]
-    b2 = cv2.compare(g if rng.u8 else g.astype(np.float32), t,
-                     cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
-    b2 = cv2.bitwise_and(b2, mask)
+    b2 = _split_binary(gray, rng, params, sign, contours, hier, rejected, boxes, (u0, v0, u1, v1))
     c2, h2 = cv2.findContours(b2, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE, offset=(u0, v0))
     second, _ = _candidates_from(c2, h2, gray.shape, params, sign, _SPLIT_GROW)
     if not second:
@@ -193,6 +198,49 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
             return first
         return Ellipses.concatenate([first, second])
     return second
+
+
+def _split_binary(gray: np.ndarray, rng: _LocalRange, params: EllipseParams, sign: int, contours,
+                  hier, rejected, boxes: np.ndarray, crop) -> np.ndarray:
+    """The split pass's ink in the ``crop = (u0, v0, u1, v1)`` of the image: pixels of the
+    ``rejected`` blobs (:func:`_draw_blobs`) beyond the ``_SPLIT_LEVEL`` threshold (uint8, 255
+    = ink).
+
+    When the blobs' pixels lie in less than half of the crop's ``_SPLIT_TILE``-pixel tiles
+    (the thin sheet-edge blob of a board view spans most of a large image), the threshold is
+    computed on those tiles only; its crops are bit-identical to the whole crop's (see
+    :func:`_level_image`), and so is the result."""
+    import cv2
+
+    u0, v0, u1, v1 = crop
+    hh, ww = v1 - v0, u1 - u0
+    T = _SPLIT_TILE
+    ny, nx = -(-hh // T), -(-ww // T)
+    padded = np.zeros((ny * T, nx * T), np.uint8)  # whole tiles, for the occupancy below
+    mask = padded[:hh, :ww]
+    _draw_blobs(mask, contours, hier, rejected, boxes, (u0, v0))
+    op = cv2.CMP_LT if sign > 0 else cv2.CMP_GT
+
+    def ink(a0, b0, a1, b1):  # crop pixels [b0:b1, a0:a1]
+        t = _level_image(rng, params, sign, _SPLIT_LEVEL, (u0 + a0, v0 + b0, u0 + a1, v0 + b1))
+        g = gray[v0 + b0:v0 + b1, u0 + a0:u0 + a1]
+        return cv2.bitwise_and(cv2.compare(g if rng.u8 else g.astype(np.float32), t, op),
+                               mask[b0:b1, a0:a1])
+
+    occupied = np.argwhere(padded.reshape(ny, T, nx, T).max(axis=(1, 3)) > 0) \
+        if rng.f == 1 or rng.exact2 else None
+    if occupied is None or 2 * len(occupied) >= ny * nx:
+        return ink(0, 0, ww, hh)
+    b2 = np.zeros((hh, ww), np.uint8)
+    for ty, tx in occupied:
+        a0, b0 = int(tx) * T, int(ty) * T
+        a1, b1 = min(a0 + T, ww), min(b0 + T, hh)
+        b2[b0:b1, a0:a1] = ink(a0, b0, a1, b1)
+    return b2
+
+
+#: Tile side (pixels) of the split pass's threshold on large crops (:func:`_split_binary`).
+_SPLIT_TILE = 128
 
 
 def _draw_blobs(mask: np.ndarray, contours, hier, index, boxes: np.ndarray, origin) -> None:
