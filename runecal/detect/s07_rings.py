@@ -545,6 +545,13 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         def done() -> bool:  # every tag of the family found, or too few dots left for one
             return n_free_all < params.min_dots or (want is not None and found.get(family, 0) >= want)
 
+        def exhausted(pair) -> bool:
+            """Both dots of ``pair`` took part in ``params.max_failures`` failed verifications."""
+            if max_fail and failed[pair[0]] >= max_fail and failed[pair[1]] >= max_fail:
+                st["skipped_pairs"] += 1
+                return True
+            return False
+
         def reading(H, slot_dot, pair):
             """The refined reading of a grid (its first reading's dots now taken dropped) as
             ``(-dots, order, members, candidate)``, or None when it fails or was verified."""
@@ -580,7 +587,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
             while heap and not done() and run < max_run:
                 item = heapq.heappop(heap)
                 key, cand = item[2], item[3]
-                if used[cand.pair[0]] or used[cand.pair[1]] or key in seen:
+                if used[cand.pair[0]] or used[cand.pair[1]] or key in seen or exhausted(cand.pair):
                     continue
                 if used[list(key)].any():
                     # dots taken by a tag accepted since this reading: read it again without them
@@ -600,8 +607,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
                 k, w = nxt[0], nxt[1]
                 if used[k] or used[w]:
                     continue
-                if max_fail and failed[k] >= max_fail and failed[w] >= max_fail:
-                    st["skipped_pairs"] += 1
+                if exhausted((k, w)):
                     continue
                 batch.append(nxt)
             if not batch:
@@ -635,7 +641,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         for _, H, sd, pair in raw:
             if done() or run >= max_weak:
                 break
-            if not (used[pair[0]] or used[pair[1]]):
+            if not (used[pair[0]] or used[pair[1]] or exhausted(pair)):
                 item = reading(H, sd, pair)
                 if item is not None:
                     try_reading(item[3], item[2])
