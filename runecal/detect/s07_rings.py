@@ -93,8 +93,8 @@ class RingParams:
         When > 0, a pair is skipped once both its dots were read into this many rings that
         failed verification. This bounds the cost of tags that cannot be read (too small, too
         tilted, a guessed focal length under strong distortion) to a few readings each, at some
-        loss of recall: on 30 strong-lens views of an A4 board, 2 cut the detection time 1.5x
-        with the true camera (164 -> 160 tags) and 3.3x without one (148 -> 126 tags).
+        loss of recall: on 30 strong-lens views of an A4 board without a camera file, 2 cut
+        the CPU time of the ring search and verification 2.3x (157 -> 149 tags).
         ``runecal calibrate`` uses 2 for its first, camera-less pass.
     strong_fraction : float, default 0.3, fraction of the family's slots (L x 43)
         Readings with at least this many dots (39 of RUNE-129's 129 slots, about half the dots
