@@ -534,7 +534,7 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
 
 def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | None = None,
                  focal: float | None = None, params: DetectParams = DetectParams(), jobs: int = 1,
-                 progress: bool = True) -> list[ImageDetections]:
+                 progress: bool = True, desc: str = "detect") -> list[ImageDetections]:
     """Detect in many image files; results in input order.
 
     Parameters
@@ -546,7 +546,7 @@ def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | No
     jobs : int, default 1
         Worker processes (1: in this process).
     progress : bool
-        Show a progress bar on stderr (when more than one image).
+        Show a progress bar on stderr (when more than one image), labelled ``desc``.
 
     Returns
     -------
@@ -554,7 +554,7 @@ def detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera | No
         One per image; an unreadable image gives a skipped entry with its reason.
     """
     return list(iter_detect_paths(paths, target, camera=camera, focal=focal, params=params, jobs=jobs,
-                                  progress=progress))
+                                  progress=progress, desc=desc))
 
 
 def progress_bar(total: int, desc: str, unit: str = "img", enabled: bool = True):

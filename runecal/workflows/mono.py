@@ -233,12 +233,12 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     seed = list(range(n)) if seed_views is None else seed_indices(n, int(seed_views))
     dets: list = [None] * n
     for i, d in zip(seed, detect_paths([files[i] for i in seed], target, camera=None, focal=focal, params=fast,
-                                       jobs=jobs, progress=progress)):
+                                       jobs=jobs, progress=progress, desc="detect (pass 1, no camera)")):
         dets[i] = d
     if len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
         rest = [i for i in range(n) if dets[i] is None]
         for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=None, focal=focal, params=fast,
-                                           jobs=jobs, progress=progress)):
+                                           jobs=jobs, progress=progress, desc="detect (pass 1, no camera)")):
             dets[i] = d
         seed = list(range(n))
     notes: list[str] = []
@@ -293,13 +293,13 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
         n_more += n_new > n_old
         dets[i] = d
     for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=cam, params=full, jobs=jobs,
-                                       progress=progress)):
+                                       progress=progress, desc="detect (pass 2, new images)")):
         dets[i] = d
     lost = [i for i in rest if not dets[i].skipped and not dets[i].tags and dets[i].ellipses is not None
             and len(dets[i].ellipses)]
     n_back = 0
     for i, d in zip(lost, detect_paths([files[i] for i in lost], target, camera=None, focal=focal, params=fast,
-                                       jobs=jobs, progress=progress)):
+                                       jobs=jobs, progress=progress, desc="detect (no camera, retry)")):
         if d.tags:
             dets[i] = d
             n_back += 1
