@@ -234,6 +234,17 @@ def _cal_error(cam_yaml: Path, truth_yaml: Path) -> float:
     return float(projection_error_vs_truth(read_camera(cam_yaml), read_camera(truth_yaml))[0])
 
 
+def _cal_after(cam_yaml: Path, truth_yaml: Path) -> dict:
+    """A calibrate run's projection error and its own per-stage timings (camera.json)."""
+    t = json.loads(cam_yaml.with_suffix(".json").read_text()).get("timings", {})
+    out = {"projection_error_px": _cal_error(cam_yaml, truth_yaml)}
+    for stage in ("detect", "calibrate"):
+        for k in ("wall_s", "cpu_s"):
+            if stage in t and k in t[stage]:
+                out[f"{stage}_{k}"] = float(t[stage][k])
+    return out
+
+
 def _chess_error(stdout: str, truth_yaml: Path) -> dict:
     from runecal.calibrate import projection_error_vs_truth
     from runecal.camera import Camera, read_camera
@@ -250,14 +261,14 @@ def part_b(s, env, repeats, out: Path, extras: set) -> dict:
     cam30 = out / "cal30" / "camera.yaml"
     res["calibrate30"] = series([RUNECAL, "calibrate", "--target", str(s["strong30"] / "target.json"), str(s["strong30"]),
                                  "-o", str(cam30), "--quiet", "--force"], env, repeats, warmup=False,
-                                after=lambda r: {"projection_error_px": _cal_error(cam30, s["strong30"] / "camera.yaml")})
+                                after=lambda r: _cal_after(cam30, s["strong30"] / "camera.yaml"))
     res["chessboard30"] = series([sys.executable, "-c", _CHESS, str(s["chess30"]), "calibrate"], env, repeats, warmup=False,
                                  after=lambda r: _chess_error(r["stdout"], s["chess30"] / "camera.yaml"))
     if "calibrate100" in extras:
         cam100 = out / "cal100" / "camera.yaml"
         res["calibrate100"] = series([RUNECAL, "calibrate", "--target", str(s["strong"] / "target.json"), str(s["strong"]),
                                       "-o", str(cam100), "--quiet", "--force"], env, 1, warmup=False,
-                                     after=lambda r: {"projection_error_px": _cal_error(cam100, s["strong"] / "camera.yaml")})
+                                     after=lambda r: _cal_after(cam100, s["strong"] / "camera.yaml"))
     if "demo" in extras:
         res["demo"] = series([RUNECAL, "demo", "-o", str(out / "demo")], env, 1, warmup=False)
     return res
@@ -501,6 +512,14 @@ def render_md(R: dict) -> str:
             L.append(f"- 100 views <= 18 s wall: {c100['wall_s']:.1f} s wall, {c100['cpu_s']:.1f} s CPU "
                      f"(>= {c100['cpu_s'] / m['process_cpu_count']:.1f} s on idle cores): "
                      f"{_ok(c100['cpu_s'] / m['process_cpu_count'] <= 18)}.")
+        split = [(n, B[k]["median"]) for n, k in (("30 views", "calibrate30"), ("100 views", "calibrate100"))
+                 if k in B and "detect_cpu_s" in B[k]["median"]]
+        if split:
+            L += ["", "Where a calibrate run's time goes (its camera.json `timings`; detect = both detection passes, "
+                  "calibrate = the solves, the deformation model, the noise model and the re-localisation loop):", "",
+                  "| run | detect wall s | detect CPU s | calibrate wall s | calibrate CPU s |", "|---|---|---|---|---|"]
+            L += [f"| {n} | {x['detect_wall_s']:.1f} | {x['detect_cpu_s']:.1f} | {x['calibrate_wall_s']:.1f} | "
+                  f"{x['calibrate_cpu_s']:.1f} |" for n, x in split]
         L.append("")
     if C:
         L += ["## C. Detection runs (`runecal detect`, no camera, -j = cores)", "",
