@@ -73,6 +73,42 @@ class _LocalRange:
         self.u8 = gray.dtype == np.uint8
         # (2x upscaling of a crop with a one-pixel margin is then exact, see _level_image)
         self.exact2 = f == 2 and h % 2 == 0 and w % 2 == 0
+        self._tiles = {}
+
+    def live_tiles(self, params: EllipseParams):
+        """Boxes ``(u0, v0, u1, v1)`` (full-resolution pixels, end exclusive) of the
+        ``_LIVE_TILE`` tiles whose threshold can mark ink (a local range above
+        ``2 * threshold_offset`` under them or one small pixel beyond), or None when that is
+        most of the image (or a crop's threshold is not bit-identical: odd sizes)."""
+        off = float(params.threshold_offset)
+        if off in self._tiles:
+            return self._tiles[off]
+        tiles = None
+        h, w = self.shape
+        T = _LIVE_TILE
+        if (self.f == 1 or self.exact2) and h * w >= 4 * T * T:
+            import cv2
+
+            r = cv2.subtract(self.hi, self.lo)
+            # the liveness test of _level_image (integer form for uint8)
+            live = cv2.compare(r, np.full_like(r, min(int(np.floor(2 * off)), 255) if self.u8
+                                               else 2.0 * off), cv2.CMP_GT)
+            live = cv2.dilate(live, np.ones((3, 3), np.uint8))
+            Ts = T // self.f
+            sh, sw = live.shape
+            ny, nx = -(-sh // Ts), -(-sw // Ts)
+            padded = np.zeros((ny * Ts, nx * Ts), np.uint8)
+            padded[:sh, :sw] = live
+            occ = np.argwhere(padded.reshape(ny, Ts, nx, Ts).max(axis=(1, 3)) > 0)
+            if 2 * len(occ) < ny * nx:
+                tiles = [(int(tx) * T, int(ty) * T, min((int(tx) + 1) * T, w), min((int(ty) + 1) * T, h))
+                         for ty, tx in occ]
+        self._tiles[off] = tiles
+        return tiles
+
+
+#: Tile side (full-resolution pixels) of the thresholds of large images (``live_tiles``).
+_LIVE_TILE = 512
 
 
 def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: float,
@@ -142,9 +178,18 @@ def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float 
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
-    t = _level_image(rng, params, sign, level)
     g = gray if rng.u8 else gray.astype(np.float32)
-    return cv2.compare(g, t, cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+    op = cv2.CMP_LT if sign > 0 else cv2.CMP_GT
+    tiles = rng.live_tiles(params)
+    if tiles is None:
+        return cv2.compare(g, _level_image(rng, params, sign, level), op)
+    # where the local range is below 2 threshold_offset (plain paper, background) nothing is
+    # ink: only the tiles where it is not are thresholded, bit-identically (see _level_image)
+    out = np.zeros(rng.shape, np.uint8)
+    for u0, v0, u1, v1 in tiles:
+        out[v0:v1, u0:u1] = cv2.compare(g[v0:v1, u0:u1], _level_image(rng, params, sign, level,
+                                                                      (u0, v0, u1, v1)), op)
+    return out
 
 
 def _nearest_index(ref: np.ndarray, q: np.ndarray) -> np.ndarray:
