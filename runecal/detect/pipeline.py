@@ -504,6 +504,21 @@ def _worker(args):
     return _detect_one(*args)
 
 
+def warm_up(target) -> None:
+    """Import and build, in this process, what a detection builds on its first image (the
+    k-d tree module, the code families of ``target`` with their decoding tables), so that
+    worker processes forked afterwards inherit it instead of each paying for it (~0.8 s CPU
+    per worker). Costs nothing when done already."""
+    import scipy.spatial  # noqa: F401  (stages edgemodel and planes)
+
+    from ..coding import get_family
+
+    for name in sorted({t.family for t in getattr(target, "tags", ())}):
+        word = np.zeros(43, int)
+        word[0] = 1  # one error: the algebraic decoder's tables are built
+        get_family(name).decode(word)
+
+
 def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
                    params: DetectParams = DetectParams(), jobs: int = 1, progress: bool = False,
                    desc: str = "detect again") -> list[ImageDetections]:
@@ -520,6 +535,8 @@ def redetect_paths(dets: Sequence[ImageDetections], target, camera: Camera,
     todo = [i for i, d in enumerate(dets) if d.path and not d.skipped]
     out = list(dets)
     tasks = [(dets[i].path, target, camera, None, params, dets[i].ellipses) for i in todo]
+    if int(jobs) > 1 and len(tasks) > 1:
+        warm_up(target)
     bar = progress_bar(len(tasks), desc, enabled=progress)
     try:
         for i, r in zip(todo, ordered_map(_worker, tasks, jobs)):
@@ -580,6 +597,8 @@ def iter_detect_paths(paths: Sequence[str | os.PathLike], target, camera: Camera
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     files = [str(p) for p in paths]
+    if int(jobs) > 1 and len(files) > 1:
+        warm_up(target)
     bar = progress_bar(len(files), desc, enabled=progress)
     try:
         for r in ordered_map(_worker, [(f, target, camera, focal, params) for f in files], jobs):
