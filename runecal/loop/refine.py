@@ -222,8 +222,21 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray, x0:
     Jh[..., 0, 1] = (Hi[0, 1] - X * Hi[2, 1]) * iw
     Jh[..., 1, 0] = (Hi[1, 0] - Y * Hi[2, 0]) * iw
     Jh[..., 1, 1] = (Hi[1, 1] - Y * Hi[2, 1]) * iw
-    Jq = _inv2(Jd) @ np.linalg.inv(camera.K[:2, :2])  # d xy / d q
-    return np.stack([X, Y], -1), Jh @ Jq
+    Jq = _mul2(_inv2(Jd), np.linalg.inv(camera.K[:2, :2]))  # d xy / d q
+    return np.stack([X, Y], -1), _mul2(Jh, Jq)
+
+
+def _mul2(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` of (..., 2, 2) matrices (broadcasting), element by element (numpy's batched
+    matmul is several times slower on 2 x 2 blocks)."""
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    e, f, g, h = B[..., 0, 0], B[..., 0, 1], B[..., 1, 0], B[..., 1, 1]
+    out = np.empty(np.broadcast_shapes(A.shape, B.shape))
+    out[..., 0, 0] = a * e + b * g
+    out[..., 0, 1] = a * f + b * h
+    out[..., 1, 0] = c * e + d * g
+    out[..., 1, 1] = c * f + d * h
+    return out
 
 
 def _inv2(A: np.ndarray) -> np.ndarray:
@@ -496,7 +509,7 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     # local inverse Jacobian (Newton then needs ~2 iterations instead of ~8)
     cid = np.nonzero(in_box)[0]  # the dot (row of idx) of each box pixel
     _, Jd0 = distort_normalized(xc[idx], camera.dist, jacobian=True)
-    Jq0 = _inv2(Jd0) @ np.linalg.inv(camera.K[:2, :2])
+    Jq0 = _mul2(_inv2(Jd0), np.linalg.inv(camera.K[:2, :2]))
     x0b = xc[idx][cid] + np.einsum("nij,nj->ni", Jq0[cid], qb - q0s[idx][cid])
     pb, Jb = board_plane_map(camera, rt, qb, x0=x0b)
     okb = np.all(np.isfinite(pb), 1) & np.all(np.isfinite(Jb), axis=(1, 2))
