@@ -550,13 +550,16 @@ def render_md(R: dict) -> str:
             L += [f"Ring-search failure budget (`RingParams.max_failures`) on the first {bud['0']['views']} of those views, in-process:", "",
                   "| max_failures | views read | tags | CPU median s | CPU max s | max / median | CPU total s |",
                   "|---|---|---|---|---|---|---|"]
+            names = {"0": "0 (default)", "2": "2", "as_read": "0, every reading verified as read"}
             for k, v in bud.items():
-                L.append(f"| {k}{' (default)' if k == '0' else ''} | {v['views_read']}/{v['views']} | {v['tags']} | "
+                L.append(f"| {names.get(k, k)} | {v['views_read']}/{v['views']} | {v['tags']} | "
                          f"{v['cpu_median_s']:.3f} | {v['cpu_max_s']:.2f} | {v['max_over_median']:.1f} | {v['cpu_total_s']:.1f} |")
-            L += ["", "A budget bounds the worst case but loses tags that are read only after many failed readings "
-                  "(a pinhole guess under k1 = -0.35), so the default stays 0 (no budget) in `runecal detect`; "
-                  "`runecal calibrate` uses 2 in its camera-less first pass and re-reads the images with the rough "
-                  "camera in its second.", ""]
+            L += ["", "The default order verifies the readings that hold most of a tag first (`RingParams."
+                  "strong_fraction`) and the others after every pair is read, until `RingParams.weak_failures` fail "
+                  "in a row; the `as read` row verifies each reading as it comes (the order before that). A failure "
+                  "budget bounds the worst case further but loses tags that are read only after many failed readings "
+                  "(a pinhole guess under k1 = -0.35), so `runecal detect` has none (0); `runecal calibrate` uses 2 "
+                  "in its camera-less first pass and reads the images again with the rough camera.", ""]
     if D:
         L += ["## D. Large photos (one board view; lens scaled from the strong one)", "",
               "| size | warm CPU s/image (median) | tags | whole `runecal detect` wall s | CPU s | peak RSS MiB (memory per worker) | OpenCV SB CPU s (found) |",
@@ -586,12 +589,15 @@ def render_md(R: dict) -> str:
                      + (f"{err[0]:.3f} / {err[1]:.3f}" if err else "-") + " |")
         L.append("")
     L += ["## Where the time goes", "",
-          "- Sessions: `runecal calibrate` runs the camera-less detection, a rough solve, the second detection "
-          "(images the first pass read fully are skipped when the loop follows), then the re-localisation loop "
-          "(`refine_dots` per view in worker processes, runecal/loop/refine.py) and the mrcal solves.",
+          "- Sessions: `runecal calibrate` runs the camera-less detection on 10 images spread over the session, a "
+          "rough solve, the detection with that camera of every image (those the first pass read fully are "
+          "skipped when the loop follows), then the re-localisation loop (`refine_dots` per view in worker "
+          "processes, runecal/loop/refine.py; after its first pass a probe re-measures a sixth of the views and, "
+          "when their dots stay put, the next pass only solves again) and the mrcal solves. Part B's split table "
+          "gives the detect / calibrate shares.",
           "- Camera-less worst case: under a strong lens the pinhole guess is wrong towards the border, and the "
-          "ring search verifies many readings there before one decodes; a failure budget bounds that cost and "
-          "loses those tags (table in C).",
+          "ring search verifies many readings there before one decodes (almost all rejected as undecodable); the "
+          "verification order bounds most of it, a failure budget the rest at the cost of tags (table in C).",
           ""]
     rows = (R.get("D") or {}).get("dot_sizes_24MP")
     if rows:
