@@ -513,10 +513,12 @@ def _loop_hopeless(rms0: float, rms1: float, information_ratio: float) -> bool:
 def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations) -> tuple[float, int, int] | None:
     """How far a next loop pass would move the dots, measured on a few views.
 
-    A pass re-measures every dot with the current model and pose; the fitted centre's offset is
-    free, so the model enters a dot's fit only through the local shape of its outline (a
-    second-order effect): once the first pass has replaced the detector's centres, a further
-    pass moves them by a small fraction of that (30 strong-lens views: 0.0007 px RMS after a
+    Used when the hook says its centres hardly depend on the model (its attribute
+    ``probe_convergence`` is true, as for :func:`runecal.loop.relocalize.image_relocalizer`'s
+    ``model`` method). There a pass re-measures every dot with the current model and pose; the
+    fitted centre's offset is free, so the model enters a dot's fit only through the local
+    shape of its outline (a second-order effect): once the first pass has replaced the
+    detector's centres, a further pass moves them by a small fraction of that (30 strong-lens views: 0.0007 px RMS after a
     first pass that changed the model by 0.02 px). Re-measuring :data:`PROBE_FRACTION` of the
     active views (evenly spread) with the current model measures that shift directly. When it
     is under ``tol_px / PROBE_MARGIN``, the loop's next pass solves again on the centres it has
@@ -634,6 +636,8 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
     params : CalibrationParams
     relocalize : callable, optional
         ``relocalize(camera, rt_cam_board) -> Observations``: the re-localisation of stage 3.
+        With a true attribute ``probe_convergence`` the loop may probe a few views instead of
+        re-measuring all of them when the centres have settled (:func:`_probe_shift`).
         ``camera`` is the current OpenCV-model estimate, ``rt_cam_board`` (V, 6) the current
         poses (NaN rows for rejected views). It returns new observations of the same V views
         (any subset of points). Without it, stage 3 is skipped.
@@ -773,7 +777,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                                     f"model, {probe[2]} dots of {probe[1]} views moved {probe[0]:.4f} px RMS)")
                 break
             probe = None
-            if it < params.max_iterations and not reused:
+            if it < params.max_iterations and not reused and getattr(relocalize, "probe_convergence", False):
                 # would a re-measurement move the centres? if not, the next pass only re-solves
                 p = _probe_shift(relocalize, history[-1].camera, st, measured)
                 probe = p if p is not None and PROBE_MARGIN * p[0] < params.tol_px else None

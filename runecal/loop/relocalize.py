@@ -207,4 +207,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         new = dataclasses.replace(initial, q=tuple(o[0] for o in out), weight=tuple(o[2] for o in out))
         return new.select([o[1] for o in out])
 
+    # the model fit's centres depend on the camera only through the outline's local shape: the
+    # calibration may probe a few views for convergence (runecal.calibrate.solve._probe_shift);
+    # the conic re-fit's bias correction depends on the model directly
+    hook.probe_convergence = method == "model"
     return hook

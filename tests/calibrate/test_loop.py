@@ -122,18 +122,15 @@ def test_a_stable_pass_is_solved_again_without_re_measuring_every_view():
         calls.append(int(np.all(np.isfinite(rt), axis=1).sum()))
         return reloc(camera, rt)
 
+    counted.probe_convergence = True  # as the image hook of the model fit says
     res = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=counted)
     n_views = obs.n_views
     assert res.converged and "solved again" in res.convergence
     assert calls[0] == n_views and 0 < calls[1] <= max(solve.PROBE_MIN_VIEWS, n_views // 3)
     assert len(calls) == 2 and len(res.history) == 3
-    # the same camera as the loop that re-measures every pass, within the loop's own tolerance
-    old = solve.PROBE_FRACTION
-    try:
-        solve.PROBE_FRACTION = 10.0  # no probe: every pass re-measures every view
-        full = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=reloc)
-    finally:
-        solve.PROBE_FRACTION = old
+    # the same camera as the loop that re-measures every pass (a hook without the attribute),
+    # within the loop's own tolerance
+    full = calibrate(obs, P, CalibrationParams(max_iterations=6), relocalize=reloc)
     assert "solved again" not in full.convergence
     assert projection_error_vs_truth(res.camera, full.camera, fit_rotation=False)[0] < res.params.tol_px
     assert projection_error_vs_truth(res.camera, cam)[0] < projection_error_vs_truth(res.history[0].camera, cam)[0] / 3
@@ -150,6 +147,7 @@ def test_centres_that_keep_moving_are_re_measured_every_pass():
         new = reloc(camera, rt)
         return new.with_q(tuple(a + rng.normal(0, 0.01, 2) for a in new.q))
 
+    drifting.probe_convergence = True
     res = calibrate(obs, P, CalibrationParams(max_iterations=3), relocalize=drifting)
     assert "solved again" not in res.convergence
     full_passes = sum(c == obs.n_views for c in calls)

@@ -40,6 +40,15 @@ def session():
 def test_hook_refines_to_truth(session):
     tag, cam, imgs, truths, rts, obs = session
     hook = image_relocalizer(lambda v: imgs[v], tag, obs)
+    # the model fit's centres hardly depend on the model (the offset is free): a slightly
+    # different camera moves them by far less than it moves the prediction
+    moved = cam.replace(K=cam.K + np.array([[0.5, 0, 0.3], [0, 0.5, -0.3], [0, 0, 0]]))
+    a, b = hook(cam, rts), hook(moved, rts)
+    shift = np.concatenate([qa - qb for qa, qb in zip(a.q, b.q)])
+    pred = np.concatenate([cam.project_board(r, tag.dot_xyz[i]) - moved.project_board(r, tag.dot_xyz[i])
+                           for r, i in zip(rts, obs.point_index)])
+    assert hook.probe_convergence and np.sqrt(np.mean(shift ** 2)) < 0.05 * np.sqrt(np.mean(pred ** 2))
+    assert not image_relocalizer(lambda v: imgs[v], tag, obs, method="conic").probe_convergence
     new = hook(cam, rts)
     assert isinstance(new, Observations) and new.n_views == obs.n_views
     for v in range(obs.n_views):
