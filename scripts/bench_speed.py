@@ -640,7 +640,12 @@ def main(argv=None) -> int:
     repeats = args.repeats or (2 if args.quick else 5)
     jobs = getattr(os, "process_cpu_count", os.cpu_count)() or 1
     cmd = "python scripts/bench_speed.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    s = make_sessions(workdir, N_SESSION)
+    # rendered in a child process: a child's peak RSS (os.wait4) starts from its parent's, so
+    # this process must not grow by rendering 24 MP images before it measures its children
+    import multiprocessing as mp
+
+    with mp.get_context("fork").Pool(1) as pool:
+        s = pool.apply(make_sessions, (workdir, N_SESSION))
     R = {"runecal": __version__, "command": cmd, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
          "machine": _machine(), "git": _git(), "load_start": list(load0), "jobs": jobs, "repeats": repeats,
          "seed": SEED, "env": {"PYTHONPYCACHEPREFIX": env["PYTHONPYCACHEPREFIX"]}}
