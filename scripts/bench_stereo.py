@@ -342,6 +342,7 @@ def experiment_b(args, rng, rig_est, rig_true, figdir):
         ir, tr = render_cached(tgt, cr_t, compose_rt(rt_t, pose), look, rng)
         (vl, vr), info = rune_views([il, ir], [tl, tr], tgt, args.fallback_sigma, rng)
         detector_used += 2 * int(info["mode"] == "detector")
+        R = cv2.Rodrigues(np.asarray(pose[:3], float))[0]  # board -> left camera rotation
         row = {"angle_deg": float(np.degrees(np.arccos(abs(R[2, 2])))), "depth_mm": float(z),
                "mode": "detector" if info["mode"] == "detector" else "fallback"}
         cen = {}
