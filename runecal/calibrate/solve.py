@@ -737,6 +737,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         import copy
 
         before = (copy.deepcopy(st), obs, def_fit, free_fit, points)
+        info0 = _information(obs, st)  # the first solve's, against which the loop is judged
         stopped_early = False
         measured = None  # a pass's re-measured centres, reused while the probe finds them stable
         probe = None
@@ -766,7 +767,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
                 st = _robust_solve(obs, points, st, params, regularization=False)
             history.append(_record(it, st, size, history[-1].camera, n_dist))
             if it == 1 and _loop_hopeless(history[0].rms_per_coordinate_px, _rms(st)[0],
-                                          _information(obs, st) / max(_information(before[1], before[0]), 1e-300)):
+                                          _information(obs, st) / max(info0, 1e-300)):
                 stopped_early = True
                 break
             if history[-1].change_px < params.tol_px:
@@ -797,7 +798,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
         r0, (r1, n1) = history[0].rms_per_coordinate_px, _rms(st)
         n0 = history[0].n_inliers
         if not (r1 < (1.0 - params.loop_min_gain) * r0
-                and _information(obs, st) >= 0.9 * _information(before[1], before[0])):
+                and _information(obs, st) >= 0.9 * info0):
             st, obs, def_fit, free_fit, points = before
             final = 0
             converged = True

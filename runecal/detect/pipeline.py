@@ -512,9 +512,10 @@ def warm_up(target) -> None:
     import scipy.spatial  # noqa: F401  (stages edgemodel and planes)
 
     from ..coding import get_family
+    from ..coding.codes import N
 
     for name in sorted({t.family for t in getattr(target, "tags", ())}):
-        word = np.zeros(43, int)
+        word = np.zeros(N, int)
         word[0] = 1  # one error: the algebraic decoder's tables are built
         get_family(name).decode(word)
 

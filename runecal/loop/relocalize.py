@@ -93,6 +93,10 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         raise ValueError(f"{len(images)} images for {initial.n_views} views")
     cache: dict[int, np.ndarray] = {}
 
+    def unchanged(v: int):
+        """A view's entry when it is not re-measured: its initial dots, all kept, its weights."""
+        return initial.q[v], np.ones(len(initial.point_index[v]), bool), initial.weight[v]
+
     def load(i: int) -> np.ndarray:
         if callable(images):
             return images(i)
@@ -120,10 +124,9 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
                                           rps[v]))
 
         def finish(v, r):
-            idx = initial.point_index[v]
             w0 = initial.weight[v]
             if r is None:
-                return initial.q[v], np.ones(len(idx), bool), w0
+                return unchanged(v)
             ok = r.ok & np.all(np.isfinite(r.xy), axis=1)
             w = w0
             if weighted and ok.any():
@@ -139,7 +142,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             v, camera, rt = args
             idx = initial.point_index[v]
             if not np.all(np.isfinite(rt)) or len(idx) == 0:
-                return initial.q[v], np.ones(len(idx), bool), initial.weight[v]
+                return unchanged(v)
             p = target.dot_xyz[idx]
             approx = camera.project_board(rt, p)
             z = transform_points(rt, p)[:, 2]
@@ -201,8 +204,7 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             finally:
                 if bar is not None:
                     bar.close()
-        out = [done[v] if v in done else (initial.q[v], np.ones(len(initial.point_index[v]), bool), initial.weight[v])
-               for v in range(initial.n_views)]
+        out = [done[v] if v in done else unchanged(v) for v in range(initial.n_views)]
         # the same points with their detection evidence, re-measured
         new = dataclasses.replace(initial, q=tuple(o[0] for o in out), weight=tuple(o[2] for o in out))
         return new.select([o[1] for o in out])

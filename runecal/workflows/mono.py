@@ -232,13 +232,17 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     n = len(files)
     seed = list(range(n)) if seed_views is None else seed_indices(n, int(seed_views))
     dets: list = [None] * n
-    for i, d in zip(seed, detect_paths([files[i] for i in seed], target, camera=None, focal=focal, params=fast,
-                                       jobs=jobs, progress=progress, desc="detect (pass 1, no camera)")):
+
+    def camera_less(idx: list[int], desc: str = "detect (pass 1, no camera)") -> list:
+        """Pass 1's detection of the images ``idx``, in order."""
+        return detect_paths([files[i] for i in idx], target, camera=None, focal=focal, params=fast, jobs=jobs,
+                            progress=progress, desc=desc)
+
+    for i, d in zip(seed, camera_less(seed)):
         dets[i] = d
     if len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
         rest = [i for i in range(n) if dets[i] is None]
-        for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=None, focal=focal, params=fast,
-                                           jobs=jobs, progress=progress, desc="detect (pass 1, no camera)")):
+        for i, d in zip(rest, camera_less(rest)):
             dets[i] = d
         seed = list(range(n))
     notes: list[str] = []
@@ -265,10 +269,8 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
                           sheet_size=target.sheet_size)
     except (CalibrationError, ValueError) as e:
         notes.append(f"second detection pass skipped: no first calibration ({e})")
-        if rest:
-            for i, d in zip(rest, detect_paths([files[i] for i in rest], target, camera=None, focal=focal,
-                                               params=fast, jobs=jobs, progress=progress)):
-                dets[i] = d
+        for i, d in zip(rest, camera_less(rest)):
+            dets[i] = d
         return dets, notes
     finally:
         status_line("", progress)
@@ -298,8 +300,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     lost = [i for i in rest if not dets[i].skipped and not dets[i].tags and dets[i].ellipses is not None
             and len(dets[i].ellipses)]
     n_back = 0
-    for i, d in zip(lost, detect_paths([files[i] for i in lost], target, camera=None, focal=focal, params=fast,
-                                       jobs=jobs, progress=progress, desc="detect (no camera, retry)")):
+    for i, d in zip(lost, camera_less(lost, "detect (no camera, retry)")):
         if d.tags:
             dets[i] = d
             n_back += 1
