@@ -322,19 +322,49 @@ class TagVerifier:
         self._match_cache: dict = {}  # family -> _target_codewords
         self._gray_src = gray
         self._gray = None
+        self._grey_done = None  # (tiles) converted tiles of _gray (see _grey_at)
 
     def _sample(self, q: np.ndarray) -> np.ndarray:
         """Grey levels (bilinear) at pixel points (M, 2); NaN outside the image."""
         import cv2
 
-        if self._gray is None:
-            from .s01_image import as_gray
-
-            self._gray = as_gray(self._gray_src)
         m = q.astype(np.float32).reshape(-1, 1, 2)
-        out = cv2.remap(self._gray, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
+        out = cv2.remap(self._grey_at(m.reshape(-1, 2)), m[..., 0], m[..., 1], cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
         return out.reshape(-1)
+
+    def _grey_at(self, q: np.ndarray) -> np.ndarray:
+        """The image in grey levels (:func:`runecal.detect.s01_image.as_gray`), converted at
+        least where ``cv2.remap`` reads the points ``q`` (M, 2) float32.
+
+        A large integer grey or uint8 colour image, which ``as_gray`` converts pixel by pixel,
+        is converted in ``_GREY_TILE`` tiles as the points reach them (each tile once; the tags'
+        samples cover a fraction of a large image), into an image whose other pixels are
+        never read; a small one (``_GREY_WHOLE_PIXELS``) and a float image, whose conversion
+        depends on all its pixels, are converted whole, once."""
+        from .s01_image import as_gray
+
+        if self._gray is not None and self._grey_done is None:
+            return self._gray  # converted whole
+        src = self._gray_src
+        if self._gray is None:
+            if not (_converts_per_pixel(src) and src.shape[0] * src.shape[1] > _GREY_WHOLE_PIXELS):
+                self._gray = as_gray(src)
+                return self._gray
+            h, w = src.shape[:2]
+            self._gray = np.empty((h, w), np.float32)  # pages are touched only where converted
+            self._grey_done = np.zeros((-(-h // _GREY_TILE), -(-w // _GREY_TILE)), bool)
+        h, w = src.shape[:2]
+        T = _GREY_TILE
+        box = _sample_box(q, w, h)
+        if box is not None:
+            u0, v0, u1, v1 = box
+            todo = np.argwhere(~self._grey_done[v0 // T:(v1 - 1) // T + 1, u0 // T:(u1 - 1) // T + 1])
+            for ty, tx in todo + (v0 // T, u0 // T):
+                a, b = int(ty) * T, int(tx) * T
+                self._gray[a:a + T, b:b + T] = as_gray(src[a:a + T, b:b + T])
+                self._grey_done[ty, tx] = True
+        return self._gray
 
     def _to_px(self, H: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Pixels (M, 2) of tag-reference points ``t`` (M, 2) under ``H`` (tag-reference -> normalized)."""
@@ -786,3 +816,33 @@ class TagVerifier:
             return 0
         img, _ = self.associate(Hb, xy, rad)
         return int((img >= 0).sum())
+
+
+def _converts_per_pixel(image) -> bool:
+    """Whether :func:`runecal.detect.s01_image.as_gray` converts ``image`` pixel by pixel
+    (integer grey, uint8 colour), so that a crop converts to the crop of the conversion."""
+    return isinstance(image, np.ndarray) and image.dtype.kind in "biu" \
+        and (image.ndim == 2 or image.dtype == np.uint8)
+
+
+def _sample_box(q: np.ndarray, width: int, height: int):
+    """``(u0, v0, u1, v1)`` (pixels, end exclusive) of the image box that holds every pixel
+    ``cv2.remap`` reads for the points ``q`` (M, 2) float32 (their bilinear neighbours inside
+    the image); None when there is none (every point a pixel or more out of the image).
+
+    ``cv2.remap`` rounds a coordinate to 1/32 pixel, so a point ``u`` reads pixels
+    ``floor(u)`` to ``floor(u) + 2`` at most; the box keeps one more on each side."""
+    fin = q[np.isfinite(q).all(1)]
+    if not len(fin):
+        return None
+    lo, hi = fin.min(0), fin.max(0)
+    u0, v0 = min(max(math.floor(lo[0]) - 2, 0), width), min(max(math.floor(lo[1]) - 2, 0), height)
+    u1, v1 = min(max(math.floor(hi[0]) + 3, 0), width), min(max(math.floor(hi[1]) + 3, 0), height)
+    return (u0, v0, u1, v1) if u1 > u0 and v1 > v0 else None
+
+
+#: Tile side (pixels) of the grey conversion of :meth:`TagVerifier._grey_at`, and the image
+#: size (pixels) up to which it converts the whole image at once: below it the conversion
+#: costs less than the tiles' bookkeeping over a detection's 20-40 samplings (~30 us each).
+_GREY_TILE = 256
+_GREY_WHOLE_PIXELS = 4_000_000
