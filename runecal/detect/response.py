@@ -217,6 +217,10 @@ class ResponseEstimate:
 def _profiles(gray: np.ndarray, ell, max_dots: int):
     """Edge profiles of the most contrasted well-isolated round dots.
 
+    Every pixel of the square around a dot within ``min(4, 0.8 b)`` of its ellipse and
+    farther than that from the outline of any other candidate is a sample; the dots are
+    processed together, in batches of at most ``_BOX_BATCH`` box pixels.
+
     Returns (d (N, m) signed distance to the ellipse, px, positive outside; e (N, m) grey
     levels 0-255; w (N, m) 1 for a sample, 0 for padding), or None.
     """
@@ -236,46 +240,84 @@ def _profiles(gray: np.ndarray, ell, max_dots: int):
     if len(idx) < 3:
         return None
     idx = idx[np.argsort(-con[idx], kind="stable")[:max_dots]]
-    ds, es = [], []
-    for i in idx:
-        a, b = ax[i]
-        dmax = min(4.0, 0.8 * b)
-        h = int(math.ceil(a + dmax)) + 1
-        u0, v0 = int(round(c[i, 0])), int(round(c[i, 1]))
-        vv, uu = np.mgrid[v0 - h:v0 + h + 1, u0 - h:u0 + h + 1]
-        x, y = uu - c[i, 0], vv - c[i, 1]
-        ca, sa = math.cos(ang[i]), math.sin(ang[i])
-        xr, yr = ca * x + sa * y, -sa * x + ca * y
-        rho = np.sqrt((xr / a) ** 2 + (yr / b) ** 2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            # first-order distance to the ellipse rho = 1: (rho - 1) / |grad rho|
-            d = (rho - 1.0) * rho / np.hypot(xr / a ** 2, yr / b ** 2)
-        m = np.abs(d) <= dmax
-        # no sample in another candidate's reach (its outline plus dmax)
-        dn = np.hypot(c[:, 0] - c[i, 0], c[:, 1] - c[i, 1])
-        near = np.flatnonzero((dn < a + ax[:, 0] + 2 * dmax + 2) & (dn > 0))
-        for j in near:
-            m &= np.hypot(uu - c[j, 0], vv - c[j, 1]) > ax[j, 0] + dmax
-        if m.sum() < 40:
-            continue
-        ds.append(d[m])
-        es.append(gray[vv[m], uu[m]].astype(float))
-    if len(ds) < 3:
+    # per dot: its sampling reach and the half-width of its square
+    a_, b_ = ax[idx, 0], ax[idx, 1]
+    dmax = np.minimum(4.0, 0.8 * b_)
+    half = np.ceil(a_ + dmax).astype(int) + 1
+    ds, es, cnt = [], [], []
+    start = 0
+    while start < len(idx):
+        stop = start + 1
+        while stop < len(idx) and (stop + 1 - start) * (2 * half[start:stop + 1].max() + 1) ** 2 <= _BOX_BATCH:
+            stop += 1
+        d, e, n = _dot_samples(gray, c, ax, ang, idx[start:stop], dmax[start:stop], half[start:stop])
+        ds.append(d)
+        es.append(e)
+        cnt.append(n)
+        start = stop
+    d, e, n = np.concatenate(ds), np.concatenate(es), np.concatenate(cnt)
+    keep = n >= 40
+    if keep.sum() < 3:
         return None
     # bin each profile by distance (0.2 px): a bin's mean level at its mean distance; the
     # weight is its sample count (the fits below cost ~10x less than on the raw samples)
     nb = int(2 * 4.0 / _BIN) + 1
-    D = np.zeros((len(ds), nb))
-    E = np.zeros((len(ds), nb))
-    Wt = np.zeros((len(ds), nb))
-    for k, (d, e) in enumerate(zip(ds, es)):
-        b = np.clip(((d + 4.0) / _BIN).astype(int), 0, nb - 1)
-        cnt = np.bincount(b, minlength=nb).astype(float)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            D[k] = np.where(cnt > 0, np.bincount(b, d, nb) / cnt, 0.0)
-            E[k] = np.where(cnt > 0, np.bincount(b, e, nb) / cnt, 0.0)
-        Wt[k] = cnt
+    dot = np.repeat(np.arange(len(n)), n)
+    sel = keep[dot]
+    d, e = d[sel], e[sel]
+    k = np.cumsum(keep)[dot[sel]] - 1  # the kept dot's row
+    N = int(keep.sum())
+    b = k * nb + np.clip(((d + 4.0) / _BIN).astype(int), 0, nb - 1)
+    Wt = np.bincount(b, minlength=N * nb).astype(float).reshape(N, nb)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = np.where(Wt > 0, np.bincount(b, d, N * nb).reshape(N, nb) / Wt, 0.0)
+        E = np.where(Wt > 0, np.bincount(b, e, N * nb).reshape(N, nb) / Wt, 0.0)
     return D, E, Wt
+
+
+#: Most box pixels (dots x square) of one batch of :func:`_dot_samples`.
+_BOX_BATCH = 50_000
+
+
+def _dot_samples(gray, c, ax, ang, idx, dmax, half):
+    """The edge samples of the dots ``idx`` (n,), each in its square of half-width ``half``
+    (n,) around its rounded centre, padded to the largest: (d, e, count) with the samples'
+    signed distances d (px) and grey levels e of every dot in turn, each in raster order, and
+    count (n,) samples per dot."""
+    n, h = len(idx), int(half.max())
+    g = np.arange(-h, h + 1)
+    ci = c[idx]
+    u0, v0 = np.round(ci[:, 0]).astype(int), np.round(ci[:, 1]).astype(int)
+    uu = (u0[:, None] + g)[:, None, :]  # (n, 1, S)
+    vv = (v0[:, None] + g)[:, :, None]  # (n, S, 1)
+    inbox = (np.abs(g)[None, :, None] <= half[:, None, None]) & (np.abs(g)[None, None, :] <= half[:, None, None])
+    x, y = uu - ci[:, 0, None, None], vv - ci[:, 1, None, None]
+    ca = np.array([math.cos(t) for t in ang[idx]])[:, None, None]
+    sa = np.array([math.sin(t) for t in ang[idx]])[:, None, None]
+    a = ax[idx, 0][:, None, None]
+    b = ax[idx, 1][:, None, None]
+    # squared semi-axes by numpy's scalar power (for ~0.1 % of values it differs in the last
+    # bit from the array square)
+    a2 = np.array([t ** 2 for t in ax[idx, 0]])[:, None, None]
+    b2 = np.array([t ** 2 for t in ax[idx, 1]])[:, None, None]
+    xr, yr = ca * x + sa * y, -sa * x + ca * y
+    rho = np.sqrt((xr / a) ** 2 + (yr / b) ** 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # first-order distance to the ellipse rho = 1: (rho - 1) / |grad rho|
+        d = (rho - 1.0) * rho / np.hypot(xr / a2, yr / b2)
+    m = (np.abs(d) <= dmax[:, None, None]) & inbox
+    # no sample in another candidate's reach (its outline plus dmax)
+    dn = np.hypot(c[None, :, 0] - ci[:, 0, None], c[None, :, 1] - ci[:, 1, None])  # (n, all)
+    near = (dn < ax[idx, 0, None] + ax[None, :, 0] + 2 * dmax[:, None] + 2) & (dn > 0)
+    rows, js = np.nonzero(near)
+    rank = np.arange(len(rows)) - np.searchsorted(rows, rows)  # j's place among row's neighbours
+    for r in range(int(rank.max()) + 1 if len(rank) else 0):
+        s = rank == r
+        i, j = rows[s], js[s]
+        m[i] &= np.hypot(uu[i] - c[j, 0, None, None], vv[i] - c[j, 1, None, None]) \
+            > (ax[j, 0] + dmax[i])[:, None, None]
+    V, U = np.broadcast_to(vv, m.shape)[m], np.broadcast_to(uu, m.shape)[m]
+    return d[m], gray[V, U].astype(float), m.sum(axis=(1, 2))
 
 
 def _ndtr(z: np.ndarray) -> np.ndarray:
