@@ -13,7 +13,7 @@ EDGEFIT    ``_edgefit.c``   the edge model (wrapper ``edgefit.py``)
 BANDFIT    ``_bandfit.c``   the dual-conic pass (wrapper ``bandfit.py``)
 CONTOURS   ``_contours.c``  the candidates' contour sums (wrapper ``contours.py``)
 CAMERA     ``_camera.c``    ``runecal.camera`` (distortion and its inverse)
-CHORDINK   ``_chordink.c``  the calibration loop's chord-ink model
+CHORDINK   ``_chordink.c``  the calibration loop's dot fit (``runecal.loop.refine``)
 CENTERS    ``_centers.c``   the dot-centre chain
 INIMAGE    ``_inimage.c``   the slot readability test
 DOTINDEX   ``_dotindex.c``  the grid dot index and slot association
@@ -206,7 +206,7 @@ CONTOURS = Library("_contours", abi=1)
 #: ``runecal.camera``'s distortion and its Newton inverse.
 CAMERA = Library("_camera", abi=1)
 #: The calibration loop's chord-ink forward model.
-CHORDINK = Library("_chordink", abi=1)
+CHORDINK = Library("_chordink", abi=2)
 #: The dot-centre chain (ellipse -> undistorted conic -> circle centre -> distorted pixel).
 CENTERS = Library("_centers", abi=1)
 #: The slot readability test (the whole dot inside the image).

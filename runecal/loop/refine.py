@@ -205,11 +205,50 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray, x0:
         ``J[..., i, j] = d p_i / d q_j``.
     """
     q = np.asarray(q, float)
-    xy = camera.unproject(q, x0=x0)  # undistorted normalized
-    _, Jd = distort_normalized(xy, camera.dist, jacobian=True)  # d xy_d / d xy
     R = R_from_r(np.asarray(rt_cam_board, float)[:3])
     H = np.column_stack([R[:, 0], R[:, 1], np.asarray(rt_cam_board, float)[3:6]])
     Hi = np.linalg.inv(H)
+    fn = _plane_map_lib()
+    if fn is not None and q.shape[-1:] == (2,) and len(camera.dist) <= 12:
+        # the same operations compiled, in one pass over the pixels (bit for bit;
+        # tests/detect/test_refine.py compares them)
+        import ctypes
+
+        from ..camera import distortion_coefficients_12
+
+        dp = ctypes.POINTER(ctypes.c_double)
+        flat = np.ascontiguousarray(q.reshape(-1, 2))
+        guess = None if x0 is None else \
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x0, float), q.shape).reshape(-1, 2))
+        K = camera.K
+        k5 = np.array([K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]])
+        d12 = distortion_coefficients_12(camera.dist)
+        Hi_c, Ki = np.ascontiguousarray(Hi), np.ascontiguousarray(np.linalg.inv(K[:2, :2]))
+        p, J = np.empty_like(flat), np.empty((len(flat), 2, 2))
+        # 20 iterations, tol 1e-14: undistort_normalized's defaults
+        fn(len(flat), flat.ctypes.data_as(dp), None if guess is None else guess.ctypes.data_as(dp),
+           k5.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(not np.any(camera.dist)), 20, 1e-14,
+           Hi_c.ctypes.data_as(dp), Ki.ctypes.data_as(dp), p.ctypes.data_as(dp), J.ctypes.data_as(dp))
+        return p.reshape(q.shape), J.reshape(q.shape[:-1] + (2, 2))
+    return _board_plane_map_numpy(camera, Hi, q, x0)
+
+
+def _plane_map_lib():
+    """The compiled :func:`board_plane_map` (``runecal/_native/_chordink.c``) or None."""
+    import ctypes
+
+    from .._native.loader import CHORDINK
+
+    dp = ctypes.POINTER(ctypes.c_double)
+    return CHORDINK.function("runecal_board_plane_map", [ctypes.c_int64] + [dp] * 4
+                             + [ctypes.c_int, ctypes.c_int64, ctypes.c_double] + [dp] * 4)
+
+
+def _board_plane_map_numpy(camera: Camera, Hi: np.ndarray, q: np.ndarray, x0: np.ndarray | None):
+    """numpy implementation of :func:`board_plane_map` (the reference); ``Hi`` the inverse of
+    the pose's plane homography ``[r1 r2 t]``."""
+    xy = camera.unproject(q, x0=x0)  # undistorted normalized
+    _, Jd = distort_normalized(xy, camera.dist, jacobian=True)  # d xy_d / d xy
     w0 = Hi[0, 0] * xy[..., 0] + Hi[0, 1] * xy[..., 1] + Hi[0, 2]
     w1 = Hi[1, 0] * xy[..., 0] + Hi[1, 1] * xy[..., 1] + Hi[1, 2]
     w2 = Hi[2, 0] * xy[..., 0] + Hi[2, 1] * xy[..., 1] + Hi[2, 2]
@@ -410,6 +449,110 @@ def _chord_ink_numpy(px, py, J, cx, cy, rr, sg, gh_y, gh_w, deriv: bool):
     return f, dcx, dcy, drr, dsg
 
 
+def _normal_lib():
+    """The compiled ``_normal_equations`` (``runecal/_native/_chordink.c``) or None."""
+    import ctypes
+
+    from .._native.loader import CHORDINK
+
+    dp, ip, i64 = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int64), ctypes.c_int64
+    return CHORDINK.function("runecal_refine_normal", [i64, ip, i64] + [dp] * 11
+                             + [i64, dp, dp, ctypes.c_double, dp, dp, dp])
+
+
+def _normal_equations(rows, PX, PY, JJ, VAL, VALID, nbink, cx, cy, rho, th, counts, gh_y, gh_w,
+                      huber_k: float | None):
+    """:func:`_normal_equations_numpy`, by the compiled kernel when it is built (same results up
+    to rounding; ``tests/detect/test_refine.py`` compares them)."""
+    fn = _normal_lib()
+    if fn is None:
+        return _normal_equations_numpy(rows, PX, PY, JJ, VAL, VALID, nbink, cx, cy, rho, th, counts,
+                                       gh_y, gh_w, huber_k)
+    import ctypes
+
+    dp = ctypes.POINTER(ctypes.c_double)
+    rows = np.ascontiguousarray(rows, np.int64)
+    nr, m = len(rows), PX.shape[1]
+    arrs = [np.ascontiguousarray(a, float) for a in (PX, PY, JJ, VAL, VALID)]
+    nb = None if nbink is None else np.ascontiguousarray(nbink, float)
+    per_dot = [np.ascontiguousarray(a, float) for a in (cx, cy, rho, th, counts)]
+    gy, gw = np.ascontiguousarray(gh_y, float), np.ascontiguousarray(gh_w, float)
+    res, H, g = np.empty((nr, m)), np.empty((nr, _NP, _NP)), np.empty((nr, _NP))
+    rc = fn(nr, rows.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)), m, *[a.ctypes.data_as(dp) for a in arrs],
+            None if nb is None else nb.ctypes.data_as(dp), *[a.ctypes.data_as(dp) for a in per_dot],
+            len(gy), gy.ctypes.data_as(dp), gw.ctypes.data_as(dp), -1.0 if huber_k is None else float(huber_k),
+            res.ctypes.data_as(dp), H.ctypes.data_as(dp), g.ctypes.data_as(dp))
+    if rc != 0:
+        raise MemoryError("refine_dots: out of memory in the compiled normal equations")
+    return res, H, g
+
+
+def _normal_equations_numpy(rows, PX, PY, JJ, VAL, VALID, nbink, cx, cy, rho, th, counts, gh_y, gh_w,
+                            huber_k: float | None):
+    """One Gauss-Newton evaluation of the dot fits ``rows``: residuals, Hessian and gradient.
+
+    Parameters
+    ----------
+    rows : (r,) int
+        The dots (rows of the per-dot arrays) to evaluate.
+    PX, PY : (n, m) float, mm
+        Board points of each dot's padded pixel samples.
+    JJ : (n, m, 2, 2) float, mm per pixel
+        Their Jacobians ``d p / d q``.
+    VAL, VALID : (n, m) float
+        Grey levels of the samples, and 1 for a sample, 0 for padding.
+    nbink : (r, m) float or None, grey levels
+        The neighbours' blurred ink at the samples of each evaluated dot.
+    cx, cy, rho : (n,) float, mm
+        Nominal centres and radii.
+    th : (n, 6) float
+        Parameters: offset u, v (mm), radius scale, edge sigma (px), paper, step.
+    counts : (n,) int
+        Number of samples of each dot.
+    gh_y, gh_w : (K,) float
+        Gauss-Hermite nodes and normalised weights of :func:`_chord_ink`.
+    huber_k : float or None
+        Huber weights with threshold ``huber_k * max(1.25 mean |res|, 0.25)`` grey levels;
+        None: every sample weight 1.
+
+    Returns
+    -------
+    res : (r, m) float
+        Residuals, image minus model (grey levels); 0 at padding.
+    H : (r, 6, 6) float
+        ``sum_j w_j J_j J_j^T`` of the model Jacobian ``J_j`` (undamped).
+    g : (r, 6) float
+        ``sum_j w_j J_j res_j``.
+    """
+    tr = th[rows]
+    ox, oy, s, sg, Pl, A = (tr[:, j:j + 1] for j in range(_NP))
+    sg = np.maximum(sg, 0.05)
+    rh = rho[rows, None]
+    VALr, VALIDr = VAL[rows], VALID[rows]
+    f, dfo_x, dfo_y, dfr, dfs = _chord_ink(PX[rows], PY[rows], JJ[rows], cx[rows, None] + ox, cy[rows, None] + oy,
+                                           s * rh, sg, gh_y, gh_w, True)
+    model = Pl - A * f
+    if nbink is not None:
+        model = model - nbink
+    res = VALr - model
+    if huber_k is not None:
+        ar = np.abs(res)
+        scale_r = 1.25 * (ar * VALIDr).sum(1) / np.maximum(counts[rows], 1)
+        kh = huber_k * np.maximum(scale_r, 0.25)[:, None]
+        W = np.minimum(kh / np.maximum(ar, 1e-12), 1.0) * VALIDr
+    else:
+        W = VALIDr
+    Jm = np.empty((len(rows), _NP, VALr.shape[1]))
+    Jm[:, 0] = -A * dfo_x
+    Jm[:, 1] = -A * dfo_y
+    Jm[:, 2] = -A * dfr * rh
+    Jm[:, 3] = -A * dfs
+    Jm[:, 4] = 1.0
+    Jm[:, 5] = -f
+    Jw = Jm * W[:, None, :]
+    return np.where(VALIDr > 0, res, 0.0), Jw @ np.swapaxes(Jm, 1, 2), (Jw * res[:, None, :]).sum(2)
+
+
 def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.ndarray, dot_radius: np.ndarray,
                 params: RefineParams = RefineParams()) -> RefinedDots:
     """Localise known dots by fitting a blurred-disc model in the distorted image.
@@ -510,7 +653,9 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     cid = np.nonzero(in_box)[0]  # the dot (row of idx) of each box pixel
     _, Jd0 = distort_normalized(xc[idx], camera.dist, jacobian=True)
     Jq0 = _mul2(_inv2(Jd0), np.linalg.inv(camera.K[:2, :2]))
-    x0b = xc[idx][cid] + np.einsum("nij,nj->ni", Jq0[cid], qb - q0s[idx][cid])
+    Jc, dq = Jq0[cid], qb - q0s[idx][cid]
+    x0b = xc[idx][cid] + np.stack([Jc[:, 0, 0] * dq[:, 0] + Jc[:, 0, 1] * dq[:, 1],
+                                   Jc[:, 1, 0] * dq[:, 0] + Jc[:, 1, 1] * dq[:, 1]], -1)
     pb, Jb = board_plane_map(camera, rt, qb, x0=x0b)
     okb = np.all(np.isfinite(pb), 1) & np.all(np.isfinite(Jb), axis=(1, 2))
     dpred = _distance(pb[:, 0], pb[:, 1], Jb, c[idx][cid, 0], c[idx][cid, 1], rho[idx][cid])[0]
@@ -584,6 +729,8 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
                 ii, cc = ii[hit], cc[hit]
             li.append(ii), lc.append(cc), lj.append(js[ii])
         pr_i, pr_c, pr_j = (np.concatenate(z) for z in (li, lc, lj))
+    # the pairs' samples, gathered once
+    pr_px, pr_py, pr_J = PX[pr_i, pr_c], PY[pr_i, pr_c], JJ[pr_i, pr_c]
     gh_y, gh_w = np.polynomial.hermite_e.hermegauss(params.tangent_nodes)
     gh_w = gh_w / gh_w.sum()
     lam = 1e-4
@@ -602,12 +749,7 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
         if len(rows) == 0:
             break
         tr = th[rows]
-        ox, oy, s, sg, Pl, A = (tr[:, j:j + 1] for j in range(_NP))
-        sg = np.maximum(sg, 0.05)
-        PXr, PYr, JJr, VALr, VALIDr = PX[rows], PY[rows], JJ[rows], VAL[rows], VALID[rows]
-        f, dfo_x, dfo_y, dfr, dfs = _chord_ink(PXr, PYr, JJr, cxi[rows] + ox, cyi[rows] + oy, s * rhoi[rows], sg,
-                                               gh_y, gh_w, True)
-        model = Pl - A * f
+        nbink = None
         if len(pr_i):
             pos = np.full(n, -1)
             pos[rows] = np.arange(len(rows))
@@ -615,29 +757,13 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
             if sel.any():
                 qi, qc, qj = pr_i[sel], pr_c[sel], pr_j[sel]
                 t = th[qj]
-                fj = _chord_ink(PX[qi, qc], PY[qi, qc], JJ[qi, qc], cxy[qj, 0] + t[:, 0],
+                fj = _chord_ink(pr_px[sel], pr_py[sel], pr_J[sel], cxy[qj, 0] + t[:, 0],
                                 cxy[qj, 1] + t[:, 1], t[:, 2] * rho_i[qj], np.maximum(t[:, 3], 0.05),
                                 gh_y, gh_w, False)
-                model -= np.bincount(pos[qi] * m + qc, t[:, 5] * fj, len(rows) * m).reshape(len(rows), m)
-        res = VALr - model
-        if it >= 1:
-            ar = np.abs(res)
-            scale_r = 1.25 * (ar * VALIDr).sum(1) / np.maximum(counts[rows], 1)
-            kh = params.huber_k * np.maximum(scale_r, 0.25)[:, None]
-            Wr = np.minimum(kh / np.maximum(ar, 1e-12), 1.0) * VALIDr
-        else:
-            Wr = VALIDr
+                nbink = np.bincount(pos[qi] * m + qc, t[:, 5] * fj, len(rows) * m).reshape(len(rows), m)
+        res, Hs, gs = _normal_equations(rows, PX, PY, JJ, VAL, VALID, nbink, cxy[:, 0], cxy[:, 1], rho_i, th,
+                                        counts, gh_y, gh_w, params.huber_k if it >= 1 else None)
         R[rows] = res
-        Jm = np.empty((len(rows), _NP, m))
-        Jm[:, 0] = -A * dfo_x
-        Jm[:, 1] = -A * dfo_y
-        Jm[:, 2] = -A * dfr * rhoi[rows]
-        Jm[:, 3] = -A * dfs
-        Jm[:, 4] = 1.0
-        Jm[:, 5] = -f
-        Jw = Jm * Wr[:, None, :]
-        Hs = Jw @ np.swapaxes(Jm, 1, 2)
-        gs = (Jw * res[:, None, :]).sum(2)
         dg = np.einsum("nii->ni", Hs)
         Hs = Hs + lam * dg[:, :, None] * eye + 1e-12 * eye * np.maximum(dg.max(1), 1e-300)[:, None, None]
         good = np.all(np.isfinite(Hs), axis=(1, 2)) & np.all(np.isfinite(gs), 1) & (dg[:, 0] > 0) & okfit[rows]

@@ -125,6 +125,35 @@ def test_board_plane_map_jacobian():
         assert np.allclose(fd, J[:, :, j], rtol=1e-5, atol=1e-9)
 
 
+@pytest.mark.parametrize("cam_name", ["strong", "mild", "pinhole"])
+def test_compiled_board_plane_map_matches_numpy(cam_name):
+    from runecal.loop import refine as R
+
+    if R._plane_map_lib() is None:
+        pytest.skip("runecal._native._chordink is not built")
+    camera = builtin_camera("strong")
+    if cam_name == "mild":
+        camera = builtin_camera("mild")
+    elif cam_name == "pinhole":
+        camera = camera.replace(dist=np.zeros(5))
+    rt = np.r_[0.3, -0.2, 0.1, -40.0, 20.0, 500.0]
+    rng = np.random.default_rng(5)
+    q = rng.uniform([0, 0], camera.size, (500, 2))
+    x0 = camera.unproject(q) + rng.normal(0, 1e-3, q.shape)
+    x0[::7] = np.nan  # no guess there
+    Hi = np.linalg.inv(np.column_stack([R.R_from_r(rt[:3])[:, :2], rt[3:]]))
+    for guess in (None, x0):
+        p, J = board_plane_map(camera, rt, q, x0=guess)
+        p_ref, J_ref = R._board_plane_map_numpy(camera, Hi, q, guess)
+        assert np.all(np.isfinite(p_ref))
+        assert np.array_equal(p, p_ref) and np.array_equal(J, J_ref)  # same operations, same order
+    # a pixel whose ray misses the plane: NaN in both
+    rt_behind = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, -500.0]
+    Hb = np.linalg.inv(np.column_stack([np.eye(3)[:, :2], rt_behind[3:]]))
+    assert np.all(np.isnan(board_plane_map(camera, rt_behind, q[:3])[0]))
+    assert np.all(np.isnan(R._board_plane_map_numpy(camera, Hb, q[:3], None)[0]))
+
+
 def test_falsy_and_errors(tag):
     camera = builtin_camera("mild")
     rt = pose_at(camera, tag, (640, 480), 0.0)
@@ -148,6 +177,15 @@ def test_falsy_and_errors(tag):
         RefineParams(scale_range=(1.1, 1.3))
 
 
+def _random_samples(rng, n, m):
+    """Board points and Jacobians of n x m pixel samples near dots of ~1-2 mm, and 5 normalised
+    Gauss-Hermite nodes."""
+    px, py = rng.normal(0, 2.0, (n, m)), rng.normal(0, 2.0, (n, m))
+    J = np.eye(2) * rng.uniform(0.3, 1.2, (n, m, 1, 1)) + rng.normal(0, 0.1, (n, m, 2, 2))
+    gy, gw = np.polynomial.hermite_e.hermegauss(5)
+    return px, py, J, gy, gw / gw.sum()
+
+
 def test_compiled_chord_ink_matches_numpy(monkeypatch):
     from runecal.loop import refine as R
 
@@ -155,12 +193,9 @@ def test_compiled_chord_ink_matches_numpy(monkeypatch):
         pytest.skip("runecal._native._chordink is not built")
     rng = np.random.default_rng(2)
     n, m = 40, 60
-    px, py = rng.normal(0, 2.0, (n, m)), rng.normal(0, 2.0, (n, m))
-    J = np.eye(2) * rng.uniform(0.3, 1.2, (n, m, 1, 1)) + rng.normal(0, 0.1, (n, m, 2, 2))
+    px, py, J, gy, gw = _random_samples(rng, n, m)
     cx, cy = rng.normal(0, 0.2, (n, 1)), rng.normal(0, 0.2, (n, 1))
     rr, sg = rng.uniform(0.8, 2.5, (n, 1)), rng.uniform(0.3, 1.5, (n, 1))
-    gy, gw = np.polynomial.hermite_e.hermegauss(5)
-    gw = gw / gw.sum()
     ref = R._chord_ink_numpy(px, py, J, cx, cy, rr, sg, gy, gw, True)
     got = R._chord_ink(px, py, J, cx, cy, rr, sg, gy, gw, True)
     assert 0.05 < ref[0].mean() < 0.95  # both inside and outside the dots
@@ -188,3 +223,32 @@ def test_refine_dots_same_with_and_without_compiled_kernel(tag, monkeypatch):
     assert a.ok.sum() > 0.9 * len(a.ok) and np.array_equal(a.ok, b.ok)
     # 1.5e-7 of the step in the model moves centres by ~1e-6 px at most
     assert np.nanmax(np.abs(a.xy - b.xy)) < 1e-5
+
+
+def test_compiled_normal_equations_match_numpy():
+    from runecal.loop import refine as R
+
+    if R._normal_lib() is None:
+        pytest.skip("runecal._native._chordink is not built")
+    rng = np.random.default_rng(3)
+    n, m = 30, 50
+    PX, PY, JJ, gy, gw = _random_samples(rng, n, m)
+    VALID = (rng.uniform(size=(n, m)) < 0.85).astype(float)
+    VAL = rng.uniform(20, 230, (n, m)) * VALID
+    cx, cy, rho = rng.normal(0, 0.2, n), rng.normal(0, 0.2, n), rng.uniform(0.8, 2.5, n)
+    th = np.column_stack([rng.normal(0, 0.05, (n, 2)), rng.uniform(0.9, 1.1, n), rng.uniform(0.02, 1.5, n),
+                          rng.uniform(180, 230, n), rng.uniform(100, 180, n)])  # sigma < 0.05 is clamped
+    counts = VALID.sum(1).astype(int)
+    rows = np.array([0, 3, 4, 17, 29])
+    nbink = rng.uniform(0, 30, (len(rows), m))
+    for nb, hk in ((None, None), (nbink, 1.5), (nbink, None)):
+        ref = R._normal_equations_numpy(rows, PX, PY, JJ, VAL, VALID, nb, cx, cy, rho, th, counts, gy, gw, hk)
+        got = R._normal_equations(rows, PX, PY, JJ, VAL, VALID, nb, cx, cy, rho, th, counts, gy, gw, hk)
+        for a, b in zip(got, ref):
+            assert a.shape == b.shape
+            scale = np.max(np.abs(b), axis=tuple(range(1, b.ndim)), keepdims=True)
+            assert np.all(np.abs(a - b) <= 1e-10 * scale)  # summation order only
+        # the Huber weights change the result: the comparison is not vacuous
+        if hk is not None:
+            plain = R._normal_equations(rows, PX, PY, JJ, VAL, VALID, nb, cx, cy, rho, th, counts, gy, gw, None)
+            assert np.max(np.abs(plain[1] - got[1])) > 1e-3 * np.max(np.abs(got[1]))
