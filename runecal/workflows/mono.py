@@ -178,9 +178,9 @@ def read_fully(det, target) -> bool:
 
 #: Pass 1 (camera-less) of :func:`detect_two_pass` runs on this many images, spread evenly over
 #: the session; the others are detected once, with the camera those give.
-SEED_VIEWS = 10
-#: ... and on every image when the seed images read fewer views than this.
-SEED_MIN_READ = 6
+SEED_VIEWS = 6
+#: ... and on twice as many (then four times, ...) while the seed images read fewer views than this.
+SEED_MIN_READ = 5
 
 
 def seed_indices(n: int, k: int = SEED_VIEWS) -> list[int]:
@@ -200,8 +200,9 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     under strong distortion that guess is poor (the vote is biased by the compressed dots near
     the border) and small, foreshortened tags are hard to read. Pass 1 therefore runs with a
     cheap search (``RingParams.max_failures = 2``; pass 2 uses 4), and only on ``seed_views``
-    images spread evenly over the session (:func:`seed_indices`; None: every image), or on
-    every image when those read fewer than :data:`SEED_MIN_READ` views. The views it finds give
+    images spread evenly over the session (:func:`seed_indices`; None: every image), on twice
+    as many spread images (and so on, up to every image) while those read fewer than
+    :data:`SEED_MIN_READ` views. The views it finds give
     a calibration without the re-localisation loop (robust: the few dots pass 1 mis-labels
     under strong distortion are rejected there); pass 2 detects every image with that camera
     and the full search (the dot stages, candidates to edgemodel, are reused where pass 1 ran).
@@ -240,11 +241,15 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
 
     for i, d in zip(seed, camera_less(seed)):
         dets[i] = d
-    if len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
-        rest = [i for i in range(n) if dets[i] is None]
-        for i, d in zip(rest, camera_less(rest)):
+    k = len(seed)
+    while len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
+        k *= 2
+        more = [i for i in seed_indices(n, k) if dets[i] is None]
+        if not more or k >= n:
+            more = [i for i in range(n) if dets[i] is None]
+        for i, d in zip(more, camera_less(more)):
             dets[i] = d
-        seed = list(range(n))
+        seed = sorted(seed + more)
     notes: list[str] = []
     ran = [dets[i] for i in seed]
     # images with dot candidates (a retry keeps its candidates, so the lens scan leaves this as is)

@@ -56,6 +56,28 @@ def test_second_pass_adds_dots_and_they_are_right(strong_session):
     assert obs.n_views >= 8
 
 
+def test_seed_grows_while_it_reads_too_few_views(strong_session, tmp_path):
+    import cv2
+
+    from runecal.workflows.mono import SEED_MIN_READ, seed_indices
+
+    cam, board, files, truths = strong_session
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((cam.size[1], cam.size[0]), 200, np.uint8))
+    first = seed_indices(16, 6)
+    assert first == [0, 3, 6, 9, 12, 15]
+    # half of the first seed is blank paper: it reads 3 views, fewer than SEED_MIN_READ
+    empty = {0, 6, 12}
+    real = iter(files * 2)
+    session = [str(blank) if i in empty else next(real) for i in range(16)]
+    dets, notes = detect_two_pass(session, board, CalibrationParams(), progress=False, seed_views=6)
+    grown = sorted(set(first) | set(seed_indices(16, 12)))
+    assert SEED_MIN_READ > 3
+    assert any(f"pass 1 (camera-less) in {len(grown)} of 16 images" in n for n in notes), notes
+    assert not any(dets[i].tags for i in empty)
+    assert sum(bool(d.tags) for d in dets) >= 12
+
+
 @pytest.fixture(scope="module")
 def large_tag_session(tmp_path_factory):
     """Views of one RUNE-129 filling A4 under the strong lens that the camera-less pass cannot read
