@@ -495,7 +495,9 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         ``verified``, ``skipped_pairs`` (``params.max_failures``).
     max_tags : dict str -> int, optional
         Most tags of each family that can be present (the target's count): the search of a
-        family stops once that many are accepted. It also stops when fewer than
+        family stops once that many different tags (``tag_index`` of the results) are
+        accepted; a tag read in two parts (two readings of disjoint dots of one tag, under a
+        distortion that no one homography follows) counts once. It also stops when fewer than
         ``params.min_dots`` unused dots are left.
     complete : callable ``(list of results) -> list of results``, optional
         Called after every accepted result with all results so far; returns further results
@@ -515,7 +517,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
     # how many failed verifications each dot took part in (see RingParams.max_failures)
     failed = np.zeros(n, np.int32)
     max_fail = int(params.max_failures)
-    found = {}  # family -> accepted results
+    found: dict = {}  # family -> the tags accepted (a tag read in two parts counts once)
 
     def accept(res):
         nonlocal n_free_all
@@ -523,7 +525,8 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         took = np.asarray(res.dot_index_image, int)
         n_free_all -= int((planes.ok[took] & ~used[took]).sum())
         used[took] = True
-        found[res.family] = found.get(res.family, 0) + 1
+        tag = getattr(res, "tag_index", None)
+        found.setdefault(res.family, set()).add(len(results) if tag is None else ("tag", tag))
 
     n_free_all = int((planes.ok & ~used).sum())
     for family in families:
@@ -543,7 +546,7 @@ def find_rings(planes: DotPlanes, families: Iterable[str], verify: Callable, in_
         max_weak = params.weak_failures or math.inf
 
         def done() -> bool:  # every tag of the family found, or too few dots left for one
-            return n_free_all < params.min_dots or (want is not None and found.get(family, 0) >= want)
+            return n_free_all < params.min_dots or (want is not None and len(found.get(family, ())) >= want)
 
         def exhausted(pair) -> bool:
             """Both dots of ``pair`` took part in ``params.max_failures`` failed verifications."""

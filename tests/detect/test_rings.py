@@ -251,3 +251,26 @@ def test_dot_index_k_nearest_equals_the_kdtree(rng):
         assert np.allclose(np.linalg.norm(x0[n1] - x0[:, None], axis=-1), d2, rtol=0, atol=1e-15)
         differ = n1 != n2
         assert differ.sum() <= 2 * n * (trial % 5 == 0)  # only with the duplicated dot
+
+
+def test_a_tag_read_in_two_parts_counts_once(tag129, rng):
+    """The search of a family stops once the target's number of *different* tags is accepted: two
+    readings of disjoint dots of one tag (a distortion no homography follows splits its rings)
+    count as one tag."""
+    from types import SimpleNamespace
+
+    cam = Camera(K=builtin_camera("small").K, dist=[], size=(1024, 768))
+    rt = look_at_pose((0.0, 0.0, 420), tag129.tags[0].center, np.radians(20), np.radians(30), np.radians(17))
+    C, ctr = exact_dots(tag129, cam, rt)
+    planes = dot_planes(C, cam)
+    accepted = []
+
+    def verify(cand):  # every reading accepted, taking a few of its dots: tags 0, 0, 1, 1, ...
+        res = SimpleNamespace(family="rune129", tag_index=len(accepted) // 2,
+                              dot_index_image=np.array(sorted(cand.members))[:5])
+        accepted.append(res)
+        return res
+
+    found = find_rings(planes, ["rune129"], verify, lambda x, H, t, r: np.ones(len(x), bool), RingParams(),
+                       max_tags={"rune129": 2})
+    assert [r.tag_index for r in found] == [0, 0, 1]
