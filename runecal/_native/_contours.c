@@ -1,13 +1,17 @@
 /* Compiled kernels of stage 1's contour sums: the moments of the candidate contours (Green's
- * theorem) and the contour residual of their moment ellipses.
+ * theorem) and the contour residual of their moment ellipses; and its threshold images: the
+ * level image of the local range upscaled 2x and compared with the grey image in one pass.
  *
  * Python owner: runecal.detect.s02_candidates (through runecal/_native/contours.py, library
  * CONTOURS of runecal/_native/loader.py). Numpy reference: s02_candidates._contour_moments and
  * _contour_residual_numpy; the same sums in the same order (vertex order, as numpy's bincount), so
- * equal bit for bit (tests/detect/test_bandfit_native.py compares them).
+ * equal bit for bit (tests/detect/test_bandfit_native.py compares them). The threshold's
+ * reference is s02_candidates._level_image with cv2.compare (OpenCV's bilinear 2x upscale of
+ * uint8 in its fixed-point form: equal bit for bit, tests/detect/test_ellipses.py).
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 #define CONTOURS_ABI_VERSION 1
 
@@ -72,6 +76,118 @@ int64_t runecal_contours_residual(int64_t n, const int64_t *lens, const int32_t 
         out[c] = sqrt(ss / (double)L);
         o += L;
     }
+    return 0;
+}
+
+/* The uint8 level image of the local range at small pixel (r, k): sign > 0 (dark ink)
+ * lo + lut[hi - lo] where the range exceeds thr, else 0; sign < 0 (light ink) hi - lut[hi - lo]
+ * there, else 255 (saturating, as cv2.add / cv2.subtract). */
+static inline int level_at(const uint8_t *hi, const uint8_t *lo, const uint8_t *lut, int thr,
+                           int sign, int64_t i)
+{
+    const int r = hi[i] - lo[i] > 0 ? hi[i] - lo[i] : 0;
+    if (sign > 0) {
+        const int t = lo[i] + lut[r];
+        return r > thr ? (t > 255 ? 255 : t) : 0;
+    }
+    const int t = hi[i] - lut[r];
+    return r > thr ? (t < 0 ? 0 : t) : 255;
+}
+
+/* The horizontal sums (in quarters) of the 2x-upscaled level image along small row y, for the
+ * output columns 2 ks .. 2 ke - 1 (sums[0] is column 2 ks): column 2k takes small columns k - 1
+ * and k with weights 1 and 3, column 2k + 1 columns k and k + 1 with 3 and 1 (indices clamped to
+ * the image); lev is a scratch row of ke - ks + 2 values. */
+static void level_row_sums(const uint8_t *hi, const uint8_t *lo, const uint8_t *lut, int thr, int sign,
+                           int64_t ws, int64_t y, int64_t ks, int64_t ke, int *lev, uint16_t *sums)
+{
+    for (int64_t j = ks - 1; j <= ke; j++) {
+        const int64_t k = j < 0 ? 0 : (j > ws - 1 ? ws - 1 : j);
+        lev[j - ks + 1] = level_at(hi, lo, lut, thr, sign, y * ws + k);
+    }
+    const int64_t n = ke - ks;
+    for (int64_t i = 0; i < n; i++) {
+        sums[2 * i] = (uint16_t)(lev[i] + 3 * lev[i + 1]);
+        sums[2 * i + 1] = (uint16_t)(3 * lev[i + 1] + lev[i + 2]);
+    }
+}
+
+/* The threshold image of s02_candidates._threshold and _split_binary in the boxes tiles (n, 4:
+ * u0, v0, u1, v1, full-resolution pixels, end exclusive) of an (h, w) image, h and w even:
+ * 255 where gray is below (sign > 0) or above (sign < 0) the level image upscaled 2x, else 0;
+ * written to out, an array whose element [0, 0] is image pixel (ou, ov) and whose rows are
+ * ostride apart (out is left as it is outside the boxes); with mask (or NULL; the same origin,
+ * rows mstride apart), also 0 where mask is 0. hi, lo: (h / 2, w / 2) local maximum and minimum; lut
+ * (256,): the level's step ceil(level * range); thr: the range must exceed it (255: never).
+ * The upscale is OpenCV's bilinear resize of uint8 to exactly 2x in its fixed-point form: the
+ * horizontal sums S exact (quarters), each vertical product truncated to quarters, then
+ * rounded: T = ((S0 w0 >> 2) + (S1 w1 >> 2) + 2) >> 2, output row 2k taking small rows k - 1
+ * and k with w0, w1 = 1, 3, row 2k + 1 rows k and k + 1 with 3, 1 (clamped to the image). */
+int64_t runecal_contours_threshold(int64_t h, int64_t w, const uint8_t *hi, const uint8_t *lo,
+                                   const uint8_t *lut, int64_t thr, int64_t sign, const uint8_t *gray,
+                                   int64_t n, const int64_t *tiles, uint8_t *out, int64_t ou,
+                                   int64_t ov, int64_t ostride, const uint8_t *mask, int64_t mstride)
+{
+    const int64_t hs = h / 2, ws = w / 2;
+    if (h < 2 || w < 2 || h % 2 || w % 2) return -1;
+    int64_t tw = 0;
+    for (int64_t t = 0; t < n; t++)
+        if (tiles[4 * t + 2] - tiles[4 * t] > tw) tw = tiles[4 * t + 2] - tiles[4 * t];
+    uint16_t *buf = malloc(sizeof(uint16_t) * 2 * (size_t)(tw + 2));
+    int *lev = malloc(sizeof(int) * (size_t)(tw / 2 + 4));
+    if (!buf || !lev) { free(buf); free(lev); return -2; }
+    for (int64_t t = 0; t < n; t++) {
+        const int64_t u0 = tiles[4 * t], v0 = tiles[4 * t + 1], u1 = tiles[4 * t + 2], v1 = tiles[4 * t + 3];
+        if (u0 < 0 || v0 < 0 || u1 > w || v1 > h || u1 <= u0 || v1 <= v0 || u0 < ou || v0 < ov) {
+            free(buf);
+            free(lev);
+            return -3;
+        }
+        /* the small columns whose output pairs cover the box */
+        const int64_t ks = u0 / 2, ke = (u1 + 1) / 2, off = u0 - 2 * ks;
+        uint16_t *slot[2] = {buf, buf + 2 * (ke - ks)};
+        int64_t held[2] = {-1, -1};  /* the small row whose sums each slot holds */
+        for (int64_t v = v0; v < v1; v++) {
+            const int even = (v & 1) == 0;
+            int64_t y0 = even ? v / 2 - 1 : v / 2, y1 = y0 + 1;
+            const int w0 = even ? 1 : 3, w1 = 4 - w0;
+            if (y0 < 0) y0 = 0;
+            if (y1 > hs - 1) y1 = hs - 1;
+            /* rows advance by at most one small row per output row: keep y0's slot, refill the other */
+            int a = held[0] == y0 ? 0 : (held[1] == y0 ? 1 : -1);
+            if (a < 0) {
+                a = held[1] == y1 ? 0 : 1;
+                level_row_sums(hi, lo, lut, (int)thr, (int)sign, ws, y0, ks, ke, lev, slot[a]);
+                held[a] = y0;
+            }
+            int b = held[a] == y1 ? a : 1 - a;
+            if (held[b] != y1) {
+                level_row_sums(hi, lo, lut, (int)thr, (int)sign, ws, y1, ks, ke, lev, slot[b]);
+                held[b] = y1;
+            }
+            const uint16_t *s0 = slot[a] + off, *s1 = slot[b] + off;
+            const uint8_t *g = gray + v * w + u0;
+            uint8_t *o = out + (v - ov) * ostride + (u0 - ou);
+            const int64_t len = u1 - u0;
+            if (sign > 0) {
+                for (int64_t i = 0; i < len; i++) {
+                    const uint16_t T = (uint16_t)((((uint16_t)(s0[i] * w0) >> 2) + ((uint16_t)(s1[i] * w1) >> 2) + 2) >> 2);
+                    o[i] = g[i] < T ? 255 : 0;
+                }
+            } else {
+                for (int64_t i = 0; i < len; i++) {
+                    const uint16_t T = (uint16_t)((((uint16_t)(s0[i] * w0) >> 2) + ((uint16_t)(s1[i] * w1) >> 2) + 2) >> 2);
+                    o[i] = g[i] > T ? 255 : 0;
+                }
+            }
+            if (mask) {
+                const uint8_t *m = mask + (v - ov) * mstride + (u0 - ou);
+                for (int64_t i = 0; i < len; i++) o[i] &= m[i];
+            }
+        }
+    }
+    free(buf);
+    free(lev);
     return 0;
 }
 

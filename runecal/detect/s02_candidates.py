@@ -11,8 +11,10 @@ dots inside the sheet edge), and its blobs not inside a first-pass ellipse are a
 local max/min are computed once per image and shared by both levels and polarities.
 
 Contour moments by Green's theorem over all contours at once. Compiled kernels: when built,
-the contour moments and contour residuals run in ``runecal/_native/_contours.c``
-(``runecal._native.contours``); the numpy code here is their reference (identical results).
+the contour moments and contour residuals, and the threshold of a uint8 image of even size (the
+level image's 2x upscale and the comparison in one pass over the live tiles), run in
+``runecal/_native/_contours.c`` (``runecal._native.contours``); the numpy and OpenCV code here is
+their reference (identical results).
 
 Pixel coordinates follow docs/conventions.md. Symbols: ``N`` candidates.
 
@@ -111,6 +113,29 @@ class _LocalRange:
 _LIVE_TILE = 512
 
 
+def _level_step(level: float) -> np.ndarray:
+    """(256,) uint8: the step ``ceil(level * r)`` of a uint8 level image for each local range r."""
+    return np.ceil(np.float32(level) * np.arange(256, dtype=np.float32)).astype(np.uint8)
+
+
+def _live_above(off: float) -> int:
+    """The local range (uint8 grey levels) that a pixel's must exceed for it to be ink: ``2 *
+    off`` rounded down (``off`` the ``threshold_offset``; 255, never, from 255 up)."""
+    return min(int(np.floor(2 * off)), 255)
+
+
+def _ink_kernel(rng: _LocalRange, params: EllipseParams, sign: int, level: float, gray, boxes, out,
+                origin=(0, 0), mask=None):
+    """The compiled threshold (``runecal/_native/_contours.c``): the ink of ``level`` in
+    ``boxes`` written into ``out`` (see :func:`runecal._native.contours.threshold`), bit-identical
+    to ``cv2.compare`` with :func:`_level_image`; None when it cannot run (no kernel, not a
+    uint8 image of even size downscaled 2x)."""
+    if not (rng.u8 and rng.exact2):
+        return None
+    return contour_sums.threshold(rng.hi, rng.lo, _level_step(level), _live_above(float(params.threshold_offset)),
+                                  sign, gray, boxes, out, origin, mask)
+
+
 def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: float,
                  box=None) -> np.ndarray:
     """Full-resolution threshold image of ``level`` (or its ``box = (u0, v0, u1, v1)`` crop,
@@ -139,10 +164,9 @@ def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: floa
         # (light), exact for the dyadic levels used; where the local range r is too small
         # nothing is ink: t = 0 (dark) / 255 (light), a level no pixel passes
         r = cv2.subtract(hi, lo)
-        lut = np.ceil(np.float32(level) * np.arange(256, dtype=np.float32)).astype(np.uint8)
-        stepv = cv2.LUT(r, lut)
-        live = cv2.compare(r, np.full_like(r, min(int(np.floor(2 * off)), 255)), cv2.CMP_GT) \
-            if 2 * off < 255 else np.zeros_like(r)
+        stepv = cv2.LUT(r, _level_step(level))
+        live = cv2.compare(r, np.full_like(r, _live_above(off)), cv2.CMP_GT) if 2 * off < 255 \
+            else np.zeros_like(r)
         if sign > 0:
             t = cv2.bitwise_and(cv2.add(lo, stepv), live)
         else:
@@ -178,9 +202,14 @@ def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float 
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
+    tiles = rng.live_tiles(params)
+    h, w = rng.shape
+    out = _ink_kernel(rng, params, sign, level, gray, tiles if tiles is not None else [(0, 0, w, h)],
+                      np.zeros(rng.shape, np.uint8))
+    if out is not None:
+        return out
     g = gray if rng.u8 else gray.astype(np.float32)
     op = cv2.CMP_LT if sign > 0 else cv2.CMP_GT
-    tiles = rng.live_tiles(params)
     if tiles is None:
         return cv2.compare(g, _level_image(rng, params, sign, level), op)
     # where the local range is below 2 threshold_offset (plain paper, background) nothing is
@@ -274,6 +303,13 @@ def _split_binary(gray: np.ndarray, rng: _LocalRange, params: EllipseParams, sig
 
     occupied = np.argwhere(padded.reshape(ny, T, nx, T).max(axis=(1, 3)) > 0) \
         if rng.f == 1 or rng.exact2 else None
+    if occupied is not None:
+        boxes = [(u0, v0, u1, v1)] if 2 * len(occupied) >= ny * nx else \
+            [(u0 + int(tx) * T, v0 + int(ty) * T, min(u0 + (int(tx) + 1) * T, u1), min(v0 + (int(ty) + 1) * T, v1))
+             for ty, tx in occupied]
+        b2 = _ink_kernel(rng, params, sign, _SPLIT_LEVEL, gray, boxes, np.zeros((hh, ww), np.uint8), (u0, v0), mask)
+        if b2 is not None:
+            return b2
     if occupied is None or 2 * len(occupied) >= ny * nx:
         return ink(0, 0, ww, hh)
     b2 = np.zeros((hh, ww), np.uint8)

@@ -19,6 +19,7 @@ bit for bit.
 import os
 from concurrent.futures import ThreadPoolExecutor
 
+import cv2
 import numpy as np
 import pytest
 from scipy.special import ndtr
@@ -441,6 +442,45 @@ def test_stage1_contour_kernels_are_exact(rendered, native_on, monkeypatch):
     np.testing.assert_array_equal(
         contours.contour_residual(lens, pts, cu, cv, M00, M01, M11),
         S2._contour_residual_numpy(pts.astype(float), lens, cu, cv, M00, M01, M11))
+
+
+@needs_lib
+@pytest.mark.parametrize("shape", [(32, 32), (34, 66), (94, 130), (1030, 2048)])
+def test_threshold_kernel_is_opencvs_upscale_and_compare(shape, native_on):
+    """Stage ``candidates``' compiled threshold: in every box, the ink of ``cv2.compare`` with
+    the level image upscaled by ``cv2.resize`` (``_level_image``), bit for bit, on images of
+    every grey level (any local range, image edges, both polarities, both levels, a range that
+    never passes, a mask and a crop origin); untouched outside the boxes."""
+    rng = np.random.default_rng(shape[0])
+    h, w = shape
+    gray = rng.integers(0, 256, shape).astype(np.uint8)
+    gray[: h // 2] = np.clip(gray[: h // 2] // 8 + 100, 0, 255)  # low ranges too
+    for off in (0.0, 6.0, 127.5):
+        params = EllipseParams(threshold_offset=off)
+        lr = S2._LocalRange(gray, params)
+        assert lr.exact2
+        for sign in (1, -1):
+            for level in (0.5, 0.25):
+                ref = cv2.compare(gray, S2._level_image(lr, params, sign, level),
+                                  cv2.CMP_LT if sign > 0 else cv2.CMP_GT)
+                boxes = [(0, 0, w, h)] + [tuple(int(x) for x in (u0, v0, min(u0 + du, w), min(v0 + dv, h)))
+                                          for u0, v0, du, dv in zip(rng.integers(0, w, 5), rng.integers(0, h, 5),
+                                                                    rng.integers(1, 300, 5), rng.integers(1, 300, 5))]
+                for box in boxes:
+                    out = np.full(shape, 7, np.uint8)
+                    assert contours.threshold(lr.hi, lr.lo, S2._level_step(level), S2._live_above(off), sign,
+                                              gray, [box], out) is out
+                    u0, v0, u1, v1 = box
+                    np.testing.assert_array_equal(out[v0:v1, u0:u1], ref[v0:v1, u0:u1])
+                    out[v0:v1, u0:u1] = 7
+                    assert (out == 7).all()
+                # a crop of the image as the output, with a mask (split pass form)
+                u0, v0, u1, v1 = w // 4, h // 3, w, h
+                mask = (rng.random((v1 - v0, u1 - u0 + 3)) < 0.5).astype(np.uint8)[:, 1:-2] * 255
+                crop = np.zeros((v1 - v0, u1 - u0), np.uint8)
+                contours.threshold(lr.hi, lr.lo, S2._level_step(level), S2._live_above(off), sign, gray,
+                                   [(u0, v0, u1, v1)], crop, (u0, v0), mask)
+                np.testing.assert_array_equal(crop, ref[v0:v1, u0:u1] & mask)
 
 
 # ----------------------------------------------------------------------------------------------
