@@ -16,6 +16,18 @@ points' extent of the bounding box's border). ``K`` points were rejected, ``k`` 
 region. Under the noise hypothesis every observation is equally likely to be rejected, so
 ``k`` follows the hypergeometric law ``H(N, n, K)``; a warning is given when
 ``P(X >= k) < alpha`` (default 1e-3) with at least ``min_rejected`` rejections in the region.
+
+Rejections can also pile up in the outer ring without any model error: where the dots are
+measured worse (smaller and more blurred at the border, lateral colour, demosaicing of
+foreshortened dots), their residuals scatter more and more of them cross the k-sigma line.
+The two causes differ in the residuals of the points kept there: a lens model too simple for
+the corners leaves a *systematic* radial residual (the fitted distortion curve bends away from
+the true one: a mean radial offset that changes with the radius), noise leaves none. With the
+residuals given, the ring's kept points are split into ``RADIAL_BINS`` bins of image radius;
+the mean radial residual of each over its standard error gives
+``chi2 = sum (mean / se)^2`` with ``RADIAL_BINS`` degrees of freedom, and a bias below the
+chance level ``alpha`` is what names the lens model; otherwise the warning says the dots are
+measured worse there.
 """
 
 from __future__ import annotations
@@ -24,7 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RejectionCluster", "rejection_clusters", "rejection_cluster_warnings"]
+__all__ = ["RejectionCluster", "rejection_clusters", "rejection_cluster_warnings", "RADIAL_BINS"]
+
+#: Bins of image radius of the outer ring's radial-bias test (see the module docstring).
+RADIAL_BINS = 4
 
 
 @dataclass(frozen=True)
@@ -41,6 +56,10 @@ class RejectionCluster:
         Rejected points in the region / in all.
     p_value : float
         ``P(X >= k_region)`` for ``X ~ Hypergeometric(n_total, n_region, k_total)``.
+    radial_bias_p : float or None
+        Outer ring, with residuals: chance under noise of the kept points' mean radial
+        residuals (the module docstring's ``chi2`` test); small: a systematic radial misfit
+        (the lens model), large: the points there are only measured worse. None when not tested.
     """
 
     region: str
@@ -49,17 +68,55 @@ class RejectionCluster:
     k_region: int
     k_total: int
     p_value: float
+    radial_bias_p: float | None = None
 
     def message(self) -> str:
         """The warning sentence, with the numbers and what to do."""
         share = 100.0 * self.n_region / max(self.n_total, 1)
+        head = (f"rejected points cluster in the {self.region}: {self.k_region} of {self.k_total} rejections among "
+                f"the {share:.0f} % of points there (chance under uniform noise {self.p_value:.1g})")
+        if self.region == "image outer ring" and self.radial_bias_p is not None and self.radial_bias_p >= _ALPHA:
+            return (f"{head}, but the points kept there have no systematic radial residual (chance "
+                    f"{self.radial_bias_p:.2g}): the dots are measured worse near the image border (smaller, more "
+                    "blurred, lateral colour), not a lens-model misfit; closer or sharper views of the corners "
+                    "help, a richer lens model does not")
         what = ("a lens model too simple for the image corners: try --model opencv8 (or splined)"
                 if self.region == "image outer ring" else
                 "points biased at the target's edge (corner window reaching past the board, a curled or "
                 "badly printed edge)")
-        return (f"rejected points cluster in the {self.region}: {self.k_region} of {self.k_total} rejections among "
-                f"the {share:.0f} % of points there (chance under noise {self.p_value:.1g}); this is a systematic "
-                f"misfit, not noise: {what}")
+        bias = (f"; the points kept there have a systematic radial residual (chance {self.radial_bias_p:.1g})"
+                if self.radial_bias_p is not None else "")
+        return f"{head}{bias}; this is a systematic misfit, not noise: {what}"
+
+
+#: Chance level of the radial-bias test of a message (rejection_clusters' default alpha).
+_ALPHA = 1e-3
+
+
+def _radial_bias_p(q: np.ndarray, res: np.ndarray, r: np.ndarray, centre: np.ndarray) -> float | None:
+    """Chance under noise of the mean radial residuals of points ``q`` (residuals ``res``,
+    normalised image radii ``r``) in :data:`RADIAL_BINS` bins of radius; None with too few."""
+    from scipy.stats import chi2
+
+    d = q - centre
+    n = np.linalg.norm(d, axis=1)
+    fin = np.all(np.isfinite(res), axis=1) & (n > 0)
+    if fin.sum() < 4 * RADIAL_BINS:
+        return None
+    radial = (res[fin] * d[fin]).sum(1) / n[fin]
+    rf = r[fin]
+    edges = np.quantile(rf, np.linspace(0.0, 1.0, RADIAL_BINS + 1))
+    b = np.clip(np.searchsorted(edges, rf, side="right") - 1, 0, RADIAL_BINS - 1)
+    stat = 0.0
+    for k in range(RADIAL_BINS):
+        x = radial[b == k]
+        if len(x) < 3:
+            return None
+        se = x.std(ddof=1) / np.sqrt(len(x))
+        if not se > 0:
+            return None
+        stat += (x.mean() / se) ** 2
+    return float(chi2.sf(stat, RADIAL_BINS))
 
 
 def _hypergeom_sf(k: int, N: int, n: int, K: int) -> float:
@@ -69,8 +126,9 @@ def _hypergeom_sf(k: int, N: int, n: int, K: int) -> float:
 
 
 def rejection_clusters(q, inlier, point_index, points: np.ndarray, image_size: tuple[int, int],
-                       views=None, alpha: float = 1e-3, min_rejected: int = 5,
-                       ring_fraction: float = 0.2, edge_fraction: float = 0.1) -> list[RejectionCluster]:
+                       views=None, alpha: float = _ALPHA, min_rejected: int = 5,
+                       ring_fraction: float = 0.2, edge_fraction: float = 0.1,
+                       residuals=None) -> list[RejectionCluster]:
     """Regions where the rejected points are too many for chance.
 
     Parameters
@@ -95,6 +153,9 @@ def rejection_clusters(q, inlier, point_index, points: np.ndarray, image_size: t
         Share of the observations, farthest from the image centre, that make the outer ring.
     edge_fraction : float in (0, 0.5)
         Width of the target's edge band as a fraction of the points' extent along each axis.
+    residuals : sequence of V (N_v, 2) float, pixels, optional
+        Observed minus projected positions: with them an outer-ring cluster is tested for a
+        systematic radial residual (``RejectionCluster.radial_bias_p``).
 
     Returns
     -------
@@ -139,7 +200,14 @@ def rejection_clusters(q, inlier, point_index, points: np.ndarray, image_size: t
             continue
         p = _hypergeom_sf(k, N, n, K)
         if p < alpha:
-            out.append(RejectionCluster(name, n, N, k, K, p))
+            bias_p = None
+            if name == "image outer ring" and residuals is not None:
+                rs = np.concatenate([np.asarray(residuals[v], float).reshape(-1, 2) for v in views])
+                if len(rs) != N:
+                    raise ValueError("residuals of a view differ in length from its points")
+                keep = region & ok
+                bias_p = _radial_bias_p(qq[keep], rs[keep], r[keep], centre)
+            out.append(RejectionCluster(name, n, N, k, K, p, bias_p))
     return out
 
 
@@ -148,4 +216,5 @@ def rejection_cluster_warnings(result, points: np.ndarray, **kwargs) -> list[str
     obs = result.observations
     views = np.flatnonzero(np.isfinite(np.asarray(result.rt_cam_board)[:, 0]))
     return [c.message() for c in rejection_clusters(obs.q, result.inlier, obs.point_index, points,
-                                                    obs.image_size, views=views, **kwargs)]
+                                                    obs.image_size, views=views, residuals=result.residuals,
+                                                    **kwargs)]

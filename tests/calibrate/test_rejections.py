@@ -77,3 +77,42 @@ def test_bad_arguments():
         rejection_clusters([np.zeros((1, 2))], [], [np.zeros(1, int)], np.zeros((1, 3)), (10, 10))
     with pytest.raises(ValueError):
         rejection_clusters([], [], [], np.zeros((1, 3)), (10, 10), ring_fraction=1.5)
+
+
+def _ring_views(obs, frac=0.7):
+    c = np.array([639.5, 479.5])
+    return [np.linalg.norm(q - c, axis=1) > frac * np.hypot(640, 480) for q in obs.q]
+
+
+def test_ring_rejections_without_radial_bias_are_worse_dots_not_the_lens(obs, grid):
+    """Ring points that scatter more (zero-mean) are rejected more: the warning says that the dots
+    are measured worse there; a coherent radial offset there names the lens model."""
+    rng = np.random.default_rng(7)
+    far = _ring_views(obs)
+    c = np.array([639.5, 479.5])
+    noisy = [rng.normal(0, 0.1, q.shape) * np.where(f, 2.5, 1.0)[:, None] for q, f in zip(obs.q, far)]
+    inl = [np.linalg.norm(r, axis=1) < 0.4 for r in noisy]  # 4 sigma of the nominal noise
+    found = rejection_clusters(obs.q, inl, obs.point_index, grid[0], obs.image_size, residuals=noisy)
+    ring = [f for f in found if f.region == "image outer ring"][0]
+    assert ring.radial_bias_p is not None and ring.radial_bias_p > 1e-3
+    assert "measured worse" in ring.message() and "--model opencv8" not in ring.message()
+    # the same rejections, the kept ring points 0.1 px outward (less than their noise, coherent)
+    biased = [r + np.where(f, 0.1, 0.0)[:, None] * (q - c) / np.linalg.norm(q - c, axis=1, keepdims=True)
+              for r, f, q in zip(noisy, far, obs.q)]
+    found = rejection_clusters(obs.q, inl, obs.point_index, grid[0], obs.image_size, residuals=biased)
+    ring = [f for f in found if f.region == "image outer ring"][0]
+    assert ring.radial_bias_p < 1e-4 and "--model opencv8" in ring.message()
+
+
+def test_too_simple_lens_model_is_named_after_calibration(grid):
+    """A strong lens (k3 = -0.03) calibrated with opencv4 (no k3) misfits the corners: the kept
+    ring points have a radial bias, and the warning names the lens model."""
+    cam = builtin_camera("strong")
+    rts = sample_views(cam, (297.0, 210.0), 16, np.random.default_rng(3))
+    o = synthetic_observations(cam, grid[0], rts, 0.05, np.random.default_rng(4))
+    res = calibrate(o, grid[0], CalibrationParams(model="opencv4", deformation="none", max_iterations=0))
+    w = [x for x in rejection_cluster_warnings(res, grid[0]) if "outer ring" in x]
+    assert w and "systematic radial residual" in w[0] and "--model opencv8" in w[0], w
+    # the right model: no cluster
+    res5 = calibrate(o, grid[0], CalibrationParams(model="opencv5", deformation="none", max_iterations=0))
+    assert not [x for x in rejection_cluster_warnings(res5, grid[0]) if "outer ring" in x]
