@@ -1,7 +1,8 @@
 """Experiment: what the calibration's noise model does to accuracy -> reports/exp_noise_model.md + .json.
 
     .venv/bin/python scripts/exp_noise_model.py [--seeds 0,1,2,3,4,5] [--views 15]
-        [--clean strong:board6,mild:board6,strong:tag,mild:tag] [--photo strong,mild]
+        [--clean strong:board6,mild:board6,strong:tag,mild:tag,strong:board6:30,strong:tag:30]
+        [--photo strong,mild]
         [--photo-seeds 0,1,2] [--photo-views 20] [-j 2]
 
 Every session is rendered (``runecal.render.session.write_session``), detected once with
@@ -17,7 +18,8 @@ Sessions:
 - *clean*: linear renders (blur 0.6 px, noise 2 grey levels, the plain look of
   ``scripts/bench_calibrate.py`` part A) of the A4 RUNE-129 six-tag board (*board6*, dots of
   2-6 px radius in the image) or one RUNE-129 tag filling the sheet (*tag*, 6-17 px), through
-  the built-in ``strong`` (k1 = -0.35) or ``mild`` lens;
+  the built-in ``strong`` (k1 = -0.35) or ``mild`` lens, 15 views (and 30 with the strong
+  lens, as ``bench_calibrate`` part A);
 - *photo*: the six-tag board printed on a laser printer (``Print.preset('laser')``: print
   scale, bow, toner spread) seen through the phone-like look ``Look.preset('photo')`` (RGGB
   mosaic and demosaicing, sRGB tone curve, shot noise, JPEG, lateral colour, vignetting), the
@@ -30,7 +32,10 @@ that of the first solve (loop pass 0), its 1-sigma from the result's own covaria
 40 draws of the intrinsics, as ``bench_calibrate``'s *loop 1σ*), each intrinsic's error in its
 own sigma, the principal point's distance, and the CPU time of the calibration. Per group the
 two weightings are compared seed by seed: the mean paired difference of the projection
-errors with its standard error and t statistic, and the ratio of their RMS over seeds.
+errors with its standard error, t statistic and Wilcoxon signed-rank p, and the ratio of their
+RMS over seeds; pooled over all sessions of a kind, the same in units of each session's own
+projection 1-sigma. Per dot-size class, the final centres' true error against the truth and
+the weight the noise model gave them, beside the weight inverse-variance weighting would give.
 
 Units: pixels, millimetres; seconds of CPU (user + system, this process and its workers).
 """
@@ -211,24 +216,37 @@ def run_session(kind, cam_name, board, seed, n_views, jobs) -> dict:
     return row
 
 
-def paired(rows: list[dict], a: str, b: str, key: str = "projection_error_px") -> dict:
-    """Seed-by-seed comparison of variant ``a`` with ``b`` on ``key``."""
+def paired(rows: list[dict], a: str, b: str, key: str = "projection_error_px", scale: str | None = None) -> dict:
+    """Seed-by-seed comparison of variant ``a`` with ``b`` on ``key`` (px).
+
+    With ``scale`` (a key of ``b``, e.g. its projection sigma) each session's difference is
+    divided by it: sessions of different noise levels pooled in units of their own sigma.
+    Returns the RMS of each, the mean difference with its standard error and t statistic, the
+    two-sided p of Wilcoxon's signed-rank test, the count where ``a`` is lower, and the ratio
+    of the RMS.
+    """
+    from scipy.stats import wilcoxon
+
     ea = np.array([r["variants"][a][key] for r in rows])
     eb = np.array([r["variants"][b][key] for r in rows])
     d = ea - eb
+    if scale is not None:
+        d = d / np.array([r["variants"][b][scale] for r in rows])
     n = len(d)
     se = float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    p = float(wilcoxon(d).pvalue) if n > 1 and np.any(d != 0) else float("nan")
     return {"n": n, "rms_a": float(np.sqrt(np.mean(ea ** 2))), "rms_b": float(np.sqrt(np.mean(eb ** 2))),
             "mean_diff": float(d.mean()), "se_diff": se, "t": float(d.mean() / se) if se > 0 else float("nan"),
-            "a_better": int(np.sum(d < 0)), "ratio_rms": float(np.sqrt(np.mean(ea ** 2) / np.mean(eb ** 2)))}
+            "wilcoxon_p": p, "a_better": int(np.sum(d < 0)),
+            "ratio_rms": float(np.sqrt(np.mean(ea ** 2) / np.mean(eb ** 2)))}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="0,1,2,3,4,5")
     ap.add_argument("--views", type=int, default=15)
-    ap.add_argument("--clean", default="strong:board6,mild:board6,strong:tag,mild:tag",
-                    help="camera:board groups of clean renders")
+    ap.add_argument("--clean", default="strong:board6,mild:board6,strong:tag,mild:tag,strong:board6:30,strong:tag:30",
+                    help="camera:board[:views] groups of clean renders (views: --views)")
     ap.add_argument("--photo", default="strong,mild", help="cameras of the photo-like sessions ('' for none)")
     ap.add_argument("--photo-seeds", default="0,1,2")
     ap.add_argument("--photo-views", type=int, default=20)
@@ -238,7 +256,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     seeds = [int(s) for s in a.seeds.split(",") if s]
     pseeds = [int(s) for s in a.photo_seeds.split(",") if s]
-    groups = [("clean", *g.split(":"), seeds, a.views) for g in a.clean.split(",") if g]
+    groups = []
+    for g in a.clean.split(","):
+        if g:
+            cam, board, *nv = g.split(":")
+            groups.append(("clean", cam, board, seeds, int(nv[0]) if nv else a.views))
     groups += [("photo", c, "board6", pseeds, a.photo_views) for c in a.photo.split(",") if c]
     rows = []
     for kind, cam, board, ss, nv in groups:
@@ -252,7 +274,7 @@ def main(argv=None) -> int:
     names = list(VARIANTS)
     summary = []
     for kind, cam, board, ss, nv in groups:
-        rs = [r for r in rows if (r["kind"], r["camera"], r["board"]) == (kind, cam, board)]
+        rs = [r for r in rows if (r["kind"], r["camera"], r["board"], r["views"]) == (kind, cam, board, nv)]
         p = paired(rs, names[0], names[1])
         p0 = paired(rs, names[0], names[1], "first_solve_projection_error_px")
         sig = {n: float(np.sqrt(np.mean([r["variants"][n]["projection_sigma_px"] ** 2 for r in rs]))) for n in names}
@@ -261,13 +283,15 @@ def main(argv=None) -> int:
         summary.append({"kind": kind, "camera": cam, "board": board, "views": nv, "seeds": ss, "paired": p,
                         "paired_first_solve": p0, "projection_sigma_rms": sig, "median_max_param_error_sigma": zmax,
                         "mean_calibrate_cpu_s": cpu})
+    pooled = {kind: paired([r for r in rows if r["kind"] == kind], names[0], names[1], scale="projection_sigma_px")
+              for kind in dict.fromkeys(g[0] for g in groups)}
     elapsed = time.perf_counter() - t0
-    write_report(Path(a.out), rows, summary, command_line(__file__, argv if argv is not None else sys.argv[1:]),
+    write_report(Path(a.out), rows, summary, pooled, command_line(__file__, argv if argv is not None else sys.argv[1:]),
                  elapsed, vars(a))
     return 0
 
 
-def write_report(out: Path, rows, summary, command: str, elapsed: float, args: dict) -> None:
+def write_report(out: Path, rows, summary, pooled: dict, command: str, elapsed: float, args: dict) -> None:
     from runecal.fileio import write_json, write_text
 
     names = list(VARIANTS)
@@ -279,31 +303,40 @@ def write_report(out: Path, rows, summary, command: str, elapsed: float, args: d
                            (__doc__ or "").split("\n\n", 2)[2].strip(), ""])
     lines += ["## Paired over seeds", "",
               f"Projection error vs truth, px: RMS over seeds of each; mean paired difference "
-              f"({a} - {b}) +- its standard error, t = mean / SE (|t| > ~2.6 at 5 seeds is significant "
-              f"at 5 %); seeds where *{a}* is better; *1σ*: RMS over seeds of each result's own "
+              f"({a} - {b}) +- its standard error, t = mean / SE (|t| > 2.57 at 6 seeds, 4.30 at 3, is "
+              f"significant at 5 %), p: two-sided Wilcoxon signed-rank (6 seeds cannot go below 0.031, 3 below "
+              f"0.25); seeds where *{a}* is better; *1σ*: RMS over seeds of each result's own "
               f"projection-error sigma; *first solve*: the same for loop pass 0; |z|max: median over seeds of "
               f"the largest intrinsic error in its own sigma.", "",
-              f"| images | camera | board | views | seeds | {a} px | {b} px | ratio | diff px (+- SE) | t | "
+              f"| images | camera | board | views | seeds | {a} px | {b} px | ratio | diff px (+- SE) | t | p | "
               f"{a} better | 1σ {a} / {b} px | first solve {a} / {b} px (t) | |z|max {a} / {b} | "
               f"calibrate CPU s {a} / {b} |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         p, p0 = s["paired"], s["paired_first_solve"]
         lines.append(f"| {s['kind']} | {s['camera']} | {s['board']} | {s['views']} | {p['n']} | {p['rms_a']:.4f} | "
                      f"{p['rms_b']:.4f} | {p['ratio_rms']:.2f} | {p['mean_diff']:+.4f} +- {p['se_diff']:.4f} | "
-                     f"{p['t']:+.1f} | {p['a_better']}/{p['n']} | {s['projection_sigma_rms'][a]:.4f} / "
+                     f"{p['t']:+.1f} | {p['wilcoxon_p']:.2f} | {p['a_better']}/{p['n']} | "
+                     f"{s['projection_sigma_rms'][a]:.4f} / "
                      f"{s['projection_sigma_rms'][b]:.4f} | {p0['rms_a']:.4f} / {p0['rms_b']:.4f} ({p0['t']:+.1f}) | "
                      f"{s['median_max_param_error_sigma'][a]:.1f} / {s['median_max_param_error_sigma'][b]:.1f} | "
                      f"{s['mean_calibrate_cpu_s'][a]:.1f} / {s['mean_calibrate_cpu_s'][b]:.1f} |")
+    lines += ["", f"Pooled over every session of a kind, each session's difference ({a} - {b}) in units of "
+              f"*{b}*'s own projection 1σ:", "",
+              "| images | sessions | mean diff (1σ units, +- SE) | t | p | " + f"{a} better |", "|---|---|---|---|---|---|"]
+    for kind, p in pooled.items():
+        lines.append(f"| {kind} | {p['n']} | {p['mean_diff']:+.2f} +- {p['se_diff']:.2f} | {p['t']:+.1f} | "
+                     f"{p['wilcoxon_p']:.3f} | {p['a_better']}/{p['n']} |")
     lines += ["", "## Centre error by dot size", "",
               f"The final centres' true error per dot-size class (quartiles of the apparent radius of the inlier "
               f"dots, px; the class's radius range is the median over seeds), RMS per coordinate over the seeds "
               f"(px), under each weighting, the mean weight *{a}* gave the class, and the weight inverse-variance "
               f"weighting would give (1 / true error, scaled to the same mean weight).", "",
-              f"| images | camera | board | radius px | true error {a} / {b} px | weight {a} | "
+              f"| images | camera | board, views | radius px | true error {a} / {b} px | weight {a} | "
               f"1 / error weight |", "|---|---|---|---|---|---|---|"]
     for s in summary:
-        rs = [r for r in rows if (r["kind"], r["camera"], r["board"]) == (s["kind"], s["camera"], s["board"])]
+        rs = [r for r in rows if (r["kind"], r["camera"], r["board"], r["views"])
+              == (s["kind"], s["camera"], s["board"], s["views"])]
         ncls = len(rs[0]["variants"][a]["size_classes"])
         err = {n: np.array([[np.sqrt(np.mean([r["variants"][n]["size_classes"][k]["true_error_px"] ** 2
                                               for r in rs]))] for k in range(ncls)]).ravel() for n in names}
@@ -312,7 +345,7 @@ def write_report(out: Path, rows, summary, command: str, elapsed: float, args: d
         for k in range(ncls):
             lo = np.median([r["variants"][a]["size_classes"][k]["radius_px"][0] for r in rs])
             hi = np.median([r["variants"][a]["size_classes"][k]["radius_px"][1] for r in rs])
-            lines.append(f"| {s['kind']} | {s['camera']} | {s['board']} | {lo:.1f}-{hi:.1f} | "
+            lines.append(f"| {s['kind']} | {s['camera']} | {s['board']} {s['views']} | {lo:.1f}-{hi:.1f} | "
                          f"{err[a][k]:.4f} / {err[b][k]:.4f} | {wt[k]:.2f} | {ideal[k]:.2f} |")
     lines += ["", "## Sessions", "",
               f"| images | camera | board | seed | views used | dots | {a} proj / 1σ / first px | "
@@ -330,7 +363,7 @@ def write_report(out: Path, rows, summary, command: str, elapsed: float, args: d
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text(out.with_suffix(".md"), "\n".join(lines) + "\n")
     write_json(out.with_suffix(".json"), {"command": command, "args": args, "code_hash": code_hash(),
-                                          "variants": VARIANTS, "summary": summary, "rows": rows})
+                                          "variants": VARIANTS, "summary": summary, "pooled": pooled, "rows": rows})
 
 
 if __name__ == "__main__":
