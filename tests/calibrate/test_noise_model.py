@@ -92,3 +92,23 @@ def test_a_noisy_view_rejected_against_the_pooled_level_comes_back_weighted(grid
     wv = np.array([np.median(a) for a in w.observations.weight])
     assert 0.085 < np.median(wv[sigma == 0.2]) / np.median(wv[sigma == 0.02]) < 0.118
     assert abs(w.camera.fx - CAM.fx) < 4 * w.sigma["fx"]
+
+
+def test_size_weights_follow_a_noise_falling_with_the_radius(grid):
+    # a linear render's centre noise falls as 1 / sqrt(radius) (edge samples grow with the
+    # perimeter); radii spread over 2-6 px as on the six-tag board: the classes at quantiles
+    # of the radius must weight the smallest and the largest dots in the ratio of their noise
+    obs = _exact(grid, 14, 21)
+    rng = np.random.default_rng(22)
+    rad = tuple(rng.uniform(2.0, 6.0, len(a)) for a in obs.q)
+    sig = tuple(0.02 * np.sqrt(2.0 / r) for r in rad)
+    obs = dataclasses.replace(obs, q=tuple(a + rng.normal(0.0, 1.0, a.shape) * s[:, None] for a, s in zip(obs.q, sig)),
+                              dot_radius_px=rad)
+    res = _solve(obs, grid[0], True)
+    wt, r, s = (np.concatenate(x) for x in (res.observations.weight, rad, sig))
+    lo, hi = r < np.quantile(r, 1 / 8), r > np.quantile(r, 7 / 8)
+    ratio = np.median(wt[lo]) / np.median(wt[hi])
+    true = np.sqrt(np.mean(s[hi] ** 2) / np.mean(s[lo] ** 2))  # 0.62
+    # each class from ~1200 residual coordinates: its robust scale is good to ~2.5 %
+    assert abs(ratio / true - 1.0) < 0.1
+    assert abs(res.camera.fx - CAM.fx) < 4 * res.sigma["fx"]
