@@ -12,6 +12,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define CONTOURS_ABI_VERSION 1
 
@@ -76,6 +77,146 @@ int64_t runecal_contours_residual(int64_t n, const int64_t *lens, const int32_t 
         out[c] = sqrt(ss / (double)L);
         o += L;
     }
+    return 0;
+}
+
+/* dst[j] = max(src[j], src[j + p]) (or the min) for j < n: one doubling step of the window
+ * extrema below (separate arrays, so that it vectorises). */
+static void max_step(uint8_t *restrict dst, const uint8_t *restrict src, int64_t n, int64_t p)
+{
+    for (int64_t j = 0; j < n; j++) dst[j] = src[j] > src[j + p] ? src[j] : src[j + p];
+}
+
+static void min_step(uint8_t *restrict dst, const uint8_t *restrict src, int64_t n, int64_t p)
+{
+    for (int64_t j = 0; j < n; j++) dst[j] = src[j] < src[j + p] ? src[j] : src[j + p];
+}
+
+/* Running maximum (mx) and minimum (mn) over windows of k = 2 R + 1 consecutive values of the
+ * row src (n values), clipped to the row: mx[i] = max src[i - R .. i + R] within [0, n).
+ * Doubling on the row padded with R neutral values on each side: after the steps p = 1, 2, 4 ..
+ * a[j] is the max over [j, j + P) (P the largest power of two <= k), and the window is
+ * max(a[i], a[i + k - P]). buf: 4 (n + 2 R) bytes. */
+static void window_extrema(const uint8_t *src, int64_t n, int64_t R, uint8_t *mx, uint8_t *mn, uint8_t *buf)
+{
+    const int64_t k = 2 * R + 1, m = n + 2 * R;
+    uint8_t *a = buf, *a2 = buf + m, *b = buf + 2 * m, *b2 = buf + 3 * m;
+    memset(a, 0, (size_t)R);  /* max: outside values count as 0 */
+    memcpy(a + R, src, (size_t)n);
+    memset(a + R + n, 0, (size_t)R);
+    memset(b, 255, (size_t)R);  /* min: as 255 */
+    memcpy(b + R, src, (size_t)n);
+    memset(b + R + n, 255, (size_t)R);
+    int64_t p = 1, len = m;
+    while (2 * p <= k) {
+        len -= p;  /* a[j] is needed for j + p < m of the step before */
+        max_step(a2, a, len, p);
+        min_step(b2, b, len, p);
+        uint8_t *t = a; a = a2; a2 = t;
+        t = b; b = b2; b2 = t;
+        p *= 2;
+    }
+    max_step(mx, a, n, k - p);
+    min_step(mn, b, n, k - p);
+}
+
+/* The local range of s02_candidates._LocalRange for an (h, w) uint8 image, h and w even: the
+ * 2x area downscale (as cv2.resize INTER_AREA: (a + b + c + d + 2) >> 2 per 2x2 block) into
+ * small (h / 2, w / 2), its maximum hi and minimum lo over a k x k window (k odd; clipped to the
+ * image, as cv2.dilate / cv2.erode with a rectangle and their default border). */
+int64_t runecal_contours_local_range(int64_t h, int64_t w, const uint8_t *gray, int64_t k, uint8_t *small,
+                                     uint8_t *hi, uint8_t *lo)
+{
+    if (h < 2 || w < 2 || h % 2 || w % 2 || k < 1 || k % 2 == 0) return -1;
+    const int64_t hs = h / 2, ws = w / 2, R = k / 2;
+    for (int64_t r = 0; r < hs; r++) {
+        const uint8_t *g0 = gray + 2 * r * w, *g1 = g0 + w;
+        uint8_t *o = small + r * ws;
+        for (int64_t c = 0; c < ws; c++)
+            o[c] = (uint8_t)((g0[2 * c] + g0[2 * c + 1] + g1[2 * c] + g1[2 * c + 1] + 2) >> 2);
+    }
+    const int64_t nmax = hs > ws ? hs : ws;
+    uint8_t *buf = malloc(4 * (size_t)(nmax + 2 * R));
+    uint8_t *thi = malloc((size_t)(hs * ws)), *tlo = malloc((size_t)(hs * ws));
+    if (!buf || !thi || !tlo) { free(buf); free(thi); free(tlo); return -2; }
+    /* rows, then columns (max and min are separable over a rectangle) */
+    for (int64_t r = 0; r < hs; r++)
+        window_extrema(small + r * ws, ws, R, thi + r * ws, tlo + r * ws, buf);
+    /* columns: a block of columns at a time, so that the inner loops run along rows */
+    const int64_t m = hs + 2 * R;
+    const int64_t B = 256;
+    uint8_t *a = malloc((size_t)(m * B)), *b = malloc((size_t)(m * B));
+    if (!a || !b) { free(buf); free(thi); free(tlo); free(a); free(b); return -2; }
+    for (int64_t c0 = 0; c0 < ws; c0 += B) {
+        const int64_t nb = ws - c0 < B ? ws - c0 : B;
+        for (int64_t j = 0; j < m; j++) {
+            const int64_t i = j - R;
+            uint8_t *aj = a + j * B, *bj = b + j * B;
+            if (i >= 0 && i < hs) {
+                memcpy(aj, thi + i * ws + c0, (size_t)nb);
+                memcpy(bj, tlo + i * ws + c0, (size_t)nb);
+            } else {
+                memset(aj, 0, (size_t)nb);
+                memset(bj, 255, (size_t)nb);
+            }
+        }
+        int64_t p = 1;
+        while (2 * p <= k) {
+            for (int64_t j = 0; j + p < m; j++) {
+                uint8_t *aj = a + j * B, *bj = b + j * B;
+                const uint8_t *ap = a + (j + p) * B, *bp = b + (j + p) * B;
+                for (int64_t c = 0; c < nb; c++) {
+                    aj[c] = aj[c] > ap[c] ? aj[c] : ap[c];
+                    bj[c] = bj[c] < bp[c] ? bj[c] : bp[c];
+                }
+            }
+            p *= 2;
+        }
+        for (int64_t i = 0; i < hs; i++) {
+            const uint8_t *x = a + i * B, *y = a + (i + k - p) * B, *u = b + i * B, *v = b + (i + k - p) * B;
+            uint8_t *oh = hi + i * ws + c0, *ol = lo + i * ws + c0;
+            for (int64_t c = 0; c < nb; c++) {
+                oh[c] = x[c] > y[c] ? x[c] : y[c];
+                ol[c] = u[c] < v[c] ? u[c] : v[c];
+            }
+        }
+    }
+    free(buf); free(thi); free(tlo); free(a); free(b);
+    return 0;
+}
+
+/* The live tiles of s02_candidates._LocalRange.live_tiles: occ (ny, nx) = 1 for every tile of
+ * ts x ts small pixels that holds a pixel whose local range hi - lo exceeds thr or a neighbour
+ * of one (its 3 x 3 neighbourhood within the image, as cv2.dilate), else 0; hi, lo (hs, ws). */
+int64_t runecal_contours_live_tiles(int64_t hs, int64_t ws, const uint8_t *hi, const uint8_t *lo, int64_t thr,
+                                    int64_t ts, int64_t ny, int64_t nx, uint8_t *occ)
+{
+    if (hs < 1 || ws < 1 || ts < 1 || ny * ts < hs || nx * ts < ws) return -1;
+    uint8_t *live = malloc((size_t)ws), *any = malloc((size_t)nx);
+    if (!live || !any) { free(live); free(any); return -2; }
+    memset(occ, 0, (size_t)(ny * nx));
+    for (int64_t r = 0; r < hs; r++) {
+        const uint8_t *h = hi + r * ws, *l = lo + r * ws;
+        for (int64_t c = 0; c < ws; c++) live[c] = (uint8_t)(h[c] - l[c] > thr);  /* hi >= lo */
+        int row_any = 0;
+        for (int64_t tx = 0; tx < nx; tx++) {
+            /* a live pixel marks the tiles of its neighbours: columns tx ts - 1 .. (tx + 1) ts */
+            int64_t c0 = tx * ts - 1, c1 = (tx + 1) * ts + 1;
+            if (c0 < 0) c0 = 0;
+            if (c1 > ws) c1 = ws;
+            uint8_t a = 0;
+            for (int64_t c = c0; c < c1; c++) a |= live[c];
+            any[tx] = a;
+            row_any |= a;
+        }
+        if (!row_any) continue;
+        /* and the tiles of the rows r - 1 .. r + 1 within the image */
+        const int64_t r0 = r > 0 ? r - 1 : 0, r1 = r + 1 < hs ? r + 1 : hs - 1;
+        for (int64_t ty = r0 / ts; ty <= r1 / ts; ty++)
+            for (int64_t tx = 0; tx < nx; tx++) occ[ty * nx + tx] |= any[tx];
+    }
+    free(live);
+    free(any);
     return 0;
 }
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from .loader import CONTOURS
 
-__all__ = ["contour_moments", "contour_residual", "threshold"]
+__all__ = ["contour_moments", "contour_residual", "live_tiles", "local_range", "threshold"]
 
 _VP, _I64 = ctypes.c_void_p, ctypes.c_int64
 
@@ -90,3 +90,40 @@ def threshold(hi, lo, lut, live_above: int, sign: int, gray, boxes, out, origin=
     if r != 0:
         raise ValueError(f"threshold kernel refused its arguments ({r}): an even-sized image and boxes inside it")
     return out
+
+
+def local_range(gray, k: int):
+    """``(small, hi, lo)`` of an even-sized uint8 image ``gray`` (H, W): its 2x area downscale
+    (as ``cv2.resize`` with ``INTER_AREA``) and that image's maximum and minimum over a ``k`` x
+    ``k`` window (``k`` odd; as ``cv2.dilate`` / ``cv2.erode`` with a rectangle), all
+    (H / 2, W / 2) uint8; None when the kernel cannot run."""
+    fn = _fn("runecal_contours_local_range", [_I64, _I64, _VP, _I64, _VP, _VP, _VP])
+    if fn is None:
+        return None
+    g = np.ascontiguousarray(gray, np.uint8)
+    h, w = g.shape
+    out = [np.empty((h // 2, w // 2), np.uint8) for _ in range(3)]
+    r = fn(h, w, g.ctypes.data, int(k), *(a.ctypes.data for a in out))
+    if r != 0:
+        raise ValueError(f"local range kernel refused its arguments ({r}): an even-sized image and an odd window")
+    return tuple(out)
+
+
+def live_tiles(hi, lo, live_above: int, tile: int):
+    """(ny, nx) bool: the tiles of ``tile`` x ``tile`` pixels of the (H, W) uint8 local range
+    ``hi``, ``lo`` (``ny = ceil(H / tile)``, ``nx = ceil(W / tile)``) that hold a pixel whose range
+    exceeds ``live_above``, or a neighbour of one (3 x 3, as ``cv2.dilate``); None when the kernel
+    cannot run."""
+    fn = _fn("runecal_contours_live_tiles", [_I64, _I64, _VP, _VP, _I64, _I64, _I64, _I64, _VP])
+    if fn is None:
+        return None
+    hi, lo = (np.ascontiguousarray(a, np.uint8) for a in (hi, lo))
+    if hi.shape != lo.shape or hi.ndim != 2:
+        raise ValueError("hi and lo must be images of one shape")
+    h, w = hi.shape
+    ny, nx = -(-h // tile), -(-w // tile)
+    occ = np.empty((ny, nx), np.uint8)
+    r = fn(h, w, hi.ctypes.data, lo.ctypes.data, int(live_above), int(tile), ny, nx, occ.ctypes.data)
+    if r != 0:
+        raise ValueError(f"live tiles kernel refused its arguments ({r})")
+    return occ.view(bool)

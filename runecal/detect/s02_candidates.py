@@ -11,8 +11,9 @@ dots inside the sheet edge), and its blobs not inside a first-pass ellipse are a
 local max/min are computed once per image and shared by both levels and polarities.
 
 Contour moments by Green's theorem over all contours at once. Compiled kernels: when built,
-the contour moments and contour residuals, and the threshold of a uint8 image of even size (the
-level image's 2x upscale and the comparison in one pass over the live tiles), run in
+the contour moments and contour residuals, and for a uint8 image of even size the local range
+(downscale, window maximum and minimum) and the threshold (the level image's 2x upscale and the
+comparison in one pass over the live tiles), run in
 ``runecal/_native/_contours.c`` (``runecal._native.contours``); the numpy and OpenCV code here is
 their reference (identical results).
 
@@ -66,15 +67,22 @@ class _LocalRange:
         h, w = gray.shape
         self.shape = (h, w)
         self.f = f = 2 if min(h, w) >= 32 else 1
-        small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
-        k = max(3, int(params.block_size_px) // f) | 1
-        k = min(k, (2 * (min(small.shape) // 2) - 1)) if min(small.shape) < k else k
-        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (max(k, 3), max(k, 3)))
-        self.hi = cv2.dilate(small, kernel)
-        self.lo = cv2.erode(small, kernel)
         self.u8 = gray.dtype == np.uint8
         # (2x upscaling of a crop with a one-pixel margin is then exact, see _level_image)
         self.exact2 = f == 2 and h % 2 == 0 and w % 2 == 0
+        k = max(3, int(params.block_size_px) // f) | 1
+        k = min(k, (2 * (min(h // f, w // f) // 2) - 1)) if min(h // f, w // f) < k else k
+        k = max(k, 3)
+        # compiled (runecal/_native/_contours.c) for an even-sized uint8 image, else OpenCV:
+        # the same pixels
+        got = contour_sums.local_range(gray, k) if self.u8 and self.exact2 else None
+        if got is not None:
+            _, self.hi, self.lo = got
+        else:
+            small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+            kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+            self.hi = cv2.dilate(small, kernel)
+            self.lo = cv2.erode(small, kernel)
         self._tiles = {}
 
     def live_tiles(self, params: EllipseParams):
@@ -91,17 +99,21 @@ class _LocalRange:
         if (self.f == 1 or self.exact2) and h * w >= 4 * T * T:
             import cv2
 
-            r = cv2.subtract(self.hi, self.lo)
-            # the liveness test of _level_image (integer form for uint8)
-            live = cv2.compare(r, np.full_like(r, min(int(np.floor(2 * off)), 255) if self.u8
-                                               else 2.0 * off), cv2.CMP_GT)
-            live = cv2.dilate(live, np.ones((3, 3), np.uint8))
             Ts = T // self.f
-            sh, sw = live.shape
-            ny, nx = -(-sh // Ts), -(-sw // Ts)
-            padded = np.zeros((ny * Ts, nx * Ts), np.uint8)
-            padded[:sh, :sw] = live
-            occ = np.argwhere(padded.reshape(ny, Ts, nx, Ts).max(axis=(1, 3)) > 0)
+            # compiled for uint8 (runecal/_native/_contours.c), else OpenCV: the same tiles
+            grid = contour_sums.live_tiles(self.hi, self.lo, _live_above(off), Ts) if self.u8 else None
+            if grid is None:
+                r = cv2.subtract(self.hi, self.lo)
+                # the liveness test of _level_image (integer form for uint8)
+                live = cv2.compare(r, np.full_like(r, _live_above(off) if self.u8 else 2.0 * off), cv2.CMP_GT)
+                live = cv2.dilate(live, np.ones((3, 3), np.uint8))
+                sh, sw = live.shape
+                ny, nx = -(-sh // Ts), -(-sw // Ts)
+                padded = np.zeros((ny * Ts, nx * Ts), np.uint8)
+                padded[:sh, :sw] = live
+                grid = padded.reshape(ny, Ts, nx, Ts).max(axis=(1, 3)) > 0
+            ny, nx = grid.shape
+            occ = np.argwhere(grid)
             if 2 * len(occ) < ny * nx:
                 tiles = [(int(tx) * T, int(ty) * T, min((int(tx) + 1) * T, w), min((int(ty) + 1) * T, h))
                          for ty, tx in occ]

@@ -445,6 +445,47 @@ def test_stage1_contour_kernels_are_exact(rendered, native_on, monkeypatch):
 
 
 @needs_lib
+@pytest.mark.parametrize("shape, tile", [((1, 1), 1), ((30, 47), 8), ((256, 300), 256), ((700, 1100), 64)])
+def test_live_tiles_kernel_is_opencvs_dilated_liveness(shape, tile, native_on):
+    """Stage ``candidates``' compiled live tiles: a tile is live when its pixels of the 3 x 3
+    dilation (``cv2.dilate``) of ``hi - lo > live_above`` hold one, bit for bit, for sparse
+    and dense live pixels, on tile edges and image edges."""
+    rng = np.random.default_rng(tile)
+    h, w = shape
+    ny, nx = -(-h // tile), -(-w // tile)
+    edge = np.zeros(shape, bool)  # single live pixels on the first and last rows / columns of tiles
+    for k in range(1, max(ny, nx)):
+        for e in (k * tile - 1, k * tile):
+            edge[min(e, h - 1), rng.integers(0, w)] = edge[rng.integers(0, h), min(e, w - 1)] = True
+    for density in (0.0, 1e-4, 3e-3, 0.5, edge):
+        lo = rng.integers(0, 100, shape).astype(np.uint8)
+        sel = edge if density is edge else rng.random(shape) < density
+        hi = lo + np.where(sel, 40, rng.integers(0, 13, shape)).astype(np.uint8)
+        for above in (12, 39, 255):
+            live = cv2.dilate(cv2.compare(cv2.subtract(hi, lo), np.full_like(hi, above), cv2.CMP_GT),
+                              np.ones((3, 3), np.uint8))
+            padded = np.zeros((ny * tile, nx * tile), np.uint8)
+            padded[:h, :w] = live
+            ref = padded.reshape(ny, tile, nx, tile).max(axis=(1, 3)) > 0
+            np.testing.assert_array_equal(contours.live_tiles(hi, lo, above, tile), ref)
+
+
+@needs_lib
+@pytest.mark.parametrize("shape, k", [((2, 2), 3), ((32, 32), 31), ((40, 34), 15), ((96, 66), 61),
+                                      ((1000, 1502), 31), ((30, 2000), 29)])
+def test_local_range_kernel_is_opencvs_area_downscale_dilate_and_erode(shape, k, native_on):
+    """Stage ``candidates``' compiled local range: the 2x ``INTER_AREA`` downscale and its
+    ``cv2.dilate`` / ``cv2.erode`` over a k x k rectangle, bit for bit (windows wider than the
+    image included)."""
+    rng = np.random.default_rng(k)
+    for gray in (rng.integers(0, 256, shape).astype(np.uint8), (rng.integers(0, 5, shape) * 60).astype(np.uint8)):
+        small = cv2.resize(gray, (shape[1] // 2, shape[0] // 2), interpolation=cv2.INTER_AREA)
+        rect = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+        for got, ref in zip(contours.local_range(gray, k), (small, cv2.dilate(small, rect), cv2.erode(small, rect))):
+            np.testing.assert_array_equal(got, ref)
+
+
+@needs_lib
 @pytest.mark.parametrize("shape", [(32, 32), (34, 66), (94, 130), (1030, 2048)])
 def test_threshold_kernel_is_opencvs_upscale_and_compare(shape, native_on):
     """Stage ``candidates``' compiled threshold: in every box, the ink of ``cv2.compare`` with
