@@ -213,13 +213,34 @@ def _gather(obs, inlier, view_active):
     return views, [(obs.point_index[v][inlier[v]], obs.q[v][inlier[v]], obs.weight[v][inlier[v]]) for v in views]
 
 
-def _levenberg_marquardt(x: np.ndarray, cost_of, normal_of, max_iterations: int, tol: float, tries: int = 10):
+def _solve_arrow(M: np.ndarray, rhs: np.ndarray, G: int) -> np.ndarray:
+    """Solve ``M x = rhs`` for a block-arrow ``M``: a global block of ``G`` parameters coupled to
+    independent 6-parameter blocks (one pose per view) that are not coupled to each other.
+
+    By the Schur complement of the pose blocks: ``O(V (G^2 + 36 G))`` instead of a dense solve
+    of ``G + 6 V`` unknowns. Raises ``numpy.linalg.LinAlgError`` when a block is singular.
+    """
+    V = (len(rhs) - G) // 6
+    idx = G + 6 * np.arange(V)[:, None] + np.arange(6)
+    Vb = M[idx[:, :, None], idx[:, None, :]]                 # (V, 6, 6)
+    W = M[:G, G:].reshape(G, V, 6).transpose(1, 0, 2)        # (V, G, 6)
+    rb = rhs[G:].reshape(V, 6)
+    Vi_Wt = np.linalg.solve(Vb, W.transpose(0, 2, 1))        # (V, 6, G)
+    Vi_rb = np.linalg.solve(Vb, rb[..., None])[..., 0]       # (V, 6)
+    S = M[:G, :G] - np.einsum("kga,kah->gh", W, Vi_Wt)
+    xg = np.linalg.solve(S, rhs[:G] - np.einsum("kga,ka->g", W, Vi_rb))
+    return np.r_[xg, (Vi_rb - np.einsum("kag,g->ka", Vi_Wt, xg)).ravel()]
+
+
+def _levenberg_marquardt(x: np.ndarray, cost_of, normal_of, max_iterations: int, tol: float, tries: int = 10,
+                         solve=np.linalg.solve):
     """Minimise a sum of squares by Levenberg-Marquardt.
 
     ``cost_of(x)`` is the sum of squares, ``normal_of(x)`` the Gauss-Newton normal equations
-    ``(J^T J, J^T r)`` at ``x``. The columns are scaled by ``sqrt(diag(J^T J))`` so that the
-    damping ``lam`` treats every parameter alike; a step is taken only when it lowers the cost.
-    Stops when the relative decrease falls below ``tol`` or no damping gives a decrease.
+    ``(J^T J, J^T r)`` at ``x``, ``solve(M, rhs)`` solves the damped system (a structured
+    solver such as :func:`_solve_arrow`). The columns are scaled by ``sqrt(diag(J^T J))`` so that
+    the damping ``lam`` treats every parameter alike; a step is taken only when it lowers the
+    cost. Stops when the relative decrease falls below ``tol`` or no damping gives a decrease.
 
     Returns
     -------
@@ -236,7 +257,7 @@ def _levenberg_marquardt(x: np.ndarray, cost_of, normal_of, max_iterations: int,
         eye = np.eye(len(b))
         for _try in range(tries):
             try:
-                step = -np.linalg.solve(An + lam * eye, bn) / d
+                step = -solve(An + lam * eye, bn) / d
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
@@ -340,7 +361,7 @@ def fit_deformation(obs, points: np.ndarray, inlier, view_active, intrinsics: np
         return A, b
 
     x, _ = _levenberg_marquardt(np.r_[intr, theta, rt.ravel()], lambda x: evaluate(*unpack(x), False)[0],
-                                normal_of, max_iterations, tol)
+                                normal_of, max_iterations, tol, solve=lambda M, rhs: _solve_arrow(M, rhs, G))
     intr, theta, rt = unpack(x)
     # covariance of the global block with the poses marginalised (Schur complement)
     cost, blocks = evaluate(intr, theta, rt, True)

@@ -160,3 +160,25 @@ def test_a_scale_only_model_writes_its_files(tmp_path):
     write_outputs(res, tmp_path / "camera.yaml")
     cam = read_camera(tmp_path / "camera.yaml")
     assert abs(cam.fx - CAM.fx) < 4 * res.sigma["fx"]
+
+
+def test_block_arrow_solve_equals_the_dense_solve():
+    from runecal.calibrate.deform import _solve_arrow
+
+    rng = np.random.default_rng(0)
+    G, V = 11, 7
+    n = G + 6 * V
+    J = rng.normal(size=(3 * n, n))
+    for k in range(V):  # views do not see each other's pose
+        rows = slice(3 * G + 18 * k, 3 * G + 18 * k + 18)
+        J[:, G + 6 * k:G + 6 * k + 6] = 0.0
+        J[rows, G + 6 * k:G + 6 * k + 6] = rng.normal(size=(18, 6))
+    M = J.T @ J + 1e-3 * np.eye(n)
+    rhs = rng.normal(size=n)
+    x = _solve_arrow(M, rhs, G)
+    assert np.allclose(x, np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        Ms = M.copy()
+        Ms[G:G + 6, :] = 0.0  # the first view's pose block singular
+        Ms[:, G:G + 6] = 0.0
+        _solve_arrow(Ms, rhs, G)
