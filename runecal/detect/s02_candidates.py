@@ -201,36 +201,47 @@ def _level_image(rng: _LocalRange, params: EllipseParams, sign: int, level: floa
 
 
 def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float = 0.5,
-               rng: _LocalRange | None = None) -> np.ndarray:
-    """Binary uint8 mask (255 = ink) from a local mid-level threshold ([1] sec. 2.1).
+               rng: _LocalRange | None = None):
+    """Binary uint8 mask (255 = ink) from a local mid-level threshold ([1] sec. 2.1), on the
+    crop of the image that holds all its ink: ``(mask, (u0, v0))``, ``mask[0, 0]`` being image
+    pixel ``(u0, v0)``.
 
     The local paper and ink levels are the maximum and minimum over a ``block_size_px``
     window, taken on a 2x area-downscaled copy (which also averages the noise) and upscaled
     bilinearly; a pixel is ink when it is darker (``sign > 0``) or lighter than the mid-level
     and the local range exceeds ``2 * threshold_offset``. Unlike a local mean, the mid-level
     does not move towards the paper where ink is dense, so the 50 % contour stays at the true
-    edge and the gaps between packed dots stay open under tilt.
+    edge and the gaps between packed dots stay open under tilt. Where the range is too small
+    (plain paper, background) nothing is ink: with live tiles (:meth:`_LocalRange.live_tiles`)
+    only they are thresholded, and the crop is their bounding box with a one-pixel margin (a
+    board view's sheet covers a part of the frame); else the crop is the whole image.
     """
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
     tiles = rng.live_tiles(params)
     h, w = rng.shape
-    out = _ink_kernel(rng, params, sign, level, gray, tiles if tiles is not None else [(0, 0, w, h)],
-                      np.zeros(rng.shape, np.uint8))
+    if tiles is None:
+        box = (0, 0, w, h)
+    else:
+        t = np.array(tiles)
+        box = (max(int(t[:, 0].min()) - 1, 0), max(int(t[:, 1].min()) - 1, 0),
+               min(int(t[:, 2].max()) + 1, w), min(int(t[:, 3].max()) + 1, h))
+    u0, v0, u1, v1 = box
+    out = _ink_kernel(rng, params, sign, level, gray, tiles if tiles is not None else [box],
+                      np.zeros((v1 - v0, u1 - u0), np.uint8), (u0, v0))
     if out is not None:
-        return out
+        return out, (u0, v0)
     g = gray if rng.u8 else gray.astype(np.float32)
     op = cv2.CMP_LT if sign > 0 else cv2.CMP_GT
     if tiles is None:
-        return cv2.compare(g, _level_image(rng, params, sign, level), op)
-    # where the local range is below 2 threshold_offset (plain paper, background) nothing is
-    # ink: only the tiles where it is not are thresholded, bit-identically (see _level_image)
-    out = np.zeros(rng.shape, np.uint8)
-    for u0, v0, u1, v1 in tiles:
-        out[v0:v1, u0:u1] = cv2.compare(g[v0:v1, u0:u1], _level_image(rng, params, sign, level,
-                                                                      (u0, v0, u1, v1)), op)
-    return out
+        return cv2.compare(g, _level_image(rng, params, sign, level), op), (0, 0)
+    # only the live tiles, bit-identically (see _level_image)
+    out = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    for a0, b0, a1, b1 in tiles:
+        out[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = cv2.compare(g[b0:b1, a0:a1], _level_image(
+            rng, params, sign, level, (a0, b0, a1, b1)), op)
+    return out, (u0, v0)
 
 
 def _nearest_index(ref: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -258,8 +269,9 @@ def _candidates(gray: np.ndarray, params: EllipseParams, sign: int,
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
-    binary = _threshold(gray, params, sign, 0.5, rng)
-    contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    binary, origin = _threshold(gray, params, sign, 0.5, rng)
+    # the crop that holds all the ink: the same contours, hierarchy and order as the whole image's
+    contours, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE, offset=origin)
     first, rejected = _candidates_from(contours, hier, gray.shape, params, sign, 0.0)
     if not rejected:
         return first
