@@ -160,11 +160,28 @@ def distinct_views(point_index, q, tol_px: float = SAME_VIEW_PX) -> list[int]:
         The first view of each group, in input order.
     """
     reps: list[int] = []
+    sizes = [int(np.max(point_index[v])) + 1 for v in range(len(q)) if len(q[v])]
+    if not sizes:
+        return reps
+    # each representative's points at their target index (NaN where it has none): one view is
+    # compared with every representative at once (_common_rms over the shared points)
+    dense = np.full((len(sizes), max(sizes), 2), np.nan)
     for v in range(len(q)):
         if len(q[v]) == 0:
             continue
-        if not any(_common_rms(point_index[v], q[v], point_index[r], q[r]) < tol_px for r in reps):
-            reps.append(v)
+        d = dense[len(reps)]
+        d[np.asarray(point_index[v])] = np.asarray(q[v], float)
+        if len(reps):
+            diff = dense[:len(reps)] - d
+            ok = np.all(np.isfinite(diff), axis=2)
+            n = ok.sum(1)
+            ss = np.where(ok, (diff ** 2).sum(2), 0.0).sum(1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rms = np.where(n >= _MIN_COMMON, np.sqrt(ss / np.maximum(n, 1)), np.inf)
+            if np.any(rms < tol_px):
+                d[:] = np.nan  # not a representative: its row is reused
+                continue
+        reps.append(v)
     return reps
 
 
