@@ -291,13 +291,60 @@ def main(argv=None) -> int:
     return 0
 
 
-def write_report(out: Path, rows, summary, pooled: dict, command: str, elapsed: float, args: dict) -> None:
+def class_weight_mismatch(rows: list[dict], variant: str) -> float:
+    """Largest relative difference (fraction) over the size classes between the mean weight
+    ``variant`` gave a class and the inverse-variance weight (1 / true error, scaled to the same
+    mean), from the classes' errors and weights pooled over ``rows``."""
+    ncls = len(rows[0]["variants"][variant]["size_classes"])
+    err = np.array([np.sqrt(np.mean([r["variants"][variant]["size_classes"][k]["true_error_px"] ** 2 for r in rows]))
+                    for k in range(ncls)])
+    wt = np.array([np.mean([r["variants"][variant]["size_classes"][k]["mean_weight"] for r in rows])
+                   for k in range(ncls)])
+    ideal = (1.0 / err) * wt.mean() / np.mean(1.0 / err)
+    return float(np.max(np.abs(wt / ideal - 1.0)))
+
+
+def reading(rows, summary, pooled, a: str, b: str) -> list[str]:
+    """The report's summary lines, from the numbers (significance: |t| beyond the two-sided 5 %
+    point of Student's t with n - 1 degrees of freedom)."""
+    from scipy.stats import t as student
+
+    out = []
+    for kind in pooled:
+        ss = [s for s in summary if s["kind"] == kind]
+        crit = {s["paired"]["n"]: float(student.ppf(0.975, s["paired"]["n"] - 1)) for s in ss}
+        worse = [s for s in ss if s["paired"]["t"] > crit[s["paired"]["n"]]]
+        better = [s for s in ss if s["paired"]["t"] < -crit[s["paired"]["n"]]]
+        lower = sum(s["paired"]["mean_diff"] < 0 for s in ss)
+        p = pooled[kind]
+
+        def names(g):
+            return ", ".join(f"{s['camera']} {s['board']} {s['views']} views (t = {s['paired']['t']:+.1f})"
+                             for s in g) or "none"
+
+        sig = [s["projection_sigma_rms"][a] / s["projection_sigma_rms"][b] for s in ss]
+        mism = [class_weight_mismatch([r for r in rows if (r["kind"], r["camera"], r["board"], r["views"])
+                                       == (s["kind"], s["camera"], s["board"], s["views"])], a) for s in ss]
+        out.append(f"- *{kind}*: *{a}*'s mean error is the lower in {lower} of {len(ss)} groups; significantly "
+                   f"higher (5 %) in: {names(worse)}; significantly lower in: {names(better)}. Pooled over its "
+                   f"{p['n']} sessions in units of each session's 1σ: {p['mean_diff']:+.2f} +- {p['se_diff']:.2f} "
+                   f"(t = {p['t']:+.1f}, Wilcoxon p = {p['wilcoxon_p']:.3f}; *{a}* lower in {p['a_better']}). "
+                   f"Its own projection 1σ is {min(sig):.2f}-{max(sig):.2f}x *{b}*'s; its size-class weights "
+                   f"are within {100 * min(mism):.0f}-{100 * max(mism):.0f} % of 1 / true centre error.")
+    return out
+
+
+def write_report(out: Path, rows, summary, pooled: dict, command: str, elapsed: float, args: dict,
+                 code: str | None = None) -> None:
+    """Write ``out``.md and .json; ``code``: the :func:`code_hash` the numbers came from
+    (default: the current code)."""
     from runecal.fileio import write_json, write_text
 
+    code = code or code_hash()
     names = list(VARIANTS)
     a, b = names
     lines = report_header("Noise model vs equal weights: projection error against the truth", command, 0, elapsed,
-                          [f"Parameters: {json.dumps(args)}. Variants: "
+                          code=code, extra=[f"Parameters: {json.dumps(args)}. Variants: "
                            + "; ".join(f"*{n}*: `CalibrationParams({', '.join(f'{k}={v!r}' for k, v in f.items())})`"
                                        for n, f in VARIANTS.items()) + ".", "",
                            (__doc__ or "").split("\n\n", 2)[2].strip(), ""])
@@ -327,6 +374,7 @@ def write_report(out: Path, rows, summary, pooled: dict, command: str, elapsed: 
     for kind, p in pooled.items():
         lines.append(f"| {kind} | {p['n']} | {p['mean_diff']:+.2f} +- {p['se_diff']:.2f} | {p['t']:+.1f} | "
                      f"{p['wilcoxon_p']:.3f} | {p['a_better']}/{p['n']} |")
+    lines += ["", "## Reading", ""] + reading(rows, summary, pooled, a, b)
     lines += ["", "## Centre error by dot size", "",
               f"The final centres' true error per dot-size class (quartiles of the apparent radius of the inlier "
               f"dots, px; the class's radius range is the median over seeds), RMS per coordinate over the seeds "
@@ -362,7 +410,7 @@ def write_report(out: Path, rows, summary, pooled: dict, command: str, elapsed: 
                      + (f"{wr[0]:.2f}-{wr[1]:.2f} |" if wr else "- |"))
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text(out.with_suffix(".md"), "\n".join(lines) + "\n")
-    write_json(out.with_suffix(".json"), {"command": command, "args": args, "code_hash": code_hash(),
+    write_json(out.with_suffix(".json"), {"command": command, "args": args, "code_hash": code, "elapsed_s": elapsed,
                                           "variants": VARIANTS, "summary": summary, "pooled": pooled, "rows": rows})
 
 
