@@ -121,43 +121,37 @@ static void window_extrema(const uint8_t *src, int64_t n, int64_t R, uint8_t *mx
 }
 
 /* The local range of s02_candidates._LocalRange for an (h, w) uint8 image, h and w even: the
- * 2x area downscale (as cv2.resize INTER_AREA: (a + b + c + d + 2) >> 2 per 2x2 block) into
- * small (h / 2, w / 2), its maximum hi and minimum lo over a k x k window (k odd; clipped to the
- * image, as cv2.dilate / cv2.erode with a rectangle and their default border). */
-int64_t runecal_contours_local_range(int64_t h, int64_t w, const uint8_t *gray, int64_t k, uint8_t *small,
-                                     uint8_t *hi, uint8_t *lo)
+ * maximum hi and minimum lo (h / 2, w / 2) over a k x k window (k odd; clipped to the image, as
+ * cv2.dilate / cv2.erode with a rectangle and their default border) of its 2x area downscale
+ * (as cv2.resize INTER_AREA: (a + b + c + d + 2) >> 2 per 2x2 block). Rows, then blocks of
+ * columns (max and min are separable over a rectangle), in place in hi and lo. */
+int64_t runecal_contours_local_range(int64_t h, int64_t w, const uint8_t *gray, int64_t k, uint8_t *hi,
+                                     uint8_t *lo)
 {
     if (h < 2 || w < 2 || h % 2 || w % 2 || k < 1 || k % 2 == 0) return -1;
     const int64_t hs = h / 2, ws = w / 2, R = k / 2;
+    const int64_t B = 256, m = hs + 2 * R;
+    uint8_t *row = malloc((size_t)ws), *buf = malloc(4 * (size_t)(ws + 2 * R));
+    uint8_t *a = malloc((size_t)(m * B)), *b = malloc((size_t)(m * B));
+    if (!row || !buf || !a || !b) { free(row); free(buf); free(a); free(b); return -2; }
     for (int64_t r = 0; r < hs; r++) {
         const uint8_t *g0 = gray + 2 * r * w, *g1 = g0 + w;
-        uint8_t *o = small + r * ws;
         for (int64_t c = 0; c < ws; c++)
-            o[c] = (uint8_t)((g0[2 * c] + g0[2 * c + 1] + g1[2 * c] + g1[2 * c + 1] + 2) >> 2);
+            row[c] = (uint8_t)((g0[2 * c] + g0[2 * c + 1] + g1[2 * c] + g1[2 * c + 1] + 2) >> 2);
+        window_extrema(row, ws, R, hi + r * ws, lo + r * ws, buf);
     }
-    const int64_t nmax = hs > ws ? hs : ws;
-    uint8_t *buf = malloc(4 * (size_t)(nmax + 2 * R));
-    uint8_t *thi = malloc((size_t)(hs * ws)), *tlo = malloc((size_t)(hs * ws));
-    if (!buf || !thi || !tlo) { free(buf); free(thi); free(tlo); return -2; }
-    /* rows, then columns (max and min are separable over a rectangle) */
-    for (int64_t r = 0; r < hs; r++)
-        window_extrema(small + r * ws, ws, R, thi + r * ws, tlo + r * ws, buf);
     /* columns: a block of columns at a time, so that the inner loops run along rows */
-    const int64_t m = hs + 2 * R;
-    const int64_t B = 256;
-    uint8_t *a = malloc((size_t)(m * B)), *b = malloc((size_t)(m * B));
-    if (!a || !b) { free(buf); free(thi); free(tlo); free(a); free(b); return -2; }
     for (int64_t c0 = 0; c0 < ws; c0 += B) {
         const int64_t nb = ws - c0 < B ? ws - c0 : B;
         for (int64_t j = 0; j < m; j++) {
             const int64_t i = j - R;
             uint8_t *aj = a + j * B, *bj = b + j * B;
             if (i >= 0 && i < hs) {
-                memcpy(aj, thi + i * ws + c0, (size_t)nb);
-                memcpy(bj, tlo + i * ws + c0, (size_t)nb);
+                memcpy(aj, hi + i * ws + c0, (size_t)nb);
+                memcpy(bj, lo + i * ws + c0, (size_t)nb);
             } else {
-                memset(aj, 0, (size_t)nb);
-                memset(bj, 255, (size_t)nb);
+                memset(aj, 0, (size_t)nb);    /* max: outside rows count as 0 */
+                memset(bj, 255, (size_t)nb);  /* min: as 255 */
             }
         }
         int64_t p = 1;
@@ -181,7 +175,7 @@ int64_t runecal_contours_local_range(int64_t h, int64_t w, const uint8_t *gray, 
             }
         }
     }
-    free(buf); free(thi); free(tlo); free(a); free(b);
+    free(row); free(buf); free(a); free(b);
     return 0;
 }
 

@@ -93,16 +93,16 @@ def threshold(hi, lo, lut, live_above: int, sign: int, gray, boxes, out, origin=
 
 
 def local_range(gray, k: int):
-    """``(small, hi, lo)`` of an even-sized uint8 image ``gray`` (H, W): its 2x area downscale
-    (as ``cv2.resize`` with ``INTER_AREA``) and that image's maximum and minimum over a ``k`` x
-    ``k`` window (``k`` odd; as ``cv2.dilate`` / ``cv2.erode`` with a rectangle), all
-    (H / 2, W / 2) uint8; None when the kernel cannot run."""
-    fn = _fn("runecal_contours_local_range", [_I64, _I64, _VP, _I64, _VP, _VP, _VP])
+    """``(hi, lo)`` of an even-sized uint8 image ``gray`` (H, W): the maximum and minimum over a
+    ``k`` x ``k`` window (``k`` odd; as ``cv2.dilate`` / ``cv2.erode`` with a rectangle) of its
+    2x area downscale (as ``cv2.resize`` with ``INTER_AREA``), both (H / 2, W / 2) uint8; None
+    when the kernel cannot run."""
+    fn = _fn("runecal_contours_local_range", [_I64, _I64, _VP, _I64, _VP, _VP])
     if fn is None:
         return None
     g = np.ascontiguousarray(gray, np.uint8)
     h, w = g.shape
-    out = [np.empty((h // 2, w // 2), np.uint8) for _ in range(3)]
+    out = [np.empty((h // 2, w // 2), np.uint8) for _ in range(2)]
     r = fn(h, w, g.ctypes.data, int(k), *(a.ctypes.data for a in out))
     if r != 0:
         raise ValueError(f"local range kernel refused its arguments ({r}): an even-sized image and an odd window")

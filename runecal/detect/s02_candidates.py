@@ -77,7 +77,7 @@ class _LocalRange:
         # the same pixels
         got = contour_sums.local_range(gray, k) if self.u8 and self.exact2 else None
         if got is not None:
-            _, self.hi, self.lo = got
+            self.hi, self.lo = got
         else:
             small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
             kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
@@ -214,14 +214,15 @@ def _threshold(gray: np.ndarray, params: EllipseParams, sign: int, level: float 
     edge and the gaps between packed dots stay open under tilt. Where the range is too small
     (plain paper, background) nothing is ink: with live tiles (:meth:`_LocalRange.live_tiles`)
     only they are thresholded, and the crop is their bounding box with a one-pixel margin (a
-    board view's sheet covers a part of the frame); else the crop is the whole image.
+    board view's sheet covers a part of the frame); else (all tiles, or none) the crop is the
+    whole image.
     """
     import cv2
 
     rng = rng if rng is not None else _LocalRange(gray, params)
     tiles = rng.live_tiles(params)
     h, w = rng.shape
-    if tiles is None:
+    if not tiles:  # every tile (None) or none (an empty list: no ink, nothing to crop)
         box = (0, 0, w, h)
     else:
         t = np.array(tiles)

@@ -472,17 +472,18 @@ def test_live_tiles_kernel_is_opencvs_dilated_liveness(shape, tile, native_on):
 
 @needs_lib
 @pytest.mark.parametrize("shape, k", [((2, 2), 3), ((32, 32), 31), ((40, 34), 15), ((96, 66), 61),
-                                      ((1000, 1502), 31), ((30, 2000), 29)])
+                                      ((1000, 1502), 31), ((30, 2000), 29), ((64, 98), 1)])
 def test_local_range_kernel_is_opencvs_area_downscale_dilate_and_erode(shape, k, native_on):
-    """Stage ``candidates``' compiled local range: the 2x ``INTER_AREA`` downscale and its
-    ``cv2.dilate`` / ``cv2.erode`` over a k x k rectangle, bit for bit (windows wider than the
-    image included)."""
+    """Stage ``candidates``' compiled local range: ``cv2.dilate`` / ``cv2.erode`` over a k x k
+    rectangle of the 2x ``INTER_AREA`` downscale (k = 1: the downscale itself), bit for bit
+    (windows wider than the image included)."""
     rng = np.random.default_rng(k)
     for gray in (rng.integers(0, 256, shape).astype(np.uint8), (rng.integers(0, 5, shape) * 60).astype(np.uint8)):
         small = cv2.resize(gray, (shape[1] // 2, shape[0] // 2), interpolation=cv2.INTER_AREA)
         rect = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
-        for got, ref in zip(contours.local_range(gray, k), (small, cv2.dilate(small, rect), cv2.erode(small, rect))):
-            np.testing.assert_array_equal(got, ref)
+        hi, lo = contours.local_range(gray, k)
+        np.testing.assert_array_equal(hi, cv2.dilate(small, rect))
+        np.testing.assert_array_equal(lo, cv2.erode(small, rect))
 
 
 @needs_lib

@@ -143,8 +143,10 @@ def test_image_types_agree(dot_image):
 
 
 def test_nothing_there_is_falsy_with_reason():
+    # (a plain 1200x1100 page: large enough to be thresholded by tiles, none of which can hold ink)
+    page = np.clip(np.random.default_rng(2).normal(180, 1.0, (1200, 1100)), 0, 255).astype(np.uint8)
     for im in [np.zeros((0, 0), np.uint8), np.zeros((5, 7), np.uint8),
-               np.full((200, 300), 128, np.uint8), np.full((100, 100), np.nan)]:
+               np.full((200, 300), 128, np.uint8), np.full((100, 100), np.nan), page]:
         E = find_ellipses(im)
         assert not E and len(E) == 0 and E.reason
     assert find_ellipses(np.zeros((0, 10, 3), np.uint8)).reason
