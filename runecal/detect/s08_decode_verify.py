@@ -322,7 +322,7 @@ class TagVerifier:
         self._match_cache: dict = {}  # family -> _target_codewords
         self._gray_src = gray
         self._gray = None
-        self._grey_done = None  # (tiles) converted tiles of _gray (see _grey_at)
+        self._grey_done = None  # (ny, nx) bool: its converted tiles, when _gray is converted by tiles
 
     def _sample(self, q: np.ndarray) -> np.ndarray:
         """Grey levels (bilinear) at pixel points (M, 2); NaN outside the image."""
@@ -836,8 +836,8 @@ def _sample_box(q: np.ndarray, width: int, height: int):
     if not len(fin):
         return None
     lo, hi = fin.min(0), fin.max(0)
-    u0, v0 = min(max(math.floor(lo[0]) - 2, 0), width), min(max(math.floor(lo[1]) - 2, 0), height)
-    u1, v1 = min(max(math.floor(hi[0]) + 3, 0), width), min(max(math.floor(hi[1]) + 3, 0), height)
+    u0, v0 = min(max(math.floor(lo[0]) - 1, 0), width), min(max(math.floor(lo[1]) - 1, 0), height)
+    u1, v1 = min(max(math.floor(hi[0]) + 4, 0), width), min(max(math.floor(hi[1]) + 4, 0), height)
     return (u0, v0, u1, v1) if u1 > u0 and v1 > v0 else None
 
 
