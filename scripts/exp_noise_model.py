@@ -331,6 +331,13 @@ def reading(rows, summary, pooled, a: str, b: str) -> list[str]:
                    f"(t = {p['t']:+.1f}, Wilcoxon p = {p['wilcoxon_p']:.3f}; *{a}* lower in {p['a_better']}). "
                    f"Its own projection 1σ is {min(sig):.2f}-{max(sig):.2f}x *{b}*'s; its size-class weights "
                    f"are within {100 * min(mism):.0f}-{100 * max(mism):.0f} % of 1 / true centre error.")
+    more = [r for r in rows if r["variants"][a]["views_used"] > r["variants"][b]["views_used"]]
+    out.append(f"- Sessions where *{a}* kept views that *{b}* rejected: "
+               + ("; ".join(f"{r['kind']} {r['camera']} {r['board']} {r['views']} views seed {r['seed']} "
+                            f"({r['variants'][a]['views_used']} / {r['variants'][b]['views_used']} views, error "
+                            f"{r['variants'][a]['projection_error_px']:.4f} / {r['variants'][b]['projection_error_px']:.4f} px, "
+                            f"weights 5-95 % {r['variants'][a]['weight_range'][0]:.2f}-"
+                            f"{r['variants'][a]['weight_range'][1]:.2f})" for r in more) or "none") + ".")
     return out
 
 
