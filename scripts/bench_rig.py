@@ -470,7 +470,7 @@ def markdown(doc) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1 rendered seed, 4 idealised, 12/15 frames")
-    ap.add_argument("--seeds", type=int, default=2, help="rendered seeds per rig")
+    ap.add_argument("--seeds", type=int, default=5, help="rendered seeds per rig")
     ap.add_argument("--ideal-seeds", type=int, default=25, help="idealised seeds per rig")
     ap.add_argument("--frames-3cam", type=int, default=20)
     ap.add_argument("--frames-4cam", type=int, default=24)
