@@ -451,6 +451,13 @@ def _ok(x: bool) -> str:
     return "met" if x else "**not met**"
 
 
+def _wall_bound(run: dict, cores: int, target: float) -> str:
+    """What a run's CPU says about its wall time on idle cores (a lower bound, not a measurement)."""
+    lo = run["cpu_s"] / cores
+    return (f"{run['cpu_s']:.1f} s CPU: at least {lo:.1f} s wall on {cores} idle cores, "
+            + ("so the CPU alone does not rule the target out" if lo <= target else "so the CPU alone rules the target out"))
+
+
 def render_md(R: dict) -> str:
     A, B, C, D = R.get("A", {}), R.get("B", {}), R.get("C", {}), R.get("D", {})
     m = R["machine"]
@@ -504,14 +511,12 @@ def render_md(R: dict) -> str:
                  f"({int(cb['runs'][-1]['found'])}/30 views found) |")
         L += ["", f"- RUNE / OpenCV CPU on the same 30 poses: {c30['median']['cpu_s'] / cb['median']['cpu_s']:.2f}x "
                   f"(projection error {c30['median']['projection_error_px'] / cb['median']['projection_error_px']:.3f}x).",
-              f"- 30 views <= 6 s wall: {c30['median']['wall_s']:.1f} s wall here (shared), "
-              f"{c30['median']['cpu_s']:.1f} s CPU, i.e. >= {c30['median']['cpu_s'] / m['process_cpu_count']:.1f} s "
-              f"wall on {m['process_cpu_count']} idle cores: {_ok(c30['median']['cpu_s'] / m['process_cpu_count'] <= 6)}."]
+              f"- 30 views <= 6 s wall: {c30['median']['wall_s']:.1f} s wall here: "
+              f"{_ok(c30['median']['wall_s'] <= 6)} ({_wall_bound(c30['median'], m['process_cpu_count'], 6)})."]
         if "calibrate100" in B:
             c100 = B["calibrate100"]["median"]
-            L.append(f"- 100 views <= 18 s wall: {c100['wall_s']:.1f} s wall, {c100['cpu_s']:.1f} s CPU "
-                     f"(>= {c100['cpu_s'] / m['process_cpu_count']:.1f} s on idle cores): "
-                     f"{_ok(c100['cpu_s'] / m['process_cpu_count'] <= 18)}.")
+            L.append(f"- 100 views <= 18 s wall: {c100['wall_s']:.1f} s wall here: {_ok(c100['wall_s'] <= 18)} "
+                     f"({_wall_bound(c100, m['process_cpu_count'], 18)}).")
         split = [(n, B[k]["median"]) for n, k in (("30 views", "calibrate30"), ("100 views", "calibrate100"))
                  if k in B and "detect_cpu_s" in B[k]["median"]]
         if split:
@@ -589,12 +594,14 @@ def render_md(R: dict) -> str:
                      + (f"{err[0]:.3f} / {err[1]:.3f}" if err else "-") + " |")
         L.append("")
     L += ["## Where the time goes", "",
-          "- Sessions: `runecal calibrate` runs the camera-less detection on 10 images spread over the session, a "
-          "rough solve, the detection with that camera of every image (those the first pass read fully are "
-          "skipped when the loop follows), then the re-localisation loop (`refine_dots` per view in worker "
-          "processes, runecal/loop/refine.py; after its first pass a probe re-measures a sixth of the views and, "
-          "when their dots stay put, the next pass only solves again) and the mrcal solves. Part B's split table "
-          "gives the detect / calibrate shares.",
+          "- Sessions: `runecal calibrate` runs the camera-less detection on 6 images spread over the session "
+          "(twice as many while they read fewer than 5 views), a rough solve, the detection with that camera of "
+          "every image (the dot stages reused where the first pass ran), then the re-localisation loop "
+          "(`refine_dots` per view in worker processes, its Gauss-Newton evaluation compiled in "
+          "runecal/_native/_chordink.c; after its first pass a probe re-measures a sixth of the views and, when "
+          "their dots stay put, the next pass only solves again), the mrcal solves and the sheet-deformation "
+          "fits (serial, in the parent). Part B's split table gives the detect / calibrate shares; when wall is "
+          "close to CPU the other jobs of the shared machine held the second core.",
           "- Camera-less worst case: under a strong lens the pinhole guess is wrong towards the border, and the "
           "ring search verifies many readings there before one decodes (almost all rejected as undecodable); the "
           "verification order bounds most of it, a failure budget the rest at the cost of tags (table in C).",
