@@ -505,12 +505,9 @@ def _worker(args):
 
 
 def warm_up(target) -> None:
-    """Import and build, in this process, what a detection builds on its first image (the
-    k-d tree module, the code families of ``target`` with their decoding tables), so that
-    worker processes forked afterwards inherit it instead of each paying for it (~0.8 s CPU
-    per worker). Costs nothing when done already."""
-    import scipy.spatial  # noqa: F401  (stages edgemodel and planes)
-
+    """Build, in this process, what a detection builds on its first image (the code families
+    of ``target`` with their decoding tables), so that worker processes forked afterwards
+    inherit it instead of each paying for it. Costs nothing when done already."""
     from ..coding import get_family
     from ..coding.codes import N
 

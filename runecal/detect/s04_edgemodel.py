@@ -22,6 +22,7 @@ from .._native import edgefit
 from .dots import EllipseParams
 from .s03_dualconic import band_values, ellipse_of
 from .conics import normalize_conic
+from .neighbours import pairs_within
 
 __all__ = ["N_UNKNOWNS", "ROBUST_FROM", "FREEZE_FROM", "fit_edge_model", "refine_edge_model"]
 
@@ -91,15 +92,12 @@ def _nested(center, axes, polarity):
     """(N,) bool: a candidate whose centre lies inside another candidate's ellipse (or the
     other's inside it), e.g. the ring edges of a concentric marker. Such edges are fitted
     without the neighbour model (their filled-ellipse images would contradict each other)."""
-    from scipy.spatial import cKDTree
-
     n = len(center)
     out = np.zeros(n, bool)
     if n < 2:
         return out
-    pairs = cKDTree(center).query_pairs(float(np.max(axes[:, 0])), output_type="ndarray")
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
+    i, j, _ = pairs_within(center, float(np.max(axes[:, 0])))
+    if len(i):
         d = np.linalg.norm(center[i] - center[j], axis=1)
         nest = d < np.maximum(axes[i, 1], axes[j, 1])
         out[i[nest]] = True

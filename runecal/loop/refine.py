@@ -680,14 +680,12 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
     k = params.max_neighbours if params.neighbours and n > 1 else 0
     NB = np.zeros((n, 0), int)
     if k:
-        from scipy.spatial import cKDTree
+        from ..detect.neighbours import nearest_within
 
-        tree = cKDTree(q0s[idx])
-        kk = min(k + 1, n)
-        dist, nb = tree.query(q0s[idx], k=kk)
-        dist, nb = dist.reshape(n, kk)[:, 1:], nb.reshape(n, kk)[:, 1:]
-        reach = half[idx, None] + a_px[idx][nb] + params.margin_px
-        NB = np.where(dist <= reach * np.sqrt(2), nb, -1)
+        # the k nearest dots within the largest reach (the others cannot reach a patch)
+        dist, nb = nearest_within(q0s[idx], k, (half[idx].max() + a_px[idx].max() + params.margin_px) * np.sqrt(2))
+        reach = half[idx, None] + a_px[idx][np.maximum(nb, 0)] + params.margin_px
+        NB = np.where((nb >= 0) & (dist <= reach * np.sqrt(2)), nb, -1)
         keep_cols = np.any(NB >= 0, axis=0)
         NB = NB[:, keep_cols]
 

@@ -175,11 +175,8 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
                 yield r
         run = [tasks[v] for v in todo]
         if use_procs:
-            # worker processes: the model fit is many small numpy operations (GIL-bound); they
-            # are forked with the k-d tree module the fit uses already imported here
+            # worker processes: the model fit is many small numpy operations (GIL-bound)
             import multiprocessing as mp
-
-            import scipy.spatial  # noqa: F401
             from concurrent.futures import ProcessPoolExecutor
 
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
