@@ -23,6 +23,8 @@ __all__ = [
     "Camera",
     "LENS_MODELS",
     "distortion_coefficients_12",
+    "UNDISTORT_ITERATIONS",
+    "UNDISTORT_TOL",
     "distort_normalized",
     "undistort_normalized",
     "Rt_from_rt",
@@ -154,8 +156,14 @@ def _undistort_lib():
                            [ctypes.c_int64, dp, dp, dp, ctypes.c_int64, ctypes.c_double, dp])
 
 
-def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 20,
-                         tol: float = 1e-14, x0: np.ndarray | None = None) -> np.ndarray:
+#: Newton iterations and step tolerance of :func:`undistort_normalized` (and of the compiled
+#: kernels that invert the distortion the same way).
+UNDISTORT_ITERATIONS = 20
+UNDISTORT_TOL = 1e-14
+
+
+def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = UNDISTORT_ITERATIONS,
+                         tol: float = UNDISTORT_TOL, x0: np.ndarray | None = None) -> np.ndarray:
     """Invert :func:`distort_normalized` exactly (Newton's method).
 
     Starts from ``xy_d`` itself and runs damped Newton steps on ``distort(xy) - xy_d``; converges

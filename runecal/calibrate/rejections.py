@@ -40,6 +40,8 @@ __all__ = ["RejectionCluster", "rejection_clusters", "rejection_cluster_warnings
 
 #: Bins of image radius of the outer ring's radial-bias test (see the module docstring).
 RADIAL_BINS = 4
+#: Default chance level of the clustering and radial-bias tests.
+_ALPHA = 1e-3
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,8 @@ class RejectionCluster:
         Outer ring, with residuals: chance under noise of the kept points' mean radial
         residuals (the module docstring's ``chi2`` test); small: a systematic radial misfit
         (the lens model), large: the points there are only measured worse. None when not tested.
+    alpha : float
+        The chance level both tests were judged at.
     """
 
     region: str
@@ -69,13 +73,14 @@ class RejectionCluster:
     k_total: int
     p_value: float
     radial_bias_p: float | None = None
+    alpha: float = _ALPHA
 
     def message(self) -> str:
         """The warning sentence, with the numbers and what to do."""
         share = 100.0 * self.n_region / max(self.n_total, 1)
         head = (f"rejected points cluster in the {self.region}: {self.k_region} of {self.k_total} rejections among "
                 f"the {share:.0f} % of points there (chance under uniform noise {self.p_value:.1g})")
-        if self.region == "image outer ring" and self.radial_bias_p is not None and self.radial_bias_p >= _ALPHA:
+        if self.region == "image outer ring" and self.radial_bias_p is not None and self.radial_bias_p >= self.alpha:
             return (f"{head}, but the points kept there have no systematic radial residual (chance "
                     f"{self.radial_bias_p:.2g}): the dots are measured worse near the image border (smaller, more "
                     "blurred, lateral colour), not a lens-model misfit; closer or sharper views of the corners "
@@ -88,9 +93,6 @@ class RejectionCluster:
                 if self.radial_bias_p is not None else "")
         return f"{head}{bias}; this is a systematic misfit, not noise: {what}"
 
-
-#: Chance level of the radial-bias test of a message (rejection_clusters' default alpha).
-_ALPHA = 1e-3
 
 
 def _radial_bias_p(q: np.ndarray, res: np.ndarray, r: np.ndarray, centre: np.ndarray) -> float | None:
@@ -207,7 +209,7 @@ def rejection_clusters(q, inlier, point_index, points: np.ndarray, image_size: t
                     raise ValueError("residuals of a view differ in length from its points")
                 keep = region & ok
                 bias_p = _radial_bias_p(qq[keep], rs[keep], r[keep], centre)
-            out.append(RejectionCluster(name, n, N, k, K, p, bias_p))
+            out.append(RejectionCluster(name, n, N, k, K, p, bias_p, alpha))
     return out
 
 

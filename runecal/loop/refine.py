@@ -214,7 +214,7 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray, x0:
         # tests/detect/test_refine.py compares them)
         import ctypes
 
-        from ..camera import distortion_coefficients_12
+        from ..camera import UNDISTORT_ITERATIONS, UNDISTORT_TOL, distortion_coefficients_12
 
         dp = ctypes.POINTER(ctypes.c_double)
         flat = np.ascontiguousarray(q.reshape(-1, 2))
@@ -225,9 +225,9 @@ def board_plane_map(camera: Camera, rt_cam_board: np.ndarray, q: np.ndarray, x0:
         d12 = distortion_coefficients_12(camera.dist)
         Hi_c, Ki = np.ascontiguousarray(Hi), np.ascontiguousarray(np.linalg.inv(K[:2, :2]))
         p, J = np.empty_like(flat), np.empty((len(flat), 2, 2))
-        # 20 iterations, tol 1e-14: undistort_normalized's defaults
         fn(len(flat), flat.ctypes.data_as(dp), None if guess is None else guess.ctypes.data_as(dp),
-           k5.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(not np.any(camera.dist)), 20, 1e-14,
+           k5.ctypes.data_as(dp), d12.ctypes.data_as(dp), int(not np.any(camera.dist)), UNDISTORT_ITERATIONS,
+           UNDISTORT_TOL,
            Hi_c.ctypes.data_as(dp), Ki.ctypes.data_as(dp), p.ctypes.data_as(dp), J.ctypes.data_as(dp))
         return p.reshape(q.shape), J.reshape(q.shape[:-1] + (2, 2))
     return _board_plane_map_numpy(camera, Hi, q, x0)

@@ -245,7 +245,7 @@ def detect_two_pass(files: Sequence[str], target, params: CalibrationParams, foc
     while len(seed) < n and sum(bool(dets[i].tags) for i in seed) < SEED_MIN_READ:
         k *= 2
         more = [i for i in seed_indices(n, k) if dets[i] is None]
-        if not more or k >= n:
+        if not more:  # seed_indices(n, k) returns every image once k >= n
             more = [i for i in range(n) if dets[i] is None]
         for i, d in zip(more, camera_less(more)):
             dets[i] = d
