@@ -510,7 +510,17 @@ def _loop_hopeless(rms0: float, rms1: float, information_ratio: float) -> bool:
     return bool(rms1 >= rms0 or information_ratio < 0.9 - LOOP_EARLY_MARGIN)
 
 
-def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations) -> tuple[float, int, int] | None:
+def _call_hook(relocalize, camera: Camera, rt: np.ndarray, points: np.ndarray):
+    """``relocalize(camera, rt)``, with the current target model's points when the hook takes
+    them (its attribute ``takes_points``: a deformed sheet's dots are not where the design has
+    them)."""
+    if getattr(relocalize, "takes_points", False):
+        return relocalize(camera, rt, points)
+    return relocalize(camera, rt)
+
+
+def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations,
+                 points: np.ndarray | None = None) -> tuple[float, int, int] | None:
     """How far a next loop pass would move the dots, measured on a few views.
 
     Used when the hook says its centres hardly depend on the model (its attribute
@@ -539,7 +549,7 @@ def _probe_shift(relocalize, camera: Camera, st: _State, obs: Observations) -> t
     pick = act[np.unique(np.round(np.linspace(0, len(act) - 1, k)).astype(int))]
     rt = np.full_like(st.rt, np.nan)
     rt[pick] = st.rt[pick]
-    new = relocalize(camera, rt)
+    new = _call_hook(relocalize, camera, rt, points)
     if not isinstance(new, Observations) or new.n_views != obs.n_views:
         raise CalibrationError("relocalize must return Observations of the same views")
     d = []
@@ -745,7 +755,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             rt_in = st.rt.copy()
             rt_in[~st.view_active] = np.nan
             reused = probe is not None
-            new = measured if reused else relocalize(history[-1].camera, rt_in)
+            new = measured if reused else _call_hook(relocalize, history[-1].camera, rt_in, points)
             if not isinstance(new, Observations) or new.n_views != obs.n_views:
                 raise CalibrationError("relocalize must return Observations of the same views")
             measured = obs = new
@@ -780,7 +790,7 @@ def calibrate(observations: Observations, points: np.ndarray, params: Calibratio
             probe = None
             if it < params.max_iterations and not reused and getattr(relocalize, "probe_convergence", False):
                 # would a re-measurement move the centres? if not, the next pass only re-solves
-                p = _probe_shift(relocalize, history[-1].camera, st, measured)
+                p = _probe_shift(relocalize, history[-1].camera, st, measured, points)
                 probe = p if p is not None and PROBE_MARGIN * p[0] < params.tol_px else None
         if free_fit is not None:
             free_fit = fit_free_points(obs, points_design, st.inlier, st.view_active, def_fit, n_dist)

@@ -33,6 +33,37 @@ def _read_gray(path: str) -> np.ndarray:
     return read_image(path, flags="gray")  # header size checked before decoding
 
 
+def _on_plane(rt, points, design_xyz, design_radius, idx):
+    """The dots of one view as :func:`refine_dots` takes them: centres on the board plane z = 0.
+
+    With the target model's ``points`` (a printed sheet that is scaled or bowed: z != 0, x and y
+    off the design), each dot is moved along its camera ray onto the plane z = 0 and its radius
+    scaled by the same ratio of distances, so that it projects exactly where the model puts it
+    and looks (to first order) as large. The fit's centre offset and radius scale absorb the rest
+    (the sheet's local tilt: about a degree at the edge of an A4 sheet bowed by 1.5 mm). Without
+    ``points`` (or without a pose): the design dots.
+    """
+    xyz, rad = design_xyz[idx], design_radius[idx]
+    if points is None or not np.all(np.isfinite(rt)) or len(idx) == 0:
+        return xyz, rad
+    from ..camera import R_from_r
+
+    P = points[idx]
+    R = R_from_r(rt[:3])
+    C = -R.T @ rt[3:]  # the camera centre in the board frame
+    d = P - C
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = -C[2] / d[:, 2]  # the ray C + lam d meets z = 0
+    flat = P[:, 2] == 0.0  # on the plane already (a flat sheet, a print scale): as they are
+    good = np.isfinite(lam) & (lam > 0) & ~flat
+    lam = np.where(good, lam, 1.0)
+    on = C + lam[:, None] * d
+    on[:, 2] = 0.0
+    on = np.where(good[:, None], on, np.where(flat[:, None], P, xyz))
+    # the dot's distance grows by lam on the plane: its radius there too
+    return on, rad * lam
+
+
 def _refine_view(image: Callable[[], np.ndarray], camera, rt, xyz, radius, rp):
     """The ``model`` step of one view: its dots refined in ``image()`` (None, without reading it,
     for a view without a pose or dots)."""
@@ -118,10 +149,10 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
                _replace(rp, response=responses[v]) for v in range(initial.n_views)]
 
         def one(args):
-            v, camera, rt = args
+            v, camera, rt, pts = args
             idx = initial.point_index[v]
-            return finish(v, _refine_view(lambda: load(v), camera, rt, target.dot_xyz[idx], target.dot_radius[idx],
-                                          rps[v]))
+            xyz, rad = _on_plane(rt, pts, target.dot_xyz, target.dot_radius, idx)
+            return finish(v, _refine_view(lambda: load(v), camera, rt, xyz, rad, rps[v]))
 
         def finish(v, r):
             w0 = initial.weight[v]
@@ -139,11 +170,11 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
         kw = {} if params is None else {"params": params}
 
         def one(args):
-            v, camera, rt = args
+            v, camera, rt, pts = args
             idx = initial.point_index[v]
             if not np.all(np.isfinite(rt)) or len(idx) == 0:
                 return unchanged(v)
-            p = target.dot_xyz[idx]
+            p = (target.dot_xyz if pts is None else pts)[idx]
             approx = camera.project_board(rt, p)
             z = transform_points(rt, p)[:, 2]
             rad = target.dot_radius[idx] * camera.fx / np.maximum(z, 1e-9)
@@ -155,12 +186,16 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
 
     passes = [0]
 
-    def hook(camera: Camera, rt_cam_board: np.ndarray) -> Observations:
+    def hook(camera: Camera, rt_cam_board: np.ndarray, points: np.ndarray | None = None) -> Observations:
         from ..detect.pipeline import progress_bar
 
+        if points is not None:
+            points = np.asarray(points, float)
+            if points.shape != np.shape(target.dot_xyz):
+                raise ValueError(f"points must be {np.shape(target.dot_xyz)} (the target's dots), got {points.shape}")
         # views with NaN poses keep their observations: only the others are re-measured
         todo = np.flatnonzero(np.all(np.isfinite(rt_cam_board), axis=1))
-        tasks = [(v, camera, rt_cam_board[v]) for v in range(initial.n_views)]
+        tasks = [(v, camera, rt_cam_board[v], points) for v in range(initial.n_views)]
         if 2 * len(todo) >= initial.n_views:
             passes[0] += 1
             desc = f"loop pass {passes[0]}"
@@ -180,15 +215,16 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
             from concurrent.futures import ProcessPoolExecutor
 
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-            ptasks = [(str(images[v]), camera, rt, target.dot_xyz[initial.point_index[v]],
-                       target.dot_radius[initial.point_index[v]], rps[v]) for v, camera, rt in run]
+            ptasks = [(str(images[v]), camera, rt,
+                       *_on_plane(rt, pts, target.dot_xyz, target.dot_radius, initial.point_index[v]), rps[v])
+                      for v, camera, rt, pts in run]
             try:
                 with ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as ex:
                     refined = list(ticked(ex.map(_refine_task, ptasks)))
             finally:
                 if bar is not None:
                     bar.close()
-            done = {v: finish(v, r) for (v, _, _), r in zip(run, refined)}
+            done = {v: finish(v, r) for (v, _, _, _), r in zip(run, refined)}
         else:
             try:
                 if jobs > 1:
@@ -210,4 +246,6 @@ def image_relocalizer(images: Sequence[str] | Callable[[int], np.ndarray], targe
     # calibration may probe a few views for convergence (runecal.calibrate.solve._probe_shift);
     # the conic re-fit's bias correction depends on the model directly
     hook.probe_convergence = method == "model"
+    # the hook takes the current target model's points (a deformed sheet) as a third argument
+    hook.takes_points = True
     return hook

@@ -93,3 +93,33 @@ def test_hook_in_worker_processes_equals_serial(session, tmp_path):
     for v in range(obs.n_views):
         assert np.array_equal(serial.point_index[v], procs.point_index[v])
         assert np.array_equal(serial.q[v], procs.q[v])
+
+
+def test_hook_follows_a_bowed_sheet():
+    """A sheet bowed by millimetres puts its dots pixels away from the design's prediction: given
+    the deformed target's points, the hook re-localises every dot at the noise floor; given only
+    the design, the dots where the sheet has moved most fail the fit's offset check."""
+    from runecal.render.look import Print
+
+    tag = rune_tag("rune129", radius=50.0)
+    cam = Camera(K=np.array([[900.0, 0, 320], [0, 900.0, 240], [0, 0, 1]]), dist=np.zeros(5), size=(640, 480))
+    printed = Print.make(tag.sheet_size, bow_x=6.0, bow_y=-3.0, scale_x=1.002)
+    rng = np.random.default_rng(11)
+    ray = np.r_[cam.unproject(np.array([[320.0, 240.0]]))[0], 1.0]
+    rt = look_at_pose(ray * 450.0, tag.tags[0].center, np.deg2rad(45.0), 0.3)
+    img, tr = render_view(tag, cam, rt, Look(blur_sigma_px=0.6, noise_sigma=2.0), rng, printed=printed)
+    idx = np.flatnonzero(tr.dot_visible)
+    obs = Observations(point_index=(idx,), q=(tr.dot_xy[idx],), image_size=cam.size)
+    hook = image_relocalizer(lambda v: img, tag, obs)
+    assert hook.takes_points
+    pts = printed.sheet.apply(tag.dot_xyz)
+    moved = np.hypot(*(cam.project_board(rt, pts[idx]) - cam.project_board(rt, tag.dot_xyz[idx])).T)
+    assert moved.max() > 3.0  # the bow moves the far dots beyond the fit's 2 px offset limit
+    flat = hook(cam, rt[None])
+    bowed = hook(cam, rt[None], pts)
+    assert len(flat.q[0]) < 0.9 * len(idx)
+    assert len(bowed.q[0]) == len(idx)
+    err = bowed.q[0] - tr.dot_xy[bowed.point_index[0]]
+    assert np.sqrt(np.mean(err ** 2)) < 0.02
+    with pytest.raises(ValueError):
+        hook(cam, rt[None], pts[:-1])
