@@ -58,6 +58,7 @@ Symbols: ``V`` views, ``N_v`` dots of view ``v``, ``I`` intrinsics, ``C`` image 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -175,6 +176,11 @@ class Reference:
     covariance : (I, I) float or None
         Full covariance of the intrinsics in the order of
         :func:`runecal.calibrate.intrinsics_vector`, when known (camera.json).
+    target_deformation : runecal.targets.deform.SheetDeformation or None
+        The printed sheet as the calibration measured it (camera.json ``target_deformation``:
+        print scale, bow), when it estimated one.
+    target_measured_scale : float or None
+        The scale the calibration was told the print has (``--measured-scale``).
     """
 
     camera: Camera
@@ -182,10 +188,38 @@ class Reference:
     noise_source: str = ""
     sigma: dict = field(default_factory=dict)
     covariance: np.ndarray | None = None
+    target_deformation: Any = None
+    target_measured_scale: float | None = None
 
     @property
     def names(self) -> list[str]:
         return INTRINSIC_NAMES(len(self.camera.dist))
+
+    def target_points(self, design: np.ndarray, sheet_size: tuple[float, float]) -> tuple[np.ndarray, str]:
+        """The target's points as the calibration saw the print, and a note saying which.
+
+        ``design`` (P, 3) mm scaled by :attr:`target_measured_scale` and deformed by
+        :attr:`target_deformation` (the same print photographed again is bowed and scaled as it
+        was: tested against the flat design, its poses leave residuals of tenths of a pixel).
+        A deformation measured on a sheet of another size (another target) is not applied.
+        """
+        pts = np.asarray(design, float)
+        said = []
+        if self.target_measured_scale is not None:
+            pts = pts * np.array([self.target_measured_scale, self.target_measured_scale, 1.0])
+            said.append(f"measured scale {self.target_measured_scale:.6f}")
+        d = self.target_deformation
+        if d is not None:
+            if not np.allclose(d.sheet_size, sheet_size, rtol=1e-6, atol=1e-6):
+                return pts, (f"the calibration's target deformation is for a {d.sheet_size[0]:g} x "
+                             f"{d.sheet_size[1]:g} mm sheet, this target is {sheet_size[0]:g} x {sheet_size[1]:g} mm: "
+                             "tested against the design")
+            pts = d.apply(pts)
+            bx, by = d.bow_mm()
+            said.append(f"print scale x/y {d.scale_x / d.scale_y:.6f}, bow {bx:+.3f} / {by:+.3f} mm (x / y)")
+        if not said:
+            return pts, ""
+        return pts, "target as the calibration measured the print: " + ", ".join(said)
 
 
 def _num(v) -> float | None:
@@ -234,7 +268,18 @@ def reference_from_camera(camera: Camera, calibration: dict | None = None) -> Re
             c = np.asarray(c, float)
             if c.shape == (len(order), len(order)) and list(order) == names and np.all(np.isfinite(c)):
                 cov = c
-    return Reference(camera=camera, noise_sigma_px=noise, noise_source=src, sigma=sigma, covariance=cov)
+    deformation = None
+    if isinstance(calibration, dict) and isinstance(calibration.get("target_deformation"), dict):
+        from ..targets.deform import SheetDeformation
+
+        try:
+            deformation = SheetDeformation.from_dict(calibration["target_deformation"].get("deformation"))
+        except ValueError:
+            deformation = None
+        if deformation is not None and deformation.is_flat:
+            deformation = None
+    return Reference(camera=camera, noise_sigma_px=noise, noise_source=src, sigma=sigma, covariance=cov,
+                     target_deformation=deformation, target_measured_scale=_num(ex.get("target_measured_scale")))
 
 
 # ------------------------------------------------------------------------------------------
@@ -247,10 +292,11 @@ def fit_pose(camera: Camera, p_board: np.ndarray, q: np.ndarray, rt0: np.ndarray
     Parameters
     ----------
     camera : Camera
-    p_board : (N, 3) float, mm, board frame (z = 0)
+    p_board : (N, 3) float, mm, board frame (a deformed sheet's points: z near 0)
     q : (N, 2) float, pixels
     rt0 : (6,) float, optional
-        Starting pose (else planar PnP, ``cv2.SOLVEPNP_IPPE``).
+        Starting pose (else planar PnP, ``cv2.SOLVEPNP_IPPE``, on the points' plane
+        projection; the refinement then uses them as they are).
 
     Returns
     -------
@@ -268,7 +314,9 @@ def fit_pose(camera: Camera, p_board: np.ndarray, q: np.ndarray, rt0: np.ndarray
         r, t = np.asarray(rt0[:3], float).reshape(3, 1).copy(), np.asarray(rt0[3:], float).reshape(3, 1).copy()
     else:
         try:
-            ok, r, t = cv2.solvePnP(p, q, camera.K, dist, flags=cv2.SOLVEPNP_IPPE)
+            flat = p.copy()
+            flat[:, 2] = 0.0  # IPPE takes a plane; a bowed sheet is within millimetres of it
+            ok, r, t = cv2.solvePnP(flat, q, camera.K, dist, flags=cv2.SOLVEPNP_IPPE)
         except cv2.error:
             ok = False
         if not ok:

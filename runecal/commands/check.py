@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--alpha", type=float, default=0.01, help="false-alarm probability (default 0.01)")
     parser.add_argument("--noise-tolerance", type=float, default=1.5,
                         help="accepted ratio of the photos' noise to the calibration's (default 1.5)")
+    parser.add_argument("--designed-target", action="store_true",
+                        help="fit the poses to the target as designed (flat, exact scale), not as the calibration "
+                             "measured the print (its scale and bow; for photos of another print)")
     parser.add_argument("--no-recalibrate", action="store_true",
                         help="do not re-estimate the intrinsics from the photos (pose-only tests)")
     from . import add_jobs_argument
@@ -128,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
     params = CheckParams(alpha=args.alpha, noise_tolerance=args.noise_tolerance)
     out = run_check(camera, inputs, target_path=args.target, rig_path=args.rig, params=params,
                     report=args.report, json_out=args.json, jobs=args.jobs, progress=not args.quiet,
-                    recalibrate=not args.no_recalibrate, argv=["runecal", "check"] + sys.argv[2:])
+                    recalibrate=not args.no_recalibrate, designed_target=args.designed_target,
+                    argv=["runecal", "check"] + sys.argv[2:])
     if args.quiet:
         print(out.summary.splitlines()[-1])
     else:

@@ -178,8 +178,13 @@ def _recalibrate(ref: Reference, obs, target, paths, jobs: int, k_sigma: float, 
 
 
 def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, cameramodel=None,
-                 recalibrate: bool = True, relocalize: bool = True, jobs: int = 1, n_images: int | None = None):
+                 recalibrate: bool = True, relocalize: bool = True, jobs: int = 1, n_images: int | None = None,
+                 designed_target: bool = False):
     """Stages 3-4 for one camera.
+
+    The poses are fitted to the target as the calibration measured the print
+    (:meth:`Reference.target_points`: its print scale and bow), or, with ``designed_target``,
+    to the design.
 
     Returns
     -------
@@ -193,10 +198,15 @@ def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: Chec
     recal = None
     if recalibrate:
         recal = _recalibrate(ref, obs, target, paths, jobs, params.k_sigma, relocalize)
-    obs_c, notes = obs, []
+    if designed_target:
+        points, how = np.asarray(target.points, float), "target as designed (flat, exact scale)"
+    else:
+        points, how = ref.target_points(target.points, target.sheet_size)
+    obs_c, notes = obs, [how] if how else []
     if relocalize and obs.n_views:
-        obs_c, notes = relocalized(ref, obs, target, paths, params, jobs)
-    res = check_observations(ref, obs_c, target.points, params, recalibration=recal, n_images=n_images)
+        obs_c, n2 = relocalized(ref, obs, target, paths, params, jobs, points=points)
+        notes += n2
+    res = check_observations(ref, obs_c, points, params, recalibration=recal, n_images=n_images)
     for n in notes:
         res = _with_note(res, n)
     comp = None
@@ -212,14 +222,16 @@ def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: Chec
     return res, comp, (recal if isinstance(recal, CalibrationResult) else None)
 
 
-def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, jobs: int = 1):
+def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: CheckParams, jobs: int = 1,
+                points: np.ndarray | None = None):
     """The dots re-localised as the calibration's own were (one pass of its loop's image step).
 
     ``runecal calibrate`` measures its noise on dots re-localised with its model (the
     re-localisation loop), which are more accurate than the detector's centres; testing the
     detector's centres against that noise would flag every session. So the dots of the new
     photos are re-localised once with the calibration's camera and the poses of a first
-    pose-only fit (:func:`runecal.loop.relocalize.image_relocalizer`).
+    pose-only fit (:func:`runecal.loop.relocalize.image_relocalizer`), against ``points`` (the
+    target model; default the design).
 
     Returns
     -------
@@ -233,9 +245,10 @@ def relocalized(ref: Reference, obs, target, paths: Sequence[str], params: Check
     if not all(Path(p).is_file() for p in paths):
         return obs, ["images not readable: dots not re-localised (the detector's centres are tested against "
                      "the calibration's re-localised noise level)"]
-    fit = fit_poses(ref.camera, obs, target.points, params)
+    points = np.asarray(target.points if points is None else points, float)
+    fit = fit_poses(ref.camera, obs, points, params)
     hook = image_relocalizer(list(paths), target, obs, jobs=jobs)
-    return hook(ref.camera, fit.rt_cam_board), []
+    return hook(ref.camera, fit.rt_cam_board, points), []
 
 
 def _with_note(res, note: str):
@@ -260,7 +273,7 @@ def _comparison_summary(comp) -> dict:
 def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_path: str | None = None,
               rig_path: str | None = None, params: CheckParams = CheckParams(), report: str | None = None,
               json_out: str | None = None, jobs: int = 1, progress: bool = True, recalibrate: bool = True,
-              relocalize: bool = True, argv: list[str] | None = None) -> CheckRun:
+              relocalize: bool = True, argv: list[str] | None = None, designed_target: bool = False) -> CheckRun:
     """The whole ``runecal check`` (see the module docstring).
 
     Parameters
@@ -275,6 +288,8 @@ def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_
         Target JSON; default the one the calibration names (camera.json ``inputs.target``).
     rig_path : str, optional
         ``rig.yaml`` of ``runecal rig`` (N cameras) or ``runecal stereo``.
+    designed_target : bool
+        Fit the poses to the target as designed, not as the calibration measured the print.
 
     Returns
     -------
@@ -338,7 +353,8 @@ def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_
                                  f"is for {ref.camera.size[0]}x{ref.camera.size[1]}")
         notes += nn
         res, comp, recal = check_camera(ref, obs, target, paths, params, cameramodel=cm, recalibrate=recalibrate,
-                                        relocalize=relocalize, jobs=jobs, n_images=n_img)
+                                        relocalize=relocalize, jobs=jobs, n_images=n_img,
+                                        designed_target=designed_target)
         results[name], obs_all[name], paths_all[name] = res, obs, paths
         if comp is not None:
             comps[name] = comp
@@ -374,7 +390,7 @@ def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_
         "inputs": {"camera": camera_path, "rig": rig_path, "target": str(target_path),
                    "images": {k: list(v) for k, v in inputs.items()},
                    "command": " ".join(argv) if argv else None},
-        "parameters": {"recalibrate": recalibrate, "relocalize": relocalize},
+        "parameters": {"recalibrate": recalibrate, "relocalize": relocalize, "designed_target": designed_target},
         "exit_codes": dict(EXIT_CODES),
     }
     written: list[str] = []

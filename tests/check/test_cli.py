@@ -93,3 +93,30 @@ def test_target_found_next_to_the_calibration(tmp_path, calibration, target, cap
     monkeypatch.chdir(tmp_path)
     assert main(["check", str(d / "camera.yaml"), str(dets), "--no-recalibrate", "--quiet"]) == 0
     assert "CONSISTENT" in capsys.readouterr().out
+
+
+def test_a_bowed_print_is_checked_as_the_calibration_measured_it(tmp_path, target, capsys):
+    """New photos of the same bowed, scaled print: consistent against the print the calibration
+    measured (camera.json's target_deformation), not against the flat design."""
+    from runecal.calibrate import CalibrationParams, calibrate
+    from runecal.targets.deform import SheetDeformation
+
+    sheet = SheetDeformation.bowed(target.sheet_size, bow_x=2.0, bow_y=-1.0, scale_x=1.0015)
+    printed = sheet.apply(target.points)
+    cal = calibrate(session(true_camera(), printed, target, 41, n_views=12), target.points,
+                    CalibrationParams(max_iterations=0, deformation="quadratic"), sheet_size=target.sheet_size)
+    assert cal.deformation is not None
+    write_outputs(cal, tmp_path / "camera.yaml", inputs={"target": str(ROOT / TARGET)})
+    dets = _detections(tmp_path / "again.json", session(true_camera(), printed, target, 42))
+    code = main(["check", str(tmp_path / "camera.yaml"), str(dets), "--no-recalibrate", "--json",
+                 str(tmp_path / "out.json")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    import re
+
+    m = re.search(r"target as the calibration measured the print: .* bow \+(\d\.\d+) / -(\d\.\d+) mm", out)
+    assert m and abs(float(m.group(1)) - 2.0) < 0.15 and abs(float(m.group(2)) - 1.0) < 0.15, out
+    assert json.loads((tmp_path / "out.json").read_text())["parameters"]["designed_target"] is False
+    code = main(["check", str(tmp_path / "camera.yaml"), str(dets), "--no-recalibrate", "--designed-target"])
+    out = capsys.readouterr().out
+    assert code in (3, 4), out
