@@ -380,7 +380,7 @@ def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier:
     residual coordinates; one class when the radii are unknown), ``h_v`` a factor per view
     (blur, motion, exposure), shrunk towards 1 by :data:`VIEW_NOISE_PRIOR` coordinates. Both
     are robust scales (1.4826 x median absolute residual), fitted alternately. Each dot is
-    weighted by ``base * s / (g h)``, ``s`` the pooled level, clipped to
+    weighted by ``base * s / (g h)``, ``s`` the typical level (the median dot's), clipped to
     :data:`VIEW_WEIGHT_RANGE`. Returns the weighted observations.
     """
     V = obs.n_views
@@ -413,7 +413,9 @@ def _view_noise_weights(obs: Observations, base: tuple, residuals: list, inlier:
             s = _robust_scale(x) * np.sqrt(n / max(n - 6, 1))
             h[v] = np.sqrt((n * s * s + VIEW_NOISE_PRIOR) / (n + VIEW_NOISE_PRIOR)) if np.isfinite(s) and s > 0 else 1.0
     sig = {v: g[c[v]] * h[v] for v in range(V)}
-    pooled = float(np.sqrt(np.mean(np.concatenate([sig[v][inlier[v]] for v in act]) ** 2)))
+    # the typical dot's level (a median: one broken view's huge level must not raise every
+    # other view's weight, which would let it back in at its own level)
+    pooled = float(np.median(np.concatenate([sig[v][inlier[v]] for v in act])))
     weight = tuple(base[v] * (np.clip(pooled / sig[v], *VIEW_WEIGHT_RANGE) if active[v] else 1.0)
                    for v in range(V))
     return dataclasses.replace(obs, weight=weight)

@@ -112,3 +112,17 @@ def test_size_weights_follow_a_noise_falling_with_the_radius(grid):
     # each class from ~1200 residual coordinates: its robust scale is good to ~2.5 %
     assert abs(ratio / true - 1.0) < 0.1
     assert abs(res.camera.fx - CAM.fx) < 4 * res.sigma["fx"]
+
+
+def test_a_broken_view_is_not_let_back_in_at_its_own_level(grid):
+    # a 10x noisier view is a noisy view (weighted, kept: the test above); one at 100x the
+    # others' noise is a broken one (a wrong pose, a misread): the weights' range stops at 20x,
+    # so against the others' level most of its dots are outliers and the view is rejected
+    obs = _exact(grid, 14, 11)
+    rng = np.random.default_rng(12)
+    sigma = np.where(np.arange(obs.n_views) == 4, 2.0, 0.02)
+    obs = dataclasses.replace(obs, q=tuple(a + rng.normal(0.0, s, a.shape) for a, s in zip(obs.q, sigma)))
+    w = _solve(obs, grid[0], True)
+    assert {r.view for r in w.rejected_views} == {4}
+    assert w.rms_per_coordinate_px < 1.5 * 0.02
+    assert abs(w.camera.fx - CAM.fx) < 4 * w.sigma["fx"]
