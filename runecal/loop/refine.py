@@ -46,10 +46,12 @@ import numpy as np
 
 from ..camera import Camera, R_from_r, distort_normalized, transform_points
 
-__all__ = ["RefineParams", "RefinedDots", "refine_dots", "board_plane_map"]
+__all__ = ["RefineParams", "RefinedDots", "refine_dots", "board_plane_map", "illumination_field"]
 
 #: Unknowns per dot: offset u, offset v (mm, board frame), radius scale, sigma (px), paper, step.
 _NP = 6
+#: Dots with a paper level needed per term of the illumination polynomial (``flat_field``).
+FLAT_FIELD_MIN_DOTS_PER_TERM = 5
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,13 @@ class RefineParams:
         The image's tone response (``'linear'``, ``'srgb'``, ``'gamma:<g>'``; see
         :mod:`runecal.detect.response`), undone before the fit: the blurred-disc model is in
         linear light. Pass the detection's ``ImageDetections.response`` for camera files.
+    flat_field : int, default 2
+        Degree of the polynomial over the image that models the light falling on the sheet
+        (vignetting, uneven lighting), fitted to the dots' paper levels and divided out of each
+        patch before the fit (:func:`illumination_field`); 0: none. The disc model has one
+        paper level per dot, and a brightness ramp across a dot moves its fitted outline
+        towards the darker side: in the image corners outwards, where it looks like
+        distortion. Needs at least :data:`FLAT_FIELD_MIN_DOTS_PER_TERM` dots per term.
     """
 
     margin_px: float = 2.5
@@ -108,8 +117,11 @@ class RefineParams:
     max_residual: float = 0.08
     tangent_nodes: int = 5
     response: str = "linear"
+    flat_field: int = 2
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.flat_field, int) and 0 <= self.flat_field <= 4):
+            raise ValueError(f"flat_field must be an int in 0..4, got {self.flat_field!r}")
         if not self.margin_px > 0.5:
             raise ValueError(f"margin_px must be > 0.5 px, got {self.margin_px}")
         if not self.sigma0_px > 0:
@@ -290,6 +302,58 @@ def _inv2(A: np.ndarray) -> np.ndarray:
     out[..., 1, 0] = -c * idet
     out[..., 1, 1] = a * idet
     return out
+
+
+def _poly_terms(u: np.ndarray, v: np.ndarray, degree: int) -> np.ndarray:
+    """(len(u), T) monomials u^i v^j, i + j <= degree."""
+    return np.stack([u ** i * v ** j for i in range(degree + 1) for j in range(degree + 1 - i)], axis=-1)
+
+
+def illumination_field(xy: np.ndarray, level: np.ndarray, degree: int, size: tuple[int, int],
+                       rounds: int = 3, k: float = 3.0):
+    """A smooth illumination field over the image, fitted to the paper levels at points.
+
+    Parameters
+    ----------
+    xy : (N, 2) float, pixels
+        Where the levels were measured (the dots' predicted centres).
+    level : (N,) float, grey levels (linear light)
+        Paper level around each dot (NaN: none).
+    degree : int
+        Degree of the polynomial in ``(u - W/2) / W, (v - H/2) / W``.
+    size : (W, H)
+    rounds, k : int, float
+        Iteratively re-weighted fit: levels more than ``k`` robust sigmas off the field are
+        dropped (a neighbour's ink, clutter, a highlight).
+
+    Returns
+    -------
+    callable or None
+        ``field(u, v) -> level`` (arrays of pixel coordinates), or None when fewer than
+        :data:`FLAT_FIELD_MIN_DOTS_PER_TERM` levels per term are known or the fit fails.
+    """
+    W, H = float(size[0]), float(size[1])
+    xy = np.asarray(xy, float)
+    level = np.asarray(level, float)
+    ok = np.isfinite(level) & np.all(np.isfinite(xy), axis=1) & (level > 0)
+    A = _poly_terms((xy[:, 0] - W / 2) / W, (xy[:, 1] - H / 2) / W, degree)
+    if ok.sum() < FLAT_FIELD_MIN_DOTS_PER_TERM * A.shape[1]:
+        return None
+    use = ok.copy()
+    coef = None
+    for _ in range(rounds):
+        coef = np.linalg.lstsq(A[use], level[use], rcond=None)[0]
+        r = level - A @ coef
+        s = 1.4826 * np.median(np.abs(r[ok]))
+        new = ok & (np.abs(r) <= k * max(s, 1e-9))
+        if new.sum() < FLAT_FIELD_MIN_DOTS_PER_TERM * A.shape[1] or np.array_equal(new, use):
+            break
+        use = new
+    fit = A[ok] @ coef
+    if not np.all(np.isfinite(coef)) or not np.all(fit > 0):
+        return None
+    return lambda u, v: _poly_terms((np.asarray(u, float) - W / 2) / W, (np.asarray(v, float) - H / 2) / W,
+                                    degree) @ coef
 
 
 def _gray(image) -> np.ndarray:
@@ -698,6 +762,15 @@ def refine_dots(image, camera: Camera, rt_cam_board: np.ndarray, dot_xyz: np.nda
         paper = np.where(has_o, np.nanmedian(np.where(out_m, VAL, np.nan), axis=1) if has_o.any() else 0.0,
                          np.where(vb, VAL, -np.inf).max(1))
         ink = np.where(has_i, np.where(in_m, VAL, np.inf).min(1), np.where(vb, VAL, np.inf).min(1))
+    if params.flat_field:
+        # the light on the sheet divided out of each patch, relative to the dot's centre
+        field = illumination_field(q0s[idx], np.where(has_o, paper, np.nan), params.flat_field, (Ww, Hh))
+        if field is not None:
+            Ldot = field(q0s[idx, 0], q0s[idx, 1])
+            Lpix = field(pix_u, pix_v)
+            good_l = (Lpix > 0) & (Ldot[cid] > 0)
+            VAL[cid, col] = np.where(good_l, VAL[cid, col] * (Ldot[cid] / np.where(good_l, Lpix, 1.0)),
+                                     VAL[cid, col])
     th = np.zeros((n, _NP))
     th[:, 2] = 1.0
     th[:, 3] = params.sigma0_px

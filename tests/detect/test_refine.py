@@ -252,3 +252,51 @@ def test_compiled_normal_equations_match_numpy():
         if hk is not None:
             plain = R._normal_equations(rows, PX, PY, JJ, VAL, VALID, nb, cx, cy, rho, th, counts, gy, gw, None)
             assert np.max(np.abs(plain[1] - got[1])) > 1e-3 * np.max(np.abs(got[1]))
+
+
+@pytest.mark.parametrize("vignetting, gradient", [(0.6, 0.0), (0.0, 0.5)])
+def test_uneven_light_is_divided_out(tag, vignetting, gradient):
+    """Vignetting or a lighting gradient puts a brightness ramp across each dot, which pulls a
+    disc fitted with one paper level towards the darker side (in a vignetted corner: outwards,
+    like distortion). The illumination field fitted to the dots' paper levels and divided out
+    of the patches (``flat_field``, default) removes the bias; on evenly lit images it changes
+    nothing."""
+    cam = builtin_camera("strong")
+    rt = pose_at(cam, tag, (1120.0, 820.0), 30.0)
+    look = Look(blur_sigma_px=0.6, noise_sigma=2.0, psf="continuous", vignetting=vignetting, gradient=gradient,
+                gradient_deg=45.0)
+    even = Look(blur_sigma_px=0.6, noise_sigma=2.0, psf="continuous")
+    stats = {}
+    for name, lk in (("uneven", look), ("even", even)):
+        c, img, tr = render_crop(cam, tag, rt, lk, 1)
+        idx = np.flatnonzero(tr.dot_visible)
+        for ff in (0, 2):
+            r = refine_dots(img, c, rt, tag.dot_xyz[idx], tag.dot_radius[idx], RefineParams(flat_field=ff))
+            assert r.ok.all()
+            e = r.xy - tr.dot_xy[idx]
+            d = tr.dot_xy[idx] - cam.K[:2, 2] + (cam.K[:2, 2] - c.K[:2, 2])  # from the principal point
+            radial = np.mean(np.sum(e * d, 1) / np.linalg.norm(d, axis=1))
+            stats[name, ff] = (float(np.sqrt(np.mean(e ** 2))), float(radial))
+    # evenly lit: the same centres to well under the noise (the field is flat)
+    assert abs(stats["even", 2][0] - stats["even", 0][0]) < 0.05 * stats["even", 0][0]
+    # uneven: biased without the field (mean over 79 dots, noise ~0.007 px each: SE < 0.001 px)
+    rms0, rad0 = stats["uneven", 0]
+    rms2, rad2 = stats["uneven", 2]
+    assert rms2 < 0.9 * rms0
+    assert abs(rad2) < 0.4 * abs(rad0)
+    with pytest.raises(ValueError):
+        RefineParams(flat_field=5)
+
+
+def test_illumination_field_recovers_a_smooth_field():
+    from runecal.loop.refine import illumination_field
+
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0, 0], [1280, 960], (300, 2))
+    true = lambda u, v: 200.0 * (1.0 - 0.3 * (((u - 640) ** 2 + (v - 480) ** 2) / 800.0 ** 2)) + 0.01 * u  # noqa: E731
+    level = true(xy[:, 0], xy[:, 1]) + rng.normal(0, 1.0, 300)
+    level[:20] -= 80.0  # a neighbour's ink in the paper ring: dropped by the re-weighted fit
+    f = illumination_field(xy, level, 2, (1280, 960))
+    g = rng.uniform([0, 0], [1280, 960], (100, 2))
+    assert np.max(np.abs(f(g[:, 0], g[:, 1]) - true(g[:, 0], g[:, 1]))) < 0.6
+    assert illumination_field(xy[:20], level[:20], 2, (1280, 960)) is None  # too few per term
