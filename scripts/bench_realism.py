@@ -220,6 +220,43 @@ def _f(v, fmt="{:.4f}"):
     return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt.format(v)
 
 
+#: The targets of the headline sessions (strong lens, every effect on, ``--headline-views``).
+TARGETS = {"centre_rms_px": 0.015, "projection_error_px": 0.01, "bow_mm": 0.05, "chessboard_ratio": 20.0}
+
+
+def _headline(rows: list[dict], args) -> list[str]:
+    """The headline sessions' verdicts, judged on every seed (a target met by one lucky seed is
+    not met)."""
+    hv = getattr(args, "headline_views", 0)
+    hs = [r for r in rows if r["camera"] == "strong" and r["effect"] == "all" and r["views"] == hv]
+    if not hs:
+        return []
+    pe = np.array([r["rune"]["projection_error_px"] for r in hs])
+    ce = np.array([r["rune"]["centre_rms_final_px"] for r in hs])
+    bow = np.array([max(abs(r["deformation"].get("bow_x_mm", np.nan) - r["deformation"].get("true_bow_x_mm", 0.0)),
+                        abs(r["deformation"].get("bow_y_mm", np.nan) - r["deformation"].get("true_bow_y_mm", 0.0)))
+                    for r in hs])
+    ratio = np.array([(r["chessboard"] or {}).get("projection_error_px", np.nan) / r["rune"]["projection_error_px"]
+                      if r.get("chessboard") else np.nan for r in hs])
+    T = TARGETS
+
+    def verdict(x, target, below=True):
+        ok = (x <= target) if below else (x >= target)
+        return f"{int(ok.sum())} of {len(x)} sessions"
+
+    seeds = ", ".join(str(r["seed"]) for r in hs)
+    return ["", f"Headline: strong lens, every effect on, {hv} views, seeds {seeds} "
+            f"(median / worst over the sessions; each session is one row of the table):", "",
+            "| target | median | worst | met in |", "|---|---|---|---|",
+            f"| dot-centre RMS <= {T['centre_rms_px']} px | {np.median(ce):.4f} | {ce.max():.4f} | "
+            f"{verdict(ce, T['centre_rms_px'])} |",
+            f"| projection error <= {T['projection_error_px']} px | {np.median(pe):.4f} | {pe.max():.4f} | "
+            f"{verdict(pe, T['projection_error_px'])} |",
+            f"| bow within {T['bow_mm']} mm | {np.median(bow):.4f} | {bow.max():.4f} | {verdict(bow, T['bow_mm'])} |",
+            f"| RUNE >= {T['chessboard_ratio']:.0f}x better than the chessboard | {np.nanmedian(ratio):.0f}x | "
+            f"{np.nanmin(ratio):.0f}x | {verdict(ratio, T['chessboard_ratio'], below=False)} |"]
+
+
 def write_report(rows: list[dict], args, elapsed: float) -> None:
     from runecal import __version__
     from runecal.fileio import write_json, write_text
@@ -255,6 +292,7 @@ def write_report(rows: list[dict], args, elapsed: float) -> None:
             f"{ru['wrong_dots_final']} | {_f(ru['centre_rms_detector_px'])} | {_f(ru['centre_rms_final_px'])} | "
             f"{ru['rejected_dots']} | {_f(ru['projection_error_px'])} | {_f(ru['max_param_error_sigma'], '{:.1f}')} | "
             f"{d['model']} | {scale} | {bow} | {_f(cbe)} | {adv} | {cost} | {REMEDY.get(r['effect'], '')} |")
+    lines += _headline(rows, args)
     lines += ["", "Per-row parameters, sigmas, warnings and the deformation's own sigmas are in "
               "`reports/realism.json`.", ""]
     out = ROOT / "reports"
@@ -281,6 +319,8 @@ def main(argv=None) -> int:
                     help="only render (and cache) the sessions, last row first; no report")
     ap.add_argument("--headline-views", type=int, default=30,
                     help="also run the strong lens with every effect on at this many views (0: not)")
+    ap.add_argument("--headline-seeds", default="0,1,2,3",
+                    help="seeds of the headline sessions (the targets are judged on every one of them)")
     args = ap.parse_args(argv)
     if args.quick:
         args.cameras, args.effects, args.views = "strong", "clean,all", 12
@@ -300,7 +340,7 @@ def main(argv=None) -> int:
             for s in (int(x) for x in args.seeds.split(",")):
                 jobs.append((cam, e, s, args.views))
     if args.headline_views and not args.quick:
-        jobs += [("strong", "all", int(x), args.headline_views) for x in args.seeds.split(",")]
+        jobs += [("strong", "all", int(x), args.headline_views) for x in args.headline_seeds.split(",")]
     if args.render_only:
         from runecal.camera import builtin_camera
         from runecal.render import sample_poses
