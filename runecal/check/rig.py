@@ -89,14 +89,36 @@ def references_from_rig(rig) -> dict[str, Reference]:
     if not np.isfinite(noise):
         src = "the rig file records no noise level (noise_sigma_px, rms_per_coordinate_px)"
     cex = ex.get("cameras_extra") or [{} for _ in rig.cameras]
+    sheet = rig_target_deformation(rig)
     refs = {}
     for c, (name, cam) in enumerate(zip(rig.names, rig.cameras)):
         names = INTRINSIC_NAMES(len(cam.dist))
         raw = cex[c].get("sigma_intrinsics") if c < len(cex) else None
         s = np.zeros(0) if raw is None or isinstance(raw, str) else np.asarray(raw, float).ravel()
         sigma = {n: float(s[i]) for i, n in enumerate(names) if i < len(s) and np.isfinite(s[i]) and s[i] > 0}
-        refs[name] = Reference(camera=cam.replace(name=name), noise_sigma_px=noise, noise_source=src, sigma=sigma)
+        refs[name] = Reference(camera=cam.replace(name=name), noise_sigma_px=noise, noise_source=src, sigma=sigma,
+                               target_deformation=sheet)
     return refs
+
+
+def rig_target_deformation(rig):
+    """The printed sheet the rig was solved on (its file's ``target_deformation``, written by
+    ``runecal rig`` and ``runecal stereo`` when the mono calibrations estimated one), or None."""
+    from ..targets.deform import SheetDeformation
+
+    raw = rig.extra.get("target_deformation")
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except ValueError:
+            return None
+    if not isinstance(raw, dict):
+        return None
+    try:
+        sheet = SheetDeformation.from_dict(raw)
+    except ValueError:
+        return None
+    return None if sheet.is_flat else sheet
 
 
 @dataclass(frozen=True)

@@ -363,7 +363,10 @@ def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_
     if rig_a is not None:
         from ..check.rig import check_rig_transforms
 
-        rig_check = check_rig_transforms(rig_a, obs_all, paths_all, target.points, params)
+        ref0 = next(iter(refs.values()))[0]
+        rig_points = (np.asarray(target.points, float) if designed_target
+                      else ref0.target_points(target.points, target.sheet_size)[0])
+        rig_check = check_rig_transforms(rig_a, obs_all, paths_all, rig_points, params)
     verdicts = [r.verdict for r in results.values()] + ([rig_check.verdict] if rig_check is not None else [])
     verdict = worst_verdict(verdicts)
     reasons = [f"{n}: {r}" if len(results) > 1 else r for n, res in results.items() for r in res.reasons]

@@ -251,12 +251,14 @@ def run_rig(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
             mono_rms[n] = m.rms_per_point_px
             monos[n] = m
         cams.append(cam.replace(name=n, extra={}))
+    sheet = None  # the printed sheet as the rig solve takes it (recorded in rig.yaml)
     if monos:
         # every camera saw the same physical sheet: the rig uses the best-determined estimate of
         # its print scale and shape (the mono calibration that kept the most dots)
         best_name, best = max(monos.items(), key=lambda kv: kv[1].n_inliers)
         if getattr(best, "deformation", None) is not None:
-            points = best.deformation.deformation.apply(points)
+            sheet = best.deformation.deformation
+            points = sheet.apply(points)
             notes.append(f"target deformation from camera {best_name}'s calibration: model "
                          f"{best.deformation.model.name}, bow "
                          + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
@@ -280,6 +282,8 @@ def run_rig(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
     rig = MultiRig.from_result(res)
     top, per_cam, pairs = rig_file_fields(res)
     top.update({"parameters": parameters, "inputs": inputs})
+    if sheet is not None:
+        top["target_deformation"] = sheet.to_dict()
     overlaps = [[j for j in range(C) if j != i and res.shared_frames[i, j] > 0] for i in range(C)]
     written: list[str] = []
     with OutputSet() as outset:

@@ -212,6 +212,7 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
     # -- 3: intrinsics ------------------------------------------------------------------
     t1 = time.perf_counter()
     mono = [None, None]
+    sheet = None  # the printed sheet as the rig solve takes it (recorded in rig.yaml)
     if cams is None:
         hint = "(or give --fix-intrinsics)"
         mono = [mono_stage(vl, points, model, "left camera", hint, target.sheet_size),
@@ -221,7 +222,8 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
         # of its print scale and shape (the camera that kept more dots)
         best = max(mono, key=lambda m: m.n_inliers)
         if best.deformation is not None:
-            points = best.deformation.deformation.apply(points)
+            sheet = best.deformation.deformation
+            points = sheet.apply(points)
             notes.append(f"target deformation from the {'left' if best is mono[0] else 'right'} camera's "
                          f"calibration: model {best.deformation.model.name}, bow "
                          + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
@@ -259,6 +261,8 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
     extra = rig_file_fields(res)
     extra["parameters"] = {"rig": asdict(rp), "rectify": asdict(rect_params), "model": model,
                            "pair_by": pair_by}
+    if sheet is not None:
+        extra["target_deformation"] = sheet.to_dict()
     extra["inputs"] = {"target": str(target_path), "left": [a for a, _ in pairs], "right": [b for _, b in pairs],
                        "fix_intrinsics": list(fix_intrinsics) if fix_intrinsics else None,
                        "command": " ".join(argv) if argv else None}

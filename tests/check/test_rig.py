@@ -106,3 +106,74 @@ def test_three_camera_rig_names_the_moved_camera(tmp_path, target, capsys):
     doc = json.loads((tmp_path / "r.json").read_text())
     assert set(doc["rig"]["cameras"]) == {"cam1", "cam2"} and doc["rig"]["reference"] == "cam0"
     assert abs(doc["rig"]["cameras"]["cam1"]["baseline_mm"]["z"]) < 4
+
+
+def test_rig_of_a_bowed_print_checked_as_the_rig_file_records_it(tmp_path, target, capsys):
+    """rig.yaml records the sheet its solve used (target_deformation); new frames of the same
+    bowed print are consistent against it, not against the flat design."""
+    from runecal.check.rig import load_rig, rig_target_deformation
+    from runecal.stereo.observations import synthetic_rig_observations as synth
+    from runecal.targets.deform import SheetDeformation
+
+    sheet = SheetDeformation.bowed(target.sheet_size, bow_x=2.0, bow_y=-1.0, scale_x=1.0015)
+    printed = sheet.apply(target.points)
+    cl = true_camera()
+    cr = cl.replace(K=cl.K + np.diag([3.0, 3.0, 0.0]), name="right")
+    rt_rl = sample_stereo_rig(120.0)
+
+    def sides(seed, n):
+        from runecal.observations import Observations
+
+        rng = np.random.default_rng(seed)
+        poses = sample_stereo_poses(cl, cr, rt_rl, target, n, rng)
+        o = synth(cl, cr, rt_rl, printed, poses, SIGMA, rng, margin_px=2.0)
+        return o, (Observations(point_index=o.point_index_left, q=o.q_left, image_size=o.size_left),
+                   Observations(point_index=o.point_index_right, q=o.q_right, image_size=o.size_right))
+
+    o, _ = sides(60, 8)
+    res = calibrate_rig(o, printed, cl, cr, RigParams(fix_intrinsics_left=True, fix_intrinsics_right=True))
+    assert res
+    p = tmp_path / "rig.yaml"
+    extra = rig_file_fields(res)
+    extra["inputs"] = {"target": str(ROOT / TARGET)}
+    extra["target_deformation"] = sheet.to_dict()
+    write_rig(p, res.rig, extra=extra)
+    back = rig_target_deformation(load_rig(p))
+    assert back is not None and back.bow_mm() == pytest.approx(sheet.bow_mm()) and back.scale_x == sheet.scale_x
+    _, (left, right) = sides(61, 6)
+    dl = _detections(tmp_path / "l" / "d.json", left)
+    dr = _detections(tmp_path / "r" / "d.json", right)
+    args = ["check", "--rig", str(p), "--cam", f"left={dl}", "--cam", f"right={dr}", "--no-recalibrate"]
+    code = main(args)
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "target as the calibration measured the print" in out
+    code = main(args + ["--designed-target"])
+    out = capsys.readouterr().out
+    assert code in (3, 4), out
+
+
+def test_stereo_records_the_sheet_it_solved_on(tmp_path, target):
+    """runecal stereo on detections of a bowed print: rig.yaml carries the sheet the mono stage
+    estimated, which check --rig reads back."""
+    from runecal.check.rig import load_rig, rig_target_deformation
+    from runecal.observations import Observations
+    from runecal.targets.deform import SheetDeformation
+    from runecal.workflows.stereo import run_stereo
+
+    sheet = SheetDeformation.bowed(target.sheet_size, bow_x=2.5, bow_y=-1.5)
+    cl = true_camera()
+    cr = cl.replace(K=cl.K + np.diag([3.0, 3.0, 0.0]), name="right")
+    rt_rl = sample_stereo_rig(120.0)
+    rng = np.random.default_rng(70)
+    poses = sample_stereo_poses(cl, cr, rt_rl, target, 14, rng)
+    o = synthetic_rig_observations(cl, cr, rt_rl, sheet.apply(target.points), poses, SIGMA, rng, margin_px=2.0)
+    dl = _detections(tmp_path / "l" / "d.json", Observations(point_index=o.point_index_left, q=o.q_left,
+                                                             image_size=o.size_left))
+    dr = _detections(tmp_path / "r" / "d.json", Observations(point_index=o.point_index_right, q=o.q_right,
+                                                             image_size=o.size_right))
+    run_stereo([str(dl)], [str(dr)], str(ROOT / TARGET), str(tmp_path / "rig.yaml"), progress=False)
+    back = rig_target_deformation(load_rig(tmp_path / "rig.yaml"))
+    assert back is not None
+    bx, by = back.bow_mm()
+    assert abs(bx - 2.5) < 0.2 and abs(by + 1.5) < 0.2
