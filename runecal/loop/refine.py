@@ -22,7 +22,10 @@ image itself::
 normal CDF (a straight edge blurred by a Gaussian PSF; the pixel box adds ~1/12 px^2 to
 ``sigma^2``). Unknowns per dot: the board-plane centre offset ``o`` (2, mm), the radius scale
 ``s`` (print scale, ink spread, the inward shift of a blurred curved edge), the edge sigma,
-the paper level ``P`` and the step ``A = P - ink``. Neighbouring dots' ink is part of the model
+the paper level ``P`` and the step ``A = P - ink``. One paper level per dot is right only under
+even light: before the fit the light on the sheet (vignetting, a lamp to one side) is divided
+out of every patch, a low-order field over the image fitted to the dots' paper levels
+(:func:`illumination_field`, ``RefineParams.flat_field``). Neighbouring dots' ink is part of the model
 (their current estimates, updated every iteration), so a neighbour's edge is explained rather
 than absorbed. The fit is Gauss-Newton with Huber weights, vectorised over all dots (one
 batched 6x6 solve per iteration). The result is ``xy = camera.project_board(rt, c + o)``: the
