@@ -690,8 +690,8 @@ LOOP_GAIN_NOTES = [
     "elsewhere. With psf='grid' (the default renderer) pixel-grid aliasing adds ~0.004-0.01 px "
     "on small dots, which limits the loop on those sessions.",
     "What remains: dots smaller than ~1.5 px or closer than ~1 px to a neighbour (extreme corners of "
-    "strong-lens views) are biased (0.05-0.15 px) and only caught by the robust stage; no "
-    "illumination-gradient term in the model yet. Weighting the loop by RefinedDots.centre_sigma_px "
+    "strong-lens views) are biased (0.05-0.15 px) and only caught by the robust stage (uneven light "
+    "is divided out before the fit: RefineParams.flat_field). Weighting the loop by RefinedDots.centre_sigma_px "
     "(image_relocalizer(weighted=True); the rows run with --loop-weighted, bullets above) does not lower "
     "the error or the 1σ, so it stays off by default.",
 ]
