@@ -298,7 +298,7 @@ def part_real(work: Path, n_real: int, n_pert_real: int, seed: int, jobs: int) -
                      "params_done": bool(pt), "params_reason": pt.reason, "D2": pt.D2 if pt else None,
                      "moved": pt.moved if pt else [], "spatial": r.spatial.flagged,
                      "z": {row.name: row.z for row in pt.rows} if pt else {}})
-        print(f"  real {fam} {size:g} #{k}: {out['verdict']} noise x{r.global_.noise_ratio:.2f} "
+        print(f"  real {fam} {size:g} #{k}: {out.verdict} noise x{r.global_.noise_ratio:.2f} "
               f"{'; '.join(r.reasons)[:120]}", file=sys.stderr)
     return {"calibration": {"rms_per_coordinate_px": res_a.rms_per_coordinate_px,
                             "noise_sigma_px": float(res_a.camera.extra["noise_sigma_px"]), "sigma": dict(res_a.sigma),
