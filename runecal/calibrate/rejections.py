@@ -94,7 +94,6 @@ class RejectionCluster:
         return f"{head}{bias}; this is a systematic misfit, not noise: {what}"
 
 
-
 def _radial_bias_p(q: np.ndarray, res: np.ndarray, r: np.ndarray, centre: np.ndarray) -> float | None:
     """Chance under noise of the mean radial residuals of points ``q`` (residuals ``res``,
     normalised image radii ``r``) in :data:`RADIAL_BINS` bins of radius; None with too few."""

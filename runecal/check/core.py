@@ -68,8 +68,8 @@ from ..calibrate.robust import classify_observations
 from ..calibrate.uncertainty import INTRINSIC_NAMES, intrinsics_vector
 
 __all__ = ["CheckParams", "Reference", "ViewFit", "GlobalTest", "CellTest", "SpatialTest", "ParamChange",
-           "ParamTest", "CheckResult", "VERDICTS", "EXIT_CODES", "reference_from_camera", "fit_pose",
-           "fit_poses", "global_test", "spatial_test", "parameter_test", "recalibration_test", "check_observations",
+           "ParamTest", "CheckResult", "VERDICTS", "EXIT_CODES", "reference_from_camera", "sheet_from_record",
+           "fit_pose", "fit_poses", "global_test", "spatial_test", "parameter_test", "recalibration_test", "check_observations",
            "cell_names"]
 
 #: The verdicts, best first.
@@ -195,15 +195,19 @@ class Reference:
     def names(self) -> list[str]:
         return INTRINSIC_NAMES(len(self.camera.dist))
 
-    def target_points(self, design: np.ndarray, sheet_size: tuple[float, float]) -> tuple[np.ndarray, str]:
+    def target_points(self, design: np.ndarray, sheet_size: tuple[float, float],
+                      designed: bool = False) -> tuple[np.ndarray, str]:
         """The target's points as the calibration saw the print, and a note saying which.
 
         ``design`` (P, 3) mm scaled by :attr:`target_measured_scale` and deformed by
         :attr:`target_deformation` (the same print photographed again is bowed and scaled as it
         was: tested against the flat design, its poses leave residuals of tenths of a pixel).
         A deformation measured on a sheet of another size (another target) is not applied.
+        With ``designed``: the design itself (photos of another print).
         """
         pts = np.asarray(design, float)
+        if designed:
+            return pts, "target as designed (flat, exact scale)"
         said = []
         if self.target_measured_scale is not None:
             pts = pts * np.array([self.target_measured_scale, self.target_measured_scale, 1.0])
@@ -268,18 +272,32 @@ def reference_from_camera(camera: Camera, calibration: dict | None = None) -> Re
             c = np.asarray(c, float)
             if c.shape == (len(order), len(order)) and list(order) == names and np.all(np.isfinite(c)):
                 cov = c
-    deformation = None
-    if isinstance(calibration, dict) and isinstance(calibration.get("target_deformation"), dict):
-        from ..targets.deform import SheetDeformation
-
-        try:
-            deformation = SheetDeformation.from_dict(calibration["target_deformation"].get("deformation"))
-        except ValueError:
-            deformation = None
-        if deformation is not None and deformation.is_flat:
-            deformation = None
+    fit = calibration.get("target_deformation") if isinstance(calibration, dict) else None
+    deformation = sheet_from_record(fit.get("deformation") if isinstance(fit, dict) else None)
     return Reference(camera=camera, noise_sigma_px=noise, noise_source=src, sigma=sigma, covariance=cov,
                      target_deformation=deformation, target_measured_scale=_num(ex.get("target_measured_scale")))
+
+
+def sheet_from_record(raw):
+    """The printed sheet a calibration or rig file records (``SheetDeformation.to_dict()``, or
+    that as a JSON string, as FileStorage holds it), or None when there is none, it is flat or
+    it is malformed."""
+    import json
+
+    from ..targets.deform import SheetDeformation
+
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except ValueError:
+            return None
+    if not isinstance(raw, dict):
+        return None
+    try:
+        sheet = SheetDeformation.from_dict(raw)
+    except ValueError:
+        return None
+    return None if sheet.is_flat else sheet
 
 
 # ------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import CameraFileError, InputFileError
-from .core import CheckParams, Reference
+from .core import CheckParams, Reference, sheet_from_record
 
 __all__ = ["TransformChange", "RigCheck", "load_rig", "references_from_rig", "transform_test", "check_rig_transforms",
            "parse_inputs_field"]
@@ -89,7 +89,7 @@ def references_from_rig(rig) -> dict[str, Reference]:
     if not np.isfinite(noise):
         src = "the rig file records no noise level (noise_sigma_px, rms_per_coordinate_px)"
     cex = ex.get("cameras_extra") or [{} for _ in rig.cameras]
-    sheet = rig_target_deformation(rig)
+    sheet = sheet_from_record(rig.extra.get("target_deformation"))
     refs = {}
     for c, (name, cam) in enumerate(zip(rig.names, rig.cameras)):
         names = INTRINSIC_NAMES(len(cam.dist))
@@ -99,26 +99,6 @@ def references_from_rig(rig) -> dict[str, Reference]:
         refs[name] = Reference(camera=cam.replace(name=name), noise_sigma_px=noise, noise_source=src, sigma=sigma,
                                target_deformation=sheet)
     return refs
-
-
-def rig_target_deformation(rig):
-    """The printed sheet the rig was solved on (its file's ``target_deformation``, written by
-    ``runecal rig`` and ``runecal stereo`` when the mono calibrations estimated one), or None."""
-    from ..targets.deform import SheetDeformation
-
-    raw = rig.extra.get("target_deformation")
-    if isinstance(raw, str):
-        try:
-            raw = json.loads(raw)
-        except ValueError:
-            return None
-    if not isinstance(raw, dict):
-        return None
-    try:
-        sheet = SheetDeformation.from_dict(raw)
-    except ValueError:
-        return None
-    return None if sheet.is_flat else sheet
 
 
 @dataclass(frozen=True)

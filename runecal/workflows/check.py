@@ -198,10 +198,7 @@ def check_camera(ref: Reference, obs, target, paths: Sequence[str], params: Chec
     recal = None
     if recalibrate:
         recal = _recalibrate(ref, obs, target, paths, jobs, params.k_sigma, relocalize)
-    if designed_target:
-        points, how = np.asarray(target.points, float), "target as designed (flat, exact scale)"
-    else:
-        points, how = ref.target_points(target.points, target.sheet_size)
+    points, how = ref.target_points(target.points, target.sheet_size, designed=designed_target)
     obs_c, notes = obs, [how] if how else []
     if relocalize and obs.n_views:
         obs_c, n2 = relocalized(ref, obs, target, paths, params, jobs, points=points)
@@ -363,9 +360,8 @@ def run_check(camera_path: str | None, inputs: dict[str, Sequence[str]], target_
     if rig_a is not None:
         from ..check.rig import check_rig_transforms
 
-        ref0 = next(iter(refs.values()))[0]
-        rig_points = (np.asarray(target.points, float) if designed_target
-                      else ref0.target_points(target.points, target.sheet_size)[0])
+        ref0 = next(iter(refs.values()))[0]  # every camera of the rig saw the same sheet
+        rig_points = ref0.target_points(target.points, target.sheet_size, designed=designed_target)[0]
         rig_check = check_rig_transforms(rig_a, obs_all, paths_all, rig_points, params)
     verdicts = [r.verdict for r in results.values()] + ([rig_check.verdict] if rig_check is not None else [])
     verdict = worst_verdict(verdicts)

@@ -474,9 +474,9 @@ def run_mono(inputs: Sequence[str], target_path: str, output: str, model: str = 
         if not files:
             raise InputFileError("no images found in " + ", ".join(map(str, inputs)))
         if two_pass:
-            # every image is read again with the rough camera, also those pass 1 read fully: the
-            # loop that would re-measure them is refused on most photos, and pass 2's centres
-            # have the lens's bias correction (0.01 instead of 0.017 px median on a strong lens)
+            # every image is read again with the rough camera, also those pass 1 read fully:
+            # pass 2's centres have the lens's bias correction (0.01 instead of 0.017 px median on
+            # a strong lens), and they are the result wherever the loop is not kept
             dets, n1 = detect_two_pass(files, target, params, focal=focal, jobs=jobs, progress=progress)
             notes += n1
         else:

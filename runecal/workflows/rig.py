@@ -261,7 +261,7 @@ def run_rig(cameras: Sequence[tuple[str, str]], target_path: str, output: str,
             points = sheet.apply(points)
             notes.append(f"target deformation from camera {best_name}'s calibration: model "
                          f"{best.deformation.model.name}, bow "
-                         + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
+                         + " / ".join(f"{b:+.3f}" for b in sheet.bow_mm()) + " mm")
     timings["mono"] = time.perf_counter() - t1
 
     # -- 4: rig --------------------------------------------------------------------------

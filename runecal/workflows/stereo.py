@@ -226,7 +226,7 @@ def run_stereo(left: Sequence[str], right: Sequence[str], target_path: str, outp
             points = sheet.apply(points)
             notes.append(f"target deformation from the {'left' if best is mono[0] else 'right'} camera's "
                          f"calibration: model {best.deformation.model.name}, bow "
-                         + " / ".join(f"{b:+.3f}" for b in best.deformation.deformation.bow_mm()) + " mm")
+                         + " / ".join(f"{b:+.3f}" for b in sheet.bow_mm()) + " mm")
     else:
         for side, cam, v in (("left", cams[0], vl), ("right", cams[1], vr)):
             if tuple(cam.size) != tuple(v.image_size):

@@ -111,7 +111,8 @@ def test_three_camera_rig_names_the_moved_camera(tmp_path, target, capsys):
 def test_rig_of_a_bowed_print_checked_as_the_rig_file_records_it(tmp_path, target, capsys):
     """rig.yaml records the sheet its solve used (target_deformation); new frames of the same
     bowed print are consistent against it, not against the flat design."""
-    from runecal.check.rig import load_rig, rig_target_deformation
+    from runecal.check.core import sheet_from_record
+    from runecal.check.rig import load_rig
     from runecal.stereo.observations import synthetic_rig_observations as synth
     from runecal.targets.deform import SheetDeformation
 
@@ -138,7 +139,7 @@ def test_rig_of_a_bowed_print_checked_as_the_rig_file_records_it(tmp_path, targe
     extra["inputs"] = {"target": str(ROOT / TARGET)}
     extra["target_deformation"] = sheet.to_dict()
     write_rig(p, res.rig, extra=extra)
-    back = rig_target_deformation(load_rig(p))
+    back = sheet_from_record(load_rig(p).extra.get("target_deformation"))
     assert back is not None and back.bow_mm() == pytest.approx(sheet.bow_mm()) and back.scale_x == sheet.scale_x
     _, (left, right) = sides(61, 6)
     dl = _detections(tmp_path / "l" / "d.json", left)
@@ -156,7 +157,8 @@ def test_rig_of_a_bowed_print_checked_as_the_rig_file_records_it(tmp_path, targe
 def test_stereo_records_the_sheet_it_solved_on(tmp_path, target):
     """runecal stereo on detections of a bowed print: rig.yaml carries the sheet the mono stage
     estimated, which check --rig reads back."""
-    from runecal.check.rig import load_rig, rig_target_deformation
+    from runecal.check.core import sheet_from_record
+    from runecal.check.rig import load_rig
     from runecal.observations import Observations
     from runecal.targets.deform import SheetDeformation
     from runecal.workflows.stereo import run_stereo
@@ -173,7 +175,7 @@ def test_stereo_records_the_sheet_it_solved_on(tmp_path, target):
     dr = _detections(tmp_path / "r" / "d.json", Observations(point_index=o.point_index_right, q=o.q_right,
                                                              image_size=o.size_right))
     run_stereo([str(dl)], [str(dr)], str(ROOT / TARGET), str(tmp_path / "rig.yaml"), progress=False)
-    back = rig_target_deformation(load_rig(tmp_path / "rig.yaml"))
+    back = sheet_from_record(load_rig(tmp_path / "rig.yaml").extra.get("target_deformation"))
     assert back is not None
     bx, by = back.bow_mm()
     assert abs(bx - 2.5) < 0.2 and abs(by + 1.5) < 0.2
