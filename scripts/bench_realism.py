@@ -153,21 +153,34 @@ def _centre_errors(obs, truths):
     return (float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")), wrong
 
 
-def run_row(cam_name: str, effect: str, n_views: int, seed: int, jobs: int, workdir: Path, chess: bool) -> dict:
-    from runecal.workflows.mono import run_mono
-    from runecal.calibrate.uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
-    from runecal.camera import builtin_camera, read_camera
+def row_session(cam_name: str, effect: str, n_views: int, seed: int, workdir: Path):
+    """The rendered RUNE session of one row (rendered or reused, :func:`render_session`).
+
+    Returns ``(folder, base, cam, poses, look, printed)``: the session folder, the row's work
+    folder, the camera, the poses, the look and the print it was rendered with.
+    """
+    from runecal.camera import builtin_camera
     from runecal.render import sample_poses
-    from runecal.render.session import read_print, read_truth
-    from runecal.targets.layout import chessboard, rune_board
+    from runecal.targets.layout import rune_board
 
     cam = builtin_camera(cam_name)
     rune = rune_board(family="rune129", sheet="A4")
     poses = sample_poses(cam, rune, n_views, np.random.default_rng([seed, n_views]))
     look, printed = look_and_print(effect, rune.sheet_size)
     base = workdir / f"{cam_name}_{n_views}_{seed}_{effect}"
-    t0 = time.perf_counter()
     folder = render_session(base / "rune", rune, cam, poses, look, printed, seed)
+    return folder, base, cam, poses, look, printed
+
+
+def run_row(cam_name: str, effect: str, n_views: int, seed: int, jobs: int, workdir: Path, chess: bool) -> dict:
+    from runecal.workflows.mono import run_mono
+    from runecal.calibrate.uncertainty import INTRINSIC_NAMES, intrinsics_vector, projection_error_vs_truth
+    from runecal.camera import read_camera
+    from runecal.render.session import read_print, read_truth
+    from runecal.targets.layout import chessboard
+
+    t0 = time.perf_counter()
+    folder, base, cam, poses, look, printed = row_session(cam_name, effect, n_views, seed, workdir)
     t_render = time.perf_counter() - t0
     truth_cam = read_camera(folder / "camera.yaml")
     truths, _ = read_truth(folder)

@@ -31,18 +31,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def run(spec: tuple[str, str, int, int], jobs: int, workdir: Path) -> dict:
     import bench_realism as B
     from runecal.calibrate.uncertainty import projection_error_vs_truth
-    from runecal.camera import builtin_camera, read_camera
-    from runecal.render import sample_poses
-    from runecal.targets.layout import rune_board
+    from runecal.camera import read_camera
     from runecal.workflows.mono import run_mono
 
     cam_name, effect, n_views, seed = spec
-    cam = builtin_camera(cam_name)
-    rune = rune_board(family="rune129", sheet="A4")
-    poses = sample_poses(cam, rune, n_views, np.random.default_rng([seed, n_views]))
-    look, printed = B.look_and_print(effect, rune.sheet_size)
-    base = workdir / f"{cam_name}_{n_views}_{seed}_{effect}"
-    folder = B.render_session(base / "rune", rune, cam, poses, look, printed, seed)
+    folder, base, *_ = B.row_session(cam_name, effect, n_views, seed, workdir)
     truth = read_camera(folder / "camera.yaml")
     res = run_mono([str(folder)], str(folder / "target.json"), str(base / "out_loop" / "camera.yaml"), jobs=jobs,
                    progress=False, truth=truth)
