@@ -111,12 +111,13 @@ def detections(folder: Path, jobs: int):
     target = read_target(folder / "target.json")
     files = list_images([str(folder)])
     code = code_hash(("detect", "coding", "camera.py", "observations.py", "workflows"))
-    f = folder / f"detections_{_key(code, (folder / 'KEY').read_text())}.pkl"
+    # keyed on the call too: pass 2 reads every image, as runecal calibrate does
+    f = folder / f"detections_{_key(code, (folder / 'KEY').read_text(), 'pass 2 in every image')}.pkl"
     if f.is_file():
         with open(f, "rb") as fh:
             return pickle.load(fh)
     c0 = cpu_seconds()
-    dets, _ = detect_two_pass(files, target, CalibrationParams(), jobs=jobs, progress=False, skip_full=True)
+    dets, _ = detect_two_pass(files, target, CalibrationParams(), jobs=jobs, progress=False)
     obs, _ = detections_observations(dets, target)
     by_path = {str(d.path): getattr(d, "response", "linear") for d in dets}
     out = (obs, list(obs.names), [by_path.get(str(p), "linear") for p in obs.names], target, cpu_seconds() - c0)
